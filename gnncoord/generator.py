@@ -1,0 +1,190 @@
+"""Seeded random environment graphs: connected EGs with risky edges, support nodes and a team.
+
+Densities are defined by a target average degree ``2m / n``, capped by a fraction of the complete
+graph so that small graphs stay graphs rather than cliques (values chosen to match the seed's own
+hand-made graphs in ``shared/benchmarks/paper_graphs.jsonl``):
+
+==========  ===========================================  ===============================
+density     edges                                        seed graphs (avg degree)
+==========  ===========================================  ===============================
+sparse      a random tree, path-biased: ``m = n - 1``     paths, 1.6-1.9
+moderate    ``avg degree = min(4, 0.5 (n - 1))``         2.0 (n=5) ... 4-5.7
+dense       ``avg degree = min(7, 0.7 (n - 1))``         2.4 (n=5) ... 5-7.6
+==========  ===========================================  ===============================
+
+Every random choice goes through one ``numpy.random.Generator`` seeded by the caller, and only
+operations whose results numpy guarantees across platforms are used, so a seed gives the same
+instance on any machine.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import numpy as np
+
+from .instance import Instance
+
+DENSITIES = ("sparse", "moderate", "dense")
+SUPPORT_POLICIES = ("endpoints", "neighbors", "any")
+_AVG_DEGREE = {"moderate": (4.0, 0.5), "dense": (7.0, 0.7)}
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Options of :func:`generate`; defaults follow the seed's graphs."""
+
+    num_nodes: int = 10
+    """Number of nodes ``n`` (>= 2)."""
+    num_agents: int = 2
+    """Team size ``N`` (>= 1)."""
+    density: Literal["sparse", "moderate", "dense"] = "moderate"
+    """Target average degree class, see the module docstring."""
+    risky_ratio: float = 0.3
+    """Fraction of edges made risky (at least one edge is always risky)."""
+    support: Literal["endpoints", "neighbors", "any"] = "endpoints"
+    """Support nodes ``Z_e``: the edge's endpoints (the seed's graphs); the endpoints plus up to
+    ``support_size`` of their neighbours; or ``support_size`` nodes drawn from the whole graph."""
+    support_size: int = 2
+    """How many support nodes the ``neighbors`` / ``any`` policies draw."""
+    normal_cost: float = 1.0
+    """Nominal cost of a normal edge."""
+    risky_cost: float = 2.0
+    """Nominal cost of a risky edge."""
+    reduced_cost: float = 0.5
+    """Cost of a risky edge while supported."""
+    cost_jitter: float = 0.0
+    """Each cost is multiplied by ``U(1 - j, 1 + j)`` (the reduced cost never exceeds the nominal)."""
+    support_cost: float = 0.0
+    """``c'``: what one agent pays per step of supporting."""
+    common_endpoints: bool = True
+    """All agents share one start and one goal (two far-apart nodes); otherwise each agent gets
+    its own random start and goal."""
+
+    def validate(self) -> None:
+        if self.num_nodes < 2:
+            raise ValueError(f"num_nodes must be >= 2, got {self.num_nodes}")
+        if self.num_agents < 1:
+            raise ValueError(f"num_agents must be >= 1, got {self.num_agents}")
+        if self.density not in DENSITIES:
+            raise ValueError(f"density must be one of {', '.join(DENSITIES)}, got {self.density!r}")
+        if self.support not in SUPPORT_POLICIES:
+            raise ValueError(f"support must be one of {', '.join(SUPPORT_POLICIES)}, got {self.support!r}")
+        if not 0.0 <= self.risky_ratio <= 1.0:
+            raise ValueError(f"risky_ratio must be in [0, 1], got {self.risky_ratio}")
+        if not 0.0 <= self.cost_jitter < 1.0:
+            raise ValueError(f"cost_jitter must be in [0, 1), got {self.cost_jitter}")
+        if min(self.normal_cost, self.risky_cost) <= 0 or self.reduced_cost < 0 or self.support_cost < 0:
+            raise ValueError("costs must be > 0 (reduced and support costs >= 0)")
+        if self.reduced_cost > self.risky_cost:
+            raise ValueError(f"reduced_cost {self.reduced_cost} exceeds risky_cost {self.risky_cost}")
+
+
+def target_num_edges(num_nodes: int, density: str) -> int:
+    """Number of edges a graph of this size and density gets."""
+    n = num_nodes
+    if density == "sparse":
+        return n - 1
+    cap_degree, clique_fraction = _AVG_DEGREE[density]
+    avg = min(cap_degree, clique_fraction * (n - 1))
+    return int(np.clip(round(avg * n / 2), n - 1, n * (n - 1) // 2))
+
+
+def generate(config: GeneratorConfig | None = None, seed: int | np.random.Generator | None = 0,
+             **overrides) -> Instance:
+    """One random instance; ``seed`` is an int or a ``numpy.random.Generator``."""
+    config = GeneratorConfig(**{**(asdict(config) if config else {}), **overrides})
+    config.validate()
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    n = config.num_nodes
+
+    edges = _random_tree(n, rng)
+    present = {(min(u, v), max(u, v)) for u, v in edges}
+    missing = [(u, v) for u in range(n) for v in range(u + 1, n) if (u, v) not in present]
+    extra = target_num_edges(n, config.density) - len(edges)
+    if extra > 0:
+        chosen = rng.choice(len(missing), size=extra, replace=False)
+        edges += [missing[i] for i in np.sort(chosen)]
+    edges = [(min(u, v), max(u, v)) for u, v in edges]
+
+    m = len(edges)
+    num_risky = min(m, max(1, int(round(config.risky_ratio * m)))) if config.risky_ratio > 0 else 0
+    risky_ids = set(rng.choice(m, size=num_risky, replace=False).tolist())
+    jitter = lambda: float(rng.uniform(1 - config.cost_jitter, 1 + config.cost_jitter)) if config.cost_jitter else 1.0
+
+    neighbours = [[] for _ in range(n)]
+    for u, v in edges:
+        neighbours[u].append(v)
+        neighbours[v].append(u)
+
+    edge_dicts, risky_dicts = [], []
+    for e, (u, v) in enumerate(edges):
+        if e in risky_ids:
+            cost = round(config.risky_cost * jitter(), 4)
+            reduced = min(cost, round(config.reduced_cost * jitter(), 4))
+            risky_dicts.append({"u": u, "v": v, "reduced_cost": reduced,
+                                "support_nodes": _support_nodes(u, v, neighbours, config, rng)})
+        else:
+            cost = round(config.normal_cost * jitter(), 4)
+        edge_dicts.append({"u": u, "v": v, "cost": cost})
+
+    if config.common_endpoints:
+        start, goal = _far_apart_pair(n, neighbours, rng)
+        starts, goals = [start] * config.num_agents, [goal] * config.num_agents
+    else:
+        starts = rng.integers(0, n, size=config.num_agents).tolist()
+        goals = rng.integers(0, n, size=config.num_agents).tolist()
+
+    return Instance.from_dict({
+        "num_nodes": n, "edges": edge_dicts, "risky_edges": risky_dicts,
+        "support_cost": config.support_cost, "starts": starts, "goals": goals,
+        "name": f"random-{config.density}-n{n}-a{config.num_agents}",
+    })
+
+
+def _random_tree(n: int, rng: np.random.Generator) -> list[tuple[int, int]]:
+    """A uniformly relabelled random recursive tree that attaches to the previous node 70% of the
+    time, so sparse graphs look like the seed's paths with a few branches."""
+    order = rng.permutation(n)
+    edges = []
+    for i in range(1, n):
+        parent = i - 1 if rng.random() < 0.7 else int(rng.integers(0, i))
+        edges.append((int(order[parent]), int(order[i])))
+    return edges
+
+
+def _support_nodes(u: int, v: int, neighbours: list[list[int]], config: GeneratorConfig,
+                   rng: np.random.Generator) -> list[int]:
+    if config.support == "endpoints":
+        return [u, v]
+    if config.support == "neighbors":
+        pool = sorted(set(neighbours[u]) | set(neighbours[v]) - {u, v})
+        k = min(config.support_size, len(pool))
+        picked = rng.choice(pool, size=k, replace=False).tolist() if k else []
+        return sorted({u, v, *picked})
+    k = min(config.support_size, config.num_nodes)
+    return sorted(rng.choice(config.num_nodes, size=k, replace=False).tolist())
+
+
+def _far_apart_pair(n: int, neighbours: list[list[int]], rng: np.random.Generator) -> tuple[int, int]:
+    """A random pair among those at maximal hop distance (a diameter of the graph)."""
+    hops = np.array([_bfs_hops(s, n, neighbours) for s in range(n)])
+    pairs = np.argwhere(hops == hops.max())
+    s, g = pairs[int(rng.integers(len(pairs)))]
+    return int(s), int(g)
+
+
+def _bfs_hops(source: int, n: int, neighbours: list[list[int]]) -> list[int]:
+    dist = [-1] * n
+    dist[source] = 0
+    frontier = [source]
+    while frontier:
+        nxt = []
+        for x in frontier:
+            for y in neighbours[x]:
+                if dist[y] < 0:
+                    dist[y] = dist[x] + 1
+                    nxt.append(y)
+        frontier = nxt
+    return dist

@@ -1,0 +1,29 @@
+"""Solvers: each maps an instance to a replay-checked :class:`SolveResult`."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from ..instance import Instance
+from .base import BudgetExceeded, SolveResult, SolverInputError
+from .cjsg import solve_cjsg
+from .jsg import solve_jsg
+from .naive import solve_naive
+
+SOLVERS: dict[str, Callable[..., SolveResult]] = {
+    "jsg": solve_jsg,
+    "cjsg": solve_cjsg,
+    "naive": solve_naive,
+}
+
+
+def solve(inst: Instance, method: str = "jsg", **options) -> SolveResult:
+    """Solve ``inst`` with ``method`` (see :data:`SOLVERS`); options go to the solver."""
+    try:
+        solver = SOLVERS[method]
+    except KeyError:
+        raise SolverInputError(f"unknown method {method!r}; choose from {', '.join(SOLVERS)}") from None
+    return solver(inst, **options)
+
+
+__all__ = ["SOLVERS", "solve", "SolveResult", "BudgetExceeded", "SolverInputError"]
