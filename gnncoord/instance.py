@@ -6,10 +6,11 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -52,7 +53,7 @@ class Instance:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_dict(cls, d: Any) -> "Instance":
+    def from_dict(cls, d: Any) -> Instance:
         """Validate a SPEC section 4 dictionary and build the instance."""
         return _parse(d)
 
@@ -75,7 +76,7 @@ class Instance:
             d.setdefault(k, v)
         return d
 
-    def with_meta(self, **extra: Any) -> "Instance":
+    def with_meta(self, **extra: Any) -> Instance:
         """A copy whose ``meta`` is updated with ``extra`` (e.g. exact-solver labels)."""
         return Instance(
             self.num_nodes, self.edges, self.risky_edges, self.support_cost,
@@ -181,7 +182,7 @@ class Instance:
 
     @classmethod
     def from_networkx(cls, g, starts: Iterable[int] | None = None, goals: Iterable[int] | None = None,
-                      support_cost: float | None = None, name: str | None = None) -> "Instance":
+                      support_cost: float | None = None, name: str | None = None) -> Instance:
         """Inverse of :meth:`to_networkx`; graph attributes supply whatever is not given."""
         edges, risky = [], []
         for u, v, a in g.edges(data=True):

@@ -28,7 +28,8 @@ def step_cost(inst, positions, actions):
         elif (v, a) in cost_of:
             r = risky.get((v, a))
             helped = r is not None and any(
-                l != k and actions[l] == n and positions[l] in r.support_nodes for l in range(len(positions)))
+                other != k and actions[other] == n and positions[other] in r.support_nodes
+                for other in range(len(positions)))
             total += r.reduced_cost if helped else cost_of[(v, a)]
         else:
             return None

@@ -24,7 +24,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
 
 from ..instance import Instance
 from .base import SolveResult, SolverInputError, finish, nominal_shortest_paths, path_nodes, walk_plan
@@ -61,17 +60,8 @@ def solve_cjsg(inst: Instance, **_ignored) -> SolveResult:
                     if c < macro[i, j]:
                         macro[i, j] = c
                         crossing[(i, j)] = action
-    np.fill_diagonal(macro, 0.0)
-    # Dense input: csgraph treats 0 as "no edge", so zero-cost macro edges get a stand-in weight
-    # far below any real cost difference, then costs are recomputed exactly by replay.
-    weights = np.where(macro > 0, macro, 1e-12)
-    np.fill_diagonal(weights, 0.0)
     source, goal = index[tuple(inst.starts)], index[tuple(inst.goals)]
-    _, macro_pred = dijkstra(weights, directed=True, indices=source, return_predecessors=True)
-    chain = [goal]
-    while chain[-1] != source:
-        chain.append(int(macro_pred[chain[-1]]))
-    chain.reverse()
+    chain = dense_dijkstra_path(macro, source, goal)
 
     plan: list[list[int]] = []
     claimed = 0.0
@@ -83,3 +73,27 @@ def solve_cjsg(inst: Instance, **_ignored) -> SolveResult:
             plan += walk_plan([path_nodes(pred, states[i][k], states[j][k]) for k in range(2)])
     stats = {"critical_states": len(states)}
     return finish(inst, "cjsg", plan, optimal=True, started=started, claimed_cost=claimed, stats=stats)
+
+
+def dense_dijkstra_path(weights: np.ndarray, source: int, goal: int) -> list[int]:
+    """Shortest path on a small dense digraph (``inf`` = no edge; zero weights are real edges)."""
+    k = len(weights)
+    dist = np.full(k, np.inf)
+    pred = np.full(k, -1)
+    done = np.zeros(k, dtype=bool)
+    dist[source] = 0.0
+    while True:
+        u = int(np.argmin(np.where(done, np.inf, dist)))
+        if done[u] or dist[u] == np.inf:
+            raise AssertionError("cjsg: goal pair unreachable although every goal is reachable")
+        done[u] = True
+        if u == goal:
+            break
+        cand = dist[u] + weights[u]
+        better = ~done & (cand < dist)
+        dist[better] = cand[better]
+        pred[better] = u
+    chain = [goal]
+    while chain[-1] != source:
+        chain.append(int(pred[chain[-1]]))
+    return chain[::-1]

@@ -1,0 +1,29 @@
+"""Shared fixtures: small hand-made instances."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from gnncoord import Instance  # noqa: E402
+
+
+def make(num_nodes, edges, risky=(), support_cost=0.0, starts=(0, 0), goals=None, name="test"):
+    """Build an instance from ``(u, v, cost)`` edges and ``(u, v, reduced, support_nodes)`` risky edges."""
+    return Instance.from_dict({
+        "num_nodes": num_nodes,
+        "edges": [{"u": u, "v": v, "cost": c} for u, v, c in edges],
+        "risky_edges": [{"u": u, "v": v, "reduced_cost": r, "support_nodes": list(z)} for u, v, r, z in risky],
+        "support_cost": support_cost,
+        "starts": list(starts),
+        "goals": list(goals if goals is not None else [num_nodes - 1] * len(starts)),
+        "name": name,
+    })
+
+
+@pytest.fixture
+def path4():
+    """0 - 1 = 2 - 3 with {1, 2} risky (2.0, 0.5 supported), support from 1 and 0."""
+    return make(4, [(0, 1, 1.0), (1, 2, 2.0), (2, 3, 1.0)], [(1, 2, 0.5, (1, 0))])

@@ -1,0 +1,117 @@
+"""naive / jsg / cjsg: exactness against an independent brute force, validity of every plan."""
+
+import pytest
+from bruteforce import brute_force_optimum
+from conftest import make
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gnncoord.dynamics import replay
+from gnncoord.generator import generate
+from gnncoord.solvers import BudgetExceeded, SolverInputError, solve
+from gnncoord.solvers.base import nominal_shortest_paths
+from gnncoord.solvers.jsg import jsg_size
+
+
+@st.composite
+def tiny_instances(draw, agents=st.integers(1, 3)):
+    """Random instances small enough for brute force, covering every generator option."""
+    num_agents = draw(agents)
+    num_nodes = draw(st.integers(2, 5 if num_agents == 3 else 6))
+    return generate(
+        num_nodes=num_nodes, num_agents=num_agents,
+        density=draw(st.sampled_from(["sparse", "moderate", "dense"])),
+        risky_ratio=draw(st.sampled_from([0.3, 0.6, 1.0])),
+        support=draw(st.sampled_from(["endpoints", "neighbors", "any"])),
+        support_size=draw(st.integers(1, 3)),
+        cost_jitter=draw(st.sampled_from([0.0, 0.5, 0.9])),
+        reduced_cost=draw(st.sampled_from([0.0, 0.5, 1.5])),
+        support_cost=draw(st.sampled_from([0.0, 0.2, 1.0])),
+        common_endpoints=draw(st.booleans()),
+        seed=draw(st.integers(0, 2**31)),
+    )
+
+
+SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@SETTINGS
+@given(tiny_instances())
+def test_jsg_equals_brute_force_and_naive_is_never_below(inst):
+    best = brute_force_optimum(inst)
+    jsg = solve(inst, "jsg")
+    naive = solve(inst, "naive")
+    assert jsg.optimal and jsg.cost == pytest.approx(best, abs=1e-9)
+    assert replay(inst, jsg.plan).cost == pytest.approx(jsg.cost) and replay(inst, jsg.plan).reached
+    assert naive.cost >= jsg.cost - 1e-9 and not naive.optimal
+
+
+@SETTINGS
+@given(tiny_instances(agents=st.just(2)))
+def test_cjsg_is_exact_for_two_agents(inst):
+    jsg, cjsg = solve(inst, "jsg"), solve(inst, "cjsg")
+    assert cjsg.cost == pytest.approx(jsg.cost, abs=1e-9)
+    assert replay(inst, cjsg.plan).reached and cjsg.optimal
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_cjsg_equals_jsg_on_larger_graphs(seed):
+    inst = generate(num_nodes=14, num_agents=2, density=["sparse", "moderate", "dense"][seed % 3], seed=seed,
+                    support=["endpoints", "neighbors", "any"][seed % 3], support_cost=0.1 * (seed % 2),
+                    cost_jitter=0.4, common_endpoints=seed % 2 == 0, risky_ratio=0.5)
+    assert solve(inst, "cjsg").cost == pytest.approx(solve(inst, "jsg").cost, abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_naive_is_the_sum_of_independent_shortest_paths(seed):
+    inst = generate(num_nodes=20, num_agents=3, density="moderate", seed=seed, cost_jitter=0.5,
+                    common_endpoints=False)
+    dist, _ = nominal_shortest_paths(inst)
+    expected = sum(dist[s, g] for s, g in zip(inst.starts, inst.goals))
+    result = solve(inst, "naive")
+    assert result.cost == pytest.approx(expected)
+    assert all(a != inst.num_nodes for step in result.plan for a in step)  # nobody supports
+
+
+def test_paper_example_support_halves_the_risky_crossing(path4):
+    # agent A walks to 1, B supports from 1 while A crosses, then B crosses alone (unsupported: 2.0)
+    # or A supports B back from 2 (reduced needs support from {0, 1}: impossible), so 1+1+0.5+1+2+1 = 6.5
+    assert solve(path4, "jsg").cost == pytest.approx(6.5)
+    assert solve(path4, "naive").cost == pytest.approx(8.0)
+
+
+def test_start_equal_goal_gives_an_empty_plan():
+    inst = make(3, [(0, 1, 1.0), (1, 2, 1.0)], starts=(1, 1), goals=(1, 1))
+    for method in ("jsg", "cjsg", "naive"):
+        result = solve(inst, method)
+        assert result.plan == [] and result.cost == 0.0 and result.steps == 0
+
+
+def test_jsg_refuses_before_building_when_over_budget():
+    inst = generate(num_nodes=25, num_agents=4, density="dense", seed=0)
+    states, transitions = jsg_size(inst)
+    assert states == 25**4 and transitions > 10**8
+    with pytest.raises(BudgetExceeded, match="budget"):
+        solve(inst, "jsg")
+
+
+def test_jsg_time_limit_raises_budget():
+    inst = generate(num_nodes=25, num_agents=3, density="dense", seed=0)
+    with pytest.raises(BudgetExceeded, match="time budget"):
+        solve(inst, "jsg", time_limit=0.01)
+
+
+def test_jsg_size_counts_real_joint_actions():
+    inst = generate(num_nodes=7, num_agents=2, density="moderate", seed=3)
+    _, transitions = jsg_size(inst)
+    per_node = inst.degrees + 2
+    # one agent's options at v times the other's at w, summed over every joint state (v, w)
+    assert transitions == int((per_node[:, None] * per_node[None, :]).sum())
+
+
+def test_cjsg_rejects_other_team_sizes():
+    inst = generate(num_nodes=6, num_agents=3, density="moderate", seed=0)
+    with pytest.raises(SolverInputError, match="exactly 2 agents"):
+        solve(inst, "cjsg")
+    with pytest.raises(SolverInputError, match="unknown method"):
+        solve(inst, "dijkstra")
