@@ -219,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("solve", help="solve an instance file (.json or .jsonl)")
     s.add_argument("file")
-    s.add_argument("--method", default="jsg", help="solver (default: the fast exact solver)")
+    s.add_argument("--method", default="astar", help="solver (default: the fast exact solver)")
     s.add_argument("--time-limit", type=_positive_float, default=None, help="seconds per instance")
     s.add_argument("--memory-limit", type=_positive_float, default=None, help="MiB per instance")
     s.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of learned methods")

@@ -5,19 +5,21 @@ from __future__ import annotations
 from typing import Callable
 
 from ..instance import Instance
+from .astar import solve_astar
 from .base import BudgetExceeded, SolveResult, SolverInputError
 from .cjsg import solve_cjsg
 from .jsg import solve_jsg
 from .naive import solve_naive
 
 SOLVERS: dict[str, Callable[..., SolveResult]] = {
+    "astar": solve_astar,
     "jsg": solve_jsg,
     "cjsg": solve_cjsg,
     "naive": solve_naive,
 }
 
 
-def solve(inst: Instance, method: str = "jsg", **options) -> SolveResult:
+def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     """Solve ``inst`` with ``method`` (see :data:`SOLVERS`); options go to the solver."""
     try:
         solver = SOLVERS[method]

@@ -1,0 +1,422 @@
+"""The fast exact solver: A* over implicit joint states with provably safe macro steps and symmetry.
+
+Search space
+------------
+A node of the search is a joint position, generated on the fly from its parent; the joint graph is
+never built. Agents that share a goal are interchangeable for the whole remaining problem (the
+step rule never looks at who an agent is, only where it stands, and the objective only at where
+each agent ends), whatever their starts, so the positions of one goal class are kept as a sorted
+tuple: the team is a multiset of positions per goal class (``symmetry=False`` keeps agents apart).
+
+Step restriction (``prune=True``, the default)
+---------------------------------------------
+Instead of the ``prod(deg + 2)`` joint actions of a state, only these *canonical steps* are
+generated; every plan can be rewritten into canonical steps without raising its cost, so the
+optimum over canonical steps is the true optimum.
+
+* ``c' = 0``: **one agent moves**, the others stand still, and the move along ``e`` costs ``c~_e``
+  when any other agent stands on ``Z_e`` (it supports, for free), else ``c_e``.
+  *Proof.* Take any joint step with movers ``M`` and supporters ``S``. Perform the moves of ``M``
+  one at a time, each in its own step, with the agents of ``S`` supporting in every one of them.
+  Supporters never move, so each mover sees at least the supporters it saw in the original step
+  and pays at most what it paid there; support is free, stays are free, and the final positions
+  are the same. Repeating this for every step of an optimal plan gives an optimal canonical plan.
+
+* ``c' > 0``: either **one agent moves unsupported** (cost ``c_e``, nobody supports), or a
+  **supported step**: a non-empty set ``S`` of supporters (at most one per node) and one or more
+  movers, each along a risky edge with ``c~_e < c_e`` and a supporter on ``Z_e``, cost
+  ``sum c~_e + c' |S|``, where every supporter is needed (removing it uncovers some mover).
+  *Proof.* In a joint step, split the movers into covered ones ``M_c`` (some supporter stands on
+  their ``Z_e``) and uncovered ones ``M_u``. Each uncovered move can be done alone in a step of its
+  own at the same cost ``c_e``; since movers do not support, this changes nobody else's cost. If
+  ``M_c`` is empty, the supporters paid ``c'`` for nothing and the step is dropped; otherwise
+  ``S`` with ``M_c`` is kept, minus any supporter whose removal leaves every mover covered (a
+  strict saving of ``c'``). A covered move whose ``c~_e = c_e`` is moved to ``M_u``. Costs never
+  rise and final positions are unchanged. (Splitting supported moves apart is *not* safe here:
+  every extra step makes the supporters pay ``c'`` again.)
+
+Heuristic
+---------
+``h = sum_k d_w(v_k, g_k)``, each agent's shortest-path distance to its goal with every risky edge
+weighted ``w_e = min(c_e, c~_e + c' / (N - 1))`` (``c_e`` when ``N = 1``). *Admissible and
+consistent:* a step's cost is at least the sum of ``w_e`` over its movers, because an unsupported
+mover pays ``c_e >= w_e`` and a supported step with ``|S| >= 1`` supporters has at most ``N - 1``
+movers, so ``c' |S| >= (number of movers) c' / (N - 1)``; and ``d_w`` obeys the triangle
+inequality along every edge. Hence ``h(s) <= cost(s -> s') + h(s')`` for any joint step, and
+``h = 0`` at the goal. Distances come from one Dijkstra per goal class.
+
+Ties between equal ``f = g + h`` go to the smaller ``h`` (deeper node). Costs are floats: a state
+is closed when first popped and never reopened, which is exact for a consistent heuristic up to
+rounding, and ``finish`` replays the plan and checks the claimed cost.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import time
+
+from ..instance import Instance
+from .base import BudgetExceeded, SolveResult, finish
+
+DEFAULT_MEMORY_BUDGET = 4 * 2**30
+#: Estimated bytes per stored search entry (dict slots, the state tuple, boxed floats, heap tuple),
+#: measured with tracemalloc on 3-6 agent searches; 8 more bytes per agent for the state tuple.
+BYTES_PER_ENTRY = 240
+BYTES_PER_AGENT = 8
+_CHECK_EVERY = 512
+
+
+def goal_classes(inst: Instance, symmetry: bool = True) -> list[list[int]]:
+    """Agents grouped by goal (first-appearance order); singletons without ``symmetry``."""
+    if not symmetry:
+        return [[k] for k in range(inst.num_agents)]
+    groups: dict[int, list[int]] = {}
+    for k, g in enumerate(inst.goals):
+        groups.setdefault(g, []).append(k)
+    return list(groups.values())
+
+
+def heuristic_weights(inst: Instance) -> dict[tuple[int, int], float]:
+    """``w_e`` of the heuristic for every edge ``(u, v)``, ``u < v`` (see the module docstring)."""
+    n_agents = inst.num_agents
+    share = inst.support_cost / (n_agents - 1) if n_agents > 1 else math.inf
+    weights = {(u, v): c for u, v, c in inst.edges}
+    for r in inst.risky_edges:
+        weights[(r.u, r.v)] = min(weights[(r.u, r.v)], r.reduced_cost + share)
+    return weights
+
+
+def distances_to(inst: Instance, goal: int, weights: dict[tuple[int, int], float]) -> list[float]:
+    """Single-source Dijkstra on the (undirected) EG; in plain Python, because on graphs of tens of
+    nodes it runs in tens of microseconds, well under scipy's sparse-matrix set-up."""
+    adjacency: list[list[tuple[int, float]]] = [[] for _ in range(inst.num_nodes)]
+    for (u, v), w in weights.items():
+        adjacency[u].append((v, w))
+        adjacency[v].append((u, w))
+    dist = [math.inf] * inst.num_nodes
+    dist[goal] = 0.0
+    heap = [(0.0, goal)]
+    while heap:
+        d, x = heapq.heappop(heap)
+        if d > dist[x]:
+            continue
+        for y, w in adjacency[x]:
+            nd = d + w
+            if nd < dist[y]:
+                dist[y] = nd
+                heapq.heappush(heap, (nd, y))
+    return dist
+
+
+def agent_heuristics(inst: Instance) -> list[list[float]]:
+    """``H[k][v]``: the heuristic's lower bound on agent ``k``'s cost-to-go from node ``v``."""
+    weights = heuristic_weights(inst)
+    by_goal = {g: distances_to(inst, g, weights) for g in set(inst.goals)}
+    return [by_goal[g] for g in inst.goals]
+
+
+def joint_heuristic(inst: Instance, positions) -> float:
+    """The admissible, consistent A* heuristic of a joint position (agent order)."""
+    table = agent_heuristics(inst)
+    return float(sum(table[k][v] for k, v in enumerate(positions)))
+
+
+class _Model:
+    """Per-instance tables and the successor generators of the search."""
+
+    def __init__(self, inst: Instance, symmetry: bool, prune: bool):
+        self.inst = inst
+        n = self.n = inst.num_nodes
+        self.classes = goal_classes(inst, symmetry)
+        self.slot_agent = [k for cls in self.classes for k in cls]  # canonical slot -> agent
+        self.blocks = []
+        lo = 0
+        for cls in self.classes:
+            self.blocks.append((lo, lo + len(cls)))
+            lo += len(cls)
+        per_agent = agent_heuristics(inst)
+        self.slot_h = [per_agent[k] for k in self.slot_agent]
+        self.slot_class = [b for b, (lo, hi) in enumerate(self.blocks) for _ in range(lo, hi)]
+        self.support_cost = inst.support_cost
+        self.prune = prune
+
+        risky = {(r.u, r.v): r for r in inst.risky_edges}
+        # Per node: (target, nominal, reduced, support-node bitmask); mask 0 = support cannot help.
+        self.moves: list[list[tuple[int, float, float, int]]] = [[] for _ in range(n)]
+        for u, v, c in inst.edges:
+            r = risky.get((u, v))
+            if r is not None and r.reduced_cost < c:
+                cr, mask = r.reduced_cost, sum(1 << z for z in r.support_nodes)
+            else:
+                cr, mask = c, 0
+            self.moves[u].append((v, c, cr, mask))
+            self.moves[v].append((u, c, cr, mask))
+        self.risky_moves = [[(j, cr, mask) for j, _, cr, mask in self.moves[v] if mask] for v in range(n)]
+        self.edge_cost = {}
+        for u, v, c in inst.edges:
+            self.edge_cost[(u, v)] = self.edge_cost[(v, u)] = c
+        self.support_nodes = {}
+        for (u, v), r in risky.items():
+            self.support_nodes[(u, v)] = self.support_nodes[(v, u)] = (frozenset(r.support_nodes),
+                                                                       r.reduced_cost)
+
+    # ------------------------------------------------------------------ states
+    def canonical(self, positions) -> tuple[int, ...]:
+        """Slot-ordered positions with each goal class sorted."""
+        out: list[int] = []
+        for lo, hi in self.blocks:
+            out += sorted(positions[lo:hi])
+        return tuple(out)
+
+    def start_state(self) -> tuple[int, ...]:
+        return self.canonical([self.inst.starts[k] for k in self.slot_agent])
+
+    def goal_state(self) -> tuple[int, ...]:
+        return self.canonical([self.inst.goals[k] for k in self.slot_agent])
+
+    def h(self, state) -> float:
+        slot_h = self.slot_h
+        return sum(slot_h[i][v] for i, v in enumerate(state))
+
+    # ------------------------------------------------------------------ successors
+    def successor_function(self):
+        """``succ(state) -> list of (step cost, next state)`` for the hot loop."""
+        if not self.prune:
+            return lambda s: [(c, t) for c, t, _ in self.all_steps(s)]
+        if self.support_cost == 0:
+            return self._single_moves_free_support()
+        return lambda s: [(c, t) for c, t, _ in self.paid_support_steps(s)]
+
+    def _single_moves_free_support(self):
+        """``c' = 0``: one mover per step; written for speed, it is the search's inner loop."""
+        moves, blocks = self.moves, self.blocks
+        single_block = len(blocks) == 1
+        block_of = [b for b, (lo, hi) in enumerate(blocks) for _ in range(lo, hi)]
+        first_of_block = [lo for lo, hi in blocks for _ in range(lo, hi)]
+
+        def succ(s):
+            occupied = 0
+            shared = 0  # nodes holding two or more agents
+            for v in s:
+                bit = 1 << v
+                if occupied & bit:
+                    shared |= bit
+                occupied |= bit
+            out = []
+            append = out.append
+            for i, v in enumerate(s):
+                # Identical agents (same class, same node) give the same successors: expand one.
+                if i and s[i - 1] == v and first_of_block[i] < i:
+                    continue
+                bit = 1 << v
+                others = occupied if shared & bit else occupied ^ bit
+                for j, c, cr, mask in moves[v]:
+                    lst = list(s)
+                    lst[i] = j
+                    if single_block:
+                        lst.sort()
+                    else:
+                        lo, hi = blocks[block_of[i]]
+                        lst[lo:hi] = sorted(lst[lo:hi])
+                    append((cr if mask & others else c, tuple(lst)))
+            return out
+
+        return succ
+
+    def free_support_steps(self, s):
+        """``c' = 0`` canonical steps with their slot-ordered joint actions (for plan recovery)."""
+        n = self.n
+        for i, v in enumerate(s):
+            for j, c, cr, mask in self.moves[v]:
+                actions = list(s)
+                actions[i] = j
+                cost = c
+                for k, z in enumerate(s):
+                    if k != i and mask >> z & 1:
+                        actions[k] = n
+                        cost = cr
+                        break
+                lst = list(s)
+                lst[i] = j
+                yield cost, self.canonical(lst), actions
+
+    def paid_support_steps(self, s):
+        """``c' > 0`` canonical steps: single unsupported moves, then supported steps."""
+        n, cs = self.n, self.support_cost
+        canonical = self.canonical
+        for i, v in enumerate(s):
+            for j, c, _, _ in self.moves[v]:
+                lst = list(s)
+                lst[i] = j
+                actions = list(s)
+                actions[i] = j
+                yield c, canonical(lst), actions
+        if len(s) < 2:
+            return
+        # Supporter candidates: one slot per distinct (class, node); a supporter set holds at most
+        # one per node (a second one on the same node is never needed).
+        seen, candidates = set(), []
+        for i, v in enumerate(s):
+            key = (self.slot_class[i], v)
+            if key not in seen:
+                seen.add(key)
+                candidates.append(i)
+        risky_moves = self.risky_moves
+        for size in range(1, len(candidates) + 1):
+            for supporters in itertools.combinations(candidates, size):
+                nodes = [s[i] for i in supporters]
+                if len(set(nodes)) < size:
+                    continue
+                support_mask = sum(1 << z for z in nodes)
+                movers, options = [], []
+                for i, v in enumerate(s):
+                    if i in supporters:
+                        continue
+                    opts = [(j, cr, mask) for j, cr, mask in risky_moves[v] if mask & support_mask]
+                    if opts:
+                        movers.append(i)
+                        options.append([None, *opts])
+                if not movers:
+                    continue
+                for choice in itertools.product(*options):
+                    masks = [o[2] & support_mask for o in choice if o is not None]
+                    if not masks:
+                        continue
+                    # Every supporter must be the only cover of some mover, else drop it (cheaper).
+                    if any(not any(m == 1 << z for m in masks) for z in nodes):
+                        continue
+                    lst = list(s)
+                    actions = list(s)
+                    cost = cs * size
+                    for i, o in zip(movers, choice):
+                        if o is not None:
+                            lst[i] = actions[i] = o[0]
+                            cost += o[1]
+                    for i in supporters:
+                        actions[i] = n
+                    yield cost, canonical(lst), actions
+
+    def all_steps(self, s):
+        """Every joint action (the unpruned search, for checking the pruning on small cases)."""
+        n, cs = self.n, self.support_cost
+        options = [[j for j, *_ in self.moves[v]] + [v, n] for v in s]
+        for actions in itertools.product(*options):
+            cost = 0.0
+            for i, (v, a) in enumerate(zip(s, actions)):
+                if a == n:
+                    cost += cs
+                elif a != v:
+                    sup = self.support_nodes.get((v, a))
+                    helped = sup is not None and any(
+                        k != i and b == n and s[k] in sup[0] for k, b in enumerate(actions))
+                    cost += sup[1] if helped else self.edge_cost[(v, a)]
+            nxt = [v if a == n else a for v, a in zip(s, actions)]
+            yield cost, self.canonical(nxt), list(actions)
+
+    def steps_with_actions(self, s):
+        if not self.prune:
+            return self.all_steps(s)
+        if self.support_cost == 0:
+            return self.free_support_steps(s)
+        return self.paid_support_steps(s)
+
+    # ------------------------------------------------------------------ plan recovery
+    def plan(self, chain: list[tuple[tuple[int, ...], float]]) -> list[list[int]]:
+        """Agent-ordered joint actions along a chain of ``(state, g)``."""
+        n_agents = self.inst.num_agents
+        positions = list(self.inst.starts)
+        plan = []
+        for (a, ga), (b, gb) in zip(chain, chain[1:]):
+            step = gb - ga
+            best = None
+            for cost, t, actions in self.steps_with_actions(a):
+                if t == b and (best is None or cost < best[0]):
+                    best = (cost, actions)
+            if best is None or not math.isclose(best[0], step, rel_tol=1e-9, abs_tol=1e-9):
+                raise AssertionError(f"astar: no step from {a} to {b} costs {step}")
+            # Slot -> agent: within a class, agents sorted by position fill the sorted slots.
+            joint = [0] * n_agents
+            for (lo, hi), cls in zip(self.blocks, self.classes):
+                for slot, agent in zip(range(lo, hi), sorted(cls, key=lambda k: positions[k])):
+                    act = best[1][slot]
+                    joint[agent] = act
+            for k in range(n_agents):
+                if joint[k] != self.n:
+                    positions[k] = joint[k]
+            plan.append(joint)
+        return plan
+
+
+def solve_astar(inst: Instance, *, time_limit: float | None = None,
+                memory_budget: int = DEFAULT_MEMORY_BUDGET, node_budget: int | None = None,
+                symmetry: bool = True, prune: bool = True, **_ignored) -> SolveResult:
+    """Optimal plan by A* (see the module docstring); raises :class:`BudgetExceeded` when the
+    search outgrows ``time_limit`` seconds, ``memory_budget`` bytes or ``node_budget`` stored states."""
+    started = time.perf_counter()
+    model = _Model(inst, symmetry, prune)
+    succ = model.successor_function()
+    slot_h = model.slot_h
+    start, goal = model.start_state(), model.goal_state()
+    deadline = math.inf if time_limit is None else started + time_limit
+    entry_bytes = BYTES_PER_ENTRY + BYTES_PER_AGENT * inst.num_agents
+    max_entries = memory_budget // entry_bytes
+    if node_budget is not None:
+        max_entries = min(max_entries, node_budget)
+
+    h0 = model.h(start)
+    best_g = {start: 0.0}
+    closed: dict[tuple[int, ...], tuple] = {}  # state -> (parent, g) once expanded
+    heap = [(h0, h0, start, 0.0, None)]
+    heappush, heappop = heapq.heappush, heapq.heappop
+    expanded = generated = peak_open = 0
+    countdown = _CHECK_EVERY
+    while heap:
+        f, h, s, g, parent = heappop(heap)
+        if s in closed:
+            continue
+        closed[s] = (parent, g)
+        if s == goal:
+            break
+        expanded += 1
+        countdown -= 1
+        if countdown == 0:
+            countdown = _CHECK_EVERY
+            if len(heap) > peak_open:
+                peak_open = len(heap)
+            if time.perf_counter() > deadline:
+                raise BudgetExceeded(f"astar: time budget of {time_limit:g} s exceeded after "
+                                     f"{expanded:,} expansions")
+            if len(best_g) + len(heap) > max_entries:
+                raise BudgetExceeded(
+                    f"astar: memory budget exceeded ({len(best_g) + len(heap):,} stored states, "
+                    f"limit {max_entries:,} = {memory_budget / 2**20:.0f} MiB at ~{entry_bytes} B each"
+                    + (f" or node budget {node_budget:,}" if node_budget is not None else "") + ")")
+        for cost, t in succ(s):
+            g2 = g + cost
+            if g2 < best_g.get(t, math.inf):
+                best_g[t] = g2
+                generated += 1
+                # Heuristic of the successor from scratch: a handful of list lookups.
+                h2 = 0.0
+                for i, v in enumerate(t):
+                    h2 += slot_h[i][v]
+                heappush(heap, (g2 + h2, h2, t, g2, s))
+    else:
+        raise AssertionError("astar: goal unreachable although every goal is reachable")
+    peak_open = max(peak_open, len(heap))
+
+    chain = []
+    node = goal
+    while node is not None:
+        parent, g = closed[node]
+        chain.append((node, g))
+        node = parent
+    chain.reverse()
+    plan = model.plan(chain)
+    stats = {"expanded": expanded, "generated": generated, "peak_open": peak_open,
+             "stored": len(best_g), "h_start": h0, "symmetry": symmetry, "prune": prune,
+             "time_s": time.perf_counter() - started}
+    return finish(inst, "astar", plan, optimal=True, started=started, claimed_cost=closed[goal][1],
+                  stats=stats)
