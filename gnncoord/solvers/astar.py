@@ -56,16 +56,22 @@ import heapq
 import itertools
 import math
 import time
+from bisect import insort
 
 from ..instance import Instance
 from .base import BudgetExceeded, SolveResult, finish
 
 DEFAULT_MEMORY_BUDGET = 4 * 2**30
-#: Estimated bytes per stored search entry (dict slots, the state tuple, boxed floats, heap tuple),
-#: measured with tracemalloc on 3-6 agent searches; 8 more bytes per agent for the state tuple.
-BYTES_PER_ENTRY = 240
+#: Estimated bytes held per search entry, from CPython object sizes and checked against the peak
+#: RSS of a 2.1-million-state search (6 agents, 50 nodes: 660 MiB over the interpreter's baseline,
+#: ~315 B per state): a ``best_g`` entry (dict slot, state tuple of 56 + 8 N bytes, boxed float),
+#: a heap entry (5-tuple, two boxed floats, list slot) and a ``closed`` entry (dict slot, 2-tuple).
+BYTES_PER_STATE = 130
 BYTES_PER_AGENT = 8
-_CHECK_EVERY = 512
+BYTES_PER_HEAP_ENTRY = 140
+BYTES_PER_CLOSED = 110
+#: Budgets are checked whenever this many more states have been generated (and every 256 pops).
+_CHECK_GENERATED = 4096
 
 
 def goal_classes(inst: Instance, symmetry: bool = True) -> list[list[int]]:
@@ -182,19 +188,29 @@ class _Model:
 
     # ------------------------------------------------------------------ successors
     def successor_function(self):
-        """``succ(state) -> list of (step cost, next state)`` for the hot loop."""
-        if not self.prune:
-            return lambda s: [(c, t) for c, t, _ in self.all_steps(s)]
-        if self.support_cost == 0:
+        """``succ(state) -> list of (step cost, next state, change of h)`` for the hot loop."""
+        if self.prune and self.support_cost == 0:
             return self._single_moves_free_support()
-        return lambda s: [(c, t) for c, t, _ in self.paid_support_steps(s)]
+        steps, h = self.steps_with_actions, self.h
+        return lambda s: [(c, t, h(t) - h(s)) for c, t, _ in steps(s)]
 
     def _single_moves_free_support(self):
-        """``c' = 0``: one mover per step; written for speed, it is the search's inner loop."""
-        moves, blocks = self.moves, self.blocks
+        """``c' = 0``: one mover per step; written for speed, it is the search's inner loop.
+
+        Returns ``(cost, next state, change of h)``: sorting within a goal class does not change
+        ``h`` (all its slots share one distance table), so ``h`` is updated by one difference.
+        """
+        blocks = self.blocks
         single_block = len(blocks) == 1
         block_of = [b for b, (lo, hi) in enumerate(blocks) for _ in range(lo, hi)]
         first_of_block = [lo for lo, hi in blocks for _ in range(lo, hi)]
+        block_h = [self.slot_h[lo] for lo, _ in blocks]
+        # Per slot and node: (target, nominal, reduced, support mask, change of h).
+        slot_moves = []
+        for i in range(len(self.slot_h)):
+            table = block_h[block_of[i]]
+            slot_moves.append([[(j, c, cr, mask, table[j] - table[v]) for j, c, cr, mask in self.moves[v]]
+                               for v in range(self.n)])
 
         def succ(s):
             occupied = 0
@@ -212,15 +228,20 @@ class _Model:
                     continue
                 bit = 1 << v
                 others = occupied if shared & bit else occupied ^ bit
-                for j, c, cr, mask in moves[v]:
-                    lst = list(s)
-                    lst[i] = j
-                    if single_block:
-                        lst.sort()
-                    else:
-                        lo, hi = blocks[block_of[i]]
+                if single_block:
+                    rest = list(s)
+                    del rest[i]
+                    for j, c, cr, mask, dh in slot_moves[i][v]:
+                        lst = rest[:]
+                        insort(lst, j)
+                        append((cr if mask & others else c, tuple(lst), dh))
+                else:
+                    lo, hi = blocks[block_of[i]]
+                    for j, c, cr, mask, dh in slot_moves[i][v]:
+                        lst = list(s)
+                        lst[i] = j
                         lst[lo:hi] = sorted(lst[lo:hi])
-                    append((cr if mask & others else c, tuple(lst)))
+                        append((cr if mask & others else c, tuple(lst), dh))
             return out
 
         return succ
@@ -357,21 +378,18 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
     started = time.perf_counter()
     model = _Model(inst, symmetry, prune)
     succ = model.successor_function()
-    slot_h = model.slot_h
     start, goal = model.start_state(), model.goal_state()
     deadline = math.inf if time_limit is None else started + time_limit
-    entry_bytes = BYTES_PER_ENTRY + BYTES_PER_AGENT * inst.num_agents
-    max_entries = memory_budget // entry_bytes
-    if node_budget is not None:
-        max_entries = min(max_entries, node_budget)
+    state_bytes = BYTES_PER_STATE + BYTES_PER_AGENT * inst.num_agents
+    max_states = math.inf if node_budget is None else node_budget
 
     h0 = model.h(start)
     best_g = {start: 0.0}
     closed: dict[tuple[int, ...], tuple] = {}  # state -> (parent, g) once expanded
     heap = [(h0, h0, start, 0.0, None)]
-    heappush, heappop = heapq.heappush, heapq.heappop
+    heappush, heappop, inf = heapq.heappush, heapq.heappop, math.inf
     expanded = generated = peak_open = 0
-    countdown = _CHECK_EVERY
+    next_check = _CHECK_GENERATED
     while heap:
         f, h, s, g, parent = heappop(heap)
         if s in closed:
@@ -380,28 +398,24 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
         if s == goal:
             break
         expanded += 1
-        countdown -= 1
-        if countdown == 0:
-            countdown = _CHECK_EVERY
-            if len(heap) > peak_open:
-                peak_open = len(heap)
+        if generated >= next_check or not expanded & 255:
+            next_check = generated + _CHECK_GENERATED
+            peak_open = max(peak_open, len(heap))
             if time.perf_counter() > deadline:
                 raise BudgetExceeded(f"astar: time budget of {time_limit:g} s exceeded after "
                                      f"{expanded:,} expansions")
-            if len(best_g) + len(heap) > max_entries:
-                raise BudgetExceeded(
-                    f"astar: memory budget exceeded ({len(best_g) + len(heap):,} stored states, "
-                    f"limit {max_entries:,} = {memory_budget / 2**20:.0f} MiB at ~{entry_bytes} B each"
-                    + (f" or node budget {node_budget:,}" if node_budget is not None else "") + ")")
-        for cost, t in succ(s):
+            held = len(best_g) * state_bytes + len(heap) * BYTES_PER_HEAP_ENTRY + len(closed) * BYTES_PER_CLOSED
+            if held > memory_budget:
+                raise BudgetExceeded(f"astar: memory budget of {memory_budget / 2**20:.0f} MiB exceeded "
+                                     f"(~{held / 2**20:.0f} MiB held by {len(best_g):,} states)")
+            if len(best_g) > max_states:
+                raise BudgetExceeded(f"astar: node budget of {node_budget:,} stored states exceeded")
+        for cost, t, dh in succ(s):
             g2 = g + cost
-            if g2 < best_g.get(t, math.inf):
+            if g2 < best_g.get(t, inf):
                 best_g[t] = g2
                 generated += 1
-                # Heuristic of the successor from scratch: a handful of list lookups.
-                h2 = 0.0
-                for i, v in enumerate(t):
-                    h2 += slot_h[i][v]
+                h2 = h + dh
                 heappush(heap, (g2 + h2, h2, t, g2, s))
     else:
         raise AssertionError("astar: goal unreachable although every goal is reachable")
