@@ -23,17 +23,18 @@ optimum over canonical steps is the true optimum.
   are the same. Repeating this for every step of an optimal plan gives an optimal canonical plan.
 
 * ``c' > 0``: either **one agent moves unsupported** (cost ``c_e``, nobody supports), or a
-  **supported step**: a non-empty set ``S`` of supporters (at most one per node) and one or more
-  movers, each along a risky edge with ``c~_e < c_e`` and a supporter on ``Z_e``, cost
-  ``sum c~_e + c' |S|``, where every supporter is needed (removing it uncovers some mover).
+  **supported step**: exactly one supporter and one or more movers, each along a risky edge with
+  ``c~_e < c_e`` that has the supporter's node in ``Z_e``, cost ``c' + sum c~_e``.
   *Proof.* In a joint step, split the movers into covered ones ``M_c`` (some supporter stands on
-  their ``Z_e``) and uncovered ones ``M_u``. Each uncovered move can be done alone in a step of its
-  own at the same cost ``c_e``; since movers do not support, this changes nobody else's cost. If
-  ``M_c`` is empty, the supporters paid ``c'`` for nothing and the step is dropped; otherwise
-  ``S`` with ``M_c`` is kept, minus any supporter whose removal leaves every mover covered (a
-  strict saving of ``c'``). A covered move whose ``c~_e = c_e`` is moved to ``M_u``. Costs never
-  rise and final positions are unchanged. (Splitting supported moves apart is *not* safe here:
-  every extra step makes the supporters pay ``c'`` again.)
+  their ``Z_e``) and uncovered ones ``M_u``; a covered move with ``c~_e = c_e`` counts as uncovered.
+  Each uncovered move can be done alone in a step of its own at the same cost ``c_e``; movers do
+  not support, so this changes nobody else's cost. If ``M_c`` is empty the supporters paid ``c'``
+  for nothing and the step is dropped. Otherwise assign each covered mover to one supporter that
+  covers it and drop the supporters left without movers (saving ``c'`` each); then give each
+  remaining supporter a step of its own in which it supports and its movers move. Supporters never
+  move, so every mover is still covered, and the cost ``c' |S| + sum c~_e`` is unchanged; final
+  positions are the same. (Splitting the movers of *one* supporter apart is *not* safe: every
+  extra step makes that supporter pay ``c'`` again.)
 
 Heuristic
 ---------
@@ -264,7 +265,7 @@ class _Model:
                 yield cost, self.canonical(lst), actions
 
     def paid_support_steps(self, s):
-        """``c' > 0`` canonical steps: single unsupported moves, then supported steps."""
+        """``c' > 0`` canonical steps: single unsupported moves, then one-supporter steps."""
         n, cs = self.n, self.support_cost
         canonical = self.canonical
         for i, v in enumerate(s):
@@ -276,47 +277,41 @@ class _Model:
                 yield c, canonical(lst), actions
         if len(s) < 2:
             return
-        # Supporter candidates: one slot per distinct (class, node); a supporter set holds at most
-        # one per node (a second one on the same node is never needed).
-        seen, candidates = set(), []
-        for i, v in enumerate(s):
-            key = (self.slot_class[i], v)
-            if key not in seen:
-                seen.add(key)
-                candidates.append(i)
-        risky_moves = self.risky_moves
-        for size in range(1, len(candidates) + 1):
-            for supporters in itertools.combinations(candidates, size):
-                nodes = [s[i] for i in supporters]
-                if len(set(nodes)) < size:
-                    continue
-                support_mask = sum(1 << z for z in nodes)
-                movers, options = [], []
-                for i, v in enumerate(s):
-                    if i in supporters:
-                        continue
-                    opts = [(j, cr, mask) for j, cr, mask in risky_moves[v] if mask & support_mask]
-                    if opts:
-                        movers.append(i)
-                        options.append([None, *opts])
-                if not movers:
-                    continue
-                for choice in itertools.product(*options):
-                    masks = [o[2] & support_mask for o in choice if o is not None]
-                    if not masks:
-                        continue
-                    # Every supporter must be the only cover of some mover, else drop it (cheaper).
-                    if any(not any(m == 1 << z for m in masks) for z in nodes):
-                        continue
-                    lst = list(s)
-                    actions = list(s)
-                    cost = cs * size
-                    for i, o in zip(movers, choice):
+        slot_class, risky_moves = self.slot_class, self.risky_moves
+        # Supporter: one slot per distinct (class, node), since identical agents are interchangeable.
+        seen = set()
+        for sup in range(len(s)):
+            key = (slot_class[sup], s[sup])
+            if key in seen:
+                continue
+            seen.add(key)
+            bit = 1 << s[sup]
+            # Movers grouped by (class, node): a group of m identical agents picks a multiset of
+            # m options (None = stay), which avoids generating the same successor m! times.
+            groups: dict[tuple[int, int], list[int]] = {}
+            for i, v in enumerate(s):
+                if i != sup and any(mask & bit for _, _, mask in risky_moves[v]):
+                    groups.setdefault((slot_class[i], v), []).append(i)
+            if not groups:
+                continue
+            per_group = []
+            for (_, v), slots in groups.items():
+                opts = [None, *((j, cr) for j, cr, mask in risky_moves[v] if mask & bit)]
+                per_group.append([(slots, pick) for pick in
+                                  itertools.combinations_with_replacement(opts, len(slots))])
+            for choice in itertools.product(*per_group):
+                lst = list(s)
+                actions = list(s)
+                actions[sup] = n
+                cost = cs
+                moved = False
+                for slots, pick in choice:
+                    for i, o in zip(slots, pick):
                         if o is not None:
                             lst[i] = actions[i] = o[0]
                             cost += o[1]
-                    for i in supporters:
-                        actions[i] = n
+                            moved = True
+                if moved:
                     yield cost, canonical(lst), actions
 
     def all_steps(self, s):
