@@ -124,6 +124,9 @@ def cmd_solve(args) -> int:
         record = {"name": inst.name, **result.to_dict()}
         if args.json:
             lines.append(json.dumps(record))
+        elif not result.reached:
+            lines.append(f"{inst.name or where}: method={result.method} failed: the greedy rollout never "
+                         f"reached the goals (time={result.time_s:.4f}s)")
         else:
             lines.append(f"{inst.name or where}: method={result.method} cost={result.cost:g} "
                          f"steps={result.steps} optimal={'yes' if result.optimal else 'no'} "

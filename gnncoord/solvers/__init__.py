@@ -19,6 +19,16 @@ SOLVERS: dict[str, Callable[..., SolveResult]] = {
 }
 
 
+def _solve_qlearning(inst: Instance, **options) -> SolveResult:
+    from ..qlearning import solve_qlearning  # imported on use: learners are heavier than solvers
+
+    return solve_qlearning(inst, **options)
+
+
+#: Learned single-EG methods: their ``time_s`` is training plus inference and ``optimal`` is False.
+SOLVERS["qlearning"] = _solve_qlearning
+
+
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     """Solve ``inst`` with ``method`` (see :data:`SOLVERS`); options go to the solver."""
     try:

@@ -27,7 +27,7 @@ class SolveResult:
     """A solver's answer. ``cost`` is always the replayed cost of ``plan``."""
 
     method: str
-    cost: float
+    cost: float | None  # None only for a failed learned method (reached is False)
     steps: int
     plan: list[list[int]]
     optimal: bool
@@ -52,6 +52,11 @@ def finish(inst: Instance, method: str, plan, *, optimal: bool, started: float,
     if not rep.reached:
         raise AssertionError(f"{method}: plan does not bring every agent to its goal")
     return SolveResult(method, rep.cost, rep.steps, plan, optimal, elapsed, stats or {}, True)
+
+
+def failure(inst: Instance, method: str, *, started: float, stats: dict | None = None) -> SolveResult:
+    """A learned method whose greedy rollout never reached the goals: no plan, no cost."""
+    return SolveResult(method, None, 0, [], False, time.perf_counter() - started, stats or {}, False)
 
 
 class Deadline:

@@ -1,0 +1,172 @@
+"""The seed's centralized tabular Q-learning over joint states and joint actions, for one EG.
+
+One global Q-table, sparse: a joint state gets a row only once it is visited, holding one value per
+*valid* joint action (every agent's part valid), so masking is structural. On a state's first visit
+all its joint actions are expanded at once through :func:`gnncoord.dynamics.joint_step`, and their
+next states and shaped rewards (:class:`gnncoord.reward.RewardConfig`) are cached with the row.
+
+Stopping rule (the seed's "cumulative reward changes by less than 0.2 over 500 steps", made
+precise): every ``eval_every`` training episodes the greedy policy is rolled out from the start and
+its undiscounted return recorded; training stops once the greedy returns of the last
+``window_episodes`` (500) training episodes all lie within ``tolerance`` (0.2) of each other and the
+rollout reaches the goals, or when the episode or time budget runs out. The answer is the greedy
+rollout; one that does not reach the goals is a failure, not a plan.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dynamics import encode_states, joint_step
+from .instance import Instance
+from .reward import RewardConfig
+from .solvers.base import BudgetExceeded, Deadline, SolveResult, failure, finish
+from .solvers.jsg import expand, option_table
+
+
+@dataclass(frozen=True)
+class QLearningConfig:
+    """Hyperparameters of :func:`train_qlearning`."""
+
+    learning_rate: float = 0.5
+    """Step size of the Bellman update (transitions are deterministic, so large steps are safe)."""
+    epsilon_start: float = 1.0
+    """Initial exploration rate of epsilon-greedy over valid joint actions."""
+    epsilon_end: float = 0.05
+    """Final exploration rate."""
+    epsilon_decay_episodes: int = 2000
+    """Episodes over which epsilon decays linearly."""
+    max_episodes: int = 200_000
+    """Hard cap on training episodes."""
+    max_steps: int | None = None
+    """Episode length cap; default ``4 * n``."""
+    eval_every: int = 10
+    """Greedy rollout every this many episodes (for the stopping rule)."""
+    window_episodes: int = 500
+    """Stopping window in training episodes."""
+    tolerance: float = 0.2
+    """Stop when the greedy return varies less than this over the window."""
+    min_episodes: int = 500
+    """Never stop before this many episodes."""
+    table_budget: int = 50_000_000
+    """Most Q-values stored; beyond it the cell is reported intractable (the seed's "--")."""
+    optimistic_init: bool = True
+    """Start every Q-value at the goal bonus (an upper bound on any return), so that greedy actions
+    explore untried joint actions systematically. With zero initialisation, "stay" (reward -0.01)
+    soon looks better than any tried move and epsilon-greedy never reaches a goal 10 edges away."""
+
+
+class QTable:
+    """Sparse Q-table: rows created on first visit with every valid joint action of the state."""
+
+    def __init__(self, inst: Instance, reward: RewardConfig, budget: int, initial_value: float = 0.0):
+        self.inst, self.reward, self.budget, self.initial_value = inst, reward, budget, initial_value
+        self.table, self.counts = option_table(inst)
+        self.goal = int(encode_states(np.array(inst.goals), inst.num_nodes))
+        self.rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.size = 0
+
+    def row(self, state: int):
+        """``(q, actions, next_states, rewards)`` of ``state``, expanding it on first visit."""
+        row = self.rows.get(state)
+        if row is None:
+            _, positions, actions = expand(self.inst, np.array([state]), self.table, self.counts)
+            self.size += len(actions)
+            if self.size > self.budget:
+                raise BudgetExceeded(f"qlearning: Q-table over its budget of {self.budget:,} entries "
+                                     f"({len(self.rows):,} states visited): intractable")
+            out = joint_step(self.inst, positions, actions)
+            nxt = encode_states(out.next_positions, self.inst.num_nodes)
+            rewards = self.reward.reward(out.team_cost, out.cc, out.rc, nxt == self.goal)
+            row = (np.full(len(actions), self.initial_value), actions, nxt, np.asarray(rewards, dtype=np.float64))
+            self.rows[state] = row
+        return row
+
+    def greedy_rollout(self, start: int, max_steps: int) -> tuple[list[list[int]], float, bool]:
+        state, plan, ret = start, [], 0.0
+        for _ in range(max_steps):
+            if state == self.goal:
+                return plan, ret, True
+            q, actions, nxt, rewards = self.row(state)
+            a = int(np.argmax(q))
+            plan.append(actions[a].tolist())
+            ret += float(rewards[a])
+            state = int(nxt[a])
+        return plan, ret, state == self.goal
+
+
+def train_qlearning(inst: Instance, config: QLearningConfig = QLearningConfig(), reward: RewardConfig = RewardConfig(),
+                    seed: int = 0, time_limit: float | None = None):
+    """Train; returns ``(plan, reached, stats)`` of the final greedy rollout."""
+    rng = np.random.default_rng(seed)
+    deadline = Deadline(time_limit, "qlearning")
+    q_table = QTable(inst, reward, config.table_budget,
+                     initial_value=reward.goal_bonus if config.optimistic_init else 0.0)
+    start = int(encode_states(np.array(inst.starts), inst.num_nodes))
+    max_steps = config.max_steps or 4 * inst.num_nodes
+    gamma = reward.gamma
+    history: list[tuple[int, float, bool]] = []  # (episode, greedy return, reached)
+    stop_reason = "max_episodes"
+    episode = 0
+    out_of_time = False
+    for episode in range(1, config.max_episodes + 1):
+        frac = min(1.0, episode / config.epsilon_decay_episodes)
+        epsilon = config.epsilon_start + frac * (config.epsilon_end - config.epsilon_start)
+        state = start
+        for _ in range(max_steps):
+            q, _, nxt, rewards = q_table.row(state)
+            a = int(rng.integers(len(q))) if rng.random() < epsilon else int(np.argmax(q))
+            s2 = int(nxt[a])
+            target = rewards[a] if s2 == q_table.goal else rewards[a] + gamma * q_table.row(s2)[0].max()
+            q[a] += config.learning_rate * (target - q[a])
+            state = s2
+            if state == q_table.goal:
+                break
+        if episode % config.eval_every == 0:
+            _, ret, reached = q_table.greedy_rollout(start, max_steps)
+            history.append((episode, ret, reached))
+            window = [h for h in history if h[0] > episode - config.window_episodes]
+            if (episode >= max(config.min_episodes, config.window_episodes) and all(h[2] for h in window)
+                    and max(h[1] for h in window) - min(h[1] for h in window) < config.tolerance):
+                stop_reason = "converged"
+                break
+        if time.perf_counter() > deadline.end:
+            stop_reason, out_of_time = "time_limit", True
+            break
+    plan, ret, reached = q_table.greedy_rollout(start, max_steps)
+    stats = {"episodes": episode, "states_visited": len(q_table.rows), "q_entries": q_table.size,
+             "stop": stop_reason, "greedy_return": ret, "out_of_time": out_of_time}
+    return plan, reached, stats
+
+
+def solver_reward(inst: Instance) -> RewardConfig:
+    """SPEC's reward with the goal bonus scaled to the instance and gamma 0.99, for the solve method.
+
+    With SPEC's defaults (bonus 10, gamma 0.95) staying put forever (value -0.01 / 0.05 = -0.2) beats
+    reaching the goal whenever the discounted cost to go exceeds about ``10 * 0.95**T``: on the seed's
+    own 10-node path it does, and Q-learning correctly learns never to leave. A bonus of
+    ``10 + 2 * naive cost`` and gamma 0.99 make reaching the goals always worth it while keeping the
+    discount's bias towards short plans small.
+    """
+    from .solvers.base import nominal_shortest_paths
+
+    dist, _ = nominal_shortest_paths(inst)
+    naive_cost = float(sum(dist[s, g] for s, g in zip(inst.starts, inst.goals)))
+    return RewardConfig(goal_bonus=10.0 + 2.0 * naive_cost, gamma=0.99)
+
+
+def solve_qlearning(inst: Instance, *, time_limit: float | None = None, seed: int = 0, **_ignored) -> SolveResult:
+    """``gnncoord solve --method qlearning``: training plus greedy inference, timed together."""
+    started = time.perf_counter()
+    if inst.starts == inst.goals:
+        return finish(inst, "qlearning", [], optimal=False, started=started)
+    plan, reached, stats = train_qlearning(inst, reward=solver_reward(inst), seed=seed, time_limit=time_limit)
+    if not reached:
+        return failure(inst, "qlearning", started=started, stats=stats)
+    return finish(inst, "qlearning", plan, optimal=False, started=started, stats=stats)
+
+
+__all__ = ["QLearningConfig", "train_qlearning", "solve_qlearning"]
