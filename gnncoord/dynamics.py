@@ -77,6 +77,49 @@ def joint_step(inst: Instance, positions: np.ndarray, actions: np.ndarray) -> St
     )
 
 
+def joint_step_batched(positions: np.ndarray, actions: np.ndarray, *, num_nodes: np.ndarray,
+                       edge_id: np.ndarray, edge_cost: np.ndarray, edge_reduced_cost: np.ndarray,
+                       edge_risky: np.ndarray, edge_support: np.ndarray, support_cost: np.ndarray,
+                       agent_valid: np.ndarray) -> StepOutcome:
+    """:func:`joint_step` for ``B`` different instances at once, packed into padded arrays.
+
+    Row ``b`` holds one instance: ``positions`` / ``actions`` / ``agent_valid`` are ``(B, A)``
+    (agents past the row's team size have ``agent_valid`` False and do nothing); ``num_nodes`` and
+    ``support_cost`` are ``(B,)``; ``edge_id`` is ``(B, V, V)`` with *global* edge ids (-1 = no
+    edge) into the flat ``(E,)`` arrays ``edge_cost``, ``edge_reduced_cost``, ``edge_risky`` and
+    the ``(E, V)`` bool ``edge_support`` (row-local node ids). The rule is joint_step's, written
+    with a per-row "nodes some supporter stands on" set instead of its per-agent loop; the two
+    agree because a mover never supports in the same step.
+    """
+    B, A = positions.shape
+    n = num_nodes[:, None]
+    support = (actions == n) & agent_valid
+    in_range = (actions >= 0) & (actions < n)
+    target = np.where(in_range, actions, positions)
+    stay = in_range & (target == positions)
+    rows = np.arange(B)[:, None]
+    edge = np.where(in_range, edge_id[rows, positions, target], -1)
+    move = in_range & ~stay & (edge >= 0) & agent_valid
+    invalid = ~(support | stay | move) & agent_valid
+
+    safe_edge = np.where(move, edge, 0)
+    risky_move = move & edge_risky[safe_edge]
+    supporter_nodes = np.zeros((B, edge_support.shape[1]), dtype=bool)
+    who = np.nonzero(support)
+    supporter_nodes[who[0], positions[who]] = True
+    supported = risky_move & (edge_support[safe_edge] & supporter_nodes[:, None, :]).any(axis=-1)
+
+    move_cost = np.where(supported, edge_reduced_cost[safe_edge], edge_cost[safe_edge])
+    agent_costs = np.where(move, move_cost, 0.0) + np.where(support, support_cost[:, None], 0.0)
+    return StepOutcome(
+        next_positions=np.where(move, target, positions),
+        agent_costs=agent_costs,
+        cc=supported.sum(axis=-1),
+        rc=(risky_move & ~supported).sum(axis=-1),
+        invalid=invalid,
+    )
+
+
 def action_mask(inst: Instance, positions: np.ndarray) -> np.ndarray:
     """``(..., N, n + 1)`` bool, True = allowed: neighbours, own node (stay) and support."""
     positions = np.asarray(positions, dtype=np.int64)

@@ -1,0 +1,121 @@
+"""Where an environment's instances come from: one fixed EG, a list, or the generator with ranges."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+
+from ..generator import GeneratorConfig, generate
+from ..instance import Instance
+
+#: Default episode length per node. Optimal (jsg) plans measured on the seed's paper graphs and on
+#: 300 random instances up to 30 nodes used at most 1.8 n steps (tests/test_envs.py re-checks it).
+STEPS_PER_NODE = 4
+
+_GENERATOR_FIELDS = {f.name: f for f in fields(GeneratorConfig)}
+
+
+def default_max_steps(inst: Instance) -> int:
+    """The default truncation horizon of an episode on ``inst``: ``4 * num_nodes``."""
+    return STEPS_PER_NODE * inst.num_nodes
+
+
+def is_generator_option(name: str) -> bool:
+    """Whether ``name`` is a :class:`GeneratorConfig` field (a valid env keyword for multi-EG)."""
+    return name in _GENERATOR_FIELDS
+
+
+class InstanceSampler:
+    """Draws the instance of each episode from a fixed instance, a list, or the generator.
+
+    Generator options take a plain value, a ``(low, high)`` tuple (uniform, inclusive for
+    integers) or a list (uniform choice), e.g. ``num_nodes=(5, 10), density=["sparse", "dense"]``.
+    """
+
+    def __init__(self, instance: Instance | None = None, instances: Sequence[Instance] | None = None,
+                 generator: GeneratorConfig | None = None, **options: Any):
+        if sum(x is not None for x in (instance, instances)) > 1:
+            raise ValueError("give either instance or instances, not both")
+        if (instance is not None or instances is not None) and (options or generator is not None):
+            raise ValueError(f"generator options {sorted(options)} given together with fixed instances")
+        unknown = sorted(k for k in options if not is_generator_option(k))
+        if unknown:
+            raise TypeError(f"unknown generator option(s): {', '.join(unknown)}")
+        self.instances: tuple[Instance, ...] | None = None
+        if instance is not None:
+            self.instances = (instance,)
+        elif instances is not None:
+            self.instances = tuple(instances)
+            if not self.instances:
+                raise ValueError("instances: empty list")
+        base = generator or GeneratorConfig()
+        self.fixed = {f: getattr(base, f) for f in _GENERATOR_FIELDS}
+        self.ranged: dict[str, Any] = {}
+        for key, value in options.items():
+            if isinstance(value, (tuple, list)):
+                self.ranged[key] = value
+            else:
+                self.fixed[key] = value
+        for key, value in self.ranged.items():
+            if isinstance(value, tuple) and len(value) != 2:
+                raise ValueError(f"{key}: a range is a (low, high) tuple, got {value!r}")
+        if self.instances is None:
+            # Fail at construction, not at the first reset: every end of every range must be valid.
+            GeneratorConfig(**self.fixed).validate()
+            for key, values in self.ranged.items():
+                for value in values:
+                    GeneratorConfig(**{**self.fixed, key: value}).validate()
+
+    def sample(self, rng: np.random.Generator) -> Instance:
+        """The next episode's instance."""
+        if self.instances is not None:
+            if len(self.instances) == 1:
+                return self.instances[0]
+            return self.instances[int(rng.integers(len(self.instances)))]
+        drawn = dict(self.fixed)
+        for key, value in self.ranged.items():
+            if isinstance(value, list):
+                drawn[key] = value[int(rng.integers(len(value)))]
+            elif isinstance(self.fixed[key], int) and not isinstance(self.fixed[key], bool):
+                drawn[key] = int(rng.integers(value[0], value[1] + 1))
+            else:
+                drawn[key] = float(rng.uniform(value[0], value[1]))
+        return generate(None, rng, **drawn)
+
+    def _bound(self, key: str) -> Any:
+        """The largest value field ``key`` can take."""
+        if key in self.ranged:
+            return max(self.ranged[key])
+        return self.fixed[key]
+
+    @property
+    def max_nodes(self) -> int:
+        if self.instances is not None:
+            return max(i.num_nodes for i in self.instances)
+        return int(self._bound("num_nodes"))
+
+    @property
+    def max_agents(self) -> int:
+        if self.instances is not None:
+            return max(i.num_agents for i in self.instances)
+        return int(self._bound("num_agents"))
+
+    @property
+    def fixed_size(self) -> bool:
+        """Every instance has the same ``n`` and ``N`` (needed by fixed-shape spaces)."""
+        if self.instances is not None:
+            return len({(i.num_nodes, i.num_agents) for i in self.instances}) == 1
+        return "num_nodes" not in self.ranged and "num_agents" not in self.ranged
+
+    @property
+    def max_cost(self) -> float:
+        """An upper bound on every edge and support cost an instance can have (for Box bounds)."""
+        if self.instances is not None:
+            return max(max(float(i.edge_cost.max()), i.support_cost) for i in self.instances)
+        jitter = float(self._bound("cost_jitter"))
+        top = max(float(self._bound(k)) for k in ("normal_cost", "risky_cost", "reduced_cost"))
+        # The generator rounds jittered costs to 4 decimals, hence the small margin.
+        return max(top * (1 + jitter) + 1e-3, float(self._bound("support_cost")))
