@@ -160,14 +160,16 @@ class _Model:
                 cr, mask = c, 0
             self.moves[u].append((v, c, cr, mask))
             self.moves[v].append((u, c, cr, mask))
-        self.risky_moves = [[(j, cr, mask) for j, _, cr, mask in self.moves[v] if mask] for v in range(n)]
-        self.edge_cost = {}
-        for u, v, c in inst.edges:
-            self.edge_cost[(u, v)] = self.edge_cost[(v, u)] = c
-        self.support_nodes = {}
-        for (u, v), r in risky.items():
-            self.support_nodes[(u, v)] = self.support_nodes[(v, u)] = (frozenset(r.support_nodes),
-                                                                       r.reduced_cost)
+        if self.support_cost > 0:
+            self.risky_moves = [[(j, cr, mask) for j, _, cr, mask in self.moves[v] if mask]
+                                for v in range(n)]
+        if not prune:  # look-ups of the plain step rule, for the unpruned search only
+            self.edge_cost, self.support_nodes = {}, {}
+            for u, v, c in inst.edges:
+                self.edge_cost[(u, v)] = self.edge_cost[(v, u)] = c
+            for (u, v), r in risky.items():
+                self.support_nodes[(u, v)] = self.support_nodes[(v, u)] = (frozenset(r.support_nodes),
+                                                                           r.reduced_cost)
 
     # ------------------------------------------------------------------ states
     def canonical(self, positions) -> tuple[int, ...]:
@@ -206,12 +208,9 @@ class _Model:
         block_of = [b for b, (lo, hi) in enumerate(blocks) for _ in range(lo, hi)]
         first_of_block = [lo for lo, hi in blocks for _ in range(lo, hi)]
         block_h = [self.slot_h[lo] for lo, _ in blocks]
-        # Per slot and node: (target, nominal, reduced, support mask, change of h).
-        slot_moves = []
-        for i in range(len(self.slot_h)):
-            table = block_h[block_of[i]]
-            slot_moves.append([[(j, c, cr, mask, table[j] - table[v]) for j, c, cr, mask in self.moves[v]]
-                               for v in range(self.n)])
+        # Per goal class and node: (target, nominal, reduced, support mask, change of h).
+        block_moves = [[[(j, c, cr, mask, table[j] - table[v]) for j, c, cr, mask in self.moves[v]]
+                        for v in range(self.n)] for table in block_h]
 
         def succ(s):
             occupied = 0
@@ -232,13 +231,13 @@ class _Model:
                 if single_block:
                     rest = list(s)
                     del rest[i]
-                    for j, c, cr, mask, dh in slot_moves[i][v]:
+                    for j, c, cr, mask, dh in block_moves[block_of[i]][v]:
                         lst = rest[:]
                         insort(lst, j)
                         append((cr if mask & others else c, tuple(lst), dh))
                 else:
                     lo, hi = blocks[block_of[i]]
-                    for j, c, cr, mask, dh in slot_moves[i][v]:
+                    for j, c, cr, mask, dh in block_moves[block_of[i]][v]:
                         lst = list(s)
                         lst[i] = j
                         lst[lo:hi] = sorted(lst[lo:hi])
