@@ -2,15 +2,20 @@
 
 Usage: ``python benchmarks/env_throughput.py [--nodes 10] [--agents 4] [--batch 256] [--runs 5]``.
 Prints a Markdown table (median of ``--runs`` timed runs, plus the spread) with the machine and
-command. Both envs sample a fresh generated instance at every reset, as in multi-EG training, and
-auto-reset cost is part of the figure; the single env is timed in "positions" and "graph" modes.
+command. Auto-reset cost is part of every figure. Instances come from one of three sources: one
+fixed instance (single-EG), a fresh generated instance at every reset (multi-EG), or a pool of
+1024 instances generated before timing (what the generator costs is then left out).
+``--profile`` adds a cProfile of the batched env with fresh instances.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import io
 import os
 import platform
+import pstats
 import statistics
 import sys
 import time
@@ -18,6 +23,9 @@ import time
 import numpy as np
 
 from gnncoord.envs import BatchedTeamCoordEnv, TeamCoordEnv
+from gnncoord.generator import generate
+
+POOL_SIZE = 1024
 
 
 def random_masked_actions(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -26,8 +34,18 @@ def random_masked_actions(mask: np.ndarray, rng: np.random.Generator) -> np.ndar
     return scores.argmax(axis=-1)
 
 
-def single_env_rate(nodes: int, agents: int, observation: str, steps: int, seed: int) -> float:
-    env = TeamCoordEnv(observation=observation, num_nodes=nodes, num_agents=agents)
+def instance_source(source: str, nodes: int, agents: int, seed: int) -> dict:
+    """Env keywords for one of the instance sources of the module docstring."""
+    if source == "fixed":
+        return {"instance": generate(None, seed, num_nodes=nodes, num_agents=agents)}
+    if source == "pool":
+        rng = np.random.default_rng(seed)
+        return {"instances": [generate(None, rng, num_nodes=nodes, num_agents=agents) for _ in range(POOL_SIZE)]}
+    return {"num_nodes": nodes, "num_agents": agents}
+
+
+def single_env_rate(source: dict, observation: str, steps: int, seed: int) -> float:
+    env = TeamCoordEnv(observation=observation, **source)
     rng = np.random.default_rng(seed)
     _, info = env.reset(seed=seed)
     mask = info["action_mask"]
@@ -43,16 +61,22 @@ def single_env_rate(nodes: int, agents: int, observation: str, steps: int, seed:
     return steps / (time.perf_counter() - started)
 
 
-def batched_env_rate(nodes: int, agents: int, batch: int, steps: int, seed: int) -> float:
-    env = BatchedTeamCoordEnv(batch, num_nodes=nodes, num_agents=agents, seed=seed)
+def batched_env_rate(source: dict, batch: int, steps: int, seed: int,
+                     profiler: cProfile.Profile | None = None) -> float:
+    env = BatchedTeamCoordEnv(batch, seed=seed, **source)
     rng = np.random.default_rng(seed)
     _, info = env.reset(seed=seed)
     mask = info["action_mask"]
+    if profiler:
+        profiler.enable()
     started = time.perf_counter()
     for _ in range(steps):
         obs, reward, terminated, truncated, info = env.step(random_masked_actions(mask, rng))
         mask = info["action_mask"]
-    return steps * batch / (time.perf_counter() - started)
+    elapsed = time.perf_counter() - started
+    if profiler:
+        profiler.disable()
+    return steps * batch / elapsed
 
 
 def main(argv=None) -> None:
@@ -63,31 +87,49 @@ def main(argv=None) -> None:
     p.add_argument("--runs", type=int, default=5)
     p.add_argument("--single-steps", type=int, default=20000)
     p.add_argument("--batched-steps", type=int, default=400)
+    p.add_argument("--profile", action="store_true", help="also print a cProfile of the batched env")
     args = p.parse_args(argv)
 
+    n, N, B = args.nodes, args.agents, args.batch
+    fixed, fresh = instance_source("fixed", n, N, 0), instance_source("fresh", n, N, 0)
+    pool = instance_source("pool", n, N, 0)
+    cases = [
+        ("TeamCoordEnv, positions, one fixed instance", 10_000,
+         lambda s: single_env_rate(fixed, "positions", args.single_steps, s)),
+        ("TeamCoordEnv, positions, fresh instance per reset", 10_000,
+         lambda s: single_env_rate(fresh, "positions", args.single_steps, s)),
+        ("TeamCoordEnv, graph, fresh instance per reset", 10_000,
+         lambda s: single_env_rate(fresh, "graph", args.single_steps, s)),
+        (f"BatchedTeamCoordEnv B={B}, graph batch, fresh instance per reset", 100_000,
+         lambda s: batched_env_rate(fresh, B, args.batched_steps, s)),
+        (f"BatchedTeamCoordEnv B={B}, graph batch, pool of {POOL_SIZE} instances", 100_000,
+         lambda s: batched_env_rate(pool, B, args.batched_steps, s)),
+    ]
     rows = []
-    for label, fn, target in [
-        ("TeamCoordEnv, positions", lambda s: single_env_rate(args.nodes, args.agents, "positions",
-                                                              args.single_steps, s), 10_000),
-        ("TeamCoordEnv, graph", lambda s: single_env_rate(args.nodes, args.agents, "graph",
-                                                          args.single_steps, s), 10_000),
-        (f"BatchedTeamCoordEnv, B={args.batch}, graph batch",
-         lambda s: batched_env_rate(args.nodes, args.agents, args.batch, args.batched_steps, s), 100_000),
-    ]:
+    for label, target, fn in cases:
         fn(1000)  # warm-up: caches, allocator, first imports
         rates = [fn(seed) for seed in range(args.runs)]
         rows.append((label, statistics.median(rates), min(rates), max(rates), target))
 
     command = "python benchmarks/env_throughput.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores visible, "
-          f"Python {platform.python_version()}, numpy {np.__version__}")
-    print(f"Command: `{command.strip()}`; {args.nodes} nodes (moderate), {args.agents} agents, "
-          f"random masked actions, fresh generated instance at every reset; median of {args.runs} runs.\n")
+          f"Python {platform.python_version()}, numpy {np.__version__}; load average at the end {load}")
+    print(f"Command: `{command.strip()}`; {n} nodes (moderate density), {N} agents, random masked "
+          f"actions, default max_steps (4 n = {4 * n}); median of {args.runs} runs.\n")
     print("| environment | joint steps/s (median) | min - max | target | met |")
     print("|---|---|---|---|---|")
     for label, median, lo, hi, target in rows:
         print(f"| {label} | {median:,.0f} | {lo:,.0f} - {hi:,.0f} | {target:,} | "
               f"{'yes' if median >= target else 'no'} |")
+    if args.profile:
+        profiler = cProfile.Profile()
+        batched_env_rate(fresh, B, args.batched_steps, 0, profiler)
+        out = io.StringIO()
+        pstats.Stats(profiler, stream=out).sort_stats("cumulative").print_stats(16)
+        print("\nProfile of the batched env, fresh instance per reset (cumulative time):\n```")
+        print("\n".join(line for line in out.getvalue().splitlines()[6:] if line.strip()))
+        print("```")
 
 
 if __name__ == "__main__":

@@ -253,14 +253,18 @@ def test_seeded_resets_reproduce():
     assert len(drawn) > 1
 
     b1, b2 = BatchedTeamCoordEnv(4, num_nodes=(3, 7), seed=1), BatchedTeamCoordEnv(4, num_nodes=(3, 7), seed=5)
+    b1.reset()
     b2.reset(seed=1)
     assert b1.instances == b2.instances
+    b2.reset()
+    assert b1.instances != b2.instances
 
 
 # ---------------------------------------------------------------------- batched env
 def test_joint_step_batched_matches_joint_step():
     rng = np.random.default_rng(5)
     env = BatchedTeamCoordEnv(12, num_nodes=(2, 9), num_agents=(1, 4), support="any", support_cost=0.3, seed=3)
+    env.reset()
     for _ in range(30):
         env.positions = np.where(env.agent_valid, rng.integers(0, env.num_nodes[:, None], size=env.positions.shape), 0)
         actions = rng.integers(0, env.num_nodes[:, None] + 1, size=env.positions.shape)
@@ -366,3 +370,31 @@ def test_render_rgb_array():
     img = env.render()
     assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
     assert TeamCoordEnv(line_instance()).render() is None
+
+
+def test_batched_env_grows_its_padding_without_disturbing_running_episodes():
+    batched = BatchedTeamCoordEnv(2, instance=line_instance(), seed=0)
+    batched.reset()
+    batched.step(np.array([[1, 1], [1, 1]]))
+    big = generate(None, 4, num_nodes=9, num_agents=3, density="dense")
+    batched._write_slot(0, big)  # what an auto-reset does when a larger instance is drawn
+    batched._static = None
+    assert batched.A == 3 and batched.V == 9 and batched.positions[1].tolist() == [1, 1, 0]
+    actions = np.array([[big.num_nodes, 0, 0], [4, 2, 0]])
+    _, reward, _, _, info = batched.step(actions)
+    ref = joint_step(line_instance(), np.array([1, 1]), np.array([4, 2]))
+    assert info["team_cost"][1] == ref.team_cost and info["cc"][1] == 1 and batched.positions[1, :2].tolist() == [1, 2]
+    assert info["team_cost"][0] == big.support_cost  # only agent 0 acts: it supports
+
+
+def test_instances_list_is_sampled_at_each_reset():
+    pool = [generate(None, s, num_nodes=6, num_agents=2) for s in range(3)]
+    env = TeamCoordEnv(instances=pool, observation="full")
+    seen = set()
+    for seed in range(20):
+        obs, _ = env.reset(seed=seed)
+        assert obs in env.observation_space
+        seen.add(pool.index(env.instance))
+    assert seen == {0, 1, 2}
+    with pytest.raises(ValueError, match="fixed instances"):
+        TeamCoordEnv(instances=pool, num_nodes=5)

@@ -18,8 +18,9 @@ positions are already the new episode's, while ``reward``, the step ``info`` arr
 Observations are graph batches (:mod:`gnncoord.envs.graph`'s keys, concatenated as PyG does)
 plus ``batch`` (node -> slot), ``agent_batch`` (agent -> slot), ``ptr`` (node offsets, ``B + 1``),
 ``edge_ptr`` (edge offsets), ``positions`` / ``agent_valid`` (``(B, A)``, slot-local nodes) and
-``num_nodes`` / ``num_agents`` (``(B,)``). Arrays that only change on a reset are shared between
-calls and read-only; :func:`gnncoord.envs.to_pyg` converts a batch in one call.
+``nodes_per_graph`` / ``agents_per_graph`` (``(B,)``; not ``num_nodes``, which PyG reserves).
+Arrays that only change on a reset are shared between calls and read-only;
+:func:`gnncoord.envs.to_pyg` converts a batch in one call.
 """
 
 from __future__ import annotations
@@ -62,8 +63,10 @@ class BatchedTeamCoordEnv:
         self.strict = strict
         self.rng = np.random.default_rng(seed)
         self.instances: list[Instance] = []
+        # A fixed pool's instances live as long as the sampler, so their graph arrays can be kept.
+        self._graph_cache: dict[int, object] | None = {} if self.sampler.instances is not None else None
         self._allocate(self.sampler.max_nodes, self.sampler.max_agents, edges=1, support_pairs=1)
-        self.reset()
+        self._mask: np.ndarray | None = None  # set by reset(), which must come first
 
     # ------------------------------------------------------------------ packing
     def _allocate(self, nodes: int, agents: int, edges: int, support_pairs: int) -> None:
@@ -100,7 +103,11 @@ class BatchedTeamCoordEnv:
     def _write_slot(self, b: int, inst: Instance) -> None:
         """Pack ``inst`` into slot ``b`` (growing the padded arrays if it does not fit)."""
         n, N, m = inst.num_nodes, inst.num_agents, inst.num_edges
-        graph = graph_static(inst)
+        graph = self._graph_cache.get(id(inst)) if self._graph_cache is not None else None
+        if graph is None:
+            graph = graph_static(inst)
+            if self._graph_cache is not None:
+                self._graph_cache[id(inst)] = graph
         S = graph.support_index.shape[1]
         if n > self.V or N > self.A or m > self.M or S > self.S:
             # Rare (a bigger instance than any before): repack every slot, keeping the episodes.
@@ -183,6 +190,8 @@ class BatchedTeamCoordEnv:
 
     def step(self, actions: np.ndarray):
         """One joint step in every slot; returns ``obs, reward, terminated, truncated, info``."""
+        if self._mask is None:
+            raise RuntimeError("call reset() before step()")
         actions = np.asarray(actions, dtype=np.int64)
         if actions.shape != self.positions.shape:
             raise ValueError(f"actions must have shape {self.positions.shape}, got {actions.shape}")
@@ -221,6 +230,8 @@ class BatchedTeamCoordEnv:
 
     def action_masks(self) -> np.ndarray:
         """``(B, A, V + 1)`` bool masks of the current states (True = allowed)."""
+        if self._mask is None:
+            raise RuntimeError("call reset() before action_masks()")
         return self._mask.copy()
 
     # ------------------------------------------------------------------ observations
@@ -256,8 +267,8 @@ class BatchedTeamCoordEnv:
             "agent_batch": _frozen(rows),
             "ptr": _frozen(ptr),
             "edge_ptr": _frozen(edge_ptr),
-            "num_nodes": _frozen(self.num_nodes.copy()),
-            "num_agents": _frozen(self.num_agents.copy()),
+            "nodes_per_graph": _frozen(self.num_nodes.copy()),
+            "agents_per_graph": _frozen(self.num_agents.copy()),
             "agent_valid": _frozen(self.agent_valid.copy()),
             "_goals_here": self.g_goals_here.reshape(-1).take(nodes),
             "_support_node": self.g_support_node.reshape(-1).take(nodes),

@@ -133,6 +133,8 @@ class TeamCoordEnv(gym.Env):
 
         self._tables: EpisodeTables | None = None
         self._fixed_tables = EpisodeTables(instance, max_steps) if instance is not None else None
+        # A list's instances recur, so their tables are kept; generated ones are new every time.
+        self._pool_tables: dict[int, EpisodeTables] | None = {} if instances is not None else None
         # Spaces need a size before the first reset; a throwaway draw gives it without touching np_random.
         first = instance if instance is not None else self.sampler.sample(np.random.default_rng(0))
         self._first_instance = first
@@ -175,7 +177,11 @@ class TeamCoordEnv(gym.Env):
             tables = self._fixed_tables
         else:
             inst = self.sampler.sample(self.np_random)
-            tables = EpisodeTables(inst, self.max_steps_option)
+            tables = self._pool_tables.get(id(inst)) if self._pool_tables is not None else None
+            if tables is None:
+                tables = EpisodeTables(inst, self.max_steps_option)
+                if self._pool_tables is not None:
+                    self._pool_tables[id(inst)] = tables
             if not self.sampler.fixed_size:
                 self._set_spaces(inst.num_nodes, inst.num_agents)
         self._tables = tables
