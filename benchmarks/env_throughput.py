@@ -2,9 +2,11 @@
 
 Usage: ``python benchmarks/env_throughput.py [--nodes 10] [--agents 4] [--batch 256] [--runs 5]``.
 Prints a Markdown table (median of ``--runs`` timed runs, plus the spread) with the machine and
-command. Auto-reset cost is part of every figure. Instances come from one of three sources: one
-fixed instance (single-EG), a fresh generated instance at every reset (multi-EG), or a pool of
-1024 instances generated before timing (what the generator costs is then left out).
+command. Each run is timed twice: wall clock, and this process's CPU time (``time.process_time``),
+which stays meaningful when other jobs share the cores (wall-clock rates then drop with the load).
+Auto-reset cost is part of every figure. Instances come from one of three sources: one fixed
+instance (single-EG), a fresh generated instance at every reset (multi-EG), or a pool of 1024
+instances generated before timing (what the generator costs is then left out).
 ``--profile`` adds a cProfile of the batched env with fresh instances.
 """
 
@@ -28,6 +30,17 @@ from gnncoord.generator import generate
 POOL_SIZE = 1024
 
 
+class Clock:
+    """Wall-clock and process CPU time since construction."""
+
+    def __init__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def rates(self, count: int) -> tuple[float, float]:
+        """``count`` per wall-clock second and per CPU second."""
+        return count / (time.perf_counter() - self.wall), count / (time.process_time() - self.cpu)
+
+
 def random_masked_actions(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """One uniformly random allowed action per agent row of ``mask`` (``(..., n + 1)`` bool)."""
     scores = rng.random(mask.shape) * mask  # allowed entries > 0 almost surely, masked ones 0
@@ -44,39 +57,39 @@ def instance_source(source: str, nodes: int, agents: int, seed: int) -> dict:
     return {"num_nodes": nodes, "num_agents": agents}
 
 
-def single_env_rate(source: dict, observation: str, steps: int, seed: int) -> float:
+def single_env_rate(source: dict, observation: str, steps: int, seed: int) -> tuple[float, float]:
     env = TeamCoordEnv(observation=observation, **source)
     rng = np.random.default_rng(seed)
     _, info = env.reset(seed=seed)
     mask = info["action_mask"]
     # Actions are drawn up front in bulk so the figure is the env's, not the sampler's.
     noise = rng.random((steps,) + mask.shape)
-    started = time.perf_counter()
+    clock = Clock()
     for t in range(steps):
         obs, reward, terminated, truncated, info = env.step((noise[t] * mask).argmax(axis=-1))
         mask = info["action_mask"]
         if terminated or truncated:
             _, info = env.reset()
             mask = info["action_mask"]
-    return steps / (time.perf_counter() - started)
+    return clock.rates(steps)
 
 
 def batched_env_rate(source: dict, batch: int, steps: int, seed: int,
-                     profiler: cProfile.Profile | None = None) -> float:
+                     profiler: cProfile.Profile | None = None) -> tuple[float, float]:
     env = BatchedTeamCoordEnv(batch, seed=seed, **source)
     rng = np.random.default_rng(seed)
     _, info = env.reset(seed=seed)
     mask = info["action_mask"]
     if profiler:
         profiler.enable()
-    started = time.perf_counter()
+    clock = Clock()
     for _ in range(steps):
         obs, reward, terminated, truncated, info = env.step(random_masked_actions(mask, rng))
         mask = info["action_mask"]
-    elapsed = time.perf_counter() - started
+    rates = clock.rates(steps * batch)
     if profiler:
         profiler.disable()
-    return steps * batch / elapsed
+    return rates
 
 
 def main(argv=None) -> None:
@@ -108,8 +121,8 @@ def main(argv=None) -> None:
     rows = []
     for label, target, fn in cases:
         fn(1000)  # warm-up: caches, allocator, first imports
-        rates = [fn(seed) for seed in range(args.runs)]
-        rows.append((label, statistics.median(rates), min(rates), max(rates), target))
+        wall, cpu = zip(*(fn(seed) for seed in range(args.runs)))
+        rows.append((label, wall, cpu, target))
 
     command = "python benchmarks/env_throughput.py " + " ".join(argv if argv is not None else sys.argv[1:])
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
@@ -117,11 +130,13 @@ def main(argv=None) -> None:
           f"Python {platform.python_version()}, numpy {np.__version__}; load average at the end {load}")
     print(f"Command: `{command.strip()}`; {n} nodes (moderate density), {N} agents, random masked "
           f"actions, default max_steps (4 n = {4 * n}); median of {args.runs} runs.\n")
-    print("| environment | joint steps/s (median) | min - max | target | met |")
+    print("| environment | joint steps per wall s: median (min - max) | per CPU s: median (min - max) "
+          "| target | met (wall / CPU) |")
     print("|---|---|---|---|---|")
-    for label, median, lo, hi, target in rows:
-        print(f"| {label} | {median:,.0f} | {lo:,.0f} - {hi:,.0f} | {target:,} | "
-              f"{'yes' if median >= target else 'no'} |")
+    for label, wall, cpu, target in rows:
+        cells = [f"{statistics.median(r):,.0f} ({min(r):,.0f} - {max(r):,.0f})" for r in (wall, cpu)]
+        met = " / ".join("yes" if statistics.median(r) >= target else "no" for r in (wall, cpu))
+        print(f"| {label} | {cells[0]} | {cells[1]} | {target:,} | {met} |")
     if args.profile:
         profiler = cProfile.Profile()
         batched_env_rate(fresh, B, args.batched_steps, 0, profiler)
