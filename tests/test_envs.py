@@ -398,3 +398,15 @@ def test_instances_list_is_sampled_at_each_reset():
     assert seen == {0, 1, 2}
     with pytest.raises(ValueError, match="fixed instances"):
         TeamCoordEnv(instances=pool, num_nodes=5)
+
+
+def test_reset_can_play_a_given_instance():
+    env = TeamCoordEnv(observation="graph", num_nodes=5, num_agents=2)
+    big = generate(None, 1, num_nodes=8, num_agents=3)
+    obs, _ = env.reset(seed=0, options={"instance": big})
+    assert env.instance is big and obs["x"].shape == (8, 3)
+    assert env.action_space == gym.spaces.MultiDiscrete([9] * 3) and env.max_steps == 32
+    obs, _ = env.reset(seed=0)
+    assert obs["x"].shape == (5, 3) and env.action_space == gym.spaces.MultiDiscrete([6] * 2)
+    with pytest.raises(ValueError, match="needs 5 and 2"):
+        TeamCoordEnv(observation="positions", num_nodes=5, num_agents=2).reset(options={"instance": big})

@@ -45,7 +45,11 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 
 
 class BatchedTeamCoordEnv:
-    """``num_envs`` TeamCoordEnv episodes stepped together; options as :class:`TeamCoordEnv`'s."""
+    """``num_envs`` TeamCoordEnv episodes stepped together; options as :class:`TeamCoordEnv`'s.
+
+    Call :meth:`reset` first. Per-slot state: ``instances`` (list), ``positions`` ``(B, A)``,
+    ``steps`` and ``max_steps`` ``(B,)``; ``V`` and ``A`` are the padded node and team sizes.
+    """
 
     def __init__(self, num_envs: int, instance: Instance | None = None, *,
                  instances: Sequence[Instance] | None = None, generator: GeneratorConfig | None = None,

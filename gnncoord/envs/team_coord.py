@@ -172,8 +172,18 @@ class TeamCoordEnv(gym.Env):
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode; ``options={"instance": inst}`` plays ``inst`` instead of drawing one
+        (for evaluation on a fixed set; outside ``graph`` mode it must have the env's ``n`` and ``N``,
+        and its costs should lie within the observation space's bound, set from the env's source)."""
         super().reset(seed=seed)
-        if self._fixed_tables is not None:
+        chosen = (options or {}).get("instance")
+        if chosen is not None:
+            n, N = self.instance.num_nodes, self.instance.num_agents
+            if (chosen.num_nodes, chosen.num_agents) != (n, N) and self.observation_mode != "graph":
+                raise ValueError(f"options['instance'] has {chosen.num_nodes} nodes and {chosen.num_agents} "
+                                 f"agents; this {self.observation_mode!r} env needs {n} and {N}")
+            tables = EpisodeTables(chosen, self.max_steps_option)
+        elif self._fixed_tables is not None:
             tables = self._fixed_tables
         else:
             inst = self.sampler.sample(self.np_random)
@@ -182,8 +192,9 @@ class TeamCoordEnv(gym.Env):
                 tables = EpisodeTables(inst, self.max_steps_option)
                 if self._pool_tables is not None:
                     self._pool_tables[id(inst)] = tables
-            if not self.sampler.fixed_size:
-                self._set_spaces(inst.num_nodes, inst.num_agents)
+        n, N = tables.instance.num_nodes, tables.instance.num_agents
+        if self.action_space.shape != (N,) or int(self.action_space.nvec[0]) != n + 1:
+            self._set_spaces(n, N)
         self._tables = tables
         self.positions = tables.starts.copy()
         self.steps = 0
