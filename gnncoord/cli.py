@@ -197,6 +197,19 @@ def cmd_demo(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------- make-eval-set
+def cmd_make_eval_set(args) -> int:
+    from .datasets import cell_seed, make_eval_set
+
+    for n in args.nodes:
+        for k in args.agents:
+            for density in args.densities:
+                seed = cell_seed(args.seed, n, k, density)
+                path = make_eval_set(n, k, density, args.count, seed, args.out_dir, workers=args.workers)
+                print(f"wrote {path}")
+    return 0
+
+
 # ---------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     from .generator import DENSITIES, SUPPORT_POLICIES
@@ -236,6 +249,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="PNG file to write")
     r.add_argument("--title", default=None)
     r.set_defaults(func=cmd_render)
+
+    e = sub.add_parser("make-eval-set", help="generate instances and label them with the exact solver")
+    e.add_argument("--nodes", type=_int_at_least(2), nargs="+", required=True)
+    e.add_argument("--agents", type=_int_at_least(1), nargs="+", required=True)
+    e.add_argument("--densities", choices=DENSITIES, nargs="+", default=list(DENSITIES))
+    e.add_argument("--count", type=_int_at_least(1), default=50, help="instances per file")
+    e.add_argument("--seed", type=_int_at_least(0), default=10_000, help="base seed (each file's seed is derived)")
+    e.add_argument("--out-dir", default="data")
+    e.add_argument("--workers", type=_int_at_least(1), default=2, help="labelling processes")
+    e.set_defaults(func=cmd_make_eval_set)
 
     d = sub.add_parser("demo", help="generate, solve with every method, print a table, draw a picture")
     d.add_argument("--out", default="runs/demo", help="output folder")

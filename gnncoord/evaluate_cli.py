@@ -1,0 +1,83 @@
+"""``evaluate.py``'s command line: checkpoint + instance files in, SPEC section 6 summary out."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from .cli import UsageError, _int_at_least, _Parser
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_CHECKPOINT = REPO / "models" / "default"
+DEFAULT_DATA = REPO / "data"
+
+
+def build_parser():
+    parser = _Parser(prog="evaluate.py", description="Evaluate a GNN policy against JSG-optimal labels.")
+    parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT),
+                        help="a .pt file or a folder with best.pt/last.pt and args.json (default: models/default)")
+    parser.add_argument("--instances", nargs="+", default=None,
+                        help="JSON / JSON Lines files (default: every data/*.jsonl); unlabelled ones are solved first")
+    parser.add_argument("--decode", default="greedy", help="greedy, or sample (best of --samples)")
+    parser.add_argument("--samples", type=_int_at_least(1), default=8, help="decodes per instance with --decode sample")
+    parser.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of sampled decoding")
+    parser.add_argument("--out", default=None, help="folder for summary.json, table.md, results.csv and figures")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--workers", type=_int_at_least(1), default=2, help="processes for labelling")
+    parser.add_argument("--train-nodes", type=_int_at_least(2), nargs=2, default=None, metavar=("MIN", "MAX"),
+                        help="training size range to shade in the figures (default: from the checkpoint)")
+    return parser
+
+
+def run(args) -> dict:
+    if args.decode not in ("greedy", "sample"):
+        raise UsageError(f"--decode: unknown mode {args.decode!r} (greedy or sample)")
+    from .instance import InstanceError, load_instances
+
+    files = args.instances or sorted(str(p) for p in DEFAULT_DATA.glob("*.jsonl"))
+    if not files:
+        raise UsageError(f"--instances: none given and no {DEFAULT_DATA}/*.jsonl")
+    instances = []
+    for path in files:
+        try:
+            instances += load_instances(path)
+        except InstanceError as exc:
+            raise UsageError(str(exc)) from None
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise UsageError(f"--out {args.out}: exists and is not a folder")
+
+    from .evaluation import ensure_labels, evaluate_policy, write_report
+    from .ppo import CheckpointError, load_checkpoint
+
+    try:
+        policy, data = load_checkpoint(args.checkpoint)
+    except CheckpointError as exc:
+        raise UsageError(str(exc)) from None
+    instances = ensure_labels(instances, workers=args.workers)
+    summary, rows = evaluate_policy(policy, instances, decode=args.decode, samples=args.samples, seed=args.seed)
+    summary["checkpoint"] = str(args.checkpoint)
+    summary["instance_files"] = files
+    if args.out:
+        train = args.train_nodes or (data["args"]["min_nodes"], data["args"]["max_nodes"])
+        try:
+            write_report(args.out, summary, rows, instances, train_range=tuple(train))
+        except OSError as exc:
+            raise UsageError(f"--out {args.out}: cannot write ({exc.strerror})") from None
+    return summary
+
+
+def main(argv=None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        summary = run(args)
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        from .evaluation import markdown_table
+
+        print(markdown_table(summary), end="")
+    return 0

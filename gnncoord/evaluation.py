@@ -1,0 +1,122 @@
+"""Score a policy against exact labels: per-instance rows, per-(nodes, agents) groups, report files."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+from statistics import median
+
+import numpy as np
+
+from .instance import Instance, atomic_write_bytes, atomic_write_text
+from .rollout import best_of, optimality, run_policy
+
+
+def ensure_labels(instances: list[Instance], workers: int = 2) -> list[Instance]:
+    """Instances without ``optimal_cost`` are solved with ``astar`` first (in parallel)."""
+    missing = [i for i, inst in enumerate(instances) if "optimal_cost" not in inst.meta]
+    if not missing:
+        return instances
+    from .datasets import label_all
+
+    labelled = label_all([instances[i] for i in missing], workers=workers, desc="labelling with astar")
+    out = list(instances)
+    for i, inst in zip(missing, labelled):
+        out[i] = inst
+    return out
+
+
+def naive_result(inst: Instance):
+    from .solvers import solve
+
+    return solve(inst, "naive")
+
+
+def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy", samples: int = 1,
+                    seed: int = 0) -> tuple[dict, list[dict]]:
+    """``(summary, rows)``: SPEC section 6's summary keys plus per-group detail, one row per instance."""
+    if decode == "greedy":
+        outcomes = run_policy(policy, instances)
+    else:
+        outcomes = best_of(policy, instances, samples=max(1, samples), seed=seed)
+    rows = []
+    for i, (inst, out) in enumerate(zip(instances, outcomes)):
+        opt = float(inst.meta["optimal_cost"])
+        naive_run = naive_result(inst)
+        naive = naive_run.cost
+        rows.append({
+            "index": i, "name": inst.name, "nodes": inst.num_nodes, "agents": inst.num_agents,
+            "density": inst.meta.get("density", ""), "optimal_cost": opt, "policy_cost": out.cost,
+            "reached": out.reached, "optimality": optimality(opt, out.cost), "steps": len(out.plan),
+            "naive_cost": naive, "naive_optimality": optimality(opt, naive),
+            "policy_time_s": out.time_s, "exact_time_s": inst.meta.get("solve_time_s"),
+            "naive_time_s": naive_run.time_s,
+            "plan": out.plan,
+        })
+    return summarise(rows, decode=decode, samples=samples), rows
+
+
+def _group(rows: list[dict]) -> dict:
+    ratios = [r["optimality"] for r in rows]
+    worst = min(rows, key=lambda r: r["optimality"])
+    exact = [r["exact_time_s"] for r in rows if r["exact_time_s"] is not None]
+    return {
+        "n_instances": len(rows),
+        "mean_optimality": float(np.mean(ratios)),
+        "success_rate": float(np.mean([r["reached"] for r in rows])),
+        "median_optimality": float(median(ratios)),
+        "worst": {"index": worst["index"], "name": worst["name"], "optimality": worst["optimality"]},
+        "naive_optimality": float(np.mean([r["naive_optimality"] for r in rows])),
+        "median_policy_time_s": float(median(r["policy_time_s"] for r in rows)),
+        "median_exact_time_s": float(median(exact)) if exact else None,
+    }
+
+
+def summarise(rows: list[dict], **extra) -> dict:
+    summary = {**_group(rows), **extra, "groups": []}
+    for key in sorted({(r["nodes"], r["agents"]) for r in rows}):
+        members = [r for r in rows if (r["nodes"], r["agents"]) == key]
+        summary["groups"].append({"nodes": key[0], "agents": key[1], **_group(members)})
+    return summary
+
+
+def markdown_table(summary: dict) -> str:
+    lines = ["| nodes | agents | instances | mean optimality | median | success | naive | worst | "
+             "policy time (ms) | astar time (ms) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for g in summary["groups"]:
+        exact = "--" if g["median_exact_time_s"] is None else f"{1e3 * g['median_exact_time_s']:.2f}"
+        lines.append(f"| {g['nodes']} | {g['agents']} | {g['n_instances']} | {g['mean_optimality']:.3f} | "
+                     f"{g['median_optimality']:.3f} | {100 * g['success_rate']:.1f}% | {g['naive_optimality']:.3f} | "
+                     f"{g['worst']['optimality']:.3f} | {1e3 * g['median_policy_time_s']:.2f} | {exact} |")
+    lines.append(f"| **all** | | {summary['n_instances']} | **{summary['mean_optimality']:.3f}** | "
+                 f"{summary['median_optimality']:.3f} | {100 * summary['success_rate']:.1f}% | "
+                 f"{summary['naive_optimality']:.3f} | {summary['worst']['optimality']:.3f} | | |")
+    return "\n".join(lines) + "\n"
+
+
+def rows_csv(rows: list[dict]) -> str:
+    keys = [k for k in rows[0] if k != "plan"]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def write_report(out_dir: str | Path, summary: dict, rows: list[dict], instances: list[Instance],
+                 train_range: tuple[int, int] | None = None, examples: int = 3) -> list[Path]:
+    """``summary.json``, ``table.md``, ``results.csv`` and figures; every file written atomically."""
+    from . import plots
+
+    out = Path(out_dir)
+    written = []
+    for name, text in [("summary.json", json.dumps(summary, indent=2) + "\n"),
+                       ("table.md", markdown_table(summary)), ("results.csv", rows_csv(rows))]:
+        atomic_write_text(out / name, text)
+        written.append(out / name)
+    for name, png in plots.report_figures(summary, rows, instances, train_range=train_range, examples=examples):
+        atomic_write_bytes(out / name, png)
+        written.append(out / name)
+    return written

@@ -1,0 +1,432 @@
+"""Masked PPO for the GNN policy on random EGs of mixed sizes (CleanRL's ppo.py, read top to bottom).
+
+A rollout steps ``num_envs`` episodes of :class:`gnncoord.envs.BatchedTeamCoordEnv` for ``num_steps``;
+every step's agent-copy batch, masks, actions, log-probabilities and values are kept, GAE runs per
+environment, and the update re-scores stored actions under stored masks (minibatches are groups of
+rollout steps, each a batch of whole teams). An optional imitation warm start fits the policy to
+exact (``astar``) plans first; every run records whether it was used.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .envs import BatchedTeamCoordEnv
+from .features import build_batch
+from .generator import DENSITIES, generate
+from .instance import atomic_write_bytes, atomic_write_text, load_instances
+from .policy import GNNPolicy, PolicyConfig, action_mask, evaluate_actions, masked_distribution
+from .reward import RewardConfig
+from .rollout import optimality, run_policy
+
+CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/1"
+
+
+@dataclass
+class Args:
+    """Every option of a training run; saved as ``args.json`` beside each checkpoint."""
+
+    exp_name: str = "gnn_ppo"
+    """Experiment name (part of the run name)."""
+    seed: int = 1
+    """Seed of the environments, the network initialisation and the sampling."""
+    device: str = "auto"
+    """cpu, cuda, or auto (CUDA when present)."""
+    torch_threads: int = 1
+    """CPU threads for torch: with 2 cores, a second thread spin-waits whenever the other core is busy
+    (measured: scatter_add 0.7 ms with 1 thread, 120 ms with 2 under load)."""
+    total_timesteps: int = 200_000
+    """Environment steps (one joint step of one team) to train for."""
+    num_envs: int = 64
+    """Parallel episodes in the batched environment."""
+    num_steps: int = 32
+    """Rollout length per environment and iteration."""
+    learning_rate: float = 3e-4
+    """Adam step size (annealed linearly to 0 when anneal_lr)."""
+    anneal_lr: bool = True
+    """Anneal the learning rate linearly over the run."""
+    gamma: float = 0.99
+    """Discount factor (SPEC's 0.95 makes 'stay forever' optimal on long instances; see README)."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    num_minibatches: int = 4
+    """Minibatches per epoch (groups of rollout steps)."""
+    update_epochs: int = 4
+    """Epochs over each rollout."""
+    norm_adv: bool = True
+    """Normalise advantages per minibatch."""
+    clip_coef: float = 0.2
+    """PPO surrogate clipping."""
+    clip_vloss: bool = True
+    """Clip the value loss as in PPO2."""
+    ent_coef: float = 0.01
+    """Entropy bonus (over valid actions only)."""
+    vf_coef: float = 0.5
+    """Value-loss weight."""
+    max_grad_norm: float = 0.5
+    """Gradient clipping."""
+    target_kl: float | None = None
+    """Stop an update early past this approximate KL (None: never)."""
+    min_nodes: int = 5
+    """Smallest training graph."""
+    max_nodes: int = 10
+    """Largest training graph."""
+    min_agents: int = 2
+    """Smallest training team."""
+    max_agents: int = 4
+    """Largest training team."""
+    densities: list[str] = field(default_factory=lambda: list(DENSITIES))
+    """Training graph densities."""
+    goal_bonus: float = 20.0
+    """r_g on arrival (SPEC default 10; raised so that arriving beats waiting on every training graph)."""
+    hidden: int = 64
+    """Policy width."""
+    layers: int = 4
+    """Message-passing layers."""
+    conv: str = "gine"
+    """gine | gatv2 | transformer."""
+    imitation_steps: int = 0
+    """Gradient steps of imitation on astar plans before PPO (0: PPO only)."""
+    imitation_instances: int = 2000
+    """Instances solved by astar for the imitation data."""
+    imitation_batch: int = 512
+    """States per imitation gradient step."""
+    eval_sets: list[str] = field(default_factory=list)
+    """Labelled JSON Lines files evaluated greedily during training (tags from their names)."""
+    eval_instances: int = 30
+    """Instances per eval set used during training."""
+    eval_every: int = 10
+    """Iterations between evaluations (and best-checkpoint checks)."""
+    run_dir: str = ""
+    """Where events and checkpoints go (default runs/{env}__{exp}__{seed}__{time})."""
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def num_iterations(self) -> int:
+        return max(1, self.total_timesteps // self.batch_size)
+
+    def policy_config(self) -> PolicyConfig:
+        return PolicyConfig(hidden=self.hidden, layers=self.layers, conv=self.conv)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: missing, corrupt, or of another architecture."""
+
+
+# ---------------------------------------------------------------------- checkpoints
+def save_checkpoint(path: Path, policy: GNNPolicy, optimizer, args: Args, state: dict) -> None:
+    """Write ``path`` and ``args.json`` beside it, both atomically."""
+    buf = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, "model": policy.state_dict(),
+                "optimizer": optimizer.state_dict() if optimizer is not None else None,
+                "policy_config": policy.config_dict(), "args": asdict(args), **state}, buf)
+    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_text(path.parent / "args.json",
+                      json.dumps({**asdict(args), "policy_config": policy.config_dict()}, indent=2) + "\n")
+
+
+def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[GNNPolicy, dict]:
+    """Rebuild the policy from ``args.json`` beside ``path`` (or the checkpoint's own copy) and load it."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "best.pt" if (path / "best.pt").exists() else path / "last.pt"
+    if not path.exists():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        data = torch.load(path, map_location=device, weights_only=False)
+    except Exception as exc:  # torch raises many types for a corrupt file
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a gnncoord GNN checkpoint (format {data.get('format') if isinstance(data, dict) else None!r})")
+    config = data["policy_config"]
+    side = path.parent / "args.json"
+    if side.exists():
+        try:
+            config = json.loads(side.read_text())["policy_config"]
+        except (json.JSONDecodeError, KeyError) as exc:
+            raise CheckpointError(f"{side}: unreadable args.json ({exc})") from None
+    try:
+        policy = GNNPolicy(PolicyConfig(**config))
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{side if side.exists() else path}: bad policy_config ({exc})") from None
+    try:
+        policy.load_state_dict(data["model"])
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()
+        raise CheckpointError(f"{path}: weights do not fit the architecture in its args.json "
+                              f"({first[1].strip() if len(first) > 1 else first[0]})") from None
+    return policy.to(device), data
+
+
+# ---------------------------------------------------------------------- helpers
+def make_env(args: Args, seed: int) -> BatchedTeamCoordEnv:
+    env = BatchedTeamCoordEnv(
+        args.num_envs, seed=seed, reward=RewardConfig(goal_bonus=args.goal_bonus, gamma=args.gamma),
+        num_nodes=(args.min_nodes, args.max_nodes), num_agents=(args.min_agents, args.max_agents),
+        density=list(args.densities))
+    env.reset()
+    return env
+
+
+def team_positions(env: BatchedTeamCoordEnv) -> list[np.ndarray]:
+    return [env.positions[b, : env.num_agents[b]] for b in range(env.num_envs)]
+
+
+def to_env_actions(env: BatchedTeamCoordEnv, actions: torch.Tensor) -> np.ndarray:
+    """Per-agent actions (agent copies in batch order) into the env's ``(B, A)`` array."""
+    out = np.zeros(env.positions.shape, dtype=np.int64)
+    rows = np.repeat(np.arange(env.num_envs), env.num_agents)
+    cols = np.concatenate([np.arange(k) for k in env.num_agents])
+    out[rows, cols] = actions.numpy()
+    return out
+
+
+def eval_tag(path: str) -> str:
+    """``data/n10_a3_dense_s1001.jsonl`` -> ``n10_a3_dense``."""
+    stem = Path(path).stem
+    return stem.rsplit("_s", 1)[0] if "_s" in stem else stem
+
+
+def evaluate_sets(policy: GNNPolicy, sets: dict[str, list]) -> dict[str, tuple[float, float]]:
+    """Greedy optimality and success per labelled set."""
+    results = {}
+    for tag, instances in sets.items():
+        outcomes = run_policy(policy, instances)
+        ratios = [optimality(inst.meta["optimal_cost"], o.cost) for inst, o in zip(instances, outcomes)]
+        results[tag] = (float(np.mean(ratios)), float(np.mean([o.reached for o in outcomes])))
+    return results
+
+
+def imitation_data(args: Args, rng: np.random.Generator):
+    """``(instance, positions, actions)`` triples along astar's optimal plans on training-like EGs."""
+    from .dynamics import replay
+    from .solvers import solve
+
+    samples = []
+    for _ in range(args.imitation_instances):
+        inst = generate(None, rng, num_nodes=int(rng.integers(args.min_nodes, args.max_nodes + 1)),
+                        num_agents=int(rng.integers(args.min_agents, args.max_agents + 1)),
+                        density=args.densities[int(rng.integers(len(args.densities)))])
+        plan = solve(inst, "astar", time_limit=10).plan
+        trajectory = replay(inst, plan).positions
+        samples += [(inst, trajectory[t], np.asarray(plan[t])) for t in range(len(plan))]
+    return samples
+
+
+def imitate(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.Generator, progress) -> None:
+    """Cross-entropy on the exact solver's actions (masked logits, team log-likelihood)."""
+    samples = imitation_data(args, rng)
+    for step in range(args.imitation_steps):
+        pick = rng.choice(len(samples), size=min(args.imitation_batch, len(samples)), replace=False)
+        batch = build_batch([samples[i][0] for i in pick], [samples[i][1] for i in pick])
+        target = torch.from_numpy(np.concatenate([samples[i][2] for i in pick]))
+        logits, _ = policy(batch)
+        loss = -masked_distribution(logits, action_mask(batch)).log_prob(target).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(policy.parameters(), args.max_grad_norm)
+        optimizer.step()
+        if step % 10 == 0:
+            writer.add_scalar("losses/imitation", loss.item(), step)
+            progress.set_postfix_str(f"imitation {step}/{args.imitation_steps} loss {loss.item():.3f}")
+
+
+# ---------------------------------------------------------------------- training
+def train(args: Args, resume: bool = False) -> Path:
+    """Run PPO (after the optional imitation warm start); returns the run directory."""
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    run_dir = Path(args.run_dir or f"runs/TeamCoord-v0__{args.exp_name}__{args.seed}__{int(time.time())}")
+    device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else
+                          ("cpu" if args.device == "auto" else args.device))
+    torch.set_num_threads(args.torch_threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    sample_gen = torch.Generator().manual_seed(args.seed)
+
+    policy = GNNPolicy(args.policy_config()).to(device)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=args.learning_rate, eps=1e-5)
+    state = {"iteration": 0, "global_step": 0, "best_optimality": -1.0, "imitation_done": False,
+             "train_seconds": 0.0}
+    if resume:
+        last = run_dir / "last.pt"
+        if not last.exists():
+            raise CheckpointError(f"--resume: no checkpoint at {last}")
+        policy, data = load_checkpoint(last, str(device))
+        optimizer = torch.optim.Adam(policy.parameters(), lr=args.learning_rate, eps=1e-5)
+        optimizer.load_state_dict(data["optimizer"])
+        state = {k: data[k] for k in state}
+        rng = np.random.default_rng(data["numpy_rng"])
+        rng.bit_generator.state = data["numpy_rng_state"]
+        sample_gen.set_state(data["torch_rng_state"])
+        torch.set_rng_state(data["torch_global_rng_state"])
+
+    eval_sets = {eval_tag(p): load_instances(p)[: args.eval_instances] for p in args.eval_sets}
+    writer = SummaryWriter(str(run_dir))
+    if state["iteration"] == 0:
+        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" +
+                        "\n".join(f"|{f.name}|{getattr(args, f.name)}|" for f in fields(args)))
+
+    def checkpoint(name: str) -> None:
+        save_checkpoint(run_dir / name, policy, optimizer, args, {
+            **state, "numpy_rng": args.seed, "numpy_rng_state": rng.bit_generator.state,
+            "torch_rng_state": sample_gen.get_state(), "torch_global_rng_state": torch.get_rng_state()})
+
+    progress = tqdm(total=args.num_iterations, initial=state["iteration"], desc="ppo", unit="it",
+                    disable=os.environ.get("GNNCOORD_NO_PROGRESS") == "1")
+    if args.imitation_steps and not state["imitation_done"]:
+        started = time.perf_counter()
+        imitate(policy, optimizer, args, writer, rng, progress)
+        state["imitation_done"] = True
+        state["train_seconds"] += time.perf_counter() - started
+        checkpoint("last.pt")
+
+    # The env is re-seeded per iteration block on resume: only the interrupted iteration is lost.
+    env = make_env(args, seed=int(rng.integers(2**31)))
+    started = time.perf_counter()
+    iter_started_step = state["global_step"]
+    while state["iteration"] < args.num_iterations:
+        iteration = state["iteration"] + 1
+        if args.anneal_lr:
+            optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (iteration - 1) / args.num_iterations)
+
+        batches, masks, actions_buf = [], [], []
+        logprobs = torch.zeros(args.num_steps, args.num_envs)
+        values = torch.zeros(args.num_steps, args.num_envs)
+        rewards = torch.zeros(args.num_steps, args.num_envs)
+        dones = torch.zeros(args.num_steps, args.num_envs)
+        episode_returns, episode_costs, episode_success = [], [], []
+        policy.eval()
+        for t in range(args.num_steps):
+            batch = build_batch(env.instances, team_positions(env))
+            mask = action_mask(batch)
+            with torch.no_grad():
+                action, logprob, _, value = evaluate_actions(policy, batch.to(device), mask.to(device),
+                                                             generator=sample_gen)
+            batches.append(batch)
+            masks.append(mask)
+            actions_buf.append(action.cpu())
+            logprobs[t], values[t] = logprob.cpu(), value.cpu()
+            _, reward, terminated, truncated, info = env.step(to_env_actions(env, action.cpu()))
+            rewards[t] = torch.from_numpy(reward.astype(np.float32))
+            done = terminated | truncated
+            dones[t] = torch.from_numpy(done.astype(np.float32))
+            for b in np.flatnonzero(done):
+                episode_returns.append(info["episode_return"][b])
+                episode_costs.append(info["episode_team_cost"][b])
+                episode_success.append(bool(terminated[b]))
+        state["global_step"] += args.batch_size
+        with torch.no_grad():
+            batch = build_batch(env.instances, team_positions(env))
+            _, next_value = policy(batch.to(device))
+            next_value = next_value.cpu()
+
+        # GAE: an episode that ended at step t does not bootstrap from t + 1 (its slot restarted).
+        advantages = torch.zeros_like(rewards)
+        last_gae = torch.zeros(args.num_envs)
+        for t in reversed(range(args.num_steps)):
+            following = next_value if t == args.num_steps - 1 else values[t + 1]
+            not_done = 1.0 - dones[t]
+            delta = rewards[t] + args.gamma * following * not_done - values[t]
+            last_gae = delta + args.gamma * args.gae_lambda * not_done * last_gae
+            advantages[t] = last_gae
+        returns = advantages + values
+
+        policy.train()
+        steps_per_minibatch = max(1, args.num_steps // args.num_minibatches)
+        clipfracs, approx_kl = [], torch.tensor(0.0)
+        for _epoch in range(args.update_epochs):
+            order = torch.randperm(args.num_steps, generator=sample_gen)
+            for lo in range(0, args.num_steps, steps_per_minibatch):
+                mb = order[lo: lo + steps_per_minibatch].tolist()
+                new_logprob, entropy, new_value = [], [], []
+                for t in mb:
+                    _, lp, ent, val = evaluate_actions(policy, batches[t].to(device), masks[t].to(device),
+                                                       actions=actions_buf[t].to(device))
+                    new_logprob.append(lp)
+                    entropy.append(ent)
+                    new_value.append(val)
+                new_logprob, entropy, new_value = (torch.cat(x).cpu() for x in (new_logprob, entropy, new_value))
+                old_logprob, mb_adv = logprobs[mb].reshape(-1), advantages[mb].reshape(-1)
+                mb_returns, old_values = returns[mb].reshape(-1), values[mb].reshape(-1)
+                log_ratio = new_logprob - old_logprob
+                ratio = log_ratio.exp()
+                with torch.no_grad():
+                    approx_kl = ((ratio - 1) - log_ratio).mean()
+                    clipfracs.append(((ratio - 1.0).abs() > args.clip_coef).float().mean().item())
+                if args.norm_adv:
+                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+                pg_loss = torch.max(-mb_adv * ratio,
+                                    -mb_adv * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)).mean()
+                if args.clip_vloss:
+                    v_clipped = old_values + torch.clamp(new_value - old_values, -args.clip_coef, args.clip_coef)
+                    v_loss = 0.5 * torch.max((new_value - mb_returns) ** 2, (v_clipped - mb_returns) ** 2).mean()
+                else:
+                    v_loss = 0.5 * ((new_value - mb_returns) ** 2).mean()
+                entropy_loss = entropy.mean()
+                loss = pg_loss - args.ent_coef * entropy_loss + args.vf_coef * v_loss
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(policy.parameters(), args.max_grad_norm)
+                optimizer.step()
+            if args.target_kl is not None and approx_kl > args.target_kl:
+                break
+
+        y_pred, y_true = values.reshape(-1).numpy(), returns.reshape(-1).numpy()
+        var_y = np.var(y_true)
+        explained_var = math.nan if var_y == 0 else 1 - np.var(y_true - y_pred) / var_y
+        elapsed = time.perf_counter() - started
+        sps = int((state["global_step"] - iter_started_step) / max(elapsed, 1e-9))
+        step = state["global_step"]
+        writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], step)
+        if episode_returns:
+            writer.add_scalar("charts/episodic_return", float(np.mean(episode_returns)), step)
+            writer.add_scalar("charts/episodic_team_cost", float(np.mean(episode_costs)), step)
+            writer.add_scalar("charts/success_rate", float(np.mean(episode_success)), step)
+        writer.add_scalar("charts/SPS", sps, step)
+        writer.add_scalar("losses/value_loss", v_loss.item(), step)
+        writer.add_scalar("losses/policy_loss", pg_loss.item(), step)
+        writer.add_scalar("losses/entropy", entropy_loss.item(), step)
+        writer.add_scalar("losses/approx_kl", approx_kl.item(), step)
+        writer.add_scalar("losses/clipfrac", float(np.mean(clipfracs)), step)
+        writer.add_scalar("losses/explained_variance", explained_var, step)
+
+        state["iteration"] = iteration
+        state["train_seconds"] += time.perf_counter() - started
+        started = time.perf_counter()
+        iter_started_step = state["global_step"]
+        postfix = f"SPS {sps} success {np.mean(episode_success) if episode_success else float('nan'):.2f}"
+        if eval_sets and (iteration % args.eval_every == 0 or iteration == args.num_iterations):
+            results = evaluate_sets(policy, eval_sets)
+            for tag, (opt, success) in results.items():
+                writer.add_scalar(f"eval/optimality/{tag}", opt, step)
+                writer.add_scalar(f"eval/success/{tag}", success, step)
+            mean_opt = float(np.mean([r[0] for r in results.values()]))
+            writer.add_scalar("eval/optimality/mean", mean_opt, step)
+            postfix += f" eval-opt {mean_opt:.3f}"
+            if mean_opt > state["best_optimality"]:
+                state["best_optimality"] = mean_opt
+                checkpoint("best.pt")
+            started = time.perf_counter()  # evaluation is not training time
+        progress.set_postfix_str(postfix)
+        progress.update(1)
+        checkpoint("last.pt")
+    progress.close()
+    writer.close()
+    if not (run_dir / "best.pt").exists():
+        checkpoint("best.pt")
+    return run_dir

@@ -1,0 +1,91 @@
+"""Run a GNN policy on instances until every team is home (or out of steps), and score the plans."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .dynamics import joint_step, replay
+from .envs.sampling import default_max_steps
+from .features import build_batch
+from .instance import Instance
+from .policy import GNNPolicy, action_mask, evaluate_actions
+
+
+@dataclass
+class PolicyOutcome:
+    """One instance's result: the plan, its replayed cost, and how long inference took."""
+
+    plan: list[list[int]]
+    cost: float | None  # None when the team did not reach its goals
+    reached: bool
+    time_s: float
+
+
+@torch.no_grad()
+def run_policy(policy: GNNPolicy, instances: list[Instance], *, greedy: bool = True, max_steps: int | None = None,
+               generator: torch.Generator | None = None, chunk: int = 256) -> list[PolicyOutcome]:
+    """Decode every instance in parallel batches; time is the batch's wall time split evenly."""
+    policy.eval()
+    outcomes: list[PolicyOutcome] = []
+    for lo in range(0, len(instances), chunk):
+        part = instances[lo: lo + chunk]
+        started = time.perf_counter()
+        plans = _decode(policy, part, greedy, max_steps, generator)
+        per_instance = (time.perf_counter() - started) / len(part)
+        for inst, plan in zip(part, plans):
+            rep = replay(inst, plan)
+            outcomes.append(PolicyOutcome(plan, rep.cost if rep.reached else None, rep.reached, per_instance))
+    return outcomes
+
+
+def _decode(policy, instances, greedy, max_steps, generator):
+    positions = [np.array(inst.starts, dtype=np.int64) for inst in instances]
+    plans: list[list[list[int]]] = [[] for _ in instances]
+    horizon = [max_steps or default_max_steps(inst) for inst in instances]
+    active = [i for i, inst in enumerate(instances) if not np.array_equal(positions[i], inst.goals)]
+    while active:
+        batch = build_batch([instances[i] for i in active], [positions[i] for i in active])
+        actions, _, _, _ = evaluate_actions(policy, batch, action_mask(batch), greedy=greedy, generator=generator)
+        actions = actions.numpy()
+        still = []
+        offset = 0
+        for i in active:
+            inst = instances[i]
+            act = actions[offset: offset + inst.num_agents]
+            offset += inst.num_agents
+            plans[i].append(act.tolist())
+            positions[i] = joint_step(inst, positions[i], act).next_positions
+            if not np.array_equal(positions[i], inst.goals) and len(plans[i]) < horizon[i]:
+                still.append(i)
+        active = still
+    return plans
+
+
+def optimality(optimal_cost: float, achieved: float | None) -> float:
+    """SPEC section 3: ``optimal / achieved`` in [0, 1]; 1 when both are 0; 0 on failure."""
+    if achieved is None or not math.isfinite(achieved):
+        return 0.0
+    if achieved <= 1e-12:
+        return 1.0 if optimal_cost <= 1e-12 else 0.0
+    return float(min(1.0, optimal_cost / achieved))
+
+
+def best_of(policy: GNNPolicy, instances: list[Instance], samples: int, seed: int = 0,
+            max_steps: int | None = None) -> list[PolicyOutcome]:
+    """Greedy plus ``samples - 1`` sampled decodes per instance; keeps the cheapest that reached."""
+    generator = torch.Generator().manual_seed(seed)
+    best = run_policy(policy, instances, greedy=True, max_steps=max_steps)
+    for _ in range(samples - 1):
+        trial = run_policy(policy, instances, greedy=False, max_steps=max_steps, generator=generator)
+        for i, (b, t) in enumerate(zip(best, trial)):
+            spent = b.time_s + t.time_s
+            if t.reached and (not b.reached or t.cost < b.cost):
+                best[i] = PolicyOutcome(t.plan, t.cost, True, spent)
+            else:
+                best[i] = PolicyOutcome(b.plan, b.cost, b.reached, spent)
+    return best

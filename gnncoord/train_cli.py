@@ -1,0 +1,138 @@
+"""``train.py``'s command line: a preset from ``configs/`` plus one flag per :class:`gnncoord.ppo.Args` field."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+import types
+import typing
+from pathlib import Path
+
+from .cli import UsageError, _Parser
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+def _field_type(field: dataclasses.Field):
+    hint = typing.get_type_hints(_args_class())[field.name]
+    origin = typing.get_origin(hint)
+    if origin is list:
+        return typing.get_args(hint)[0], "+"
+    if origin is typing.Union or origin is types.UnionType:  # "float | None"
+        inner = [a for a in typing.get_args(hint) if a is not type(None)][0]
+        return inner, None
+    return hint, None
+
+
+def _args_class():
+    from .ppo import Args
+
+    return Args
+
+
+def field_docs(cls) -> dict[str, str]:
+    """The docstring under each dataclass field (what tyro shows as help), read from the source."""
+    import ast
+    import inspect
+
+    body = ast.parse(inspect.getsource(cls)).body[0].body
+    docs = {}
+    for stmt, following in zip(body, body[1:]):
+        if (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)
+                and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)):
+            docs[stmt.target.id] = " ".join(str(following.value.value).split())
+    return docs
+
+
+def _bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    Args = _args_class()
+    parser = _Parser(prog="train.py", description="Train the GNN policy with masked PPO on random EGs.")
+    parser.add_argument("--preset", default="quick", help="configs/<preset>.json: smoke, quick or full")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --run-dir from last.pt")
+    parser.add_argument("--print-args", action="store_true", help="print the resolved options and exit")
+    docs = field_docs(Args)
+    for field in dataclasses.fields(Args):
+        kind, nargs = _field_type(field)
+        parser.add_argument(f"--{field.name.replace('_', '-')}", dest=field.name, nargs=nargs,
+                            type=_bool if kind is bool else kind, default=None, help=docs.get(field.name))
+    return parser
+
+
+def resolve_args(ns: argparse.Namespace):
+    Args = _args_class()
+    preset = CONFIG_DIR / f"{ns.preset}.json"
+    if not preset.exists():
+        known = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.json")))
+        raise UsageError(f"--preset: no preset {ns.preset!r} (known: {known})")
+    try:
+        values = json.loads(preset.read_text())
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{preset}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
+    names = {f.name for f in dataclasses.fields(Args)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise UsageError(f"{preset}: unknown option(s) {', '.join(unknown)}")
+    for name in names:
+        if getattr(ns, name) is not None:
+            values[name] = getattr(ns, name)
+    if ns.resume and not values.get("run_dir"):
+        raise UsageError("--resume needs --run-dir (the run to continue)")
+    args = Args(**values)
+    if not args.run_dir:
+        args.run_dir = f"runs/TeamCoord-v0__{args.exp_name}__{args.seed}__{int(time.time())}"
+    for path in args.eval_sets:
+        if not Path(path).exists():
+            raise UsageError(f"eval_sets: no such file {path}")
+    if args.total_timesteps < 1 or args.num_envs < 1 or args.num_steps < 1:
+        raise UsageError("total_timesteps, num_envs and num_steps must be >= 1")
+    if args.conv not in ("gine", "gatv2", "transformer"):
+        raise UsageError(f"--conv: unknown layer {args.conv!r} (gine, gatv2, transformer)")
+    if args.device not in ("auto", "cpu") and not args.device.startswith("cuda"):
+        raise UsageError(f"--device: expected auto, cpu or cuda[:N], got {args.device!r}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        ns = build_parser().parse_args(argv)
+        args = resolve_args(ns)
+        if ns.print_args:
+            print(json.dumps(dataclasses.asdict(args), indent=2))
+            return 0
+        from .ppo import CheckpointError, train
+
+        if ns.resume and not (Path(args.run_dir) / "last.pt").exists():
+            raise UsageError(f"--resume: no checkpoint {Path(args.run_dir) / 'last.pt'}")
+        if ns.resume:
+            saved = Path(args.run_dir) / "args.json"
+            try:
+                stored = json.loads(saved.read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                raise UsageError(f"{saved}: cannot read the run's options ({exc})") from None
+            stored.pop("policy_config", None)
+            args = type(args)(**{**stored, "run_dir": args.run_dir, "device": args.device})
+        started = time.perf_counter()
+        try:
+            run_dir = train(args, resume=ns.resume)
+        except CheckpointError as exc:
+            raise UsageError(str(exc)) from None
+        print(f"trained in {time.perf_counter() - started:.1f} s; checkpoints in {run_dir}")
+        return 0
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted (the last finished iteration is in last.pt; continue with --resume)",
+              file=sys.stderr)
+        return 130
