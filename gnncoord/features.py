@@ -99,7 +99,7 @@ class AgentBatch:
     num_graphs: int
     num_actions: int  # max n_b + 1 (width of the logits)
 
-    def to(self, device) -> "AgentBatch":
+    def to(self, device) -> AgentBatch:
         return AgentBatch(**{k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in vars(self).items()})
 
 
@@ -161,7 +161,7 @@ def build_batch(instances: list[Instance], positions: list[np.ndarray]) -> Agent
         self_nodes.append(copy_base[:, 0] + pos)
         graph_ids.append(np.full(N, b))
         # candidate moves: graph edges leaving the agent's own node
-        k_idx, e_idx = np.nonzero((src[None, : sg.num_graph_edges] == pos[:, None]))
+        k_idx, e_idx = np.nonzero(src[None, : sg.num_graph_edges] == pos[:, None])
         cand_e.append(edge_offset + k_idx * E + e_idx)
         cand_a.append(agent_offset + k_idx)
         cand_act.append(dst[e_idx])
@@ -187,3 +187,36 @@ def build_batch(instances: list[Instance], positions: list[np.ndarray]) -> Agent
         num_graphs=len(instances),
         num_actions=max(inst.num_nodes for inst in instances) + 1,
     )
+
+
+def concat_batches(batches: list[AgentBatch]) -> AgentBatch:
+    """One :class:`AgentBatch` holding every graph of ``batches`` (indices shifted, as PyG's ``Batch``)."""
+    if len(batches) == 1:
+        return batches[0]
+    node_off = edge_off = agent_off = graph_off = 0
+    parts: dict[str, list[torch.Tensor]] = {k: [] for k in (
+        "x", "edge_index", "edge_attr", "copy_of_node", "self_node", "graph_of_agent", "cand_edge", "cand_agent",
+        "cand_action", "stay_action", "support_action")}
+    for b in batches:
+        parts["x"].append(b.x)
+        parts["edge_index"].append(b.edge_index + node_off)
+        parts["edge_attr"].append(b.edge_attr)
+        parts["copy_of_node"].append(b.copy_of_node + agent_off)
+        parts["self_node"].append(b.self_node + node_off)
+        parts["graph_of_agent"].append(b.graph_of_agent + graph_off)
+        parts["cand_edge"].append(b.cand_edge + edge_off)
+        parts["cand_agent"].append(b.cand_agent + agent_off)
+        for key in ("cand_action", "stay_action", "support_action"):
+            parts[key].append(getattr(b, key))
+        node_off += b.x.shape[0]
+        edge_off += b.edge_attr.shape[0]
+        agent_off += b.self_node.shape[0]
+        graph_off += b.num_graphs
+    return AgentBatch(**{k: torch.cat(v, dim=1 if k == "edge_index" else 0) for k, v in parts.items()},
+                      num_graphs=graph_off, num_actions=max(b.num_actions for b in batches))
+
+
+def concat_masks(masks: list[torch.Tensor]) -> torch.Tensor:
+    """Stack per-agent masks of different widths, padding with False (= not allowed)."""
+    width = max(m.shape[1] for m in masks)
+    return torch.cat([torch.nn.functional.pad(m, (0, width - m.shape[1]), value=False) for m in masks])

@@ -22,10 +22,10 @@ import torch
 from torch import nn
 
 from .envs import BatchedTeamCoordEnv
-from .features import build_batch
-from .generator import DENSITIES, generate
+from .features import build_batch, concat_batches, concat_masks
+from .generator import DENSITIES
 from .instance import atomic_write_bytes, atomic_write_text, load_instances
-from .policy import GNNPolicy, PolicyConfig, action_mask, evaluate_actions, masked_distribution
+from .policy import GNNPolicy, PolicyConfig, action_mask, evaluate_actions
 from .reward import RewardConfig
 from .rollout import optimality, run_policy
 
@@ -96,11 +96,15 @@ class Args:
     conv: str = "gine"
     """gine | gatv2 | transformer."""
     imitation_steps: int = 0
-    """Gradient steps of imitation on astar plans before PPO (0: PPO only)."""
-    imitation_instances: int = 2000
-    """Instances solved by astar for the imitation data."""
-    imitation_batch: int = 512
+    """Gradient steps of behaviour cloning on astar plans before PPO, and per DAgger round (0: PPO only)."""
+    imitation_instances: int = 1000
+    """Training-like instances solved by astar for behaviour cloning."""
+    imitation_batch: int = 256
     """States per imitation gradient step."""
+    dagger_rounds: int = 0
+    """DAgger rounds after cloning: roll out, label visited states with astar, refit."""
+    dagger_instances: int = 300
+    """Fresh instances rolled out per DAgger round."""
     eval_sets: list[str] = field(default_factory=list)
     """Labelled JSON Lines files evaluated greedily during training (tags from their names)."""
     eval_instances: int = 30
@@ -149,8 +153,9 @@ def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[GNNPo
         data = torch.load(path, map_location=device, weights_only=False)
     except Exception as exc:  # torch raises many types for a corrupt file
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
-    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not a gnncoord GNN checkpoint (format {data.get('format') if isinstance(data, dict) else None!r})")
+    found = data.get("format") if isinstance(data, dict) else None
+    if found != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a gnncoord GNN checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
     config = data["policy_config"]
     side = path.parent / "args.json"
     if side.exists():
@@ -210,38 +215,60 @@ def evaluate_sets(policy: GNNPolicy, sets: dict[str, list]) -> dict[str, tuple[f
     return results
 
 
-def imitation_data(args: Args, rng: np.random.Generator):
-    """``(instance, positions, actions)`` triples along astar's optimal plans on training-like EGs."""
-    from .dynamics import replay
-    from .solvers import solve
+def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.Generator,
+               generator: torch.Generator, progress) -> None:
+    """Behaviour cloning on astar plans, then ``dagger_rounds`` rounds of DAgger (see gnncoord.imitation)."""
+    from . import imitation
 
-    samples = []
-    for _ in range(args.imitation_instances):
-        inst = generate(None, rng, num_nodes=int(rng.integers(args.min_nodes, args.max_nodes + 1)),
-                        num_agents=int(rng.integers(args.min_agents, args.max_agents + 1)),
-                        density=args.densities[int(rng.integers(len(args.densities)))])
-        plan = solve(inst, "astar", time_limit=10).plan
-        trajectory = replay(inst, plan).positions
-        samples += [(inst, trajectory[t], np.asarray(plan[t])) for t in range(len(plan))]
-    return samples
+    reward = RewardConfig(goal_bonus=args.goal_bonus, gamma=args.gamma)
+    ranges = dict(nodes=(args.min_nodes, args.max_nodes), agents=(args.min_agents, args.max_agents),
+                  densities=list(args.densities))
+    samples = imitation.expert_samples(imitation.random_instances(args.imitation_instances, rng, **ranges), reward)
+    step_offset = 0
 
-
-def imitate(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.Generator, progress) -> None:
-    """Cross-entropy on the exact solver's actions (masked logits, team log-likelihood)."""
-    samples = imitation_data(args, rng)
-    for step in range(args.imitation_steps):
-        pick = rng.choice(len(samples), size=min(args.imitation_batch, len(samples)), replace=False)
-        batch = build_batch([samples[i][0] for i in pick], [samples[i][1] for i in pick])
-        target = torch.from_numpy(np.concatenate([samples[i][2] for i in pick]))
-        logits, _ = policy(batch)
-        loss = -masked_distribution(logits, action_mask(batch)).log_prob(target).mean()
-        optimizer.zero_grad()
-        loss.backward()
-        nn.utils.clip_grad_norm_(policy.parameters(), args.max_grad_norm)
-        optimizer.step()
+    def log(step, loss, phase):
         if step % 10 == 0:
-            writer.add_scalar("losses/imitation", loss.item(), step)
-            progress.set_postfix_str(f"imitation {step}/{args.imitation_steps} loss {loss.item():.3f}")
+            writer.add_scalar("losses/imitation", loss, step_offset + step)
+            progress.set_postfix_str(f"{phase} step {step} loss {loss:.3f} ({len(samples)} states)")
+
+    imitation.fit(policy, optimizer, samples, args.imitation_steps, args.imitation_batch, rng, args.max_grad_norm,
+                  on_step=lambda s, loss: log(s, loss, "cloning"))
+    step_offset += args.imitation_steps
+    for round_ in range(args.dagger_rounds):
+        fresh = imitation.random_instances(args.dagger_instances, rng, **ranges)
+        samples += imitation.dagger_samples(policy, fresh, reward, generator)
+        imitation.fit(policy, optimizer, samples, args.imitation_steps, args.imitation_batch, rng,
+                      args.max_grad_norm, on_step=lambda s, loss, r=round_: log(s, loss, f"dagger {r + 1}"))
+        step_offset += args.imitation_steps
+    writer.add_scalar("charts/imitation_states", len(samples), 0)
+
+
+# ---------------------------------------------------------------------- the PPO objective
+def minibatch_loss(policy: GNNPolicy, args: Args, batches, masks, actions, old_logprob, advantages, returns,
+                   old_values):
+    """Clipped PPO loss of stored actions under stored masks, over a minibatch of rollout steps.
+
+    The steps' graphs are merged into one batch, so the network runs once per minibatch."""
+    _, new_logprob, entropy, new_value = evaluate_actions(policy, concat_batches(batches), concat_masks(masks),
+                                                          actions=torch.cat(actions))
+    new_logprob, entropy, new_value = new_logprob.cpu(), entropy.cpu(), new_value.cpu()
+    log_ratio = new_logprob - old_logprob
+    ratio = log_ratio.exp()
+    with torch.no_grad():
+        approx_kl = ((ratio - 1) - log_ratio).mean()
+        clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
+    if args.norm_adv and len(advantages) > 1:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    pg_loss = torch.max(-advantages * ratio,
+                        -advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)).mean()
+    if args.clip_vloss:
+        v_clipped = old_values + torch.clamp(new_value - old_values, -args.clip_coef, args.clip_coef)
+        v_loss = 0.5 * torch.max((new_value - returns) ** 2, (v_clipped - returns) ** 2).mean()
+    else:
+        v_loss = 0.5 * ((new_value - returns) ** 2).mean()
+    entropy_loss = entropy.mean()
+    loss = pg_loss - args.ent_coef * entropy_loss + args.vf_coef * v_loss
+    return loss, {"pg": pg_loss, "v": v_loss, "entropy": entropy_loss, "kl": approx_kl, "clipfrac": clipfrac}
 
 
 # ---------------------------------------------------------------------- training
@@ -290,7 +317,7 @@ def train(args: Args, resume: bool = False) -> Path:
                     disable=os.environ.get("GNNCOORD_NO_PROGRESS") == "1")
     if args.imitation_steps and not state["imitation_done"]:
         started = time.perf_counter()
-        imitate(policy, optimizer, args, writer, rng, progress)
+        warm_start(policy, optimizer, args, writer, rng, sample_gen, progress)
         state["imitation_done"] = True
         state["train_seconds"] += time.perf_counter() - started
         checkpoint("last.pt")
@@ -353,32 +380,12 @@ def train(args: Args, resume: bool = False) -> Path:
             order = torch.randperm(args.num_steps, generator=sample_gen)
             for lo in range(0, args.num_steps, steps_per_minibatch):
                 mb = order[lo: lo + steps_per_minibatch].tolist()
-                new_logprob, entropy, new_value = [], [], []
-                for t in mb:
-                    _, lp, ent, val = evaluate_actions(policy, batches[t].to(device), masks[t].to(device),
-                                                       actions=actions_buf[t].to(device))
-                    new_logprob.append(lp)
-                    entropy.append(ent)
-                    new_value.append(val)
-                new_logprob, entropy, new_value = (torch.cat(x).cpu() for x in (new_logprob, entropy, new_value))
-                old_logprob, mb_adv = logprobs[mb].reshape(-1), advantages[mb].reshape(-1)
-                mb_returns, old_values = returns[mb].reshape(-1), values[mb].reshape(-1)
-                log_ratio = new_logprob - old_logprob
-                ratio = log_ratio.exp()
-                with torch.no_grad():
-                    approx_kl = ((ratio - 1) - log_ratio).mean()
-                    clipfracs.append(((ratio - 1.0).abs() > args.clip_coef).float().mean().item())
-                if args.norm_adv:
-                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
-                pg_loss = torch.max(-mb_adv * ratio,
-                                    -mb_adv * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)).mean()
-                if args.clip_vloss:
-                    v_clipped = old_values + torch.clamp(new_value - old_values, -args.clip_coef, args.clip_coef)
-                    v_loss = 0.5 * torch.max((new_value - mb_returns) ** 2, (v_clipped - mb_returns) ** 2).mean()
-                else:
-                    v_loss = 0.5 * ((new_value - mb_returns) ** 2).mean()
-                entropy_loss = entropy.mean()
-                loss = pg_loss - args.ent_coef * entropy_loss + args.vf_coef * v_loss
+                loss, stats = minibatch_loss(
+                    policy, args, [batches[t].to(device) for t in mb], [masks[t].to(device) for t in mb],
+                    [actions_buf[t].to(device) for t in mb], logprobs[mb].reshape(-1), advantages[mb].reshape(-1),
+                    returns[mb].reshape(-1), values[mb].reshape(-1))
+                pg_loss, v_loss, entropy_loss, approx_kl = (stats[k] for k in ("pg", "v", "entropy", "kl"))
+                clipfracs.append(stats["clipfrac"].item())
                 optimizer.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(policy.parameters(), args.max_grad_norm)

@@ -69,25 +69,43 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def resolve_args(ns: argparse.Namespace):
-    Args = _args_class()
-    preset = CONFIG_DIR / f"{ns.preset}.json"
-    if not preset.exists():
-        known = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.json")))
-        raise UsageError(f"--preset: no preset {ns.preset!r} (known: {known})")
+def _read_json(path: Path, what: str) -> dict:
     try:
-        values = json.loads(preset.read_text())
+        values = json.loads(path.read_text())
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read {what} ({exc.strerror})") from None
     except json.JSONDecodeError as exc:
-        raise UsageError(f"{preset}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
+        raise UsageError(f"{path}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(values, dict):
+        raise UsageError(f"{path}: {what} must be a JSON object")
+    return values
+
+
+def resolve_args(ns: argparse.Namespace):
+    """Preset (or, with --resume, the run's own args.json), then every flag given explicitly."""
+    Args = _args_class()
     names = {f.name for f in dataclasses.fields(Args)}
+    if ns.resume:
+        if not ns.run_dir:
+            raise UsageError("--resume needs --run-dir (the run to continue)")
+        run_dir = Path(ns.run_dir)
+        if not (run_dir / "last.pt").exists():
+            raise UsageError(f"--resume: no checkpoint {run_dir / 'last.pt'}")
+        values = _read_json(run_dir / "args.json", "the run's options")
+        values.pop("policy_config", None)
+        source = run_dir / "args.json"
+    else:
+        source = CONFIG_DIR / f"{ns.preset}.json"
+        if not source.exists():
+            known = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.json")))
+            raise UsageError(f"--preset: no preset {ns.preset!r} (known: {known})")
+        values = _read_json(source, "a preset")
     unknown = sorted(set(values) - names)
     if unknown:
-        raise UsageError(f"{preset}: unknown option(s) {', '.join(unknown)}")
+        raise UsageError(f"{source}: unknown option(s) {', '.join(unknown)}")
     for name in names:
         if getattr(ns, name) is not None:
             values[name] = getattr(ns, name)
-    if ns.resume and not values.get("run_dir"):
-        raise UsageError("--resume needs --run-dir (the run to continue)")
     args = Args(**values)
     if not args.run_dir:
         args.run_dir = f"runs/TeamCoord-v0__{args.exp_name}__{args.seed}__{int(time.time())}"
@@ -96,6 +114,8 @@ def resolve_args(ns: argparse.Namespace):
             raise UsageError(f"eval_sets: no such file {path}")
     if args.total_timesteps < 1 or args.num_envs < 1 or args.num_steps < 1:
         raise UsageError("total_timesteps, num_envs and num_steps must be >= 1")
+    if not (2 <= args.min_nodes <= args.max_nodes and 1 <= args.min_agents <= args.max_agents):
+        raise UsageError("need 2 <= min_nodes <= max_nodes and 1 <= min_agents <= max_agents")
     if args.conv not in ("gine", "gatv2", "transformer"):
         raise UsageError(f"--conv: unknown layer {args.conv!r} (gine, gatv2, transformer)")
     if args.device not in ("auto", "cpu") and not args.device.startswith("cuda"):
@@ -112,16 +132,6 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         from .ppo import CheckpointError, train
 
-        if ns.resume and not (Path(args.run_dir) / "last.pt").exists():
-            raise UsageError(f"--resume: no checkpoint {Path(args.run_dir) / 'last.pt'}")
-        if ns.resume:
-            saved = Path(args.run_dir) / "args.json"
-            try:
-                stored = json.loads(saved.read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise UsageError(f"{saved}: cannot read the run's options ({exc})") from None
-            stored.pop("policy_config", None)
-            args = type(args)(**{**stored, "run_dir": args.run_dir, "device": args.device})
         started = time.perf_counter()
         try:
             run_dir = train(args, resume=ns.resume)

@@ -1,0 +1,132 @@
+"""Imitation warm start from the exact solver: behaviour cloning on astar plans, then DAgger rounds.
+
+Behaviour cloning fits the policy's masked logits to astar's joint actions along optimal plans and the
+value head to the discounted return those plans earn in the environment's reward. DAgger rounds then
+roll the policy out on fresh training EGs, label every state it visits with astar's first action from
+that joint state (the instance with ``starts`` replaced by the current positions), and refit on the
+growing data set: the policy learns to recover from its own mistakes, which cloning alone never shows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+from torch import nn
+
+from .dynamics import joint_step
+from .features import build_batch
+from .generator import generate
+from .instance import Instance
+from .policy import GNNPolicy, action_mask, masked_distribution
+from .reward import RewardConfig
+
+
+@dataclasses.dataclass
+class Sample:
+    instance: Instance
+    positions: np.ndarray
+    action: np.ndarray  # expert joint action
+    value: float  # discounted return of the expert from this state
+
+
+def expert_plan(inst: Instance, positions: np.ndarray) -> list[list[int]]:
+    from .solvers import solve
+
+    start = dataclasses.replace(inst, starts=tuple(int(p) for p in positions), meta={})
+    return solve(start, "astar", time_limit=30).plan
+
+
+def plan_samples(inst: Instance, positions: np.ndarray, plan: list[list[int]], reward: RewardConfig,
+                 first_only: bool = False) -> list[Sample]:
+    """Samples along ``plan`` from ``positions``, with discounted returns-to-go under ``reward``."""
+    if not plan:  # already home: the expert stays
+        stay = np.asarray(positions)
+        return [Sample(inst, stay, stay.copy(), 0.0)]
+    pos = np.asarray(positions)
+    states, rewards = [], []
+    for actions in plan:
+        out = joint_step(inst, pos, np.asarray(actions))
+        at_goal = bool(np.array_equal(out.next_positions, inst.goals))
+        rewards.append(float(reward.reward(out.team_cost, out.cc, out.rc, at_goal)))
+        states.append(pos)
+        pos = out.next_positions
+    returns, acc = [], 0.0
+    for r in reversed(rewards):
+        acc = r + reward.gamma * acc
+        returns.append(acc)
+    returns.reverse()
+    samples = [Sample(inst, s, np.asarray(a), g) for s, a, g in zip(states, plan, returns)]
+    return samples[:1] if first_only else samples
+
+
+def random_instances(count: int, rng: np.random.Generator, nodes: tuple[int, int], agents: tuple[int, int],
+                     densities: list[str]) -> list[Instance]:
+    return [generate(None, rng, num_nodes=int(rng.integers(nodes[0], nodes[1] + 1)),
+                     num_agents=int(rng.integers(agents[0], agents[1] + 1)),
+                     density=densities[int(rng.integers(len(densities)))]) for _ in range(count)]
+
+
+def expert_samples(instances: list[Instance], reward: RewardConfig) -> list[Sample]:
+    samples = []
+    for inst in instances:
+        start = np.asarray(inst.starts)
+        samples += plan_samples(inst, start, expert_plan(inst, start), reward)
+    return samples
+
+
+@torch.no_grad()
+def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: RewardConfig,
+                   generator: torch.Generator, max_steps_per_node: int = 3) -> list[Sample]:
+    """States the (sampling) policy visits, each labelled with astar's first action from there."""
+    from .policy import evaluate_actions
+
+    policy.eval()
+    positions = [np.asarray(i.starts) for i in instances]
+    active = list(range(len(instances)))
+    samples: list[Sample] = []
+    for _ in range(max_steps_per_node * max(i.num_nodes for i in instances)):
+        if not active:
+            break
+        batch = build_batch([instances[i] for i in active], [positions[i] for i in active])
+        actions, _, _, _ = evaluate_actions(policy, batch, action_mask(batch), generator=generator)
+        actions = actions.numpy()
+        offset, still = 0, []
+        for i in active:
+            inst = instances[i]
+            act = actions[offset: offset + inst.num_agents]
+            offset += inst.num_agents
+            samples += plan_samples(inst, positions[i], expert_plan(inst, positions[i]), reward, first_only=True)
+            positions[i] = joint_step(inst, positions[i], act).next_positions
+            if not np.array_equal(positions[i], inst.goals):
+                still.append(i)
+        active = still
+    return samples
+
+
+def fit(policy: GNNPolicy, optimizer, samples: list[Sample], steps: int, batch_size: int,
+        rng: np.random.Generator, max_grad_norm: float, value_coef: float = 0.5, on_step=None) -> float:
+    """Cross-entropy on expert actions plus value regression; returns the last loss."""
+    loss_value = float("nan")
+    policy.train()
+    for step in range(steps):
+        pick = rng.choice(len(samples), size=min(batch_size, len(samples)), replace=False)
+        chosen = [samples[i] for i in pick]
+        batch = build_batch([s.instance for s in chosen], [s.positions for s in chosen])
+        target = torch.from_numpy(np.concatenate([s.action for s in chosen]))
+        logits, value = policy(batch)
+        ce = -masked_distribution(logits, action_mask(batch)).log_prob(target).mean()
+        returns = torch.tensor([s.value for s in chosen], dtype=value.dtype)
+        loss = ce + value_coef * 0.5 * ((value - returns) ** 2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(policy.parameters(), max_grad_norm)
+        optimizer.step()
+        loss_value = ce.item()
+        if on_step is not None:
+            on_step(step, loss_value)
+    return loss_value
+
+
+__all__ = ["Sample", "expert_samples", "dagger_samples", "fit", "random_instances"]

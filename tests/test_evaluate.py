@@ -1,0 +1,122 @@
+"""evaluate.py: SPEC section 6's summary, numbers recomputed by hand from replayed plans, and bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from gnncoord.dynamics import replay
+from gnncoord.generator import generate
+from gnncoord.instance import save_instances
+from gnncoord.policy import GNNPolicy, PolicyConfig
+from gnncoord.ppo import Args, load_checkpoint, save_checkpoint
+from gnncoord.rollout import run_policy
+from gnncoord.solvers import solve
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def evaluate(*args):
+    return subprocess.run([sys.executable, str(REPO / "evaluate.py"), *map(str, args)], capture_output=True,
+                          text=True, cwd=REPO)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("model")
+    torch.manual_seed(0)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2))
+    save_checkpoint(folder / "best.pt", policy, None, Args(hidden=16, layers=2), {"iteration": 0})
+    return folder
+
+
+@pytest.fixture(scope="module")
+def instances():
+    return [generate(num_nodes=n, num_agents=k, density=d, seed=s) for s, (n, k, d) in
+            enumerate([(5, 2, "sparse"), (5, 2, "dense"), (6, 3, "moderate"), (7, 2, "dense"), (6, 3, "sparse")])]
+
+
+def test_summary_matches_a_hand_computation(tmp_path, checkpoint, instances):
+    labelled = [i.with_meta(optimal_cost=solve(i, "jsg").cost) for i in instances]
+    path = tmp_path / "set.jsonl"
+    save_instances(path, labelled)
+    out = tmp_path / "report"
+    result = evaluate("--checkpoint", checkpoint, "--instances", path, "--json", "--out", out)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+
+    policy, _ = load_checkpoint(checkpoint)
+    ratios, reached = [], []
+    for inst, outcome in zip(labelled, run_policy(policy, labelled)):
+        rep = replay(inst, outcome.plan)
+        opt = inst.meta["optimal_cost"]
+        ratio = (1.0 if rep.cost == opt == 0 else opt / rep.cost) if rep.reached else 0.0
+        ratios.append(ratio)
+        reached.append(rep.reached)
+    assert summary["n_instances"] == 5
+    assert summary["mean_optimality"] == pytest.approx(sum(ratios) / 5)
+    assert summary["success_rate"] == pytest.approx(sum(reached) / 5)
+    groups = {(g["nodes"], g["agents"]): g for g in summary["groups"]}
+    assert set(groups) == {(5, 2), (6, 3), (7, 2)}
+    assert groups[(5, 2)]["n_instances"] == 2
+    assert groups[(5, 2)]["mean_optimality"] == pytest.approx((ratios[0] + ratios[1]) / 2)
+    for key in ("median_optimality", "worst", "naive_optimality", "median_policy_time_s", "success_rate"):
+        assert key in groups[(6, 3)]
+    for name in ("summary.json", "table.md", "results.csv", "generalization.png", "optimality_vs_time.png",
+                 "examples.png"):
+        assert (out / name).stat().st_size > 0
+
+
+def test_unlabelled_instances_are_labelled_first(tmp_path, checkpoint, instances):
+    path = tmp_path / "raw.jsonl"
+    save_instances(path, instances)
+    labelled = tmp_path / "labelled.jsonl"
+    save_instances(labelled, [i.with_meta(optimal_cost=solve(i, "jsg").cost) for i in instances])
+    raw = json.loads(evaluate("--checkpoint", checkpoint, "--instances", path, "--json", "--workers", 1).stdout)
+    ref = json.loads(evaluate("--checkpoint", checkpoint, "--instances", labelled, "--json").stdout)
+    assert raw["mean_optimality"] == pytest.approx(ref["mean_optimality"])
+    assert raw["groups"][0]["median_exact_time_s"] is not None
+
+
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, checkpoint, instances):
+    good = tmp_path / "good.jsonl"
+    save_instances(good, instances[:1])
+    bad_json = tmp_path / "bad.jsonl"
+    bad_json.write_text('{"num_nodes": 3}\n')
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"\x00garbage")
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "best.pt").write_bytes((checkpoint / "best.pt").read_bytes())
+    saved = json.loads((checkpoint / "args.json").read_text())
+    saved["policy_config"]["layers"] = 5
+    (other / "args.json").write_text(json.dumps(saved))
+    out = tmp_path / "out"
+    cases = [
+        (["--checkpoint", tmp_path / "missing.pt", "--instances", good], "missing.pt"),
+        (["--checkpoint", corrupt, "--instances", good], "corrupt.pt"),
+        (["--checkpoint", other, "--instances", good], "architecture"),
+        (["--checkpoint", checkpoint, "--instances", tmp_path / "nope.jsonl"], "nope.jsonl"),
+        (["--checkpoint", checkpoint, "--instances", bad_json], "bad.jsonl line 1"),
+        (["--checkpoint", checkpoint, "--instances", good, "--decode", "beam"], "--decode"),
+        (["--checkpoint", checkpoint, "--instances", good, "--samples", "0"], "--samples"),
+    ]
+    for args, words in cases:
+        result = evaluate(*args, "--out", out)
+        assert result.returncode == 2, (args, result.stderr)
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0], result.stderr
+        assert not out.exists()
+
+
+def test_sampled_decoding_is_never_worse_than_greedy(tmp_path, checkpoint, instances):
+    labelled = tmp_path / "set.jsonl"
+    save_instances(labelled, [i.with_meta(optimal_cost=solve(i, "jsg").cost) for i in instances])
+    greedy = json.loads(evaluate("--checkpoint", checkpoint, "--instances", labelled, "--json").stdout)
+    sampled = json.loads(evaluate("--checkpoint", checkpoint, "--instances", labelled, "--json",
+                                  "--decode", "sample", "--samples", 4).stdout)
+    assert sampled["mean_optimality"] >= greedy["mean_optimality"] - 1e-12
+    assert sampled["success_rate"] >= greedy["success_rate"]
