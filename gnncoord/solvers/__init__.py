@@ -25,8 +25,15 @@ def _solve_qlearning(inst: Instance, **options) -> SolveResult:
     return solve_qlearning(inst, **options)
 
 
+def _solve_ppo_mlp(inst: Instance, **options) -> SolveResult:
+    from ..ppo_mlp import solve_ppo_mlp  # imported on use: torch must not load for the other methods
+
+    return solve_ppo_mlp(inst, **options)
+
+
 #: Learned single-EG methods: their ``time_s`` is training plus inference and ``optimal`` is False.
 SOLVERS["qlearning"] = _solve_qlearning
+SOLVERS["ppo-mlp"] = _solve_ppo_mlp
 
 
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:

@@ -1,0 +1,416 @@
+"""The seed's masked PPO with an MLP policy, CleanRL style: single-EG (``positions``) or multi-EG (``full``)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from .envs import TeamCoordEnv
+from .instance import Instance
+from .qlearning import solver_reward
+from .reward import RewardConfig
+from .solvers.base import SolveResult, failure, finish
+
+#: Logit given to an invalid action: exp() of it underflows to exactly 0 in float32, unlike a
+#: merely large negative number, and unlike -inf it keeps ``p * log p`` finite (0 * -1e9 = 0).
+MASKED_LOGIT = -1e9
+
+
+@dataclass
+class Args:
+    """Everything one training run depends on; ``python -m gnncoord.ppo_mlp --help`` lists them."""
+
+    exp_name: str = "ppo_mlp"
+    """Experiment name, part of the TensorBoard run directory."""
+    seed: int = 0
+    """Seeds torch and the numpy Generator that seeds the environments and shuffles minibatches."""
+    instance: str | None = None
+    """Single-EG: path of the instance file (first instance of a ``.jsonl``); None = multi-EG."""
+    num_nodes: int = 5
+    """Multi-EG: nodes of every random EG (``full`` observations need a fixed ``n``)."""
+    num_agents: int = 2
+    """Multi-EG: team size of every random EG."""
+    density: str = "moderate"
+    """Multi-EG: generator density class (sparse, moderate, dense)."""
+    total_timesteps: int = 1_000_000
+    """Most environment steps (summed over the parallel copies) before training stops."""
+    time_limit: float | None = None
+    """Wall-clock seconds for training plus the final greedy rollout; None = no limit."""
+    learning_rate: float = 1e-3
+    """Adam step size at the start (annealed linearly to 0 over ``total_timesteps`` when ``anneal_lr``)."""
+    num_envs: int = 8
+    """Parallel environment copies, stepped in one numpy batch of observations."""
+    num_steps: int = 32
+    """Steps per copy per rollout; batch size is ``num_envs * num_steps``."""
+    anneal_lr: bool = True
+    """Anneal the learning rate with the iteration count (not with wall time: keeps runs reproducible)."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """Lambda of generalised advantage estimation."""
+    num_minibatches: int = 4
+    """Minibatches per epoch."""
+    update_epochs: int = 4
+    """Passes over each rollout batch."""
+    norm_adv: bool = True
+    """Normalise advantages per minibatch."""
+    clip_coef: float = 0.2
+    """PPO's surrogate clipping coefficient (also clips the value update when ``clip_vloss``)."""
+    clip_vloss: bool = True
+    """Clipped value loss, as in the PPO paper's implementation."""
+    ent_coef: float = 0.01
+    """Weight of the entropy bonus (entropy over valid actions only)."""
+    vf_coef: float = 0.5
+    """Weight of the value loss."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip."""
+    target_kl: float | None = None
+    """Stop an update's epochs early once the approximate KL exceeds this; None = never."""
+    hidden_size: int = 64
+    """Width of the two hidden layers of actor and critic."""
+    goal_bonus: float | None = None
+    """r_g on reaching the goals. None: single-EG uses qlearning.solver_reward's instance-scaled bonus
+    (with SPEC's 10 and gamma 0.95 staying put forever beats a long trip to the goal); multi-EG 10 + 4 n."""
+    max_steps: int | None = None
+    """Episode truncation horizon; None = the env's default (4 n)."""
+    stop_window: int = 15
+    """Single-EG stopping rule: stop once the greedy rollouts after the last this-many updates all
+    reached the goals with returns within ``stop_tolerance`` of each other."""
+    stop_tolerance: float = 0.2
+    """See ``stop_window`` (the seed's 0.2, as in the Q-learner)."""
+    min_updates: int = 30
+    """Never stop by the stopping rule before this many updates."""
+    log_dir: str | None = "runs"
+    """TensorBoard root; the run goes to ``{log_dir}/{env}__{exp_name}__{seed}__{time}``. None = no logging."""
+
+
+class Agent(nn.Module):
+    """Separate actor and critic MLPs; the actor has one categorical head of ``n + 1`` logits per agent."""
+
+    def __init__(self, obs_size: int, num_agents: int, num_actions: int, hidden: int = 64):
+        super().__init__()
+        self.num_agents, self.num_actions = num_agents, num_actions
+        self.critic = nn.Sequential(
+            layer_init(nn.Linear(obs_size, hidden)), nn.Tanh(),
+            layer_init(nn.Linear(hidden, hidden)), nn.Tanh(),
+            layer_init(nn.Linear(hidden, 1), std=1.0))
+        self.actor = nn.Sequential(
+            layer_init(nn.Linear(obs_size, hidden)), nn.Tanh(),
+            layer_init(nn.Linear(hidden, hidden)), nn.Tanh(),
+            # small last layer: the first policy is near uniform over each agent's valid actions
+            layer_init(nn.Linear(hidden, num_agents * num_actions), std=0.01))
+
+    def get_value(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.critic(obs).squeeze(-1)
+
+    def masked_log_probs(self, obs: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+        """``(B, N, n + 1)`` per-agent log-probabilities; invalid actions get probability 0."""
+        logits = self.actor(obs).view(-1, self.num_agents, self.num_actions)
+        return masked_log_softmax(logits, masks)
+
+    def get_action_and_value(self, obs, masks, action=None):
+        """Sample (or score the given) joint action: ``(action, joint log-prob, entropy, value)``."""
+        log_probs = self.masked_log_probs(obs, masks)
+        if action is None:
+            action = sample_actions(log_probs)
+        joint_log_prob = log_probs.gather(-1, action.unsqueeze(-1)).squeeze(-1).sum(-1)
+        return action, joint_log_prob, masked_entropy(log_probs, masks).sum(-1), self.get_value(obs)
+
+
+def layer_init(layer: nn.Linear, std: float = math.sqrt(2), bias_const: float = 0.0) -> nn.Linear:
+    torch.nn.init.orthogonal_(layer.weight, std)
+    torch.nn.init.constant_(layer.bias, bias_const)
+    return layer
+
+
+def masked_log_softmax(logits: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+    return torch.log_softmax(torch.where(masks, logits, torch.full_like(logits, MASKED_LOGIT)), dim=-1)
+
+
+def sample_actions(log_probs: torch.Tensor) -> torch.Tensor:
+    """One action per row of the last axis; ``torch.multinomial`` never draws a probability-0 entry."""
+    flat = log_probs.exp().reshape(-1, log_probs.shape[-1])
+    return torch.multinomial(flat, 1).view(log_probs.shape[:-1])
+
+
+def masked_entropy(log_probs: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+    """Entropy of each categorical over its valid actions only (masked entries contribute nothing)."""
+    p_log_p = log_probs.exp() * log_probs
+    return -torch.where(masks, p_log_p, torch.zeros_like(p_log_p)).sum(-1)
+
+
+def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor], args: Args,
+               rng: np.random.Generator) -> dict[str, float]:
+    """``update_epochs`` passes of clipped PPO over one rollout batch (flattened, masks included)."""
+    batch_size = len(batch["obs"])
+    minibatch_size = max(1, batch_size // args.num_minibatches)
+    clipfracs, approx_kl, old_approx_kl = [], torch.tensor(0.0), torch.tensor(0.0)
+    for _ in range(args.update_epochs):
+        order = rng.permutation(batch_size)
+        for start in range(0, batch_size, minibatch_size):
+            idx = torch.from_numpy(order[start:start + minibatch_size])
+            # the stored masks are re-applied: the new policy is scored on the same valid sets
+            _, new_log_prob, entropy, new_value = agent.get_action_and_value(
+                batch["obs"][idx], batch["masks"][idx], batch["actions"][idx])
+            log_ratio = new_log_prob - batch["log_probs"][idx]
+            ratio = log_ratio.exp()
+            with torch.no_grad():
+                old_approx_kl = (-log_ratio).mean()
+                approx_kl = ((ratio - 1) - log_ratio).mean()  # the low-variance k3 estimator
+                clipfracs.append(((ratio - 1.0).abs() > args.clip_coef).float().mean().item())
+
+            adv = batch["advantages"][idx]
+            if args.norm_adv and len(idx) > 1:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            pg_loss = torch.max(-adv * ratio, -adv * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)).mean()
+
+            returns, old_value = batch["returns"][idx], batch["values"][idx]
+            if args.clip_vloss:
+                v_clipped = old_value + torch.clamp(new_value - old_value, -args.clip_coef, args.clip_coef)
+                v_loss = 0.5 * torch.max((new_value - returns) ** 2, (v_clipped - returns) ** 2).mean()
+            else:
+                v_loss = 0.5 * ((new_value - returns) ** 2).mean()
+
+            entropy_loss = entropy.mean()
+            loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+            optimizer.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+            optimizer.step()
+        if args.target_kl is not None and approx_kl > args.target_kl:
+            break
+
+    y_pred, y_true = batch["values"].numpy(), batch["returns"].numpy()
+    var_y = np.var(y_true)
+    return {"value_loss": v_loss.item(), "policy_loss": pg_loss.item(), "entropy": entropy_loss.item(),
+            "old_approx_kl": old_approx_kl.item(), "approx_kl": approx_kl.item(),
+            "clipfrac": float(np.mean(clipfracs)), "loss": loss.item(),
+            "explained_variance": float("nan") if var_y == 0 else float(1 - np.var(y_true - y_pred) / var_y)}
+
+
+def make_envs(args: Args, instance: Instance | None, rng: np.random.Generator) -> list[TeamCoordEnv]:
+    if instance is not None:
+        bonus = solver_reward(instance).goal_bonus if args.goal_bonus is None else args.goal_bonus
+        reward = RewardConfig(goal_bonus=bonus, gamma=args.gamma)
+        return [TeamCoordEnv(instance, "positions", max_steps=args.max_steps, reward=reward)
+                for _ in range(args.num_envs)]
+    bonus = 10.0 + 4.0 * args.num_nodes if args.goal_bonus is None else args.goal_bonus
+    reward = RewardConfig(goal_bonus=bonus, gamma=args.gamma)
+    envs = [TeamCoordEnv(None, "full", max_steps=args.max_steps, reward=reward, num_nodes=args.num_nodes,
+                         num_agents=args.num_agents, density=args.density) for _ in range(args.num_envs)]
+    for env in envs:  # each copy draws its own sequence of random EGs
+        env.reset(seed=int(rng.integers(2**31)))
+    return envs
+
+
+def greedy_rollout(agent: Agent, env: TeamCoordEnv, **reset_options) -> tuple[list[list[int]], float, bool]:
+    """Argmax over each agent's valid actions until the goals or truncation: ``(plan, return, reached)``."""
+    obs, _ = env.reset(**reset_options)
+    plan, ret = [], 0.0
+    with torch.no_grad():
+        for _ in range(env.max_steps):
+            log_probs = agent.masked_log_probs(torch.from_numpy(obs)[None], torch.from_numpy(env.action_masks())[None])
+            action = log_probs[0].argmax(-1).numpy()
+            plan.append(action.tolist())
+            obs, reward, terminated, truncated, _ = env.step(action)
+            ret += reward
+            if terminated:
+                return plan, ret, True
+            if truncated:
+                break
+    return plan, ret, False
+
+
+def train(args: Args, instance: Instance | None = None) -> tuple[Agent, dict]:
+    """Train on ``instance`` (single-EG) or on random EGs (multi-EG, ``instance`` None)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # tiny networks: threads cost more than they give, and the CPU is shared
+    try:
+        return run_training(args, instance)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
+    """The CleanRL loop: collect a rollout, GAE, PPO update, log, check the stopping rule."""
+    started = time.perf_counter()
+    # Leave room for the final greedy rollout inside the time limit (it is a few ms).
+    deadline = math.inf if args.time_limit is None else started + 0.98 * args.time_limit
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    envs = make_envs(args, instance, rng)
+    eval_env = TeamCoordEnv(instance, "positions", max_steps=args.max_steps,
+                            reward=envs[0].reward_config) if instance is not None else None
+    n, N = envs[0].instance.num_nodes, envs[0].instance.num_agents
+    obs_size = envs[0].observation_space.shape[0]
+    agent = Agent(obs_size, N, n + 1, args.hidden_size)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+
+    writer = None
+    if args.log_dir is not None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        env_name = f"single-{instance.name or f'n{n}'}" if instance is not None else f"multi-n{n}-N{N}-{args.density}"
+        env_name = "".join(c if c.isalnum() or c in "-_." else "_" for c in env_name)
+        writer = SummaryWriter(f"{args.log_dir}/{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
+        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(
+            f"|{k}|{v}|" for k, v in dataclasses.asdict(args).items()))
+
+    # Rollout storage; masks are stored so the update scores actions against the same valid sets.
+    T, E = args.num_steps, args.num_envs
+    obs_buf = torch.zeros((T, E, obs_size))
+    mask_buf = torch.zeros((T, E, N, n + 1), dtype=torch.bool)
+    action_buf = torch.zeros((T, E, N), dtype=torch.long)
+    log_prob_buf, reward_buf, done_buf, value_buf = (torch.zeros((T, E)) for _ in range(4))
+
+    next_obs = torch.from_numpy(np.stack([env.reset()[0] for env in envs]))
+    next_mask = torch.from_numpy(np.stack([env.action_masks() for env in envs]))
+    next_done = torch.zeros(E)
+    batch_size = T * E
+    num_iterations = max(1, args.total_timesteps // batch_size)
+    global_step, greedy_history, stop_reason = 0, [], "total_timesteps"
+    episode_returns, episode_costs, episode_success = [], [], []
+    stats: dict = {}
+    iteration = 0
+    for iteration in range(1, num_iterations + 1):
+        if args.anneal_lr:
+            optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1.0) / num_iterations) * args.learning_rate
+
+        for step in range(T):
+            global_step += E
+            obs_buf[step], mask_buf[step], done_buf[step] = next_obs, next_mask, next_done
+            with torch.no_grad():
+                action, log_prob, _, value = agent.get_action_and_value(next_obs, next_mask)
+            action_buf[step], log_prob_buf[step], value_buf[step] = action, log_prob, value
+            rewards, dones, observations, masks, truncated_obs = np.zeros(E), np.zeros(E), [], [], {}
+            for e, env in enumerate(envs):
+                o, r, terminated, truncated, info = env.step(action[e].numpy())
+                rewards[e], dones[e] = r, terminated or truncated
+                if terminated or truncated:
+                    episode_returns.append(info["episode_return"])
+                    episode_success.append(info["is_success"])
+                    if info["is_success"]:
+                        episode_costs.append(info["episode_team_cost"])
+                    if truncated and not terminated:
+                        truncated_obs[e] = o
+                    o, _ = env.reset()
+                observations.append(o)
+                masks.append(env.action_masks())
+            if truncated_obs:
+                # A time-out is not a terminal state: bootstrap with the value of where it stopped.
+                with torch.no_grad():
+                    final_values = agent.get_value(torch.from_numpy(np.stack(list(truncated_obs.values()))))
+                for e, v in zip(truncated_obs, final_values.tolist()):
+                    rewards[e] += args.gamma * v
+            reward_buf[step] = torch.from_numpy(rewards).float()
+            next_obs = torch.from_numpy(np.stack(observations))
+            next_mask = torch.from_numpy(np.stack(masks))
+            next_done = torch.from_numpy(dones).float()
+
+        # Generalised advantage estimation, bootstrapped from the state after the rollout.
+        with torch.no_grad():
+            next_value = agent.get_value(next_obs)
+            advantages = torch.zeros((T, E))
+            last_gae = torch.zeros(E)
+            for t in reversed(range(T)):
+                next_non_terminal = 1.0 - (next_done if t == T - 1 else done_buf[t + 1])
+                next_values = next_value if t == T - 1 else value_buf[t + 1]
+                delta = reward_buf[t] + args.gamma * next_values * next_non_terminal - value_buf[t]
+                last_gae = delta + args.gamma * args.gae_lambda * next_non_terminal * last_gae
+                advantages[t] = last_gae
+            returns = advantages + value_buf
+
+        batch = {"obs": obs_buf.reshape(batch_size, obs_size), "masks": mask_buf.reshape(batch_size, N, n + 1),
+                 "actions": action_buf.reshape(batch_size, N), "log_probs": log_prob_buf.reshape(-1),
+                 "advantages": advantages.reshape(-1), "returns": returns.reshape(-1),
+                 "values": value_buf.reshape(-1)}
+        stats = ppo_update(agent, optimizer, batch, args, rng)
+
+        if eval_env is not None:
+            _, greedy_return, reached = greedy_rollout(agent, eval_env)
+            greedy_history.append((greedy_return, reached))
+            stats.update(greedy_return=greedy_return, greedy_reached=float(reached))
+        if writer is not None:
+            writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
+            if episode_returns:
+                writer.add_scalar("charts/episodic_return", float(np.mean(episode_returns)), global_step)
+                writer.add_scalar("charts/success_rate", float(np.mean(episode_success)), global_step)
+            if episode_costs:
+                writer.add_scalar("charts/episodic_team_cost", float(np.mean(episode_costs)), global_step)
+            if eval_env is not None:
+                writer.add_scalar("charts/greedy_return", greedy_return, global_step)
+                writer.add_scalar("charts/greedy_reached", float(reached), global_step)
+            for key in ("value_loss", "policy_loss", "entropy", "old_approx_kl", "approx_kl", "clipfrac",
+                        "explained_variance"):
+                writer.add_scalar(f"losses/{key}", stats[key], global_step)
+            writer.add_scalar("charts/SPS", int(global_step / (time.perf_counter() - started)), global_step)
+        stats.update(success_rate=float(np.mean(episode_success)) if episode_success else 0.0)
+        episode_returns, episode_costs, episode_success = [], [], []
+
+        window = greedy_history[-args.stop_window:]
+        if (iteration >= args.min_updates and len(window) == args.stop_window and all(r for _, r in window)
+                and max(g for g, _ in window) - min(g for g, _ in window) < args.stop_tolerance):
+            stop_reason = "converged"
+            break
+        if time.perf_counter() > deadline:
+            stop_reason = "time_limit"
+            break
+    if writer is not None:
+        writer.close()
+    stats.update(iterations=iteration, global_step=global_step, stop=stop_reason,
+                 train_time_s=time.perf_counter() - started)
+    return agent, stats
+
+
+def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int = 0, **_ignored) -> SolveResult:
+    """``gnncoord solve --method ppo-mlp``: single-EG training plus the greedy rollout, timed together."""
+    started = time.perf_counter()
+    if inst.starts == inst.goals:
+        return finish(inst, "ppo-mlp", [], optimal=False, started=started)
+    args = Args(seed=seed, time_limit=time_limit, log_dir=None)
+    agent, stats = train(args, inst)
+    plan, _, reached = greedy_rollout(agent, TeamCoordEnv(inst, "positions", max_steps=args.max_steps))
+    stats = {k: stats[k] for k in ("iterations", "global_step", "stop", "train_time_s", "success_rate")}
+    if not reached:
+        return failure(inst, "ppo-mlp", started=started, stats=stats)
+    return finish(inst, "ppo-mlp", plan, optimal=False, started=started, stats=stats)
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    """Command-line flags named after :class:`Args`' fields (``--total-timesteps 100000``)."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in ("bool",):
+            parser.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes"), default=f.default)
+        else:
+            kind = {"int": int, "float": float}.get(f.type.split(" ")[0], str)
+            parser.add_argument(flag, type=kind, default=f.default)
+    return Args(**vars(parser.parse_args(argv)))
+
+
+def main(argv: list[str] | None = None) -> None:
+    from .instance import load_instances
+
+    args = parse_args(argv)
+    instance = load_instances(args.instance)[0] if args.instance else None
+    agent, stats = train(args, instance)
+    print({k: v for k, v in stats.items()})
+    if instance is not None:
+        plan, _, reached = greedy_rollout(agent, TeamCoordEnv(instance, "positions", max_steps=args.max_steps))
+        print({"reached": reached, "plan": plan})
+
+
+if __name__ == "__main__":
+    main()
+
+
+__all__ = ["Args", "Agent", "masked_log_softmax", "masked_entropy", "sample_actions", "ppo_update",
+           "greedy_rollout", "train", "solve_ppo_mlp"]

@@ -1,0 +1,129 @@
+"""Masked PPO with an MLP: masking is exact, one update behaves, the solve method and its seeding."""
+
+import numpy as np
+import pytest
+import torch
+
+from gnncoord.dynamics import action_mask, replay
+from gnncoord.generator import generate
+from gnncoord.ppo_mlp import (Agent, Args, masked_entropy, masked_log_softmax, ppo_update, sample_actions,
+                              solve_ppo_mlp, train)
+from gnncoord.solvers import solve
+
+
+def random_masks(rng, shape):
+    masks = rng.random(shape) < 0.4
+    masks[..., -1] = masks[..., -1] | ~masks.any(-1)  # every agent keeps at least one valid action
+    return torch.from_numpy(masks)
+
+
+def test_masking_never_lets_an_invalid_action_through():
+    rng = np.random.default_rng(0)
+    torch.manual_seed(0)
+    for _ in range(50):
+        batch, agents, actions = (int(x) for x in rng.integers(1, 8, size=3))
+        masks = random_masks(rng, (batch, agents, actions + 1))
+        logits = torch.from_numpy(rng.normal(0, 5, size=masks.shape).astype(np.float32))
+        log_probs = masked_log_softmax(logits, masks)
+        probs = log_probs.exp()
+        assert torch.all(probs[~masks] == 0.0)
+        assert torch.allclose(probs.sum(-1), torch.ones(batch, agents))
+        for _ in range(20):
+            drawn = sample_actions(log_probs)
+            assert masks.gather(-1, drawn.unsqueeze(-1)).all()
+        # entropy over the valid actions only, i.e. that of a categorical restricted to them
+        for b in range(batch):
+            for k in range(agents):
+                valid = torch.distributions.Categorical(logits=logits[b, k][masks[b, k]])
+                assert masked_entropy(log_probs, masks)[b, k].item() == pytest.approx(valid.entropy().item(), abs=1e-5)
+
+
+def test_masks_of_real_states_only_allow_valid_moves():
+    inst = generate(num_nodes=8, num_agents=3, density="moderate", seed=4)
+    agent = Agent(3 * 8, 3, 9)
+    rng = np.random.default_rng(1)
+    positions = rng.integers(0, 8, size=(64, 3))
+    masks = torch.from_numpy(action_mask(inst, positions))
+    obs = torch.zeros(64, 24)
+    obs[torch.arange(64)[:, None], torch.from_numpy(positions + np.arange(3) * 8)] = 1.0
+    action, _, entropy, _ = agent.get_action_and_value(obs, masks)
+    for row, pos in zip(action.numpy(), positions):
+        replay_inst = inst.to_dict() | {"starts": pos.tolist()}
+        assert replay(type(inst).from_dict(replay_inst), [row.tolist()], strict=True).invalid == 0
+    assert torch.isfinite(entropy).all()
+
+
+def fixed_batch(agent, rng, size=256, agents=2, nodes=6):
+    obs = torch.from_numpy(rng.random((size, agents * nodes)).astype(np.float32))
+    masks = random_masks(rng, (size, agents, nodes + 1))
+    with torch.no_grad():
+        action, log_prob, _, value = agent.get_action_and_value(obs, masks)
+    advantages = torch.from_numpy(rng.normal(size=size).astype(np.float32))
+    return {"obs": obs, "masks": masks, "actions": action, "log_probs": log_prob, "advantages": advantages,
+            "returns": value + advantages, "values": value}
+
+
+def test_ppo_update_on_a_fixed_batch_clips_and_stays_finite():
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    agent = Agent(12, 2, 7)
+    batch = fixed_batch(agent, rng)
+    before = [p.detach().clone() for p in agent.parameters()]
+    args = Args(learning_rate=3e-2, update_epochs=8, num_minibatches=4)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate)
+    stats = ppo_update(agent, optimizer, batch, args, rng)
+    assert any(not torch.equal(a, b) for a, b in zip(before, agent.parameters()))
+    assert stats["clipfrac"] > 0  # the policy moved past the clip range on some samples
+    assert all(np.isfinite(stats[k]) for k in ("loss", "policy_loss", "value_loss", "approx_kl", "old_approx_kl"))
+    with torch.no_grad():  # masked actions still have probability exactly 0 after the update
+        probs = agent.masked_log_probs(batch["obs"], batch["masks"]).exp()
+    assert torch.all(probs[~batch["masks"]] == 0.0)
+
+
+def test_untouched_policy_gives_ratio_one():
+    torch.manual_seed(0)
+    rng = np.random.default_rng(3)
+    agent = Agent(12, 2, 7)
+    batch = fixed_batch(agent, rng)
+    stats = ppo_update(agent, torch.optim.SGD(agent.parameters(), lr=0.0), batch,
+                       Args(update_epochs=1, num_minibatches=1), rng)
+    assert stats["clipfrac"] == 0 and stats["approx_kl"] == pytest.approx(0.0, abs=1e-6)
+
+
+def quick_instance():
+    """A 6-node instance on which the stopping rule fires after about 30 updates (a few seconds)."""
+    return generate(num_nodes=6, num_agents=2, density="moderate", seed=5001, risky_ratio=0.5)
+
+
+def test_solve_returns_a_valid_plan_or_a_failure():
+    inst = quick_instance()
+    result = solve(inst, "ppo-mlp", seed=0, time_limit=20)
+    if result.reached:
+        assert replay(inst, result.plan).reached and result.cost == pytest.approx(replay(inst, result.plan).cost)
+        assert result.cost >= solve(inst, "astar").cost - 1e-9
+    else:
+        assert result.cost is None and result.plan == []
+    assert not result.optimal and result.time_s <= 20 * 1.1
+    starved = solve_ppo_mlp(generate(num_nodes=15, num_agents=3, density="dense", seed=1), time_limit=0.05)
+    assert starved.time_s < 2  # the time limit is respected; the answer may well be a failure
+
+
+def test_same_seed_same_result():
+    inst = quick_instance()
+    args = Args(seed=5, total_timesteps=2048, log_dir=None)
+    (agent_a, stats_a), (agent_b, stats_b) = train(args, inst), train(args, inst)
+    assert stats_a["greedy_return"] == stats_b["greedy_return"] and stats_a["loss"] == stats_b["loss"]
+    assert all(torch.equal(a, b) for a, b in zip(agent_a.parameters(), agent_b.parameters()))
+    first, second = solve(inst, "ppo-mlp", seed=0), solve(inst, "ppo-mlp", seed=0)
+    assert first.stats["stop"] == "converged" and first.plan == second.plan
+    assert first.stats["iterations"] == second.stats["iterations"]
+
+
+def test_multi_eg_trains_on_full_observations_and_logs(tmp_path):
+    args = Args(num_nodes=5, num_agents=2, total_timesteps=512, num_envs=4, num_steps=64, log_dir=str(tmp_path))
+    agent, stats = train(args)
+    assert stats["iterations"] == 2 and np.isfinite(stats["loss"])
+    assert agent.actor[0].in_features == 2 * 2 * 5 + 25 + 125 + 1
+    run_dirs = list(tmp_path.iterdir())
+    assert len(run_dirs) == 1 and run_dirs[0].name.startswith("multi-n5-N2-moderate__ppo_mlp__0__")
+    assert any(f.name.startswith("events.out.tfevents") for f in run_dirs[0].iterdir())
