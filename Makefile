@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-fast lint bench clean
+.PHONY: run demo test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -13,7 +13,13 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The main job: train the quick preset (a few minutes on 2 cores), then evaluate it on every data/ set.
 run: $(STAMP)
+	rm -rf runs/quick
+	$(PY) train.py --preset quick --run-dir runs/quick
+	$(PY) evaluate.py --checkpoint runs/quick --out runs/quick/eval
+
+demo: $(STAMP)
 	$(PY) -m gnncoord demo
 
 test: $(STAMP)

@@ -96,6 +96,13 @@ class AgentBatch:
     cand_action: torch.Tensor  # (C,) the action (= destination node, local) of each move
     stay_action: torch.Tensor  # (K,) own node, local
     support_action: torch.Tensor  # (K,) n_b
+    rank: torch.Tensor  # (K,) the agent's index in its team: agents decide in this order
+    last: torch.Tensor  # (K,) bool: the team's last agent to decide
+    pair_cand: torch.Tensor  # (Q,) candidate move ...
+    pair_node: torch.Tensor  # (Q,) ... and a support node of its edge (node index in the mover's copy)
+    mate_src: torch.Tensor  # (R,) agent j ...
+    mate_dst: torch.Tensor  # (R,) ... decides before teammate k
+    mate_node: torch.Tensor  # (R,) j's position as a node of k's copy
     num_graphs: int
     num_actions: int  # max n_b + 1 (width of the logits)
 
@@ -107,7 +114,8 @@ def build_batch(instances: list[Instance], positions: list[np.ndarray]) -> Agent
     """Featurise agents at ``positions[b]`` on ``instances[b]`` for every ``b``."""
     xs, srcs, dsts, attrs, copy_ids = [], [], [], [], []
     self_nodes, graph_ids, cand_e, cand_a, cand_act, stay, support = [], [], [], [], [], [], []
-    node_offset = edge_offset = agent_offset = 0
+    ranks, lasts, pair_c, pair_n, mate_s, mate_d, mate_n = [], [], [], [], [], [], []
+    node_offset = edge_offset = agent_offset = cand_offset = 0
     for b, (inst, pos) in enumerate(zip(instances, positions)):
         sg = static_graph(inst)
         n, N = sg.n, len(pos)
@@ -165,11 +173,22 @@ def build_batch(instances: list[Instance], positions: list[np.ndarray]) -> Agent
         cand_e.append(edge_offset + k_idx * E + e_idx)
         cand_a.append(agent_offset + k_idx)
         cand_act.append(dst[e_idx])
+        # each candidate move with every support node of its (risky) edge, as a node of the mover's copy
+        c_idx, z_idx = np.nonzero(sg.support[sg.edge_of[e_idx]])
+        pair_c.append(cand_offset + c_idx)
+        pair_n.append(copy_base[k_idx[c_idx], 0] + z_idx)
+        j_idx, k2_idx = np.nonzero(np.triu(np.ones((N, N), dtype=bool), k=1))  # j < k
+        mate_s.append(agent_offset + j_idx)
+        mate_d.append(agent_offset + k2_idx)
+        mate_n.append(copy_base[k2_idx, 0] + pos[j_idx])
+        ranks.append(np.arange(N))
+        lasts.append(np.arange(N) == N - 1)
         stay.append(pos)
         support.append(np.full(N, n))
         node_offset += N * n
         edge_offset += N * E
         agent_offset += N
+        cand_offset += len(e_idx)
 
     cat = lambda parts, dtype: torch.from_numpy(np.concatenate(parts).astype(dtype))
     return AgentBatch(
@@ -184,6 +203,13 @@ def build_batch(instances: list[Instance], positions: list[np.ndarray]) -> Agent
         cand_action=cat(cand_act, np.int64),
         stay_action=cat(stay, np.int64),
         support_action=cat(support, np.int64),
+        rank=cat(ranks, np.int64),
+        last=cat(lasts, np.bool_),
+        pair_cand=cat(pair_c, np.int64),
+        pair_node=cat(pair_n, np.int64),
+        mate_src=cat(mate_s, np.int64),
+        mate_dst=cat(mate_d, np.int64),
+        mate_node=cat(mate_n, np.int64),
         num_graphs=len(instances),
         num_actions=max(inst.num_nodes for inst in instances) + 1,
     )
@@ -193,10 +219,11 @@ def concat_batches(batches: list[AgentBatch]) -> AgentBatch:
     """One :class:`AgentBatch` holding every graph of ``batches`` (indices shifted, as PyG's ``Batch``)."""
     if len(batches) == 1:
         return batches[0]
-    node_off = edge_off = agent_off = graph_off = 0
+    node_off = edge_off = agent_off = graph_off = cand_off = 0
     parts: dict[str, list[torch.Tensor]] = {k: [] for k in (
         "x", "edge_index", "edge_attr", "copy_of_node", "self_node", "graph_of_agent", "cand_edge", "cand_agent",
-        "cand_action", "stay_action", "support_action")}
+        "cand_action", "stay_action", "support_action", "rank", "last", "pair_cand", "pair_node", "mate_src", "mate_dst",
+        "mate_node")}
     for b in batches:
         parts["x"].append(b.x)
         parts["edge_index"].append(b.edge_index + node_off)
@@ -206,8 +233,14 @@ def concat_batches(batches: list[AgentBatch]) -> AgentBatch:
         parts["graph_of_agent"].append(b.graph_of_agent + graph_off)
         parts["cand_edge"].append(b.cand_edge + edge_off)
         parts["cand_agent"].append(b.cand_agent + agent_off)
-        for key in ("cand_action", "stay_action", "support_action"):
+        for key in ("cand_action", "stay_action", "support_action", "rank", "last"):
             parts[key].append(getattr(b, key))
+        parts["pair_cand"].append(b.pair_cand + cand_off)
+        parts["pair_node"].append(b.pair_node + node_off)
+        parts["mate_src"].append(b.mate_src + agent_off)
+        parts["mate_dst"].append(b.mate_dst + agent_off)
+        parts["mate_node"].append(b.mate_node + node_off)
+        cand_off += b.cand_edge.shape[0]
         node_off += b.x.shape[0]
         edge_off += b.edge_attr.shape[0]
         agent_off += b.self_node.shape[0]

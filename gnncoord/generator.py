@@ -188,3 +188,43 @@ def _bfs_hops(source: int, n: int, neighbours: list[list[int]]) -> list[int]:
                     nxt.append(y)
         frontier = nxt
     return dist
+
+
+def generate_grid(rows: int, cols: int, num_agents: int, seed: int | np.random.Generator | None = 0, *,
+                  risky_ratio: float = 0.3, cost_jitter: float = 0.5, support: str = "neighbors",
+                  support_cost: float = 0.0, per_agent_goals: bool = True) -> Instance:
+    """A ``rows x cols`` 4-neighbour grid: a graph family the random generator never produces.
+
+    Non-uniform costs by default, per-agent starts on the left column and goals on the right one.
+    """
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    config = GeneratorConfig(num_nodes=rows * cols, num_agents=num_agents, risky_ratio=risky_ratio,
+                             support=support, cost_jitter=cost_jitter, support_cost=support_cost)
+    config.validate()
+    node = lambda r, c: r * cols + c
+    edges = [(node(r, c), node(r, c + 1)) for r in range(rows) for c in range(cols - 1)]
+    edges += [(node(r, c), node(r + 1, c)) for r in range(rows - 1) for c in range(cols)]
+    n, m = rows * cols, len(edges)
+    neighbours = [[] for _ in range(n)]
+    for u, v in edges:
+        neighbours[u].append(v)
+        neighbours[v].append(u)
+    jitter = lambda: float(rng.uniform(1 - cost_jitter, 1 + cost_jitter)) if cost_jitter else 1.0
+    risky_ids = set(rng.choice(m, size=max(1, int(round(risky_ratio * m))), replace=False).tolist())
+    edge_dicts, risky_dicts = [], []
+    for e, (u, v) in enumerate(edges):
+        if e in risky_ids:
+            cost = round(config.risky_cost * jitter(), 4)
+            risky_dicts.append({"u": u, "v": v, "reduced_cost": min(cost, round(config.reduced_cost * jitter(), 4)),
+                                "support_nodes": _support_nodes(u, v, neighbours, config, rng)})
+        else:
+            cost = round(config.normal_cost * jitter(), 4)
+        edge_dicts.append({"u": u, "v": v, "cost": cost})
+    if per_agent_goals:
+        starts = [node(int(r), 0) for r in rng.integers(0, rows, size=num_agents)]
+        goals = [node(int(r), cols - 1) for r in rng.integers(0, rows, size=num_agents)]
+    else:
+        starts, goals = [node(0, 0)] * num_agents, [node(rows - 1, cols - 1)] * num_agents
+    return Instance.from_dict({"num_nodes": n, "edges": edge_dicts, "risky_edges": risky_dicts,
+                               "support_cost": support_cost, "starts": starts, "goals": goals,
+                               "name": f"grid-{rows}x{cols}-a{num_agents}"})

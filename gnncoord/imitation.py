@@ -41,11 +41,11 @@ def expert_plan(inst: Instance, positions: np.ndarray) -> list[list[int]]:
 def plan_samples(inst: Instance, positions: np.ndarray, plan: list[list[int]], reward: RewardConfig,
                  first_only: bool = False) -> list[Sample]:
     """Samples along ``plan`` from ``positions``, with discounted returns-to-go under ``reward``."""
-    if not plan:  # already home: the expert stays
-        stay = np.asarray(positions)
-        return [Sample(inst, stay, stay.copy(), 0.0)]
+    if not plan:  # already home: no decision to learn
+        return []
     pos = np.asarray(positions)
     states, rewards = [], []
+    plan = canonical_plan(inst, pos, plan)
     for actions in plan:
         out = joint_step(inst, pos, np.asarray(actions))
         at_goal = bool(np.array_equal(out.next_positions, inst.goals))
@@ -59,6 +59,28 @@ def plan_samples(inst: Instance, positions: np.ndarray, plan: list[list[int]], r
     returns.reverse()
     samples = [Sample(inst, s, np.asarray(a), g) for s, a, g in zip(states, plan, returns)]
     return samples[:1] if first_only else samples
+
+
+def canonical_plan(inst: Instance, positions: np.ndarray, plan: list[list[int]]) -> list[list[int]]:
+    """The same plan with every support that covers no mover replaced by stay (never costlier).
+
+    astar splits steps as "one mover, everyone else supports" when support is free; those idle
+    supports are arbitrary labels that would teach the policy to support for nothing.
+    """
+    n = inst.num_nodes
+    pos = np.asarray(positions)
+    out = []
+    for actions in plan:
+        actions = np.asarray(actions).copy()
+        movers = [j for j in range(len(actions)) if actions[j] not in (n, pos[j])]
+        risky_edges = [inst.edge_id[pos[j], actions[j]] for j in movers]
+        risky_edges = [e for e in risky_edges if inst.edge_risky[e]]
+        for k in np.flatnonzero(actions == n):
+            if not any(inst.edge_support[e, pos[k]] for e in risky_edges):
+                actions[k] = pos[k]
+        out.append(actions.tolist())
+        pos = joint_step(inst, pos, actions).next_positions
+    return out
 
 
 def random_instances(count: int, rng: np.random.Generator, nodes: tuple[int, int], agents: tuple[int, int],
@@ -115,7 +137,7 @@ def fit(policy: GNNPolicy, optimizer, samples: list[Sample], steps: int, batch_s
         chosen = [samples[i] for i in pick]
         batch = build_batch([s.instance for s in chosen], [s.positions for s in chosen])
         target = torch.from_numpy(np.concatenate([s.action for s in chosen]))
-        logits, value = policy(batch)
+        logits, value = policy(batch, target)  # teacher forcing: each agent sees the expert's earlier choices
         ce = -masked_distribution(logits, action_mask(batch)).log_prob(target).mean()
         returns = torch.tensor([s.value for s in chosen], dtype=value.dtype)
         loss = ce + value_coef * 0.5 * ((value - returns) ** 2).mean()

@@ -101,6 +101,8 @@ class Args:
     """Training-like instances solved by astar for behaviour cloning."""
     imitation_batch: int = 256
     """States per imitation gradient step."""
+    imitation_learning_rate: float = 1e-3
+    """Adam step size during the imitation warm start (PPO then uses learning_rate)."""
     dagger_rounds: int = 0
     """DAgger rounds after cloning: roll out, label visited states with astar, refit."""
     dagger_instances: int = 300
@@ -221,6 +223,8 @@ def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.
     from . import imitation
 
     reward = RewardConfig(goal_bonus=args.goal_bonus, gamma=args.gamma)
+    for group in optimizer.param_groups:
+        group["lr"] = args.imitation_learning_rate
     ranges = dict(nodes=(args.min_nodes, args.max_nodes), agents=(args.min_agents, args.max_agents),
                   densities=list(args.densities))
     samples = imitation.expert_samples(imitation.random_instances(args.imitation_instances, rng, **ranges), reward)
@@ -287,7 +291,7 @@ def train(args: Args, resume: bool = False) -> Path:
 
     policy = GNNPolicy(args.policy_config()).to(device)
     optimizer = torch.optim.Adam(policy.parameters(), lr=args.learning_rate, eps=1e-5)
-    state = {"iteration": 0, "global_step": 0, "best_optimality": -1.0, "imitation_done": False,
+    state = {"iteration": 0, "global_step": 0, "best_optimality": -1.0, "best_step": -1, "imitation_done": False,
              "train_seconds": 0.0}
     if resume:
         last = run_dir / "last.pt"
@@ -312,6 +316,20 @@ def train(args: Args, resume: bool = False) -> Path:
         save_checkpoint(run_dir / name, policy, optimizer, args, {
             **state, "numpy_rng": args.seed, "numpy_rng_state": rng.bit_generator.state,
             "torch_rng_state": sample_gen.get_state(), "torch_global_rng_state": torch.get_rng_state()})
+
+    def evaluate_and_keep_best(step: int) -> float:
+        """Greedy eval on every set; a new best mean optimality is saved as best.pt."""
+        results = evaluate_sets(policy, eval_sets)
+        for tag, (opt, success) in results.items():
+            writer.add_scalar(f"eval/optimality/{tag}", opt, step)
+            writer.add_scalar(f"eval/success/{tag}", success, step)
+        mean_opt = float(np.mean([r[0] for r in results.values()]))
+        writer.add_scalar("eval/optimality/mean", mean_opt, step)
+        if mean_opt > state["best_optimality"]:
+            state["best_optimality"] = mean_opt
+            state["best_step"] = step
+            checkpoint("best.pt")
+        return mean_opt
 
     progress = tqdm(total=args.num_iterations, initial=state["iteration"], desc="ppo", unit="it",
                     disable=os.environ.get("GNNCOORD_NO_PROGRESS") == "1")
@@ -418,16 +436,7 @@ def train(args: Args, resume: bool = False) -> Path:
         iter_started_step = state["global_step"]
         postfix = f"SPS {sps} success {np.mean(episode_success) if episode_success else float('nan'):.2f}"
         if eval_sets and (iteration % args.eval_every == 0 or iteration == args.num_iterations):
-            results = evaluate_sets(policy, eval_sets)
-            for tag, (opt, success) in results.items():
-                writer.add_scalar(f"eval/optimality/{tag}", opt, step)
-                writer.add_scalar(f"eval/success/{tag}", success, step)
-            mean_opt = float(np.mean([r[0] for r in results.values()]))
-            writer.add_scalar("eval/optimality/mean", mean_opt, step)
-            postfix += f" eval-opt {mean_opt:.3f}"
-            if mean_opt > state["best_optimality"]:
-                state["best_optimality"] = mean_opt
-                checkpoint("best.pt")
+            postfix += f" eval-opt {evaluate_and_keep_best(step):.3f}"
             started = time.perf_counter()  # evaluation is not training time
         progress.set_postfix_str(postfix)
         progress.update(1)

@@ -109,6 +109,9 @@ def resolve_args(ns: argparse.Namespace):
     args = Args(**values)
     if not args.run_dir:
         args.run_dir = f"runs/TeamCoord-v0__{args.exp_name}__{args.seed}__{int(time.time())}"
+    if not ns.resume and (Path(args.run_dir) / "last.pt").exists():
+        raise UsageError(f"--run-dir {args.run_dir}: holds a run already (continue it with --resume, "
+                         "or pick a new folder)")
     for path in args.eval_sets:
         if not Path(path).exists():
             raise UsageError(f"eval_sets: no such file {path}")
