@@ -122,3 +122,41 @@ def test_concatenated_batches_score_like_separate_ones():
     assert torch.allclose(logprob, torch.cat([s[1] for s in separate]), atol=1e-5)
     assert torch.allclose(value, torch.cat([s[3] for s in separate]), atol=1e-5)
     assert torch.allclose(entropy, torch.cat([s[2] for s in separate]), atol=1e-5)
+
+
+def test_decoded_teams_never_idle_and_log_probs_match_teacher_forcing():
+    torch.manual_seed(1)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()
+    rng = np.random.default_rng(2)
+    instances = [generate(num_nodes=int(rng.integers(4, 12)), num_agents=int(rng.integers(1, 5)),
+                          density="moderate", seed=s) for s in range(16)]
+    positions = [rng.integers(0, i.num_nodes, size=i.num_agents) for i in instances]
+    batch = build_batch(instances, positions)
+    mask = action_mask(batch)
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(10):
+        with torch.no_grad():
+            actions, logprob, _, _ = evaluate_actions(policy, batch, mask, generator=generator)
+            _, rescored, _, _ = evaluate_actions(policy, batch, mask, actions=actions)
+        assert torch.allclose(logprob, rescored, atol=1e-5)
+        assert torch.isfinite(logprob).all()
+        moved = (actions != batch.stay_action) & (actions != batch.support_action)
+        per_team = torch.zeros(batch.num_graphs).index_add_(0, batch.graph_of_agent, moved.float())
+        assert (per_team >= 1).all()  # a joint step in which nobody moves is never chosen
+
+
+def test_later_agents_see_earlier_support():
+    """Flipping agent 0 between stay and support changes agent 1's move scores only on edges it covers."""
+    from conftest import make
+
+    torch.manual_seed(0)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=1)).eval()
+    inst = make(4, [(0, 1, 2.0), (1, 2, 1.0), (0, 3, 1.0)], [(0, 1, 0.5, (0,))], starts=(0, 0), goals=(2, 2))
+    batch = build_batch([inst], [np.array([0, 0])])
+    with torch.no_grad():
+        encoded = policy.encode(batch)
+        decided = torch.tensor([True, False])
+        stay = policy.action_logits(batch, encoded, torch.tensor([0, 0]), decided)
+        support = policy.action_logits(batch, encoded, torch.tensor([4, 0]), decided)
+    assert torch.equal(stay[0], support[0])  # agent 0 decides first: unaffected
+    assert not torch.allclose(stay[1, 1], support[1, 1])  # agent 1's move along the covered risky edge 0-1
