@@ -44,37 +44,22 @@ def joint_step(inst: Instance, positions: np.ndarray, actions: np.ndarray) -> St
     actions = np.asarray(actions, dtype=np.int64)
     if positions.shape != actions.shape:
         raise ValueError(f"positions {positions.shape} and actions {actions.shape} differ in shape")
+    # One rule for the whole project: every row is the same instance, seen by joint_step_batched.
+    shape = positions.shape
+    flat_pos = positions.reshape(-1, shape[-1])
+    rows = flat_pos.shape[0]
     n = inst.num_nodes
-
-    support = actions == n
-    in_range = (actions >= 0) & (actions < n)
-    target = np.where(in_range, actions, positions)
-    stay = in_range & (target == positions)
-    edge = np.where(in_range, inst.edge_id[positions, target], -1)
-    move = in_range & ~stay & (edge >= 0)
-    invalid = ~(support | stay | move)
-
-    safe_edge = np.where(move, edge, 0)
-    risky_move = move & inst.edge_risky[safe_edge]
-
-    supported = np.zeros(positions.shape, dtype=bool)
-    num_agents = positions.shape[-1]
-    for k in range(num_agents):
-        # Agent k supporting from its node covers every mover whose edge lists that node.
-        covers = inst.edge_support[safe_edge, positions[..., k : k + 1]]
-        covers[..., k] = False
-        supported |= support[..., k : k + 1] & covers
-    supported &= risky_move
-
-    move_cost = np.where(supported, inst.edge_reduced_cost[safe_edge], inst.edge_cost[safe_edge])
-    agent_costs = np.where(move, move_cost, 0.0) + np.where(support, inst.support_cost, 0.0)
+    edges = (inst.edge_cost, inst.edge_reduced_cost, inst.edge_risky, inst.edge_support)
+    if inst.num_edges == 0:  # a graph of isolated nodes: one dummy edge that no move can use
+        edges = (np.ones(1), np.ones(1), np.zeros(1, dtype=bool), np.zeros((1, n), dtype=bool))
+    out = joint_step_batched(
+        flat_pos, actions.reshape(-1, shape[-1]), num_nodes=np.full(rows, n),
+        edge_id=np.broadcast_to(inst.edge_id, (rows, n, n)), edge_cost=edges[0],
+        edge_reduced_cost=edges[1], edge_risky=edges[2], edge_support=edges[3],
+        support_cost=np.full(rows, inst.support_cost), agent_valid=np.ones(flat_pos.shape, dtype=bool))
     return StepOutcome(
-        next_positions=np.where(move, target, positions),
-        agent_costs=agent_costs,
-        cc=supported.sum(axis=-1),
-        rc=(risky_move & ~supported).sum(axis=-1),
-        invalid=invalid,
-    )
+        next_positions=out.next_positions.reshape(shape), agent_costs=out.agent_costs.reshape(shape),
+        cc=out.cc.reshape(shape[:-1]), rc=out.rc.reshape(shape[:-1]), invalid=out.invalid.reshape(shape))
 
 
 def joint_step_batched(positions: np.ndarray, actions: np.ndarray, *, num_nodes: np.ndarray,
@@ -87,9 +72,10 @@ def joint_step_batched(positions: np.ndarray, actions: np.ndarray, *, num_nodes:
     (agents past the row's team size have ``agent_valid`` False and do nothing); ``num_nodes`` and
     ``support_cost`` are ``(B,)``; ``edge_id`` is ``(B, V, V)`` with *global* edge ids (-1 = no
     edge) into the flat ``(E,)`` arrays ``edge_cost``, ``edge_reduced_cost``, ``edge_risky`` and
-    the ``(E, V)`` bool ``edge_support`` (row-local node ids). The rule is joint_step's, written
-    with a per-row "nodes some supporter stands on" set instead of its per-agent loop; the two
-    agree because a mover never supports in the same step.
+    the ``(E, V)`` bool ``edge_support`` (row-local node ids). A mover is supported when some
+    supporter of its row stands on a support node of its edge; a mover never supports in the same
+    step, so the supporter is always *another* agent. This is the project's only implementation of
+    the rule: :func:`joint_step` calls it.
     """
     B, A = positions.shape
     n = num_nodes[:, None]

@@ -122,3 +122,9 @@ def test_replay_strict_names_step_and_agent(path4):
 def test_state_encoding_round_trip():
     pos = np.array([[0, 3, 2], [4, 4, 0]])
     assert np.array_equal(decode_states(encode_states(pos, 5), 5, 3), pos)
+
+
+def test_graph_without_edges_only_allows_staying():
+    inst = make(2, [], starts=(0, 1), goals=(0, 1))
+    assert outcome(inst, [0, 1], [0, 2]) == ([0, 1], [0.0, 0.0], 0, 0, [False, False])
+    assert outcome(inst, [0, 1], [1, 1])[4] == [True, False]
