@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import os
 import time
 from dataclasses import asdict, dataclass, field, fields
@@ -26,6 +25,7 @@ from .features import build_batch, concat_batches, concat_masks
 from .generator import DENSITIES
 from .instance import atomic_write_bytes, atomic_write_text, load_instances
 from .policy import GNNPolicy, PolicyConfig, action_mask, evaluate_actions
+from .ppo_objective import clipped_ppo_loss, explained_variance
 from .reward import RewardConfig
 from .rollout import optimality, run_policy
 
@@ -256,23 +256,7 @@ def minibatch_loss(policy: GNNPolicy, args: Args, batches, masks, actions, old_l
     _, new_logprob, entropy, new_value = evaluate_actions(policy, concat_batches(batches), concat_masks(masks),
                                                           actions=torch.cat(actions))
     new_logprob, entropy, new_value = new_logprob.cpu(), entropy.cpu(), new_value.cpu()
-    log_ratio = new_logprob - old_logprob
-    ratio = log_ratio.exp()
-    with torch.no_grad():
-        approx_kl = ((ratio - 1) - log_ratio).mean()
-        clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
-    if args.norm_adv and len(advantages) > 1:
-        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-    pg_loss = torch.max(-advantages * ratio,
-                        -advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)).mean()
-    if args.clip_vloss:
-        v_clipped = old_values + torch.clamp(new_value - old_values, -args.clip_coef, args.clip_coef)
-        v_loss = 0.5 * torch.max((new_value - returns) ** 2, (v_clipped - returns) ** 2).mean()
-    else:
-        v_loss = 0.5 * ((new_value - returns) ** 2).mean()
-    entropy_loss = entropy.mean()
-    loss = pg_loss - args.ent_coef * entropy_loss + args.vf_coef * v_loss
-    return loss, {"pg": pg_loss, "v": v_loss, "entropy": entropy_loss, "kl": approx_kl, "clipfrac": clipfrac}
+    return clipped_ppo_loss(new_logprob, old_logprob, advantages, new_value, old_values, returns, entropy, args)
 
 
 # ---------------------------------------------------------------------- training
@@ -411,9 +395,7 @@ def train(args: Args, resume: bool = False) -> Path:
             if args.target_kl is not None and approx_kl > args.target_kl:
                 break
 
-        y_pred, y_true = values.reshape(-1).numpy(), returns.reshape(-1).numpy()
-        var_y = np.var(y_true)
-        explained_var = math.nan if var_y == 0 else 1 - np.var(y_true - y_pred) / var_y
+        explained_var = explained_variance(values.reshape(-1).numpy(), returns.reshape(-1).numpy())
         elapsed = time.perf_counter() - started
         sps = int((state["global_step"] - iter_started_step) / max(elapsed, 1e-9))
         step = state["global_step"]
@@ -446,3 +428,14 @@ def train(args: Args, resume: bool = False) -> Path:
     if not (run_dir / "best.pt").exists():
         checkpoint("best.pt")
     return run_dir
+
+
+def export_policy(checkpoint: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
+    """Copy a run's checkpoint into ``out_dir/best.pt`` without optimizer or RNG state (small, for shipping)."""
+    policy, data = load_checkpoint(checkpoint)
+    out = Path(out_dir)
+    args = Args(**data["args"])
+    keep = {k: data[k] for k in ("iteration", "global_step", "best_optimality", "best_step", "train_seconds",
+                                 "imitation_done") if k in data}
+    save_checkpoint(out / "best.pt", policy, None, args, keep)
+    return out / "best.pt"

@@ -14,6 +14,7 @@ import torch.nn as nn
 
 from .envs import TeamCoordEnv
 from .instance import Instance
+from .ppo_objective import clipped_ppo_loss, explained_variance
 from .qlearning import solver_reward
 from .reward import RewardConfig
 from .solvers.base import SolveResult, failure, finish
@@ -159,27 +160,11 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict[str, 
             # the stored masks are re-applied: the new policy is scored on the same valid sets
             _, new_log_prob, entropy, new_value = agent.get_action_and_value(
                 batch["obs"][idx], batch["masks"][idx], batch["actions"][idx])
-            log_ratio = new_log_prob - batch["log_probs"][idx]
-            ratio = log_ratio.exp()
-            with torch.no_grad():
-                old_approx_kl = (-log_ratio).mean()
-                approx_kl = ((ratio - 1) - log_ratio).mean()  # the low-variance k3 estimator
-                clipfracs.append(((ratio - 1.0).abs() > args.clip_coef).float().mean().item())
-
-            adv = batch["advantages"][idx]
-            if args.norm_adv and len(idx) > 1:
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            pg_loss = torch.max(-adv * ratio, -adv * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)).mean()
-
-            returns, old_value = batch["returns"][idx], batch["values"][idx]
-            if args.clip_vloss:
-                v_clipped = old_value + torch.clamp(new_value - old_value, -args.clip_coef, args.clip_coef)
-                v_loss = 0.5 * torch.max((new_value - returns) ** 2, (v_clipped - returns) ** 2).mean()
-            else:
-                v_loss = 0.5 * ((new_value - returns) ** 2).mean()
-
-            entropy_loss = entropy.mean()
-            loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+            loss, terms = clipped_ppo_loss(new_log_prob, batch["log_probs"][idx], batch["advantages"][idx], new_value,
+                                           batch["values"][idx], batch["returns"][idx], entropy, args)
+            pg_loss, v_loss, entropy_loss = terms["pg"], terms["v"], terms["entropy"]
+            approx_kl, old_approx_kl = terms["kl"], terms["old_kl"]
+            clipfracs.append(terms["clipfrac"].item())
             optimizer.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
@@ -187,12 +172,10 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict[str, 
         if args.target_kl is not None and approx_kl > args.target_kl:
             break
 
-    y_pred, y_true = batch["values"].numpy(), batch["returns"].numpy()
-    var_y = np.var(y_true)
     return {"value_loss": v_loss.item(), "policy_loss": pg_loss.item(), "entropy": entropy_loss.item(),
             "old_approx_kl": old_approx_kl.item(), "approx_kl": approx_kl.item(),
             "clipfrac": float(np.mean(clipfracs)), "loss": loss.item(),
-            "explained_variance": float("nan") if var_y == 0 else float(1 - np.var(y_true - y_pred) / var_y)}
+            "explained_variance": explained_variance(batch["values"].numpy(), batch["returns"].numpy())}
 
 
 def make_envs(args: Args, instance: Instance | None, rng: np.random.Generator) -> list[TeamCoordEnv]:

@@ -1,0 +1,63 @@
+"""Learning curves from TensorBoard event files: eval optimality per set and training success.
+
+    python experiments/learning_curves.py runs/full runs/ppo_only --out docs/results/learning_curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from gnncoord.instance import atomic_write_bytes  # noqa: E402
+from gnncoord.plots import _png, _pyplot  # noqa: E402
+
+
+def scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out: dict[str, list[tuple[int, float]]] = {}
+    for events in sorted(run_dir.glob("events.out.tfevents.*")):
+        acc = EventAccumulator(str(events))
+        acc.Reload()
+        for tag in acc.Tags()["scalars"]:
+            out.setdefault(tag, []).extend((e.step, e.value) for e in acc.Scalars(tag))
+    return {k: sorted(v) for k, v in out.items()}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+")
+    parser.add_argument("--out", default=str(REPO / "docs" / "results" / "learning_curves.png"))
+    args = parser.parse_args()
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for run in args.runs:
+        data = scalars(Path(run))
+        name = Path(run).name
+        if "eval/optimality/mean" in data:
+            steps, values = zip(*data["eval/optimality/mean"])
+            axes[0].plot(steps, values, "o-", label=name)
+        if "charts/success_rate" in data:
+            steps, values = zip(*data["charts/success_rate"])
+            axes[1].plot(steps, values, label=name)
+        for tag, values in data.items():
+            if tag.startswith("eval/optimality/") and tag != "eval/optimality/mean":
+                print(f"{name} {tag}: first {values[0][1]:.3f} at {values[0][0]}, last {values[-1][1]:.3f} at "
+                      f"{values[-1][0]}, best {max(v for _, v in values):.3f}")
+    axes[0].set(xlabel="environment steps (PPO; 0 = after the imitation warm start)",
+                ylabel="greedy mean optimality on eval sets", ylim=(0, 1.02))
+    axes[1].set(xlabel="environment steps", ylabel="training-episode success (sampled actions)", ylim=(0, 1.02))
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    atomic_write_bytes(args.out, _png(fig))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""The clipped PPO objective shared by both PPO trainers (GNN and MLP): surrogate, value and entropy terms."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+def clipped_ppo_loss(new_logprob: torch.Tensor, old_logprob: torch.Tensor, advantages: torch.Tensor,
+                     new_value: torch.Tensor, old_value: torch.Tensor, returns: torch.Tensor, entropy: torch.Tensor,
+                     args) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """``loss = pg - ent_coef * entropy + vf_coef * value`` with PPO2's clipping, and diagnostics.
+
+    ``args`` supplies ``clip_coef``, ``clip_vloss``, ``norm_adv``, ``ent_coef`` and ``vf_coef``.
+    """
+    log_ratio = new_logprob - old_logprob
+    ratio = log_ratio.exp()
+    with torch.no_grad():
+        old_approx_kl = (-log_ratio).mean()
+        approx_kl = ((ratio - 1) - log_ratio).mean()  # the low-variance k3 estimator
+        clipfrac = ((ratio - 1.0).abs() > args.clip_coef).float().mean()
+    if args.norm_adv and len(advantages) > 1:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    pg_loss = torch.max(-advantages * ratio,
+                        -advantages * torch.clamp(ratio, 1 - args.clip_coef, 1 + args.clip_coef)).mean()
+    if args.clip_vloss:
+        v_clipped = old_value + torch.clamp(new_value - old_value, -args.clip_coef, args.clip_coef)
+        v_loss = 0.5 * torch.max((new_value - returns) ** 2, (v_clipped - returns) ** 2).mean()
+    else:
+        v_loss = 0.5 * ((new_value - returns) ** 2).mean()
+    entropy_loss = entropy.mean()
+    loss = pg_loss - args.ent_coef * entropy_loss + args.vf_coef * v_loss
+    return loss, {"pg": pg_loss, "v": v_loss, "entropy": entropy_loss, "kl": approx_kl, "old_kl": old_approx_kl,
+                  "clipfrac": clipfrac}
+
+
+def explained_variance(values: np.ndarray, returns: np.ndarray) -> float:
+    """``1 - Var(returns - values) / Var(returns)``; NaN when the returns do not vary."""
+    var_y = np.var(returns)
+    return float("nan") if var_y == 0 else float(1 - np.var(returns - values) / var_y)
