@@ -17,7 +17,6 @@ from torch import nn
 
 from .dynamics import joint_step
 from .features import build_batch
-from .generator import generate
 from .instance import Instance
 from .policy import GNNPolicy, action_mask, masked_distribution
 from .reward import RewardConfig
@@ -83,13 +82,6 @@ def canonical_plan(inst: Instance, positions: np.ndarray, plan: list[list[int]])
     return out
 
 
-def random_instances(count: int, rng: np.random.Generator, nodes: tuple[int, int], agents: tuple[int, int],
-                     densities: list[str]) -> list[Instance]:
-    return [generate(None, rng, num_nodes=int(rng.integers(nodes[0], nodes[1] + 1)),
-                     num_agents=int(rng.integers(agents[0], agents[1] + 1)),
-                     density=densities[int(rng.integers(len(densities)))]) for _ in range(count)]
-
-
 def expert_samples(instances: list[Instance], reward: RewardConfig) -> list[Sample]:
     samples = []
     for inst in instances:
@@ -151,4 +143,4 @@ def fit(policy: GNNPolicy, optimizer, samples: list[Sample], steps: int, batch_s
     return loss_value
 
 
-__all__ = ["Sample", "expert_samples", "dagger_samples", "fit", "random_instances"]
+__all__ = ["Sample", "expert_samples", "dagger_samples", "fit"]

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .envs import BatchedTeamCoordEnv
+from .envs import BatchedTeamCoordEnv, InstanceSampler
 from .features import build_batch, concat_batches, concat_masks
 from .generator import DENSITIES
 from .instance import atomic_write_bytes, atomic_write_text, load_instances
@@ -87,6 +87,9 @@ class Args:
     """Largest training team."""
     densities: list[str] = field(default_factory=lambda: list(DENSITIES))
     """Training graph densities."""
+    generator_options: dict = field(default_factory=dict)
+    """More generator options for training EGs, each a value or a list of choices (JSON), e.g.
+    {"common_endpoints": [true, false], "support": ["endpoints", "neighbors", "any"]}."""
     goal_bonus: float = 20.0
     """r_g on arrival (SPEC default 10; raised so that arriving beats waiting on every training graph)."""
     hidden: int = 64
@@ -179,11 +182,17 @@ def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[GNNPo
 
 
 # ---------------------------------------------------------------------- helpers
+def generator_options(args: Args) -> dict:
+    """The training distribution as InstanceSampler options (a tuple = range, a list = choices)."""
+    options = {key: (list(value) if isinstance(value, list) else value)
+               for key, value in args.generator_options.items()}
+    return {"num_nodes": (args.min_nodes, args.max_nodes), "num_agents": (args.min_agents, args.max_agents),
+            "density": list(args.densities), **options}
+
+
 def make_env(args: Args, seed: int) -> BatchedTeamCoordEnv:
-    env = BatchedTeamCoordEnv(
-        args.num_envs, seed=seed, reward=RewardConfig(goal_bonus=args.goal_bonus, gamma=args.gamma),
-        num_nodes=(args.min_nodes, args.max_nodes), num_agents=(args.min_agents, args.max_agents),
-        density=list(args.densities))
+    env = BatchedTeamCoordEnv(args.num_envs, seed=seed, reward=RewardConfig(goal_bonus=args.goal_bonus, gamma=args.gamma),
+                              **generator_options(args))
     env.reset()
     return env
 
@@ -225,9 +234,9 @@ def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.
     reward = RewardConfig(goal_bonus=args.goal_bonus, gamma=args.gamma)
     for group in optimizer.param_groups:
         group["lr"] = args.imitation_learning_rate
-    ranges = dict(nodes=(args.min_nodes, args.max_nodes), agents=(args.min_agents, args.max_agents),
-                  densities=list(args.densities))
-    samples = imitation.expert_samples(imitation.random_instances(args.imitation_instances, rng, **ranges), reward)
+    sampler = InstanceSampler(**generator_options(args))
+    draw = lambda count: [sampler.sample(rng) for _ in range(count)]
+    samples = imitation.expert_samples(draw(args.imitation_instances), reward)
     step_offset = 0
 
     def log(step, loss, phase):
@@ -239,7 +248,7 @@ def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.
                   on_step=lambda s, loss: log(s, loss, "cloning"))
     step_offset += args.imitation_steps
     for round_ in range(args.dagger_rounds):
-        fresh = imitation.random_instances(args.dagger_instances, rng, **ranges)
+        fresh = draw(args.dagger_instances)
         samples += imitation.dagger_samples(policy, fresh, reward, generator)
         imitation.fit(policy, optimizer, samples, args.imitation_steps, args.imitation_batch, rng,
                       args.max_grad_norm, on_step=lambda s, loss, r=round_: log(s, loss, f"dagger {r + 1}"))

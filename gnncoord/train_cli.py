@@ -47,6 +47,16 @@ def field_docs(cls) -> dict[str, str]:
     return docs
 
 
+def _json_object(text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r} ({exc.msg})") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return value
+
+
 def _bool(text: str) -> bool:
     if text.lower() in ("1", "true", "yes", "on"):
         return True
@@ -64,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     docs = field_docs(Args)
     for field in dataclasses.fields(Args):
         kind, nargs = _field_type(field)
+        if kind is dict:
+            kind = _json_object
         parser.add_argument(f"--{field.name.replace('_', '-')}", dest=field.name, nargs=nargs,
                             type=_bool if kind is bool else kind, default=None, help=docs.get(field.name))
     return parser
@@ -119,6 +131,13 @@ def resolve_args(ns: argparse.Namespace):
         raise UsageError("total_timesteps, num_envs and num_steps must be >= 1")
     if not (2 <= args.min_nodes <= args.max_nodes and 1 <= args.min_agents <= args.max_agents):
         raise UsageError("need 2 <= min_nodes <= max_nodes and 1 <= min_agents <= max_agents")
+    try:
+        from .envs import InstanceSampler
+        from .ppo import generator_options
+
+        InstanceSampler(**generator_options(args))
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"generator_options: {exc}") from None
     if args.conv not in ("gine", "gatv2", "transformer"):
         raise UsageError(f"--conv: unknown layer {args.conv!r} (gine, gatv2, transformer)")
     if args.device not in ("auto", "cpu") and not args.device.startswith("cuda"):
