@@ -48,10 +48,11 @@ def main() -> int:
             if tag.startswith("eval/optimality/") and tag != "eval/optimality/mean":
                 print(f"{name} {tag}: first {values[0][1]:.3f} at {values[0][0]}, last {values[-1][1]:.3f} at "
                       f"{values[-1][0]}, best {max(v for _, v in values):.3f}")
-    axes[0].set(xlabel="environment steps (PPO; 0 = after the imitation warm start)",
+    axes[0].set(xlabel="PPO environment steps after the warm start",
                 ylabel="greedy mean optimality on eval sets", ylim=(0, 1.02))
     axes[1].set(xlabel="environment steps", ylabel="training-episode success (sampled actions)", ylim=(0, 1.02))
     for ax in axes:
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     atomic_write_bytes(args.out, _png(fig))

@@ -331,6 +331,8 @@ def train(args: Args, resume: bool = False) -> Path:
         warm_start(policy, optimizer, args, writer, rng, sample_gen, progress)
         state["imitation_done"] = True
         state["train_seconds"] += time.perf_counter() - started
+        if eval_sets:  # step 0 = the warm-started policy, before any PPO update
+            progress.set_postfix_str(f"after imitation: eval-opt {evaluate_and_keep_best(0):.3f}")
         checkpoint("last.pt")
 
     # The env is re-seeded per iteration block on resume: only the interrupted iteration is lost.
