@@ -25,7 +25,7 @@ from .features import build_batch, concat_batches, concat_masks
 from .generator import DENSITIES
 from .instance import atomic_write_bytes, atomic_write_text, load_instances
 from .policy import GNNPolicy, PolicyConfig, action_mask, evaluate_actions
-from .ppo_objective import clipped_ppo_loss, explained_variance
+from .ppo_objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
 from .reward import RewardConfig
 from .rollout import optimality, run_policy
 
@@ -33,7 +33,7 @@ CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/1"
 
 
 @dataclass
-class Args:
+class Args(PPOHyperparameters):
     """Every option of a training run; saved as ``args.json`` beside each checkpoint."""
 
     exp_name: str = "gnn_ppo"
@@ -55,28 +55,6 @@ class Args:
     """Adam step size (annealed linearly to 0 when anneal_lr)."""
     anneal_lr: bool = True
     """Anneal the learning rate linearly over the run."""
-    gamma: float = 0.99
-    """Discount factor (SPEC's 0.95 makes 'stay forever' optimal on long instances; see README)."""
-    gae_lambda: float = 0.95
-    """GAE lambda."""
-    num_minibatches: int = 4
-    """Minibatches per epoch (groups of rollout steps)."""
-    update_epochs: int = 4
-    """Epochs over each rollout."""
-    norm_adv: bool = True
-    """Normalise advantages per minibatch."""
-    clip_coef: float = 0.2
-    """PPO surrogate clipping."""
-    clip_vloss: bool = True
-    """Clip the value loss as in PPO2."""
-    ent_coef: float = 0.01
-    """Entropy bonus (over valid actions only)."""
-    vf_coef: float = 0.5
-    """Value-loss weight."""
-    max_grad_norm: float = 0.5
-    """Gradient clipping."""
-    target_kl: float | None = None
-    """Stop an update early past this approximate KL (None: never)."""
     min_nodes: int = 5
     """Smallest training graph."""
     max_nodes: int = 10

@@ -14,7 +14,7 @@ import torch.nn as nn
 
 from .envs import TeamCoordEnv
 from .instance import Instance
-from .ppo_objective import clipped_ppo_loss, explained_variance
+from .ppo_objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
 from .qlearning import solver_reward
 from .reward import RewardConfig
 from .solvers.base import SolveResult, failure, finish
@@ -25,7 +25,7 @@ MASKED_LOGIT = -1e9
 
 
 @dataclass
-class Args:
+class Args(PPOHyperparameters):
     """Everything one training run depends on; ``python -m gnncoord.ppo_mlp --help`` lists them."""
 
     exp_name: str = "ppo_mlp"
@@ -52,28 +52,6 @@ class Args:
     """Steps per copy per rollout; batch size is ``num_envs * num_steps``."""
     anneal_lr: bool = True
     """Anneal the learning rate with the iteration count (not with wall time: keeps runs reproducible)."""
-    gamma: float = 0.99
-    """Discount factor."""
-    gae_lambda: float = 0.95
-    """Lambda of generalised advantage estimation."""
-    num_minibatches: int = 4
-    """Minibatches per epoch."""
-    update_epochs: int = 4
-    """Passes over each rollout batch."""
-    norm_adv: bool = True
-    """Normalise advantages per minibatch."""
-    clip_coef: float = 0.2
-    """PPO's surrogate clipping coefficient (also clips the value update when ``clip_vloss``)."""
-    clip_vloss: bool = True
-    """Clipped value loss, as in the PPO paper's implementation."""
-    ent_coef: float = 0.01
-    """Weight of the entropy bonus (entropy over valid actions only)."""
-    vf_coef: float = 0.5
-    """Weight of the value loss."""
-    max_grad_norm: float = 0.5
-    """Global gradient-norm clip."""
-    target_kl: float | None = None
-    """Stop an update's epochs early once the approximate KL exceeds this; None = never."""
     hidden_size: int = 64
     """Width of the two hidden layers of actor and critic."""
     goal_bonus: float | None = None

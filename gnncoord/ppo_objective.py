@@ -2,8 +2,38 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
+
+
+@dataclass
+class PPOHyperparameters:
+    """The clipped-PPO knobs both trainers share (CleanRL's names and defaults)."""
+
+    gamma: float = 0.99
+    """Discount factor (SPEC's 0.95 makes 'stay forever' optimal on long instances; see README)."""
+    gae_lambda: float = 0.95
+    """Lambda of generalised advantage estimation."""
+    num_minibatches: int = 4
+    """Minibatches per epoch."""
+    update_epochs: int = 4
+    """Passes over each rollout batch."""
+    norm_adv: bool = True
+    """Normalise advantages per minibatch."""
+    clip_coef: float = 0.2
+    """PPO's surrogate clipping coefficient (also clips the value update when ``clip_vloss``)."""
+    clip_vloss: bool = True
+    """Clipped value loss, as in the PPO paper's implementation."""
+    ent_coef: float = 0.01
+    """Weight of the entropy bonus (entropy over valid actions only)."""
+    vf_coef: float = 0.5
+    """Weight of the value loss."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip."""
+    target_kl: float | None = None
+    """Stop an update's epochs early once the approximate KL exceeds this; None = never."""
 
 
 def clipped_ppo_loss(new_logprob: torch.Tensor, old_logprob: torch.Tensor, advantages: torch.Tensor,

@@ -38,12 +38,13 @@ def field_docs(cls) -> dict[str, str]:
     import ast
     import inspect
 
-    body = ast.parse(inspect.getsource(cls)).body[0].body
     docs = {}
-    for stmt, following in zip(body, body[1:]):
-        if (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)
-                and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)):
-            docs[stmt.target.id] = " ".join(str(following.value.value).split())
+    for klass in reversed([k for k in cls.__mro__ if dataclasses.is_dataclass(k)]):
+        body = ast.parse(inspect.getsource(klass)).body[0].body
+        for stmt, following in zip(body, body[1:]):
+            if (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)
+                    and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)):
+                docs[stmt.target.id] = " ".join(str(following.value.value).split())
     return docs
 
 
