@@ -35,8 +35,8 @@ from ..generator import GeneratorConfig
 from ..instance import Instance
 from ..reward import RewardConfig
 from .graph import agent_fraction, graph_static
-from .sampling import InstanceSampler, default_max_steps
-from .team_coord import split_options
+from .sampling import default_max_steps
+from .team_coord import reward_and_sampler
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -57,11 +57,7 @@ class BatchedTeamCoordEnv:
                  seed: int | None = None, **options: Any):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        reward_options, generator_options = split_options(options)
-        if reward is not None and reward_options:
-            raise ValueError(f"give reward=RewardConfig(...) or reward options {sorted(reward_options)}, not both")
-        self.reward_config = reward or RewardConfig(**reward_options)
-        self.sampler = InstanceSampler(instance, instances, generator, **generator_options)
+        self.reward_config, self.sampler = reward_and_sampler(options, reward, instance, instances, generator)
         self.num_envs = num_envs
         self.max_steps_option = max_steps
         self.strict = strict

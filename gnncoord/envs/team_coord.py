@@ -57,6 +57,16 @@ def split_options(options: dict[str, Any]) -> tuple[dict[str, Any], dict[str, An
     return reward, generator
 
 
+def reward_and_sampler(options: dict[str, Any], reward: RewardConfig | None, instance, instances,
+                       generator) -> tuple[RewardConfig, InstanceSampler]:
+    """The reward and the instance source of an env from its keywords (shared by both envs)."""
+    reward_options, generator_options = split_options(options)
+    if reward is not None and reward_options:
+        raise ValueError(f"give reward=RewardConfig(...) or reward options {sorted(reward_options)}, not both")
+    return reward or RewardConfig(**reward_options), InstanceSampler(instance, instances, generator,
+                                                                     **generator_options)
+
+
 class EpisodeTables:
     """Per-instance arrays every step needs, built once per episode instance (not per step)."""
 
@@ -118,11 +128,7 @@ class TeamCoordEnv(gym.Env):
             raise ValueError(f"observation must be one of {', '.join(OBSERVATIONS)}, got {observation!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        reward_options, generator_options = split_options(options)
-        if reward is not None and reward_options:
-            raise ValueError(f"give reward=RewardConfig(...) or reward options {sorted(reward_options)}, not both")
-        self.reward_config = reward or RewardConfig(**reward_options)
-        self.sampler = InstanceSampler(instance, instances, generator, **generator_options)
+        self.reward_config, self.sampler = reward_and_sampler(options, reward, instance, instances, generator)
         if observation != "graph" and not self.sampler.fixed_size:
             raise ValueError(f"observation {observation!r} needs a fixed num_nodes and num_agents; "
                              "use observation='graph' for size ranges")
