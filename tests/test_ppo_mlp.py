@@ -6,8 +6,16 @@ import torch
 
 from gnncoord.dynamics import action_mask, replay
 from gnncoord.generator import generate
-from gnncoord.ppo_mlp import (Agent, Args, masked_entropy, masked_log_softmax, ppo_update, sample_actions,
-                              solve_ppo_mlp, train)
+from gnncoord.ppo_mlp import (
+    Agent,
+    Args,
+    masked_entropy,
+    masked_log_softmax,
+    ppo_update,
+    sample_actions,
+    solve_ppo_mlp,
+    train,
+)
 from gnncoord.solvers import solve
 
 
