@@ -70,7 +70,18 @@ def test_astar_matches_brute_force(inst):
 def test_symmetry_reduction_is_exact(inst):
     reduced, full = solve_astar(inst), solve_astar(inst, symmetry=False)
     assert math.isclose(reduced.cost, full.cost, rel_tol=1e-9, abs_tol=1e-9)
-    assert reduced.stats["stored"] <= full.stats["stored"]
+    # (no per-instance bound on stored states: with different tie-breaking, the reduced search can
+    # store a state or two more on a tiny instance; hypothesis found 13 vs 12. The saving is
+    # checked on a fixed instance below.)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_symmetry_reduction_stores_far_fewer_states_for_identical_agents(seed):
+    inst = generate(num_nodes=12, num_agents=3, density="moderate", seed=seed, support="any", support_cost=0.2,
+                    cost_jitter=0.5)
+    reduced, full = solve_astar(inst), solve_astar(inst, symmetry=False)
+    assert math.isclose(reduced.cost, full.cost, rel_tol=1e-9, abs_tol=1e-9)
+    assert reduced.stats["stored"] * 2 < full.stats["stored"]  # measured: 86-105 vs 321-453
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
