@@ -20,6 +20,10 @@ class UsageError(Exception):
     """Bad input of any kind: printed as ``error: <message>``, exit status 2."""
 
 
+class BudgetError(Exception):
+    """A solver ran out of budget: ``error: ... budget ...``, exit status 3."""
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse that reports problems as a single ``error:`` line (no usage dump)."""
 
@@ -134,10 +138,6 @@ def cmd_solve(args) -> int:
     # Printed only once everything is solved: a budget failure midway leaves nothing partial.
     sys.stdout.write("".join(line + "\n" for line in lines))
     return 0
-
-
-class BudgetError(Exception):
-    """A solver ran out of budget: ``error: ... budget ...``, exit status 3."""
 
 
 # ---------------------------------------------------------------------- render

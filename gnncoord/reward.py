@@ -30,7 +30,7 @@ class RewardConfig:
     gamma: float = 0.95
     """Discount factor the learners use."""
 
-    def components(self, team_cost, cc, rc, at_goal, invalid_count=0):
+    def components(self, team_cost, cc, rc, at_goal):
         """``(r_g, r_m, r_c)`` before weighting; works on scalars and numpy arrays alike."""
         r_g = np.where(at_goal, self.goal_bonus, -self.step_penalty)
         r_m = -np.asarray(team_cost, dtype=np.float64)
