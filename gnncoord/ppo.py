@@ -272,7 +272,7 @@ def train(args: Args, resume: bool = False) -> Path:
         optimizer = torch.optim.Adam(policy.parameters(), lr=args.learning_rate, eps=1e-5)
         optimizer.load_state_dict(data["optimizer"])
         state = {k: data[k] for k in state}
-        rng = np.random.default_rng(data["numpy_rng"])
+        rng = np.random.default_rng()
         rng.bit_generator.state = data["numpy_rng_state"]
         sample_gen.set_state(data["torch_rng_state"])
         torch.set_rng_state(data["torch_global_rng_state"])
@@ -285,7 +285,7 @@ def train(args: Args, resume: bool = False) -> Path:
 
     def checkpoint(name: str) -> None:
         save_checkpoint(run_dir / name, policy, optimizer, args, {
-            **state, "numpy_rng": args.seed, "numpy_rng_state": rng.bit_generator.state,
+            **state, "numpy_rng_state": rng.bit_generator.state,
             "torch_rng_state": sample_gen.get_state(), "torch_global_rng_state": torch.get_rng_state()})
 
     def evaluate_and_keep_best(step: int) -> float:

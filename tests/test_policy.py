@@ -22,6 +22,14 @@ def relabel(inst: Instance, perm: np.ndarray) -> Instance:
     return Instance.from_dict(d)
 
 
+def random_team_states(seed: int, count: int, nodes: tuple[int, int], density: str):
+    """``count`` random instances (1-4 agents) with every agent at a random node."""
+    rng = np.random.default_rng(seed)
+    instances = [generate(num_nodes=int(rng.integers(*nodes)), num_agents=int(rng.integers(1, 5)),
+                          density=density, seed=s) for s in range(count)]
+    return instances, [rng.integers(0, i.num_nodes, size=i.num_agents) for i in instances]
+
+
 @pytest.mark.parametrize("conv", ["gine", "gatv2", "transformer"])
 def test_logits_are_equivariant_under_node_relabelling(conv):
     torch.manual_seed(0)
@@ -57,10 +65,7 @@ def test_one_set_of_weights_runs_on_any_size_and_team():
 
 def test_masked_actions_have_probability_zero_and_match_the_env():
     policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()
-    rng = np.random.default_rng(0)
-    instances = [generate(num_nodes=int(rng.integers(3, 15)), num_agents=int(rng.integers(1, 5)),
-                          density="dense", seed=s) for s in range(20)]
-    positions = [rng.integers(0, i.num_nodes, size=i.num_agents) for i in instances]
+    instances, positions = random_team_states(0, 20, (3, 15), "dense")
     batch = build_batch(instances, positions)
     mask = action_mask(batch)
     expected = np.zeros(mask.shape, dtype=bool)
@@ -127,10 +132,7 @@ def test_concatenated_batches_score_like_separate_ones():
 def test_decoded_teams_never_idle_and_log_probs_match_teacher_forcing():
     torch.manual_seed(1)
     policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()
-    rng = np.random.default_rng(2)
-    instances = [generate(num_nodes=int(rng.integers(4, 12)), num_agents=int(rng.integers(1, 5)),
-                          density="moderate", seed=s) for s in range(16)]
-    positions = [rng.integers(0, i.num_nodes, size=i.num_agents) for i in instances]
+    instances, positions = random_team_states(2, 16, (4, 12), "moderate")
     batch = build_batch(instances, positions)
     mask = action_mask(batch)
     generator = torch.Generator().manual_seed(0)

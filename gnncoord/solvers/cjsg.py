@@ -48,8 +48,7 @@ def solve_cjsg(inst: Instance, **_ignored) -> SolveResult:
     states = critical_states(inst)
     index = {s: i for i, s in enumerate(states)}
     arr = np.array(states)
-    walk = dist[arr[:, None, 0], arr[None, :, 0]] + dist[arr[:, None, 1], arr[None, :, 1]]
-    macro = walk.copy()
+    macro = dist[arr[:, None, 0], arr[None, :, 0]] + dist[arr[:, None, 1], arr[None, :, 1]]  # walk edges
     crossing: dict[tuple[int, int], list[int]] = {}
     for r in inst.risky_edges:
         c = r.reduced_cost + inst.support_cost
