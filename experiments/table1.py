@@ -199,16 +199,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--graphs", default=str(GRAPHS), help="JSON Lines of the seed's graphs")
     parser.add_argument("--cap", type=float, default=30.0, help="per-cell time cap (s) for jsg and the learners")
     parser.add_argument("--astar-cap", type=float, default=60.0, help="per-cell time cap (s) for astar")
+    parser.add_argument("--ppo-cap", type=float, default=None, help="per-cell time cap (s) for ppo-mlp (default: --cap)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the learned methods")
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset")
     parser.add_argument("--max-nodes", type=int, default=None, help="only graphs up to this size (quick runs)")
     parser.add_argument("--out", default=str(OUT))
     parser.add_argument("--resume", action="store_true", help="keep cells already in the CSV")
+    parser.add_argument("--redo", default="", help="with --resume: comma-separated methods measured again anyway")
     parser.add_argument("--note", default="", help="a sentence added to table1.md (e.g. how a resumed table was measured)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     csv_path = out / "table1.csv"
-    done = load_done(csv_path) if args.resume else {}
+    redo = {m for m in args.redo.split(",") if m}
+    done = {k: v for k, v in load_done(csv_path).items() if k[3] not in redo} if args.resume else {}
     methods = [m for m in args.methods.split(",") if m]
     started = time.perf_counter()
     rows: list[dict] = []
@@ -222,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
             if key in done:
                 cell_rows[method] = done[key]
                 continue
-            cap = args.astar_cap if method == "astar" else args.cap
+            cap = {"astar": args.astar_cap, "ppo-mlp": args.ppo_cap or args.cap}.get(method, args.cap)
             res = run_cell(inst, method, cap, args.seed)
             cell_rows[method] = {"density": density, "nodes": nodes, "agents": agents, "method": method,
                                  "published_time_s": published(density, nodes, agents, method), **res}
@@ -261,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
         *([f"- {reused} of {len(rows)} cells reused from an earlier run's table1.csv (`--resume`). {args.note}"]
           if reused else ([f"- {args.note}"] if args.note else [])),
         f"- Machine: {machine()}; the machine was shared with another training job during the run.",
-        f"- Time cap per cell: {args.cap:g} s for jsg, qlearning and ppo-mlp, {args.astar_cap:g} s for astar; "
+        f"- Time cap per cell: {args.cap:g} s for jsg and qlearning, {args.ppo_cap or args.cap:g} s for ppo-mlp, "
+        f"{args.astar_cap:g} s for astar; "
         "\"--\" = no solution within the cap or the memory budget (as the seed's \"--\"), or a greedy "
         "rollout that never reached the goals.",
         "- Learned methods (`qlearning`, `ppo-mlp`, seed "

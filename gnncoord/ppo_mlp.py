@@ -12,12 +12,14 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from .dynamics import replay
 from .envs import TeamCoordEnv
 from .instance import Instance
 from .ppo_objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
 from .qlearning import solver_reward
 from .reward import RewardConfig
-from .solvers.base import SolveResult, failure, finish
+from .solvers.base import SolveResult, failure, finish, nominal_shortest_paths
+from .threads import single_thread
 
 #: Logit given to an invalid action: exp() of it underflows to exactly 0 in float32, unlike a
 #: merely large negative number, and unlike -inf it keeps ``p * log p`` finite (0 * -1e9 = 0).
@@ -44,6 +46,10 @@ class Args(PPOHyperparameters):
     """Most environment steps (summed over the parallel copies) before training stops."""
     time_limit: float | None = None
     """Wall-clock seconds for training plus the final greedy rollout; None = no limit."""
+    ent_coef: float = 0.05
+    """Weight of the entropy bonus; 5x CleanRL's 0.01: with 0.01 the single-EG policy settles on
+    the nominal route before it has tried the support manoeuvres (0.889 vs 0.939 optimality on six
+    development instances)."""
     learning_rate: float = 1e-3
     """Adam step size at the start (annealed linearly to 0 over ``total_timesteps`` when ``anneal_lr``)."""
     num_envs: int = 8
@@ -54,53 +60,118 @@ class Args(PPOHyperparameters):
     """Anneal the learning rate with the iteration count (not with wall time: keeps runs reproducible)."""
     hidden_size: int = 64
     """Width of the two hidden layers of actor and critic."""
+    autoregressive: bool = True
+    """Agents decide in team order, each seeing its predecessors' choices, with the no-idle rule
+    (see :class:`Agent`); False = the seed's independent per-agent heads."""
+    potential_shaping: bool = True
+    """Add ``gamma * phi(s') - phi(s)`` with ``phi = -(sum of supported distances to the goals)`` to
+    every reward. Potential-based shaping leaves the optimal policies unchanged (Ng, Harada and
+    Russell 1999) and turns "walk towards the goals" into the default, which random exploration
+    alone does not find on sparse graphs."""
     goal_bonus: float | None = None
     """r_g on reaching the goals. None: single-EG uses qlearning.solver_reward's instance-scaled bonus
     (with SPEC's 10 and gamma 0.95 staying put forever beats a long trip to the goal); multi-EG 10 + 4 n."""
     max_steps: int | None = None
     """Episode truncation horizon; None = the env's default (4 n)."""
-    stop_window: int = 15
+    stop_window: int = 100
     """Single-EG stopping rule: stop once the greedy rollouts after the last this-many updates all
     reached the goals with returns within ``stop_tolerance`` of each other."""
     stop_tolerance: float = 0.2
     """See ``stop_window`` (the seed's 0.2, as in the Q-learner)."""
-    min_updates: int = 30
+    min_updates: int = 300
     """Never stop by the stopping rule before this many updates."""
     log_dir: str | None = "runs"
     """TensorBoard root; the run goes to ``{log_dir}/{env}__{exp_name}__{seed}__{time}``. None = no logging."""
 
 
 class Agent(nn.Module):
-    """Separate actor and critic MLPs; the actor has one categorical head of ``n + 1`` logits per agent."""
+    """Separate actor and critic MLPs; the actor has one categorical head of ``n + 1`` logits per agent.
 
-    def __init__(self, obs_size: int, num_agents: int, num_actions: int, hidden: int = 64):
+    ``autoregressive`` (the default): agents decide in team order and agent ``k``'s head also reads
+    one-hots of the actions agents ``0..k-1`` chose, so the team can coordinate a support manoeuvre
+    (mover and supporter) within one step; with independent heads each agent's marginal is all PPO
+    can shape and the greedy team deadlocks or never discovers support. It also enables the "no
+    idle team step" rule: a joint step in which nobody moves leaves the state unchanged at a cost
+    >= 0, so it is never part of an optimal plan, and the last agent must move when nobody before it
+    did. That rule removes "stay forever", the cheapest-looking policy early in training.
+    """
+
+    def __init__(self, obs_size: int, num_agents: int, num_actions: int, hidden: int = 64,
+                 autoregressive: bool = True):
         super().__init__()
-        self.num_agents, self.num_actions = num_agents, num_actions
+        self.num_agents, self.num_actions, self.autoregressive = num_agents, num_actions, autoregressive
         self.critic = nn.Sequential(
             layer_init(nn.Linear(obs_size, hidden)), nn.Tanh(),
             layer_init(nn.Linear(hidden, hidden)), nn.Tanh(),
             layer_init(nn.Linear(hidden, 1), std=1.0))
-        self.actor = nn.Sequential(
-            layer_init(nn.Linear(obs_size, hidden)), nn.Tanh(),
-            layer_init(nn.Linear(hidden, hidden)), nn.Tanh(),
+        self.actor = nn.Sequential(layer_init(nn.Linear(obs_size, hidden)), nn.Tanh(),
+                                   layer_init(nn.Linear(hidden, hidden)), nn.Tanh())
+        if autoregressive:
+            context = num_agents + num_agents * num_actions  # which agent decides + earlier choices
             # small last layer: the first policy is near uniform over each agent's valid actions
-            layer_init(nn.Linear(hidden, num_agents * num_actions), std=0.01))
+            self.head = nn.Sequential(layer_init(nn.Linear(hidden + context, hidden)), nn.Tanh(),
+                                      layer_init(nn.Linear(hidden, num_actions), std=0.01))
+        else:
+            self.head = layer_init(nn.Linear(hidden, num_agents * num_actions), std=0.01)
 
     def get_value(self, obs: torch.Tensor) -> torch.Tensor:
         return self.critic(obs).squeeze(-1)
 
-    def masked_log_probs(self, obs: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
-        """``(B, N, n + 1)`` per-agent log-probabilities; invalid actions get probability 0."""
-        logits = self.actor(obs).view(-1, self.num_agents, self.num_actions)
-        return masked_log_softmax(logits, masks)
+    def masked_log_probs(self, obs: torch.Tensor, masks: torch.Tensor, actions: torch.Tensor | None = None,
+                         positions: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B, N, n + 1)`` per-agent log-probabilities; invalid actions get probability 0.
 
-    def get_action_and_value(self, obs, masks, action=None):
+        Autoregressive: agent ``k``'s row is conditioned on ``actions[:, :k]`` (teacher forcing;
+        default: everyone stays), and ``positions`` (``(B, N)``) switches the no-idle rule on.
+        """
+        hidden = self.actor(obs)
+        if not self.autoregressive:
+            logits = self.head(hidden).view(-1, self.num_agents, self.num_actions)
+            return masked_log_softmax(logits, masks)
+        if actions is None:
+            actions = positions if positions is not None else torch.zeros(masks.shape[:2], dtype=torch.long)
+        N = self.num_agents
+        earlier = torch.tril(torch.ones(N, N, dtype=hidden.dtype), diagonal=-1)  # [k, j] = 1 when j < k
+        chosen = nn.functional.one_hot(actions, self.num_actions).to(hidden.dtype)  # (B, N, A)
+        context = (earlier[None, :, :, None] * chosen[:, None, :, :]).flatten(2)  # (B, N, N * A)
+        who = torch.eye(N, dtype=hidden.dtype).expand(len(obs), N, N)
+        logits = self.head(torch.cat([hidden[:, None, :].expand(-1, N, -1), who, context], dim=-1))
+        return masked_log_softmax(logits, self.team_masks(masks, actions, positions))
+
+    def team_masks(self, masks: torch.Tensor, actions: torch.Tensor, positions: torch.Tensor | None) -> torch.Tensor:
+        """The env's masks plus the no-idle rule for the last agent (given the earlier agents' ``actions``)."""
+        if positions is None:
+            return masks
+        support = self.num_actions - 1
+        moved = (actions != positions) & (actions != support)
+        forced = ~moved[:, :-1].any(-1)  # (B,): nobody before the last agent moved
+        last = masks[:, -1].clone()
+        rows = torch.arange(len(masks))
+        last[rows, positions[:, -1]] &= ~forced
+        last[:, support] &= ~forced
+        return torch.cat([masks[:, :-1], last[:, None]], dim=1)
+
+    def act(self, obs: torch.Tensor, masks: torch.Tensor, positions: torch.Tensor | None = None,
+            greedy: bool = False) -> torch.Tensor:
+        """A joint action per row, sampled (or argmax) agent by agent in team order."""
+        if not self.autoregressive:
+            log_probs = self.masked_log_probs(obs, masks)
+            return log_probs.argmax(-1) if greedy else sample_actions(log_probs)
+        actions = positions.clone() if positions is not None else torch.zeros(masks.shape[:2], dtype=torch.long)
+        for k in range(self.num_agents):
+            # rows k+1.. are conditioned on placeholders here; only row k is read
+            log_probs = self.masked_log_probs(obs, masks, actions, positions)[:, k]
+            actions[:, k] = log_probs.argmax(-1) if greedy else sample_actions(log_probs)
+        return actions
+
+    def get_action_and_value(self, obs, masks, action=None, positions=None):
         """Sample (or score the given) joint action: ``(action, joint log-prob, entropy, value)``."""
-        log_probs = self.masked_log_probs(obs, masks)
         if action is None:
-            action = sample_actions(log_probs)
+            action = self.act(obs, masks, positions)
+        log_probs = self.masked_log_probs(obs, masks, action, positions)
         joint_log_prob = log_probs.gather(-1, action.unsqueeze(-1)).squeeze(-1).sum(-1)
-        return action, joint_log_prob, masked_entropy(log_probs, masks).sum(-1), self.get_value(obs)
+        valid = self.team_masks(masks, action, positions) if self.autoregressive else masks
+        return action, joint_log_prob, masked_entropy(log_probs, valid).sum(-1), self.get_value(obs)
 
 
 def layer_init(layer: nn.Linear, std: float = math.sqrt(2), bias_const: float = 0.0) -> nn.Linear:
@@ -137,7 +208,7 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict[str, 
             idx = torch.from_numpy(order[start:start + minibatch_size])
             # the stored masks are re-applied: the new policy is scored on the same valid sets
             _, new_log_prob, entropy, new_value = agent.get_action_and_value(
-                batch["obs"][idx], batch["masks"][idx], batch["actions"][idx])
+                batch["obs"][idx], batch["masks"][idx], batch["actions"][idx], batch["positions"][idx])
             loss, terms = clipped_ppo_loss(new_log_prob, batch["log_probs"][idx], batch["advantages"][idx], new_value,
                                            batch["values"][idx], batch["returns"][idx], entropy, args)
             pg_loss, v_loss, entropy_loss = terms["pg"], terms["v"], terms["entropy"]
@@ -171,14 +242,37 @@ def make_envs(args: Args, instance: Instance | None, rng: np.random.Generator) -
     return envs
 
 
+class GoalDistancePotential:
+    """``phi(s) = -sum_k d~(v_k, g_k)``, ``d~`` the distance with every risky edge at its reduced cost.
+
+    The optimistic (supported) distance rather than the nominal one: shaping then points along the
+    routes that pay off once teammates support, which the nominal distance would steer away from.
+    Cached per instance (the multi-EG envs resample theirs).
+    """
+
+    def __init__(self):
+        self._cache: dict[int, tuple[Instance, np.ndarray]] = {}
+
+    def __call__(self, env: TeamCoordEnv) -> float:
+        inst = env.instance
+        cached = self._cache.get(id(inst))
+        if cached is None or cached[0] is not inst:
+            dist, _ = nominal_shortest_paths(inst, inst.edge_reduced_cost)
+            cached = (inst, dist[:, inst.goals].T)  # (N, n): distance of each node to agent k's goal
+            if len(self._cache) > 1024:
+                self._cache.clear()
+            self._cache[id(inst)] = cached
+        return -float(cached[1][np.arange(inst.num_agents), env.positions].sum())
+
+
 def greedy_rollout(agent: Agent, env: TeamCoordEnv, **reset_options) -> tuple[list[list[int]], float, bool]:
     """Argmax over each agent's valid actions until the goals or truncation: ``(plan, return, reached)``."""
     obs, _ = env.reset(**reset_options)
     plan, ret = [], 0.0
     with torch.no_grad():
         for _ in range(env.max_steps):
-            log_probs = agent.masked_log_probs(torch.from_numpy(obs)[None], torch.from_numpy(env.action_masks())[None])
-            action = log_probs[0].argmax(-1).numpy()
+            action = agent.act(torch.from_numpy(obs)[None], torch.from_numpy(env.action_masks())[None],
+                               torch.from_numpy(env.positions)[None], greedy=True)[0].numpy()
             plan.append(action.tolist())
             obs, reward, terminated, truncated, _ = env.step(action)
             ret += reward
@@ -191,12 +285,8 @@ def greedy_rollout(agent: Agent, env: TeamCoordEnv, **reset_options) -> tuple[li
 
 def train(args: Args, instance: Instance | None = None) -> tuple[Agent, dict]:
     """Train on ``instance`` (single-EG) or on random EGs (multi-EG, ``instance`` None)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # tiny networks: threads cost more than they give, and the CPU is shared
-    try:
+    with single_thread():
         return run_training(args, instance)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
@@ -211,7 +301,8 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
                             reward=envs[0].reward_config) if instance is not None else None
     n, N = envs[0].instance.num_nodes, envs[0].instance.num_agents
     obs_size = envs[0].observation_space.shape[0]
-    agent = Agent(obs_size, N, n + 1, args.hidden_size)
+    agent = Agent(obs_size, N, n + 1, args.hidden_size, args.autoregressive)
+    potential = GoalDistancePotential()
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
 
     writer = None
@@ -229,14 +320,17 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     obs_buf = torch.zeros((T, E, obs_size))
     mask_buf = torch.zeros((T, E, N, n + 1), dtype=torch.bool)
     action_buf = torch.zeros((T, E, N), dtype=torch.long)
+    position_buf = torch.zeros((T, E, N), dtype=torch.long)
     log_prob_buf, reward_buf, done_buf, value_buf = (torch.zeros((T, E)) for _ in range(4))
 
     next_obs = torch.from_numpy(np.stack([env.reset()[0] for env in envs]))
     next_mask = torch.from_numpy(np.stack([env.action_masks() for env in envs]))
+    next_positions = torch.from_numpy(np.stack([env.positions for env in envs]))
     next_done = torch.zeros(E)
     batch_size = T * E
     num_iterations = max(1, args.total_timesteps // batch_size)
     global_step, greedy_history, stop_reason = 0, [], "total_timesteps"
+    best_plan, best_cost = None, math.inf  # cheapest greedy plan that reached the goals (single-EG)
     episode_returns, episode_costs, episode_success = [], [], []
     stats: dict = {}
     iteration = 0
@@ -247,12 +341,16 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
         for step in range(T):
             global_step += E
             obs_buf[step], mask_buf[step], done_buf[step] = next_obs, next_mask, next_done
+            position_buf[step] = next_positions
             with torch.no_grad():
-                action, log_prob, _, value = agent.get_action_and_value(next_obs, next_mask)
+                action, log_prob, _, value = agent.get_action_and_value(next_obs, next_mask, positions=next_positions)
             action_buf[step], log_prob_buf[step], value_buf[step] = action, log_prob, value
             rewards, dones, observations, masks, truncated_obs = np.zeros(E), np.zeros(E), [], [], {}
             for e, env in enumerate(envs):
+                phi_before = potential(env) if args.potential_shaping else 0.0
                 o, r, terminated, truncated, info = env.step(action[e].numpy())
+                if args.potential_shaping:
+                    r += args.gamma * potential(env) - phi_before  # phi is 0 on the goals
                 rewards[e], dones[e] = r, terminated or truncated
                 if terminated or truncated:
                     episode_returns.append(info["episode_return"])
@@ -273,6 +371,7 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
             reward_buf[step] = torch.from_numpy(rewards).float()
             next_obs = torch.from_numpy(np.stack(observations))
             next_mask = torch.from_numpy(np.stack(masks))
+            next_positions = torch.from_numpy(np.stack([env.positions for env in envs]))
             next_done = torch.from_numpy(dones).float()
 
         # Generalised advantage estimation, bootstrapped from the state after the rollout.
@@ -289,14 +388,17 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
             returns = advantages + value_buf
 
         batch = {"obs": obs_buf.reshape(batch_size, obs_size), "masks": mask_buf.reshape(batch_size, N, n + 1),
-                 "actions": action_buf.reshape(batch_size, N), "log_probs": log_prob_buf.reshape(-1),
+                 "actions": action_buf.reshape(batch_size, N), "positions": position_buf.reshape(batch_size, N),
+                 "log_probs": log_prob_buf.reshape(-1),
                  "advantages": advantages.reshape(-1), "returns": returns.reshape(-1),
                  "values": value_buf.reshape(-1)}
         stats = ppo_update(agent, optimizer, batch, args, rng)
 
         if eval_env is not None:
-            _, greedy_return, reached = greedy_rollout(agent, eval_env)
+            greedy_plan, greedy_return, reached = greedy_rollout(agent, eval_env)
             greedy_history.append((greedy_return, reached))
+            if reached and (cost := replay(instance, greedy_plan).cost) < best_cost:
+                best_plan, best_cost = greedy_plan, cost
             stats.update(greedy_return=greedy_return, greedy_reached=float(reached))
         if writer is not None:
             writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
@@ -326,7 +428,7 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     if writer is not None:
         writer.close()
     stats.update(iterations=iteration, global_step=global_step, stop=stop_reason,
-                 train_time_s=time.perf_counter() - started)
+                 train_time_s=time.perf_counter() - started, best_plan=best_plan, best_cost=best_cost)
     return agent, stats
 
 
@@ -336,8 +438,13 @@ def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int 
     if inst.starts == inst.goals:
         return finish(inst, "ppo-mlp", [], optimal=False, started=started)
     args = Args(seed=seed, time_limit=time_limit, log_dir=None)
-    agent, stats = train(args, inst)
-    plan, _, reached = greedy_rollout(agent, TeamCoordEnv(inst, "positions", max_steps=args.max_steps))
+    with single_thread():
+        agent, stats = run_training(args, inst)
+        plan, _, reached = greedy_rollout(agent, TeamCoordEnv(inst, "positions", max_steps=args.max_steps))
+    # The greedy rollout is scored after every update; the answer is the final policy's rollout or,
+    # if cheaper, that of an earlier snapshot (PPO's policy can drift away from a plan it found).
+    if stats["best_plan"] is not None and (not reached or stats["best_cost"] < replay(inst, plan).cost):
+        plan, reached = stats["best_plan"], True
     stats = {k: stats[k] for k in ("iterations", "global_step", "stop", "train_time_s", "success_rate")}
     if not reached:
         return failure(inst, "ppo-mlp", started=started, stats=stats)

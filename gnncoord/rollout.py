@@ -14,6 +14,7 @@ from .envs.sampling import default_max_steps
 from .features import build_batch
 from .instance import Instance
 from .policy import GNNPolicy, action_mask, evaluate_actions
+from .threads import single_thread
 
 
 @dataclass
@@ -26,16 +27,36 @@ class PolicyOutcome:
     time_s: float
 
 
+#: Sampled joint actions tried at a state where the decoded one would re-enter a visited state.
+ESCAPE_SAMPLES = 16
+
+
 @torch.no_grad()
 def run_policy(policy: GNNPolicy, instances: list[Instance], *, greedy: bool = True, max_steps: int | None = None,
-               generator: torch.Generator | None = None, chunk: int = 256) -> list[PolicyOutcome]:
-    """Decode every instance in parallel batches; time is the batch's wall time split evenly."""
+               generator: torch.Generator | None = None, chunk: int = 256,
+               break_cycles: bool = True) -> list[PolicyOutcome]:
+    """Decode every instance in parallel batches; time is the batch's wall time split evenly.
+
+    ``break_cycles``: a team never re-enters a joint state it has visited. Under greedy decoding a
+    revisit means the plan loops until it times out (the policy is deterministic and the state
+    Markov), and no optimal plan needs one (cutting a cycle out never raises the cost). At such a
+    step the most probable of :data:`ESCAPE_SAMPLES` sampled joint actions that leads somewhere new
+    is taken instead; if none does, the decoded action stands. The samples come from ``generator``
+    (default: seeded with 0), so decoding stays reproducible.
+    """
+    with single_thread():
+        return _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles)
+
+
+def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles):
     policy.eval()
+    if generator is None and break_cycles:
+        generator = torch.Generator().manual_seed(0)
     outcomes: list[PolicyOutcome] = []
     for lo in range(0, len(instances), chunk):
         part = instances[lo: lo + chunk]
         started = time.perf_counter()
-        plans = _decode(policy, part, greedy, max_steps, generator)
+        plans = _decode(policy, part, greedy, max_steps, generator, break_cycles)
         per_instance = (time.perf_counter() - started) / len(part)
         for inst, plan in zip(part, plans):
             rep = replay(inst, plan)
@@ -43,8 +64,9 @@ def run_policy(policy: GNNPolicy, instances: list[Instance], *, greedy: bool = T
     return outcomes
 
 
-def _decode(policy, instances, greedy, max_steps, generator):
+def _decode(policy, instances, greedy, max_steps, generator, break_cycles):
     positions = [np.array(inst.starts, dtype=np.int64) for inst in instances]
+    visited = [{p.tobytes()} for p in positions]
     plans: list[list[list[int]]] = [[] for _ in instances]
     horizon = [max_steps or default_max_steps(inst) for inst in instances]
     active = [i for i, inst in enumerate(instances) if not np.array_equal(positions[i], inst.goals)]
@@ -52,18 +74,41 @@ def _decode(policy, instances, greedy, max_steps, generator):
         batch = build_batch([instances[i] for i in active], [positions[i] for i in active])
         actions, _, _, _ = evaluate_actions(policy, batch, action_mask(batch), greedy=greedy, generator=generator)
         actions = actions.numpy()
+        chosen, offset = {}, 0
+        for i in active:
+            chosen[i] = actions[offset: offset + instances[i].num_agents]
+            offset += instances[i].num_agents
+        if break_cycles:
+            looping = [i for i in active
+                       if joint_step(instances[i], positions[i], chosen[i]).next_positions.tobytes() in visited[i]]
+            if looping:
+                chosen.update(_escapes(policy, instances, positions, visited, looping, generator))
         still = []
-        offset = 0
         for i in active:
             inst = instances[i]
-            act = actions[offset: offset + inst.num_agents]
-            offset += inst.num_agents
-            plans[i].append(act.tolist())
-            positions[i] = joint_step(inst, positions[i], act).next_positions
+            plans[i].append(chosen[i].tolist())
+            positions[i] = joint_step(inst, positions[i], chosen[i]).next_positions
+            visited[i].add(positions[i].tobytes())
             if not np.array_equal(positions[i], inst.goals) and len(plans[i]) < horizon[i]:
                 still.append(i)
         active = still
     return plans
+
+
+def _escapes(policy, instances, positions, visited, looping, generator) -> dict[int, np.ndarray]:
+    """For each looping team, the most probable sampled joint action leading to an unvisited state."""
+    copies = [i for i in looping for _ in range(ESCAPE_SAMPLES)]
+    batch = build_batch([instances[i] for i in copies], [positions[i] for i in copies])
+    actions, logprob, _, _ = evaluate_actions(policy, batch, action_mask(batch), greedy=False, generator=generator)
+    actions, logprob = actions.numpy(), logprob.numpy()
+    escapes, offset = {}, 0
+    for copy, i in enumerate(copies):
+        act = actions[offset: offset + instances[i].num_agents]
+        offset += instances[i].num_agents
+        fresh = joint_step(instances[i], positions[i], act).next_positions.tobytes() not in visited[i]
+        if fresh and (i not in escapes or logprob[copy] > escapes[i][1]):
+            escapes[i] = (act, logprob[copy])
+    return {i: act for i, (act, _) in escapes.items()}
 
 
 def optimality(optimal_cost: float, achieved: float | None) -> float:

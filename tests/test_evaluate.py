@@ -120,3 +120,36 @@ def test_sampled_decoding_is_never_worse_than_greedy(tmp_path, checkpoint, insta
                                   "--decode", "sample", "--samples", 4).stdout)
     assert sampled["mean_optimality"] >= greedy["mean_optimality"] - 1e-12
     assert sampled["success_rate"] >= greedy["success_rate"]
+
+
+def revisits(inst, plan) -> int:
+    """Joint states entered that the team had already stood in."""
+    import numpy as np
+
+    from gnncoord.dynamics import joint_step
+
+    positions, seen, count = np.array(inst.starts), set(), 0
+    seen.add(positions.tobytes())
+    for step in plan:
+        positions = joint_step(inst, positions, np.array(step)).next_positions
+        count += positions.tobytes() in seen
+        seen.add(positions.tobytes())
+    return count
+
+
+def test_greedy_decoding_breaks_cycles():
+    """An untrained policy loops under plain greedy decoding; cycle breaking never re-enters a state."""
+    torch.manual_seed(0)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2))
+    insts = [generate(num_nodes=8, num_agents=k, density=d, seed=s)
+             for s, (k, d) in enumerate([(2, "sparse"), (3, "moderate"), (2, "dense"), (3, "sparse")] * 3)]
+    plain = run_policy(policy, insts, break_cycles=False)
+    broken = run_policy(policy, insts)
+    looped = [revisits(i, o.plan) for i, o in zip(insts, plain)]
+    escaped = [revisits(i, o.plan) for i, o in zip(insts, broken)]
+    assert sum(looped) > 0
+    # a revisit is left only where none of the escape samples led anywhere new
+    assert sum(escaped) < sum(looped) / 4
+    assert sum(o.reached for o in broken) > sum(o.reached for o in plain)
+    again = run_policy(policy, insts)  # the escape samples are seeded: same plans every time
+    assert [o.plan for o in again] == [o.plan for o in broken]

@@ -54,21 +54,34 @@ def test_masks_of_real_states_only_allow_valid_moves():
     masks = torch.from_numpy(action_mask(inst, positions))
     obs = torch.zeros(64, 24)
     obs[torch.arange(64)[:, None], torch.from_numpy(positions + np.arange(3) * 8)] = 1.0
-    action, _, entropy, _ = agent.get_action_and_value(obs, masks)
+    action, _, entropy, _ = agent.get_action_and_value(obs, masks, positions=torch.from_numpy(positions))
     for row, pos in zip(action.numpy(), positions):
         replay_inst = inst.to_dict() | {"starts": pos.tolist()}
         assert replay(type(inst).from_dict(replay_inst), [row.tolist()], strict=True).invalid == 0
+        # the no-idle rule: somebody moves in every joint step
+        assert any(a != p and a != 8 for a, p in zip(row, pos))
     assert torch.isfinite(entropy).all()
+
+
+def random_states(rng, size, agents, nodes):
+    """Positions and env-like masks: own node, support and at least one neighbour always valid."""
+    positions = rng.integers(0, nodes, size=(size, agents))
+    masks = rng.random((size, agents, nodes + 1)) < 0.4
+    rows, cols = np.arange(size)[:, None], np.arange(agents)[None, :]
+    masks[rows, cols, (positions + 1 + rng.integers(0, nodes - 1, size=positions.shape)) % nodes] = True
+    masks[rows, cols, positions] = True
+    masks[..., nodes] = True
+    return torch.from_numpy(positions), torch.from_numpy(masks)
 
 
 def fixed_batch(agent, rng, size=256, agents=2, nodes=6):
     obs = torch.from_numpy(rng.random((size, agents * nodes)).astype(np.float32))
-    masks = random_masks(rng, (size, agents, nodes + 1))
+    positions, masks = random_states(rng, size, agents, nodes)
     with torch.no_grad():
-        action, log_prob, _, value = agent.get_action_and_value(obs, masks)
+        action, log_prob, _, value = agent.get_action_and_value(obs, masks, positions=positions)
     advantages = torch.from_numpy(rng.normal(size=size).astype(np.float32))
-    return {"obs": obs, "masks": masks, "actions": action, "log_probs": log_prob, "advantages": advantages,
-            "returns": value + advantages, "values": value}
+    return {"obs": obs, "masks": masks, "positions": positions, "actions": action, "log_probs": log_prob,
+            "advantages": advantages, "returns": value + advantages, "values": value}
 
 
 def test_ppo_update_on_a_fixed_batch_clips_and_stays_finite():
@@ -84,7 +97,7 @@ def test_ppo_update_on_a_fixed_batch_clips_and_stays_finite():
     assert stats["clipfrac"] > 0  # the policy moved past the clip range on some samples
     assert all(np.isfinite(stats[k]) for k in ("loss", "policy_loss", "value_loss", "approx_kl", "old_approx_kl"))
     with torch.no_grad():  # masked actions still have probability exactly 0 after the update
-        probs = agent.masked_log_probs(batch["obs"], batch["masks"]).exp()
+        probs = agent.masked_log_probs(batch["obs"], batch["masks"], batch["actions"], batch["positions"]).exp()
     assert torch.all(probs[~batch["masks"]] == 0.0)
 
 
@@ -99,7 +112,7 @@ def test_untouched_policy_gives_ratio_one():
 
 
 def quick_instance():
-    """A 6-node instance on which the stopping rule fires after about 30 updates (a few seconds)."""
+    """A 6-node instance on which the stopping rule fires soon after ``min_updates``."""
     return generate(num_nodes=6, num_agents=2, density="moderate", seed=5001, risky_ratio=0.5)
 
 
@@ -112,6 +125,7 @@ def test_solve_returns_a_valid_plan_or_a_failure():
     else:
         assert result.cost is None and result.plan == []
     assert not result.optimal and result.time_s <= 20 * 1.1
+    torch.optim.Adam(Agent(4, 2, 3).parameters())  # torch's first optimizer pulls in seconds of imports
     starved = solve_ppo_mlp(generate(num_nodes=15, num_agents=3, density="dense", seed=1), time_limit=0.05)
     assert starved.time_s < 2  # the time limit is respected; the answer may well be a failure
 
@@ -122,9 +136,67 @@ def test_same_seed_same_result():
     (agent_a, stats_a), (agent_b, stats_b) = train(args, inst), train(args, inst)
     assert stats_a["greedy_return"] == stats_b["greedy_return"] and stats_a["loss"] == stats_b["loss"]
     assert all(torch.equal(a, b) for a, b in zip(agent_a.parameters(), agent_b.parameters()))
-    first, second = solve(inst, "ppo-mlp", seed=0), solve(inst, "ppo-mlp", seed=0)
-    assert first.stats["stop"] == "converged" and first.plan == second.plan
-    assert first.stats["iterations"] == second.stats["iterations"]
+    quick = Args(seed=0, min_updates=30, stop_window=15, log_dir=None)
+    (_, first), (_, second) = train(quick, inst), train(quick, inst)
+    assert first["stop"] == "converged" and first["best_plan"] == second["best_plan"]
+    assert first["iterations"] == second["iterations"]
+
+
+def test_autoregressive_sampling_and_scoring_agree():
+    """The joint log-prob PPO stores equals the product of the sequential per-agent choices."""
+    torch.manual_seed(2)
+    rng = np.random.default_rng(2)
+    agent = Agent(15, 3, 6)
+    positions, masks = random_states(rng, 64, 3, 5)
+    obs = torch.from_numpy(rng.random((64, 15)).astype(np.float32))
+    with torch.no_grad():
+        action, joint, _, _ = agent.get_action_and_value(obs, masks, positions=positions)
+        by_hand = torch.zeros(64)
+        partial = positions.clone()  # placeholders for the agents that have not decided yet
+        for k in range(3):
+            row = agent.masked_log_probs(obs, masks, partial, positions)[:, k]
+            by_hand += row.gather(-1, action[:, k:k + 1]).squeeze(-1)
+            partial[:, k] = action[:, k]
+    assert torch.allclose(joint, by_hand, atol=1e-5)
+    # a later agent's distribution depends on the earlier choice, an earlier one's never on a later
+    other = action.clone()
+    other[:, 0] = torch.where(masks[:, 0, 5], 5, positions[:, 0])  # support, else stay
+    with torch.no_grad():
+        a = agent.masked_log_probs(obs, masks, action, positions)
+        b = agent.masked_log_probs(obs, masks, other, positions)
+    changed = (action[:, 0] != other[:, 0])
+    assert torch.equal(a[:, 0], b[:, 0]) and not torch.allclose(a[changed, 1], b[changed, 1])
+
+
+def test_independent_heads_ignore_teammates():
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    agent = Agent(12, 2, 7, autoregressive=False)
+    positions, masks = random_states(rng, 32, 2, 6)
+    obs = torch.from_numpy(rng.random((32, 12)).astype(np.float32))
+    with torch.no_grad():
+        a = agent.masked_log_probs(obs, masks, positions, positions)
+        b = agent.masked_log_probs(obs, masks, (positions + 1) % 6, positions)
+    assert torch.equal(a, b)
+
+
+def test_shaping_potential_is_minus_the_supported_distance_to_the_goals():
+    from gnncoord.envs import TeamCoordEnv
+    from gnncoord.ppo_mlp import GoalDistancePotential
+    from gnncoord.solvers.base import nominal_shortest_paths
+
+    inst = generate(num_nodes=7, num_agents=2, density="moderate", seed=5005)
+    env = TeamCoordEnv(inst, "positions")
+    env.reset()
+    potential = GoalDistancePotential()
+    dist, _ = nominal_shortest_paths(inst, inst.edge_reduced_cost)
+    assert potential(env) == pytest.approx(-sum(dist[s, g] for s, g in zip(inst.starts, inst.goals)))
+    # strictly below the nominal distance here: the route through supported risky edges is shorter
+    nominal, _ = nominal_shortest_paths(inst)
+    assert -potential(env) < sum(nominal[s, g] for s, g in zip(inst.starts, inst.goals))
+    for step in solve(inst, "astar").plan:
+        env.step(np.array(step))
+    assert potential(env) == 0.0  # phi vanishes on the goals, so shaping adds nothing at the end
 
 
 def test_multi_eg_trains_on_full_observations_and_logs(tmp_path):
