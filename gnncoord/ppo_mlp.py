@@ -12,7 +12,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from .dynamics import replay
+from .dynamics import joint_step, replay
 from .envs import TeamCoordEnv
 from .instance import Instance
 from .ppo_objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
@@ -152,16 +152,16 @@ class Agent(nn.Module):
         return torch.cat([masks[:, :-1], last[:, None]], dim=1)
 
     def act(self, obs: torch.Tensor, masks: torch.Tensor, positions: torch.Tensor | None = None,
-            greedy: bool = False) -> torch.Tensor:
+            greedy: bool = False, generator: torch.Generator | None = None) -> torch.Tensor:
         """A joint action per row, sampled (or argmax) agent by agent in team order."""
         if not self.autoregressive:
             log_probs = self.masked_log_probs(obs, masks)
-            return log_probs.argmax(-1) if greedy else sample_actions(log_probs)
+            return log_probs.argmax(-1) if greedy else sample_actions(log_probs, generator)
         actions = positions.clone() if positions is not None else torch.zeros(masks.shape[:2], dtype=torch.long)
         for k in range(self.num_agents):
             # rows k+1.. are conditioned on placeholders here; only row k is read
             log_probs = self.masked_log_probs(obs, masks, actions, positions)[:, k]
-            actions[:, k] = log_probs.argmax(-1) if greedy else sample_actions(log_probs)
+            actions[:, k] = log_probs.argmax(-1) if greedy else sample_actions(log_probs, generator)
         return actions
 
     def get_action_and_value(self, obs, masks, action=None, positions=None):
@@ -184,10 +184,10 @@ def masked_log_softmax(logits: torch.Tensor, masks: torch.Tensor) -> torch.Tenso
     return torch.log_softmax(torch.where(masks, logits, torch.full_like(logits, MASKED_LOGIT)), dim=-1)
 
 
-def sample_actions(log_probs: torch.Tensor) -> torch.Tensor:
+def sample_actions(log_probs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
     """One action per row of the last axis; ``torch.multinomial`` never draws a probability-0 entry."""
     flat = log_probs.exp().reshape(-1, log_probs.shape[-1])
-    return torch.multinomial(flat, 1).view(log_probs.shape[:-1])
+    return torch.multinomial(flat, 1, generator=generator).view(log_probs.shape[:-1])
 
 
 def masked_entropy(log_probs: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
@@ -265,22 +265,52 @@ class GoalDistancePotential:
         return -float(cached[1][np.arange(inst.num_agents), env.positions].sum())
 
 
-def greedy_rollout(agent: Agent, env: TeamCoordEnv, **reset_options) -> tuple[list[list[int]], float, bool]:
-    """Argmax over each agent's valid actions until the goals or truncation: ``(plan, return, reached)``."""
+#: Sampled joint actions tried where the greedy one would re-enter a visited state.
+ESCAPE_SAMPLES = 16
+
+
+def greedy_rollout(agent: Agent, env: TeamCoordEnv, break_cycles: bool = True,
+                   **reset_options) -> tuple[list[list[int]], float, bool]:
+    """Argmax, agent by agent, until the goals or truncation: ``(plan, return, reached)``.
+
+    ``break_cycles``: as in :func:`gnncoord.rollout.run_policy`, a greedy policy that re-enters a
+    joint state loops until truncation, and no optimal plan needs a revisit; there the most probable
+    of :data:`ESCAPE_SAMPLES` sampled joint actions that leads somewhere new is taken (a generator
+    seeded with 0: the rollout stays deterministic and leaves torch's global stream alone).
+    """
     obs, _ = env.reset(**reset_options)
     plan, ret = [], 0.0
+    visited = {env.positions.tobytes()}
+    generator = torch.Generator().manual_seed(0)
     with torch.no_grad():
         for _ in range(env.max_steps):
-            action = agent.act(torch.from_numpy(obs)[None], torch.from_numpy(env.action_masks())[None],
-                               torch.from_numpy(env.positions)[None], greedy=True)[0].numpy()
+            state = (torch.from_numpy(obs)[None], torch.from_numpy(env.action_masks())[None],
+                     torch.from_numpy(env.positions)[None])
+            action = agent.act(*state, greedy=True)[0].numpy()
+            if break_cycles and joint_step(env.instance, env.positions, action).next_positions.tobytes() in visited:
+                action = escape(agent, env, state, visited, generator, default=action)
             plan.append(action.tolist())
             obs, reward, terminated, truncated, _ = env.step(action)
+            visited.add(env.positions.tobytes())
             ret += reward
             if terminated:
                 return plan, ret, True
             if truncated:
                 break
     return plan, ret, False
+
+
+def escape(agent: Agent, env: TeamCoordEnv, state, visited: set, generator: torch.Generator,
+           default: np.ndarray) -> np.ndarray:
+    """The most probable of :data:`ESCAPE_SAMPLES` sampled joint actions leading to an unvisited state."""
+    obs, masks, positions = (t.expand(ESCAPE_SAMPLES, *t.shape[1:]) for t in state)
+    actions = agent.act(obs, masks, positions, generator=generator)
+    _, log_prob, _, _ = agent.get_action_and_value(obs, masks, actions, positions)
+    best, best_log_prob = default, -math.inf
+    for action, lp in zip(actions.numpy(), log_prob.tolist()):
+        if lp > best_log_prob and joint_step(env.instance, env.positions, action).next_positions.tobytes() not in visited:
+            best, best_log_prob = action, lp
+    return best
 
 
 def train(args: Args, instance: Instance | None = None) -> tuple[Agent, dict]:

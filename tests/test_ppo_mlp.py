@@ -118,13 +118,13 @@ def quick_instance():
 
 def test_solve_returns_a_valid_plan_or_a_failure():
     inst = quick_instance()
-    result = solve(inst, "ppo-mlp", seed=0, time_limit=20)
+    result = solve(inst, "ppo-mlp", seed=0, time_limit=8)
     if result.reached:
         assert replay(inst, result.plan).reached and result.cost == pytest.approx(replay(inst, result.plan).cost)
         assert result.cost >= solve(inst, "astar").cost - 1e-9
     else:
         assert result.cost is None and result.plan == []
-    assert not result.optimal and result.time_s <= 20 * 1.1
+    assert not result.optimal and result.time_s <= 8 * 1.1
     torch.optim.Adam(Agent(4, 2, 3).parameters())  # torch's first optimizer pulls in seconds of imports
     starved = solve_ppo_mlp(generate(num_nodes=15, num_agents=3, density="dense", seed=1), time_limit=0.05)
     assert starved.time_s < 2  # the time limit is respected; the answer may well be a failure
@@ -207,3 +207,30 @@ def test_multi_eg_trains_on_full_observations_and_logs(tmp_path):
     run_dirs = list(tmp_path.iterdir())
     assert len(run_dirs) == 1 and run_dirs[0].name.startswith("multi-n5-N2-moderate__ppo_mlp__0__")
     assert any(f.name.startswith("events.out.tfevents") for f in run_dirs[0].iterdir())
+
+
+def test_greedy_rollout_breaks_cycles():
+    from gnncoord.dynamics import joint_step
+    from gnncoord.envs import TeamCoordEnv
+    from gnncoord.ppo_mlp import greedy_rollout
+
+    def revisits(inst, plan):
+        positions, seen, count = np.array(inst.starts), set(), 0
+        seen.add(positions.tobytes())
+        for step in plan:
+            positions = joint_step(inst, positions, np.array(step)).next_positions
+            count += positions.tobytes() in seen
+            seen.add(positions.tobytes())
+        return count
+
+    looped = escaped = 0
+    for seed in range(6):
+        inst = generate(num_nodes=8, num_agents=2, density="moderate", seed=seed)
+        torch.manual_seed(seed)
+        agent = Agent(16, 2, 9)  # untrained: greedy wanders between a few states
+        env = TeamCoordEnv(inst, "positions")
+        looped += revisits(inst, greedy_rollout(agent, env, break_cycles=False)[0])
+        plan = greedy_rollout(agent, env)[0]
+        escaped += revisits(inst, plan)
+        assert plan == greedy_rollout(agent, env)[0]  # seeded escapes: deterministic
+    assert looped > 0 and escaped < looped / 4
