@@ -1,4 +1,11 @@
-"""The seed's masked PPO with an MLP policy, CleanRL style: single-EG (``positions``) or multi-EG (``full``)."""
+"""The seed's masked PPO with an MLP policy, CleanRL style: single-EG (``positions``) or multi-EG (``full``).
+
+Three changes from the seed's recipe, each switchable in :class:`Args` (their effect:
+``docs/results/seed_learners.md``): per-agent heads decide in team order, each seeing the earlier
+choices, with the no-idle rule (:class:`Agent`); potential-based shaping towards the goals
+(:class:`GoalDistancePotential`); the single-EG answer is the cheapest greedy rollout seen after
+any update. The greedy rollout never re-enters a joint state (:func:`greedy_rollout`).
+"""
 
 from __future__ import annotations
 
@@ -462,12 +469,16 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     return agent, stats
 
 
-def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int = 0, **_ignored) -> SolveResult:
-    """``gnncoord solve --method ppo-mlp``: single-EG training plus the greedy rollout, timed together."""
+def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int = 0,
+                  overrides: dict | None = None, **_ignored) -> SolveResult:
+    """``gnncoord solve --method ppo-mlp``: single-EG training plus the greedy rollout, timed together.
+
+    ``overrides``: :class:`Args` fields to change (ablations, e.g. ``{"autoregressive": False}``).
+    """
     started = time.perf_counter()
     if inst.starts == inst.goals:
         return finish(inst, "ppo-mlp", [], optimal=False, started=started)
-    args = Args(seed=seed, time_limit=time_limit, log_dir=None)
+    args = Args(**{"seed": seed, "time_limit": time_limit, "log_dir": None, **(overrides or {})})
     with single_thread():
         agent, stats = run_training(args, inst)
         plan, _, reached = greedy_rollout(agent, TeamCoordEnv(inst, "positions", max_steps=args.max_steps))
