@@ -211,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     csv_path = out / "table1.csv"
     redo = {m for m in args.redo.split(",") if m}
-    done = {k: v for k, v in load_done(csv_path).items() if k[3] not in redo} if args.resume else {}
+    existing = load_done(csv_path) if args.resume else {}
+    done = {k: v for k, v in existing.items() if k[3] not in redo}
     methods = [m for m in args.methods.split(",") if m]
     started = time.perf_counter()
     rows: list[dict] = []
@@ -244,7 +245,9 @@ def main(argv: list[str] | None = None) -> int:
                 cost, best = float(row["cost"]), float(optimal)
                 row["optimality"] = 1.0 if cost == 0 else round(best / cost, 4)
             rows.append(row)
-        write_csv(csv_path, rows)  # after every graph: an interrupted run keeps what it did (--resume)
+        # After every graph, with the earlier run's cells not yet revisited: an interrupted run loses nothing.
+        measured = {(r["density"], int(r["nodes"]), int(r["agents"]), r["method"]) for r in rows}
+        write_csv(csv_path, rows + [r for k, r in existing.items() if k not in measured])
     elapsed = time.perf_counter() - started
     reused = sum(1 for r in rows if (r["density"], int(r["nodes"]), int(r["agents"]), r["method"]) in done)
     try:
