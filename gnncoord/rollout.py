@@ -35,7 +35,7 @@ ESCAPE_SAMPLES = 16
 def run_policy(policy: GNNPolicy, instances: list[Instance], *, greedy: bool = True, max_steps: int | None = None,
                generator: torch.Generator | None = None, chunk: int = 256,
                break_cycles: bool = True) -> list[PolicyOutcome]:
-    """Decode every instance in parallel batches; time is the batch's wall time split evenly.
+    """Decode every instance in parallel batches of one size; time is the batch's wall time split evenly.
 
     ``break_cycles``: a team never re-enters a joint state it has visited. Under greedy decoding a
     revisit means the plan loops until it times out (the policy is deterministic and the state
@@ -52,15 +52,20 @@ def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cy
     policy.eval()
     if generator is None and break_cycles:
         generator = torch.Generator().manual_seed(0)
-    outcomes: list[PolicyOutcome] = []
-    for lo in range(0, len(instances), chunk):
-        part = instances[lo: lo + chunk]
-        started = time.perf_counter()
-        plans = _decode(policy, part, greedy, max_steps, generator, break_cycles)
-        per_instance = (time.perf_counter() - started) / len(part)
-        for inst, plan in zip(part, plans):
-            rep = replay(inst, plan)
-            outcomes.append(PolicyOutcome(plan, rep.cost if rep.reached else None, rep.reached, per_instance))
+    # Batches hold one (nodes, agents) size each, so a batch's time split evenly is that size's time.
+    by_size: dict[tuple[int, int], list[int]] = {}
+    for i, inst in enumerate(instances):
+        by_size.setdefault((inst.num_nodes, inst.num_agents), []).append(i)
+    outcomes: list[PolicyOutcome | None] = [None] * len(instances)
+    for members in by_size.values():
+        for lo in range(0, len(members), chunk):
+            part = members[lo: lo + chunk]
+            started = time.perf_counter()
+            plans = _decode(policy, [instances[i] for i in part], greedy, max_steps, generator, break_cycles)
+            per_instance = (time.perf_counter() - started) / len(part)
+            for i, plan in zip(part, plans):
+                rep = replay(instances[i], plan)
+                outcomes[i] = PolicyOutcome(plan, rep.cost if rep.reached else None, rep.reached, per_instance)
     return outcomes
 
 
