@@ -138,11 +138,11 @@ def main() -> int:
         g = big[0]
         speed = (f"On 30-node, 4-agent instances the policy's median inference time is "
                  f"{1e3 * g['median_policy_time_s']:.2f} ms against astar's {1e3 * g['median_exact_time_s']:.2f} ms "
-                 f"(ratio {g['median_exact_time_s'] / g['median_policy_time_s']:.2f}x).\n\n")
+                 f"(astar {g['median_policy_time_s'] / g['median_exact_time_s']:.0f}x faster).\n\n")
     text = [
         "# Generalisation study\n",
-        f"Produced by `python experiments/generalization.py --checkpoint {args.checkpoint} --per-cell "
-        f"{args.per_cell}` on {platform.node() and 'the development machine'} (2 CPU cores, no GPU, "
+        f"Produced by `python experiments/generalization.py {' '.join(sys.argv[1:])}` on "
+        f"{platform.node() and 'the development machine'} (2 CPU cores, no GPU, "
         f"Python {platform.python_version()}), in {time.perf_counter() - started:.0f} s. Greedy decoding. "
         f"The policy was trained on {train_range[0]}-{train_range[1]} nodes and "
         f"{train_args['min_agents']}-{train_args['max_agents']} agents "
