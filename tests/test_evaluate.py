@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from plan_checks import revisits
 
 from gnncoord.dynamics import replay
 from gnncoord.generator import generate
@@ -120,21 +121,6 @@ def test_sampled_decoding_is_never_worse_than_greedy(tmp_path, checkpoint, insta
                                   "--decode", "sample", "--samples", 4).stdout)
     assert sampled["mean_optimality"] >= greedy["mean_optimality"] - 1e-12
     assert sampled["success_rate"] >= greedy["success_rate"]
-
-
-def revisits(inst, plan) -> int:
-    """Joint states entered that the team had already stood in."""
-    import numpy as np
-
-    from gnncoord.dynamics import joint_step
-
-    positions, seen, count = np.array(inst.starts), set(), 0
-    seen.add(positions.tobytes())
-    for step in plan:
-        positions = joint_step(inst, positions, np.array(step)).next_positions
-        count += positions.tobytes() in seen
-        seen.add(positions.tobytes())
-    return count
 
 
 def test_greedy_decoding_breaks_cycles():

@@ -210,18 +210,10 @@ def test_multi_eg_trains_on_full_observations_and_logs(tmp_path):
 
 
 def test_greedy_rollout_breaks_cycles():
-    from gnncoord.dynamics import joint_step
+    from plan_checks import revisits
+
     from gnncoord.envs import TeamCoordEnv
     from gnncoord.ppo_mlp import greedy_rollout
-
-    def revisits(inst, plan):
-        positions, seen, count = np.array(inst.starts), set(), 0
-        seen.add(positions.tobytes())
-        for step in plan:
-            positions = joint_step(inst, positions, np.array(step)).next_positions
-            count += positions.tobytes() in seen
-            seen.add(positions.tobytes())
-        return count
 
     looped = escaped = 0
     for seed in range(6):
