@@ -54,7 +54,7 @@ def report(rows: list[dict], args, elapsed: float) -> str:
              f"- Command: `python experiments/seed_learners.py {' '.join(sys.argv[1:])}` "
              f"(commit {commit}, {elapsed / 60:.1f} min of wall time).",
              f"- Instances: the generator's defaults, 5-7 nodes, 2 agents, seeds {args.first_seed}.."
-             f"{args.first_seed + args.count - 1} (never used in development). Optimal cost from astar.",
+             f"{args.first_seed + args.count - 1}. Optimal cost from astar.",
              "- Budgets (issue 5's target): " + ", ".join(f"{m} {c:g} s" for m, c in CAPS.items())
              + "; time is training plus inference; a rollout that never reaches the goals scores 0.",
              f"- Learner seed {args.seed}; {args.jobs} instance(s) at a time on a 2-core machine.", "",
