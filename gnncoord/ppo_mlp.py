@@ -131,7 +131,11 @@ class Agent(nn.Module):
         Autoregressive: agent ``k``'s row is conditioned on ``actions[:, :k]`` (teacher forcing;
         default: everyone stays), and ``positions`` (``(B, N)``) switches the no-idle rule on.
         """
-        hidden = self.actor(obs)
+        return self.log_probs_from_hidden(self.actor(obs), masks, actions, positions)
+
+    def log_probs_from_hidden(self, hidden: torch.Tensor, masks: torch.Tensor, actions: torch.Tensor | None,
+                              positions: torch.Tensor | None) -> torch.Tensor:
+        """:meth:`masked_log_probs` given the actor trunk's output (decoding reuses it agent after agent)."""
         if not self.autoregressive:
             logits = self.head(hidden).view(-1, self.num_agents, self.num_actions)
             return masked_log_softmax(logits, masks)
@@ -141,7 +145,7 @@ class Agent(nn.Module):
         earlier = torch.tril(torch.ones(N, N, dtype=hidden.dtype), diagonal=-1)  # [k, j] = 1 when j < k
         chosen = nn.functional.one_hot(actions, self.num_actions).to(hidden.dtype)  # (B, N, A)
         context = (earlier[None, :, :, None] * chosen[:, None, :, :]).flatten(2)  # (B, N, N * A)
-        who = torch.eye(N, dtype=hidden.dtype).expand(len(obs), N, N)
+        who = torch.eye(N, dtype=hidden.dtype).expand(len(hidden), N, N)
         logits = self.head(torch.cat([hidden[:, None, :].expand(-1, N, -1), who, context], dim=-1))
         return masked_log_softmax(logits, self.team_masks(masks, actions, positions))
 
@@ -161,13 +165,14 @@ class Agent(nn.Module):
     def act(self, obs: torch.Tensor, masks: torch.Tensor, positions: torch.Tensor | None = None,
             greedy: bool = False, generator: torch.Generator | None = None) -> torch.Tensor:
         """A joint action per row, sampled (or argmax) agent by agent in team order."""
+        hidden = self.actor(obs)
         if not self.autoregressive:
-            log_probs = self.masked_log_probs(obs, masks)
+            log_probs = self.log_probs_from_hidden(hidden, masks, None, None)
             return log_probs.argmax(-1) if greedy else sample_actions(log_probs, generator)
         actions = positions.clone() if positions is not None else torch.zeros(masks.shape[:2], dtype=torch.long)
         for k in range(self.num_agents):
             # rows k+1.. are conditioned on placeholders here; only row k is read
-            log_probs = self.masked_log_probs(obs, masks, actions, positions)[:, k]
+            log_probs = self.log_probs_from_hidden(hidden, masks, actions, positions)[:, k]
             actions[:, k] = log_probs.argmax(-1) if greedy else sample_actions(log_probs, generator)
         return actions
 
