@@ -83,16 +83,19 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles):
         for i in active:
             chosen[i] = actions[offset: offset + instances[i].num_agents]
             offset += instances[i].num_agents
+        following = {i: joint_step(instances[i], positions[i], chosen[i]).next_positions for i in active}
         if break_cycles:
-            looping = [i for i in active
-                       if joint_step(instances[i], positions[i], chosen[i]).next_positions.tobytes() in visited[i]]
+            looping = [i for i in active if following[i].tobytes() in visited[i]]
             if looping:
-                chosen.update(_escapes(policy, instances, positions, visited, looping, generator))
+                escapes = _escapes(policy, instances, positions, visited, looping, generator)
+                for i, act in escapes.items():
+                    chosen[i] = act
+                    following[i] = joint_step(instances[i], positions[i], act).next_positions
         still = []
         for i in active:
             inst = instances[i]
             plans[i].append(chosen[i].tolist())
-            positions[i] = joint_step(inst, positions[i], chosen[i]).next_positions
+            positions[i] = following[i]
             visited[i].add(positions[i].tobytes())
             if not np.array_equal(positions[i], inst.goals) and len(plans[i]) < horizon[i]:
                 still.append(i)
