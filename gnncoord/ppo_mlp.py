@@ -87,6 +87,24 @@ class Args(PPOHyperparameters):
     """See ``stop_window`` (the seed's 0.2, as in the Q-learner)."""
     min_updates: int = 300
     """Never stop by the stopping rule before this many updates."""
+    self_imitation: bool = True
+    """Single-EG: self-imitation learning (Oh et al. 2018; :class:`SelfImitationBuffer`). After every
+    PPO update, one gradient step on the best episodes sampled so far, each step weighted by how
+    much its return beats the critic. Without it, the policy commits to the nominal route within
+    about 20 updates, before it has learned how to finish the supported detours it samples now and
+    then (the optimum is sampled but never reinforced)."""
+    sil_episodes: int = 16
+    """Distinct goal-reaching episodes the self-imitation buffer keeps (the highest returns)."""
+    sil_coef: float = 3.0
+    """Weight of the self-imitation policy term ``-log pi(a|s) * max(R - V(s), 0)``; 3 rather than
+    the paper's 1: with 1, one development instance (seed 40003) still settled on the nominal route."""
+    sil_value_coef: float = 0.01
+    """Weight of the self-imitation value term ``max(R - V(s), 0)^2 / 2`` (the paper's 0.01)."""
+    restarts: int = 2
+    """``solve --method ppo-mlp`` only: independent runs (run ``r`` seeded ``seed + r``) sharing the
+    time limit; the answer is the cheapest plan of any. A run that misses the supported detour
+    commits to the nominal route within a few hundred updates and stays there (entropy gone), so a
+    fresh start is a better use of the budget than more updates."""
     log_dir: str | None = "runs"
     """TensorBoard root; the run goes to ``{log_dir}/{env}__{exp_name}__{seed}__{time}``. None = no logging."""
 
@@ -239,6 +257,64 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict[str, 
             "explained_variance": explained_variance(batch["values"].numpy(), batch["returns"].numpy())}
 
 
+class SelfImitationBuffer:
+    """The ``capacity`` distinct goal-reaching episodes with the highest returns, as flat tensors.
+
+    Episodes are compared by their discounted return from the start. Shaping adds the same
+    constant ``-phi(start)`` to every episode's return, so the ranking is that of the reward alone.
+    An episode is stored with the discounted return from every one of its steps. Duplicates (same
+    action sequence) are kept once, so that one lucky route cannot fill the buffer.
+    """
+
+    def __init__(self, capacity: int, gamma: float):
+        self.capacity, self.gamma = capacity, gamma
+        self.episodes: list[tuple[float, tuple, dict[str, torch.Tensor]]] = []
+        self._batch: dict[str, torch.Tensor] | None = None
+
+    def add(self, steps: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, float]]) -> None:
+        """Offer one finished episode: ``(obs, masks, positions, action, reward)`` per step."""
+        returns, running = [], 0.0
+        for *_, reward in reversed(steps):
+            running = reward + self.gamma * running
+            returns.append(running)
+        returns.reverse()
+        key = tuple(tuple(step[3].tolist()) for step in steps)
+        if any(k == key for _, k, _ in self.episodes):
+            return
+        if len(self.episodes) == self.capacity and returns[0] <= self.episodes[-1][0]:
+            return
+        tensors = {"obs": torch.stack([s[0] for s in steps]), "masks": torch.stack([s[1] for s in steps]),
+                   "positions": torch.stack([s[2] for s in steps]), "actions": torch.stack([s[3] for s in steps]),
+                   "returns": torch.tensor(returns, dtype=torch.float32)}
+        self.episodes.append((returns[0], key, tensors))
+        self.episodes.sort(key=lambda e: -e[0])  # stable: among equal returns the older episode stays first
+        del self.episodes[self.capacity:]
+        self._batch = None
+
+    def batch(self) -> dict[str, torch.Tensor] | None:
+        """Every stored step, concatenated (None while empty)."""
+        if self._batch is None and self.episodes:
+            self._batch = {k: torch.cat([e[2][k] for e in self.episodes]) for k in self.episodes[0][2]}
+        return self._batch
+
+
+def self_imitation_update(agent: Agent, optimizer: torch.optim.Optimizer, buffer: SelfImitationBuffer,
+                          args: Args) -> dict[str, float]:
+    """One full-batch step of SIL's loss on the buffer: imitate the stored actions where their return beat V."""
+    batch = buffer.batch()
+    if batch is None:
+        return {"sil_loss": 0.0, "sil_active": 0.0}
+    _, log_prob, _, value = agent.get_action_and_value(batch["obs"], batch["masks"], batch["actions"],
+                                                       batch["positions"])
+    gap = (batch["returns"] - value).clamp(min=0.0)
+    loss = -(log_prob * gap.detach()).mean() * args.sil_coef + args.sil_value_coef * 0.5 * (gap ** 2).mean()
+    optimizer.zero_grad()
+    loss.backward()
+    nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+    optimizer.step()
+    return {"sil_loss": loss.item(), "sil_active": float((gap > 0).float().mean())}
+
+
 def make_envs(args: Args, instance: Instance | None, rng: np.random.Generator) -> list[TeamCoordEnv]:
     if instance is not None:
         bonus = solver_reward(instance).goal_bonus if args.goal_bonus is None else args.goal_bonus
@@ -374,6 +450,8 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     global_step, greedy_history, stop_reason = 0, [], "total_timesteps"
     best_plan, best_cost = None, math.inf  # cheapest greedy plan that reached the goals (single-EG)
     episode_returns, episode_costs, episode_success = [], [], []
+    sil_buffer = SelfImitationBuffer(args.sil_episodes, args.gamma) if args.self_imitation and instance is not None else None
+    running_episodes: list[list] = [[] for _ in range(E)]  # this episode's steps so far, per env copy
     stats: dict = {}
     iteration = 0
     for iteration in range(1, num_iterations + 1):
@@ -394,6 +472,12 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
                 if args.potential_shaping:
                     r += args.gamma * potential(env) - phi_before  # phi is 0 on the goals
                 rewards[e], dones[e] = r, terminated or truncated
+                if sil_buffer is not None:
+                    running_episodes[e].append((next_obs[e], next_mask[e], next_positions[e], action[e], r))
+                    if terminated:
+                        sil_buffer.add(running_episodes[e])
+                    if terminated or truncated:
+                        running_episodes[e] = []
                 if terminated or truncated:
                     episode_returns.append(info["episode_return"])
                     episode_success.append(info["is_success"])
@@ -435,6 +519,8 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
                  "advantages": advantages.reshape(-1), "returns": returns.reshape(-1),
                  "values": value_buf.reshape(-1)}
         stats = ppo_update(agent, optimizer, batch, args, rng)
+        if sil_buffer is not None:
+            stats.update(self_imitation_update(agent, optimizer, sil_buffer, args))
 
         if eval_env is not None:
             greedy_plan, greedy_return, reached = greedy_rollout(agent, eval_env)
@@ -453,8 +539,9 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
                 writer.add_scalar("charts/greedy_return", greedy_return, global_step)
                 writer.add_scalar("charts/greedy_reached", float(reached), global_step)
             for key in ("value_loss", "policy_loss", "entropy", "old_approx_kl", "approx_kl", "clipfrac",
-                        "explained_variance"):
-                writer.add_scalar(f"losses/{key}", stats[key], global_step)
+                        "explained_variance", "sil_loss", "sil_active"):
+                if key in stats:
+                    writer.add_scalar(f"losses/{key}", stats[key], global_step)
             writer.add_scalar("charts/SPS", int(global_step / (time.perf_counter() - started)), global_step)
         stats.update(success_rate=float(np.mean(episode_success)) if episode_success else 0.0)
         episode_returns, episode_costs, episode_success = [], [], []
@@ -476,7 +563,7 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
 
 def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int = 0,
                   overrides: dict | None = None, **_ignored) -> SolveResult:
-    """``gnncoord solve --method ppo-mlp``: single-EG training plus the greedy rollout, timed together.
+    """``gnncoord solve --method ppo-mlp``: ``Args.restarts`` single-EG trainings plus greedy rollouts, timed together.
 
     ``overrides``: :class:`Args` fields to change (ablations, e.g. ``{"autoregressive": False}``).
     """
@@ -484,17 +571,30 @@ def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int 
     if inst.starts == inst.goals:
         return finish(inst, "ppo-mlp", [], optimal=False, started=started)
     args = Args(**{"seed": seed, "time_limit": time_limit, "log_dir": None, **(overrides or {})})
+    best_plan, best_cost, runs = None, math.inf, []
     with single_thread():
-        agent, stats = run_training(args, inst)
-        plan, _, reached = greedy_rollout(agent, TeamCoordEnv(inst, "positions", max_steps=args.max_steps))
-    # The greedy rollout is scored after every update; the answer is the final policy's rollout or,
-    # if cheaper, that of an earlier snapshot (PPO's policy can drift away from a plan it found).
-    if stats["best_plan"] is not None and (not reached or stats["best_cost"] < replay(inst, plan).cost):
-        plan, reached = stats["best_plan"], True
-    stats = {k: stats[k] for k in ("iterations", "global_step", "stop", "train_time_s", "success_rate")}
-    if not reached:
+        for run in range(max(1, args.restarts)):
+            left = None if time_limit is None else time_limit - (time.perf_counter() - started)
+            if left is not None and left <= 0.02 * time_limit:
+                break
+            run_args = dataclasses.replace(args, seed=args.seed + run, time_limit=left)
+            agent, stats = run_training(run_args, inst)
+            plan, _, reached = greedy_rollout(agent, TeamCoordEnv(inst, "positions", max_steps=args.max_steps))
+            # The greedy rollout is scored after every update; the run's answer is the final policy's
+            # rollout or, if cheaper, an earlier snapshot's (PPO's policy can drift away from a plan).
+            candidates = [(replay(inst, plan).cost, plan)] if reached else []
+            if stats["best_plan"] is not None:
+                candidates.append((stats["best_cost"], stats["best_plan"]))
+            for cost, candidate in candidates:
+                if cost < best_cost:
+                    best_plan, best_cost = candidate, cost
+            runs.append({k: stats[k] for k in ("iterations", "global_step", "stop", "train_time_s", "success_rate")})
+    stats = {"runs": len(runs), "iterations": sum(r["iterations"] for r in runs),
+             "global_step": sum(r["global_step"] for r in runs), "stop": ",".join(r["stop"] for r in runs),
+             "train_time_s": sum(r["train_time_s"] for r in runs), "success_rate": runs[-1]["success_rate"]}
+    if best_plan is None:
         return failure(inst, "ppo-mlp", started=started, stats=stats)
-    return finish(inst, "ppo-mlp", plan, optimal=False, started=started, stats=stats)
+    return finish(inst, "ppo-mlp", best_plan, optimal=False, started=started, stats=stats)
 
 
 def parse_args(argv: list[str] | None = None) -> Args:

@@ -226,3 +226,75 @@ def test_greedy_rollout_breaks_cycles():
         escaped += revisits(inst, plan)
         assert plan == greedy_rollout(agent, env)[0]  # seeded escapes: deterministic
     assert looped > 0 and escaped < looped / 4
+
+
+def episode(rng, agent, length, rewards, agents=2, nodes=6):
+    """``length`` random steps in :class:`SelfImitationBuffer.add`'s format, with the given rewards."""
+    obs = torch.from_numpy(rng.random((length, agents * nodes)).astype(np.float32))
+    positions, masks = random_states(rng, length, agents, nodes)
+    with torch.no_grad():
+        actions = agent.act(obs, masks, positions)
+    return [(obs[t], masks[t], positions[t], actions[t], rewards[t]) for t in range(length)]
+
+
+def test_self_imitation_buffer_keeps_the_best_distinct_episodes_with_their_returns():
+    from gnncoord.ppo_mlp import SelfImitationBuffer
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    agent = Agent(12, 2, 7)
+    buffer = SelfImitationBuffer(capacity=2, gamma=0.5)
+    assert buffer.batch() is None
+    low, high, middle = (episode(rng, agent, 3, r) for r in ([1.0, 1.0, 1.0], [0.0, 0.0, 8.0], [2.0, 0.0, 4.0]))
+    for ep in (low, high, middle):
+        buffer.add(ep)
+    buffer.add(list(high))  # the same action sequence again: not stored twice
+    kept = [e[0] for e in buffer.episodes]
+    assert kept == [3.0, 2.0]  # middle: 2 + 0.25 * 4; high: 0.25 * 8; low (1.75) dropped
+    batch = buffer.batch()
+    assert batch["returns"].tolist() == [3.0, 2.0, 4.0, 2.0, 4.0, 8.0]  # returns-to-go per step
+    assert torch.equal(batch["actions"][3:], torch.stack([s[3] for s in high]))
+    buffer.add(episode(rng, agent, 2, [0.5, 0.5]))  # worse than both: ignored
+    assert [e[0] for e in buffer.episodes] == [3.0, 2.0]
+
+
+def test_self_imitation_step_imitates_only_where_the_return_beats_the_critic():
+    from gnncoord.ppo_mlp import SelfImitationBuffer, self_imitation_update
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(1)
+    agent = Agent(12, 2, 7)
+    args = Args(learning_rate=1e-2)
+    buffer = SelfImitationBuffer(capacity=4, gamma=0.99)
+    buffer.add(episode(rng, agent, 6, [-100.0] * 6))  # far below any critic value: nothing to imitate
+    optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate)
+    before = [p.detach().clone() for p in agent.parameters()]
+    assert self_imitation_update(agent, optimizer, buffer, args)["sil_active"] == 0.0
+    assert all(torch.equal(a, b) for a, b in zip(before, agent.parameters()))
+
+    buffer = SelfImitationBuffer(capacity=4, gamma=0.99)
+    buffer.add(episode(rng, agent, 6, [100.0] * 6))
+    batch = buffer.batch()
+
+    def joint_log_prob():
+        with torch.no_grad():
+            return agent.get_action_and_value(batch["obs"], batch["masks"], batch["actions"], batch["positions"])[1]
+
+    start = joint_log_prob()
+    for _ in range(5):
+        assert self_imitation_update(agent, optimizer, buffer, args)["sil_active"] == 1.0
+    assert joint_log_prob().mean() > start.mean() + 0.5  # the stored actions became more likely
+
+
+@pytest.mark.slow
+def test_self_imitation_learns_a_supported_detour_that_plain_ppo_misses():
+    # seed 40006 of experiments/seed_learners.py: the optimum (cost 3) has both agents cross a risky
+    # edge in turn, each supported by the other; plain PPO settles on the nominal route (cost 4)
+    inst = generate(num_nodes=5, num_agents=2, density="dense", seed=40006)
+    assert solve(inst, "astar").cost == 3.0
+    # a constant step size, as in the first few hundred updates of the default (1M-step) schedule
+    updates = {"total_timesteps": 8 * 32 * 120, "min_updates": 120, "anneal_lr": False, "log_dir": None}
+    _, plain = train(Args(**updates, self_imitation=False), inst)
+    _, imitating = train(Args(**updates), inst)
+    assert plain["iterations"] == imitating["iterations"] == 120
+    assert plain["best_cost"] == 4.0 and imitating["best_cost"] == 3.0
