@@ -1,11 +1,12 @@
 """The seed's masked PPO with an MLP policy, CleanRL style: single-EG (``positions``) or multi-EG (``full``).
 
-Three changes from the seed's recipe, each switchable in :class:`Args` (their effect:
-``docs/results/seed_learners.md``): per-agent heads decide in team order, each seeing the earlier
+Changes from the seed's recipe, each switchable in :class:`Args` (their effect:
+``docs/results/seed_learners*.md``): per-agent heads decide in team order, each seeing the earlier
 choices, with the no-idle rule (:class:`Agent`); potential-based shaping towards the goals
-(:class:`GoalDistancePotential`); the single-EG answer is the cheapest greedy rollout seen after
-any update. The greedy rollout never re-enters a joint state (:func:`greedy_rollout`).
-"""
+(:class:`GoalDistancePotential`); single-EG self-imitation of the best sampled episodes
+(:class:`SelfImitationBuffer`); the single-EG answer is the cheapest greedy rollout seen after any
+update, over ``restarts`` independent runs. The greedy rollout never re-enters a joint state
+(:func:`greedy_rollout`)."""
 
 from __future__ import annotations
 
@@ -91,8 +92,8 @@ class Args(PPOHyperparameters):
     """Single-EG: self-imitation learning (Oh et al. 2018; :class:`SelfImitationBuffer`). After every
     PPO update, one gradient step on the best episodes sampled so far, each step weighted by how
     much its return beats the critic. Without it, the policy commits to the nominal route within
-    about 20 updates, before it has learned how to finish the supported detours it samples now and
-    then (the optimum is sampled but never reinforced)."""
+    about 20 updates, and a cheaper supported detour sampled before then is never reinforced. It
+    cannot help where random play never samples the whole detour (two leapfrogs in a row)."""
     sil_episodes: int = 16
     """Distinct goal-reaching episodes the self-imitation buffer keeps (the highest returns)."""
     sil_coef: float = 3.0

@@ -69,7 +69,7 @@ def _bool(text: str) -> bool:
 def build_parser() -> argparse.ArgumentParser:
     Args = _args_class()
     parser = _Parser(prog="train.py", description="Train the GNN policy with masked PPO on random EGs.")
-    parser.add_argument("--preset", default="quick", help="configs/<preset>.json: smoke, quick or full")
+    parser.add_argument("--preset", default="quick", help="configs/<preset>.json: smoke, quick, full or wide")
     parser.add_argument("--resume", action="store_true", help="continue the run in --run-dir from last.pt")
     parser.add_argument("--print-args", action="store_true", help="print the resolved options and exit")
     docs = field_docs(Args)

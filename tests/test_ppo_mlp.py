@@ -298,3 +298,16 @@ def test_self_imitation_learns_a_supported_detour_that_plain_ppo_misses():
     _, imitating = train(Args(**updates), inst)
     assert plain["iterations"] == imitating["iterations"] == 120
     assert plain["best_cost"] == 4.0 and imitating["best_cost"] == 3.0
+
+
+def test_restarts_share_the_time_limit_and_keep_the_cheapest_plan():
+    inst = quick_instance()
+    quick = {"min_updates": 30, "stop_window": 15}
+    singles = [solve_ppo_mlp(inst, seed=s, overrides={**quick, "restarts": 1}) for s in (3, 4)]
+    both = solve_ppo_mlp(inst, seed=3, overrides={**quick, "restarts": 2})
+    assert both.stats["runs"] == 2 and both.stats["stop"] == "converged,converged"
+    assert both.cost == min(r.cost for r in singles)
+    assert both.stats["iterations"] == sum(r.stats["iterations"] for r in singles)
+    torch.optim.Adam(Agent(4, 2, 3).parameters())  # torch's first optimizer pulls in seconds of imports
+    capped = solve_ppo_mlp(generate(num_nodes=15, num_agents=3, density="dense", seed=1), time_limit=1.0)
+    assert capped.time_s < 1.5  # the runs share one budget

@@ -86,3 +86,12 @@ def test_checkpoint_of_another_architecture_fails_clearly(smoke_run, tmp_path):
     torch.save({"format": "something/else"}, tmp_path / "alien.pt")
     with pytest.raises(CheckpointError, match="not a gnncoord GNN checkpoint"):
         load_checkpoint(tmp_path / "alien.pt")
+
+
+@pytest.mark.parametrize("preset", sorted(p.stem for p in (REPO / "configs").glob("*.json")))
+def test_every_preset_resolves_to_valid_options(preset, tmp_path):
+    from gnncoord.train_cli import build_parser, resolve_args
+
+    args = resolve_args(build_parser().parse_args(["--preset", preset, "--run-dir", str(tmp_path / "run")]))
+    preset_values = json.loads((REPO / "configs" / f"{preset}.json").read_text())
+    assert all(getattr(args, key) == value for key, value in preset_values.items())
