@@ -576,8 +576,8 @@ def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int 
     with single_thread():
         for run in range(max(1, args.restarts)):
             left = None if time_limit is None else time_limit - (time.perf_counter() - started)
-            if left is not None and left <= 0.02 * time_limit:
-                break
+            if run and left is not None and left <= 0.02 * time_limit:
+                break  # the first run always starts, however small the limit
             run_args = dataclasses.replace(args, seed=args.seed + run, time_limit=left)
             agent, stats = run_training(run_args, inst)
             plan, _, reached = greedy_rollout(agent, TeamCoordEnv(inst, "positions", max_steps=args.max_steps))

@@ -311,3 +311,5 @@ def test_restarts_share_the_time_limit_and_keep_the_cheapest_plan():
     torch.optim.Adam(Agent(4, 2, 3).parameters())  # torch's first optimizer pulls in seconds of imports
     capped = solve_ppo_mlp(generate(num_nodes=15, num_agents=3, density="dense", seed=1), time_limit=1.0)
     assert capped.time_s < 1.5  # the runs share one budget
+    starved = solve_ppo_mlp(inst, time_limit=1e-9)  # no time for even one update: one run, one update
+    assert starved.stats["runs"] == 1 and starved.stats["iterations"] == 1
