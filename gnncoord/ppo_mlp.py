@@ -3,10 +3,10 @@
 Changes from the seed's recipe, each switchable in :class:`Args` (their effect:
 ``docs/results/seed_learners*.md``): per-agent heads decide in team order, each seeing the earlier
 choices, with the no-idle rule (:class:`Agent`); potential-based shaping towards the goals
-(:class:`GoalDistancePotential`); single-EG self-imitation of the best sampled episodes
-(:class:`SelfImitationBuffer`); the single-EG answer is the cheapest greedy rollout seen after any
-update, over ``restarts`` independent runs. The greedy rollout never re-enters a joint state
-(:func:`greedy_rollout`)."""
+(:class:`GoalDistancePotential`); single-EG exploring starts (:func:`exploring_start`) and
+self-imitation of the best sampled episodes (:class:`SelfImitationBuffer`); the single-EG answer
+is the cheapest greedy rollout seen after any update, over ``restarts`` independent runs. The
+greedy rollout never re-enters a joint state (:func:`greedy_rollout`)."""
 
 from __future__ import annotations
 
@@ -54,10 +54,11 @@ class Args(PPOHyperparameters):
     """Most environment steps (summed over the parallel copies) before training stops."""
     time_limit: float | None = None
     """Wall-clock seconds for training plus the final greedy rollout; None = no limit."""
-    ent_coef: float = 0.05
-    """Weight of the entropy bonus; 5x CleanRL's 0.01: with 0.01 the single-EG policy settles on
-    the nominal route before it has tried the support manoeuvres (0.889 vs 0.939 optimality on six
-    development instances)."""
+    ent_coef: float = 0.2
+    """Weight of the entropy bonus; 20x CleanRL's 0.01, tuned single-EG together with
+    ``exploring_starts``: with 0.05 the policy turns deterministic within about 300 updates, before
+    the critic has learnt that supported crossings pay, even in states one step from the goals.
+    (Multi-EG runs inherit it untuned.)"""
     learning_rate: float = 1e-3
     """Adam step size at the start (annealed linearly to 0 over ``total_timesteps`` when ``anneal_lr``)."""
     num_envs: int = 8
@@ -92,8 +93,9 @@ class Args(PPOHyperparameters):
     """Single-EG: self-imitation learning (Oh et al. 2018; :class:`SelfImitationBuffer`). After every
     PPO update, one gradient step on the best episodes sampled so far, each step weighted by how
     much its return beats the critic. Without it, the policy commits to the nominal route within
-    about 20 updates, and a cheaper supported detour sampled before then is never reinforced. It
-    cannot help where random play never samples the whole detour (two leapfrogs in a row)."""
+    about 20 updates, and a cheaper supported detour sampled before then is never reinforced. Alone it
+    cannot help where random play never samples the whole detour (two leapfrogs in a row); with
+    ``exploring_starts`` it rarely has to."""
     sil_episodes: int = 16
     """Distinct goal-reaching episodes the self-imitation buffer keeps (the highest returns)."""
     sil_coef: float = 3.0
@@ -101,6 +103,12 @@ class Args(PPOHyperparameters):
     the paper's 1: with 1, one development instance (seed 40003) still settled on the nominal route."""
     sil_value_coef: float = 0.01
     """Weight of the self-imitation value term ``max(R - V(s), 0)^2 / 2`` (the paper's 0.01)."""
+    exploring_starts: float = 0.8
+    """Single-EG: probability that a training episode starts from a uniformly random joint state
+    (not the goals) instead of the starts (Sutton and Barto's exploring starts). Without them the
+    states along a supported detour are visited only once the policy already takes the detour, so
+    the critic never learns that it pays. The greedy answer and the self-imitation buffer still use
+    episodes from the starts only."""
     restarts: int = 2
     """``solve --method ppo-mlp`` only: independent runs (run ``r`` seeded ``seed + r``) sharing the
     time limit; the answer is the cheapest plan of any. A run that misses the supported detour
@@ -354,6 +362,16 @@ class GoalDistancePotential:
         return -float(cached[1][np.arange(inst.num_agents), env.positions].sum())
 
 
+def exploring_start(rng: np.random.Generator, num_nodes: int, goals: np.ndarray, probability: float) -> np.ndarray | None:
+    """With ``probability``, a uniformly random joint state other than ``goals``; else None (the starts)."""
+    if probability <= 0 or rng.random() >= probability:
+        return None
+    while True:  # rejection: the goal state is one of n^N, so this rarely loops
+        positions = rng.integers(num_nodes, size=len(goals))
+        if not np.array_equal(positions, goals):
+            return positions
+
+
 #: Sampled joint actions tried where the greedy one would re-enter a visited state.
 ESCAPE_SAMPLES = 16
 
@@ -442,7 +460,15 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     position_buf = torch.zeros((T, E, N), dtype=torch.long)
     log_prob_buf, reward_buf, done_buf, value_buf = (torch.zeros((T, E)) for _ in range(4))
 
-    next_obs = torch.from_numpy(np.stack([env.reset()[0] for env in envs]))
+    single_goals = np.asarray(instance.goals) if instance is not None else None
+    from_start = [True] * E  # whether each copy's episode began on the instance's starts
+
+    def reset_env(e: int) -> np.ndarray:
+        start = None if single_goals is None else exploring_start(rng, n, single_goals, args.exploring_starts)
+        from_start[e] = start is None
+        return envs[e].reset(options=None if start is None else {"positions": start})[0]
+
+    next_obs = torch.from_numpy(np.stack([reset_env(e) for e in range(E)]))
     next_mask = torch.from_numpy(np.stack([env.action_masks() for env in envs]))
     next_positions = torch.from_numpy(np.stack([env.positions for env in envs]))
     next_done = torch.zeros(E)
@@ -475,7 +501,7 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
                 rewards[e], dones[e] = r, terminated or truncated
                 if sil_buffer is not None:
                     running_episodes[e].append((next_obs[e], next_mask[e], next_positions[e], action[e], r))
-                    if terminated:
+                    if terminated and from_start[e]:
                         sil_buffer.add(running_episodes[e])
                     if terminated or truncated:
                         running_episodes[e] = []
@@ -486,7 +512,7 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
                         episode_costs.append(info["episode_team_cost"])
                     if truncated and not terminated:
                         truncated_obs[e] = o
-                    o, _ = env.reset()
+                    o = reset_env(e)
                 observations.append(o)
                 masks.append(env.action_masks())
             if truncated_obs:

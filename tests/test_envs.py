@@ -12,7 +12,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from gnncoord import Instance, load_instances
-from gnncoord.dynamics import InvalidActionError, joint_step, joint_step_batched
+from gnncoord.dynamics import InvalidActionError, action_mask, joint_step, joint_step_batched
 from gnncoord.envs import BatchedTeamCoordEnv, TeamCoordEnv, default_max_steps, to_pyg
 from gnncoord.generator import generate
 from gnncoord.instance import NO_EDGE
@@ -410,3 +410,21 @@ def test_reset_can_play_a_given_instance():
     assert obs["x"].shape == (5, 3) and env.action_space == gym.spaces.MultiDiscrete([6] * 2)
     with pytest.raises(ValueError, match="needs 5 and 2"):
         TeamCoordEnv(observation="positions", num_nodes=5, num_agents=2).reset(options={"instance": big})
+
+
+def test_reset_can_start_the_team_elsewhere():
+    inst = generate(num_nodes=6, num_agents=2, density="dense", seed=3)
+    env = TeamCoordEnv(inst, "positions")
+    goals = list(inst.goals)
+    obs, info = env.reset(options={"positions": goals})
+    assert env.positions.tolist() == goals and info["at_goal"]
+    assert obs.reshape(2, 6).argmax(1).tolist() == goals
+    assert np.array_equal(info["action_mask"], action_mask(inst, np.array(goals)))
+    stay = np.array(goals)
+    _, reward, terminated, _, step_info = env.step(stay)
+    assert terminated and step_info["is_success"] and step_info["episode_steps"] == 1
+    assert env.reset()[1]["at_goal"] == (tuple(inst.starts) == tuple(inst.goals))  # next reset: the starts again
+    assert env.positions.tolist() == list(inst.starts)
+    for bad in ([0], [0, 6], [-1, 0]):
+        with pytest.raises(ValueError, match="options\\['positions'\\]"):
+            env.reset(options={"positions": bad})

@@ -1,5 +1,7 @@
 """Masked PPO with an MLP: masking is exact, one update behaves, the solve method and its seeding."""
 
+from collections import Counter
+
 import numpy as np
 import pytest
 import torch
@@ -9,6 +11,7 @@ from gnncoord.generator import generate
 from gnncoord.ppo_mlp import (
     Agent,
     Args,
+    exploring_start,
     masked_entropy,
     masked_log_softmax,
     ppo_update,
@@ -293,7 +296,9 @@ def test_self_imitation_learns_a_supported_detour_that_plain_ppo_misses():
     inst = generate(num_nodes=5, num_agents=2, density="dense", seed=40006)
     assert solve(inst, "astar").cost == 3.0
     # a constant step size, as in the first few hundred updates of the default (1M-step) schedule
-    updates = {"total_timesteps": 8 * 32 * 120, "min_updates": 120, "anneal_lr": False, "log_dir": None}
+    # (the recipe before exploring starts, under which self-imitation was added)
+    updates = {"total_timesteps": 8 * 32 * 120, "min_updates": 120, "anneal_lr": False, "log_dir": None,
+               "exploring_starts": 0.0, "ent_coef": 0.05}
     _, plain = train(Args(**updates, self_imitation=False), inst)
     _, imitating = train(Args(**updates), inst)
     assert plain["iterations"] == imitating["iterations"] == 120
@@ -313,3 +318,26 @@ def test_restarts_share_the_time_limit_and_keep_the_cheapest_plan():
     assert capped.time_s < 1.5  # the runs share one budget
     starved = solve_ppo_mlp(inst, time_limit=1e-9)  # no time for even one update: one run, one update
     assert starved.stats["runs"] == 1 and starved.stats["iterations"] == 1
+
+
+def test_exploring_starts_cover_every_joint_state_but_the_goals():
+    rng = np.random.default_rng(0)
+    goals = np.array([1, 2])
+    assert all(exploring_start(rng, 3, goals, 0.0) is None for _ in range(50))
+    drawn = [exploring_start(rng, 3, goals, 1.0) for _ in range(4000)]
+    counts = Counter(tuple(p.tolist()) for p in drawn)
+    assert set(counts) == {(a, b) for a in range(3) for b in range(3)} - {(1, 2)}
+    assert min(counts.values()) > 4000 / 8 * 0.8  # uniform over the 8 others
+    some = [exploring_start(rng, 3, goals, 0.25) for _ in range(4000)]
+    assert 0.2 < np.mean([p is not None for p in some]) < 0.3
+
+
+def test_exploring_starts_keep_the_greedy_answer_and_the_buffer_on_the_starts():
+    inst = quick_instance()
+    _, stats = train(Args(min_updates=20, stop_window=10, total_timesteps=8 * 32 * 20, exploring_starts=1.0,
+                          log_dir=None), inst)
+    # every training episode began elsewhere: nothing to imitate, yet the greedy answer is from the starts
+    assert stats["sil_loss"] == 0.0
+    assert stats["best_plan"] is not None  # the instance is easy: some greedy rollout reached the goals
+    answer = replay(inst, stats["best_plan"])
+    assert answer.reached and answer.cost == stats["best_cost"]

@@ -180,7 +180,9 @@ class TeamCoordEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode; ``options={"instance": inst}`` plays ``inst`` instead of drawing one
         (for evaluation on a fixed set; outside ``graph`` mode it must have the env's ``n`` and ``N``,
-        and its costs should lie within the observation space's bound, set from the env's source)."""
+        and its costs should lie within the observation space's bound, set from the env's source).
+        ``options={"positions": [v_0, ...]}`` starts the team there instead of on the starts
+        (exploring starts; the goals and the step budget are unchanged)."""
         super().reset(seed=seed)
         chosen = (options or {}).get("instance")
         if chosen is not None:
@@ -203,6 +205,12 @@ class TeamCoordEnv(gym.Env):
             self._set_spaces(n, N)
         self._tables = tables
         self.positions = tables.starts.copy()
+        start = (options or {}).get("positions")
+        if start is not None:
+            start = np.asarray(start, dtype=np.int64)
+            if start.shape != self.positions.shape or start.min() < 0 or start.max() >= n:
+                raise ValueError(f"options['positions'] must be {N} node indices in 0..{n - 1}, got {start.tolist()}")
+            self.positions = start.copy()
         self.steps = 0
         self.episode_team_cost = 0.0
         self.episode_return = 0.0
