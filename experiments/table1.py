@@ -266,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
         f"- Command: `{command.strip()}` (commit {commit}, wall time of the run {elapsed / 60:.1f} min).",
         *([f"- {reused} of {len(rows)} cells reused from an earlier run's table1.csv (`--resume`). {args.note}"]
           if reused else ([f"- {args.note}"] if args.note else [])),
-        f"- Machine: {machine()}; the machine was shared with another training job during the run.",
+        f"- Machine: {machine()}.",
         f"- Time cap per cell: {args.cap:g} s for jsg and qlearning, {args.ppo_cap or args.cap:g} s for ppo-mlp, "
         f"{args.astar_cap:g} s for astar; "
         "\"--\" = no solution within the cap or the memory budget (as the seed's \"--\"), or a greedy "
