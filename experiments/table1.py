@@ -147,6 +147,15 @@ def summary(rows: list[dict]) -> list[str]:
     return out
 
 
+def current_commit() -> str:
+    """The checkout's short commit, read when a run starts (the code it measures), "unknown" outside git."""
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True).stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -214,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     existing = load_done(csv_path) if args.resume else {}
     done = {k: v for k, v in existing.items() if k[3] not in redo}
     methods = [m for m in args.methods.split(",") if m]
-    started = time.perf_counter()
+    started, commit = time.perf_counter(), current_commit()
     rows: list[dict] = []
     for inst in load_instances(args.graphs):
         density, nodes, agents = inst.meta.get("density"), inst.num_nodes, inst.num_agents
@@ -250,11 +259,6 @@ def main(argv: list[str] | None = None) -> int:
         write_csv(csv_path, rows + [r for k, r in existing.items() if k not in measured])
     elapsed = time.perf_counter() - started
     reused = sum(1 for r in rows if (r["density"], int(r["nodes"]), int(r["agents"]), r["method"]) in done)
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                                text=True).stdout.strip()
-    except OSError:
-        commit = "unknown"
     given = sys.argv[1:] if argv is None else argv
     shown = [a for i, a in enumerate(given) if a != "--note" and (i == 0 or given[i - 1] != "--note")]
     command = "python experiments/table1.py " + " ".join(shown) + (" --note ..." if args.note else "")
