@@ -107,8 +107,8 @@ class Args(PPOHyperparameters):
     """Single-EG: probability that a training episode starts from a uniformly random joint state
     (not the goals) instead of the starts (Sutton and Barto's exploring starts). Without them the
     states along a supported detour are visited only once the policy already takes the detour, so
-    the critic never learns that it pays. The greedy answer and the self-imitation buffer still use
-    episodes from the starts only."""
+    the critic never learns that it pays. The greedy answer, the self-imitation buffer and the
+    ``charts/`` episode curves still use episodes from the starts only."""
     restarts: int = 2
     """``solve --method ppo-mlp`` only: independent runs (run ``r`` seeded ``seed + r``) sharing the
     time limit; the answer is the cheapest plan of any. A run that misses the supported detour
@@ -505,11 +505,12 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
                         sil_buffer.add(running_episodes[e])
                     if terminated or truncated:
                         running_episodes[e] = []
-                if terminated or truncated:
+                if (terminated or truncated) and from_start[e]:  # curves describe the task, not the exploration
                     episode_returns.append(info["episode_return"])
                     episode_success.append(info["is_success"])
                     if info["is_success"]:
                         episode_costs.append(info["episode_team_cost"])
+                if terminated or truncated:
                     if truncated and not terminated:
                         truncated_obs[e] = o
                     o = reset_env(e)

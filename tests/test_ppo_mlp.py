@@ -305,6 +305,19 @@ def test_self_imitation_learns_a_supported_detour_that_plain_ppo_misses():
     assert plain["best_cost"] == 4.0 and imitating["best_cost"] == 3.0
 
 
+@pytest.mark.slow
+def test_exploring_starts_learn_a_double_leapfrog_the_earlier_recipe_misses():
+    # seed 50008 of experiments/seed_learners.py: the optimum (cost 2) crosses two risky edges
+    # twice each, every crossing supported by the other agent; the nominal route costs 4
+    inst = generate(num_nodes=7, num_agents=2, density="dense", seed=50008)
+    assert solve(inst, "astar").cost == 2.0 and solve(inst, "naive").cost == 4.0
+    updates = {"total_timesteps": 8 * 32 * 200, "min_updates": 200, "anneal_lr": False, "log_dir": None}
+    _, earlier = train(Args(**updates, exploring_starts=0.0, ent_coef=0.05), inst)
+    _, current = train(Args(**updates), inst)
+    assert earlier["iterations"] == current["iterations"] == 200
+    assert earlier["best_cost"] == 4.0 and current["best_cost"] == 2.0
+
+
 def test_restarts_share_the_time_limit_and_keep_the_cheapest_plan():
     inst = quick_instance()
     quick = {"min_updates": 30, "stop_window": 15}
