@@ -499,9 +499,9 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
                 if args.potential_shaping:
                     r += args.gamma * potential(env) - phi_before  # phi is 0 on the goals
                 rewards[e], dones[e] = r, terminated or truncated
-                if sil_buffer is not None:
+                if sil_buffer is not None and from_start[e]:  # only episodes from the starts are ranked
                     running_episodes[e].append((next_obs[e], next_mask[e], next_positions[e], action[e], r))
-                    if terminated and from_start[e]:
+                    if terminated:
                         sil_buffer.add(running_episodes[e])
                     if terminated or truncated:
                         running_episodes[e] = []
