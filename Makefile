@@ -29,7 +29,7 @@ test-fast: $(STAMP)
 	$(PY) -m pytest -n 2 -q -m "not slow"
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check gnncoord tests benchmarks
+	$(VENV)/bin/ruff check gnncoord tests benchmarks experiments train.py evaluate.py
 
 bench: $(STAMP)
 	$(PY) benchmarks/solvers.py
