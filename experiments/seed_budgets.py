@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import sys
 import time
 from pathlib import Path
 
-from table1 import GRAPHS, OUT, ROOT, current_commit, fmt_time, load_done, machine, run_cell
+from table1 import GRAPHS, OUT, ROOT, current_commit, fmt_time, load_done, machine, optimality, run_cell, write_csv
 
 from gnncoord import load_instances
 from gnncoord.instance import atomic_write_text
@@ -44,18 +42,13 @@ def main(argv: list[str] | None = None) -> int:
         else:
             res = run_cell(inst, args.method, cap, args.seed)
         optimal = float(missed[key]["optimal_cost"])
-        optimality = round(optimal / float(res["cost"]), 4) if res["status"] == "ok" and res["cost"] else 0.0
+        score = optimality(float(res["cost"]), optimal) if res["status"] == "ok" else 0.0
         rows.append({"density": key[0], "nodes": key[1], "agents": key[2], "method": args.method, "cap_s": cap,
-                     **res, "optimal_cost": optimal, "optimality": optimality})
+                     **res, "optimal_cost": optimal, "optimality": score})
         print(f"{key[0]:8s} n={key[1]:2d} N={key[2]} cap={cap:g} s: {res['status']} t={fmt_time(res['time_s'])} "
               f"cost={res['cost']} (optimal {optimal:g})", flush=True)
-    out = Path(args.out)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=FIELDS, extrasaction="ignore", lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    stem = f"table1_seed_budgets_{args.method}"
-    atomic_write_text(out / f"{stem}.csv", buf.getvalue())
+    out, stem = Path(args.out), f"table1_seed_budgets_{args.method}"
+    write_csv(out / f"{stem}.csv", rows, FIELDS)
     table_path = Path(args.table).resolve()
     shown_table = table_path.relative_to(ROOT) if table_path.is_relative_to(ROOT) else table_path
     skip_text = "" if args.max_budget is None else f", except cells over {args.max_budget:g} s (skipped)"

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import statistics
 import sys
@@ -12,7 +10,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from table1 import current_commit  # experiments/ is on sys.path when a script here runs
+from table1 import current_commit, optimality, write_csv  # experiments/ is on sys.path when a script here runs
 
 from gnncoord import ppo_mlp
 from gnncoord.generator import generate
@@ -40,10 +38,10 @@ def run_one(job):
     optimal, naive = solve(inst, "astar").cost, solve(inst, "naive").cost
     extra = {"overrides": overrides} if method == "ppo-mlp" and overrides else {}
     result = solve(inst, method, seed=seed, time_limit=CAPS[method], **extra)
-    optimality = (optimal / result.cost if result.cost else 1.0) if result.reached else 0.0
+    score = optimality(result.cost, optimal) if result.reached else 0.0
     return {"instance": inst.name, "index": index, "nodes": inst.num_nodes, "density": inst.name.split("-")[1],
             "method": method, "optimal_cost": optimal, "naive_cost": naive,
-            "cost": "" if result.cost is None else result.cost, "optimality": round(optimality, 4),
+            "cost": "" if result.cost is None else result.cost, "optimality": score,
             "time_s": round(result.time_s, 2), "stop": result.stats.get("stop", "")}
 
 
@@ -110,11 +108,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"optimality {row['optimality']:.3f} in {row['time_s']:.1f} s", flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=FIELDS, extrasaction="ignore", lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(sorted(rows, key=lambda r: (r["index"], r["method"])))
-    atomic_write_text(out / f"{args.name}.csv", buf.getvalue())
+    write_csv(out / f"{args.name}.csv", sorted(rows, key=lambda r: (r["index"], r["method"])), FIELDS)
     atomic_write_text(out / f"{args.name}.md", report(rows, args, time.perf_counter() - started, commit))
     print(f"wrote {out / (args.name + '.md')}")
     return 0

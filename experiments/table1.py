@@ -72,12 +72,18 @@ def load_done(path: Path) -> dict:
         return {(r["density"], int(r["nodes"]), int(r["agents"]), r["method"]): r for r in csv.DictReader(f)}
 
 
-def write_csv(path: Path, rows: list[dict]) -> None:
+def write_csv(path: Path, rows: list[dict], fields: tuple[str, ...] = FIELDS) -> None:
+    """``rows`` as CSV with the columns ``fields`` (extra keys ignored), written atomically."""
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=FIELDS, extrasaction="ignore", lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
     atomic_write_text(path, buf.getvalue())
+
+
+def optimality(cost: float, optimal: float) -> float:
+    """Optimal cost / achieved cost, 4 decimals (1 for a zero-cost plan, which is then optimal)."""
+    return 1.0 if cost == 0 else round(optimal / cost, 4)
 
 
 def fmt_time(t) -> str:
@@ -251,8 +257,7 @@ def main(argv: list[str] | None = None) -> int:
             elif row["status"] != "ok":
                 row["optimality"] = 0.0
             else:
-                cost, best = float(row["cost"]), float(optimal)
-                row["optimality"] = 1.0 if cost == 0 else round(best / cost, 4)
+                row["optimality"] = optimality(float(row["cost"]), float(optimal))
             rows.append(row)
         # After every graph, with the earlier run's cells not yet revisited: an interrupted run loses nothing.
         measured = {(r["density"], int(r["nodes"]), int(r["agents"]), r["method"]) for r in rows}
