@@ -11,6 +11,17 @@ its undiscounted return recorded; training stops once the greedy returns of the 
 ``window_episodes`` (500) training episodes all lie within ``tolerance`` (0.2) of each other and the
 rollout reaches the goals, or when the episode or time budget runs out. The answer is the greedy
 rollout; one that does not reach the goals is a failure, not a plan.
+
+Initial values (our choice; the seed does not give its own): an untried ``Q(s, a)`` starts at
+``r(s, a) + gamma * U(s')``, where ``U`` (:class:`ReturnBound`) is an upper bound on the optimal return
+built from each agent's hop and best-case-cost distances to its goal, the same kind of per-agent
+information as the A* heuristic. Being an upper bound it is optimistic, so a tried action's value only
+falls and untried alternatives that could be better still get tried: the fixed point, and the greedy
+policy's convergence to it, are those of plain Q-learning. What changes is the order of exploration:
+actions that head for the goals are tried first. (Initialising Q by a potential is equivalent to
+potential-based shaping with it, Wiewiora 2003.) ``initial_values="flat"`` is the uninformed optimism
+this learner used before; on Table I it missed 10 cells the seed solved, 9 of them even with the
+seed's own time as budget.
 """
 
 from __future__ import annotations
@@ -53,17 +64,79 @@ class QLearningConfig:
     """Never stop before this many episodes."""
     table_budget: int = 50_000_000
     """Most Q-values stored; beyond it the cell is reported intractable (the seed's "--")."""
-    optimistic_init: bool = True
-    """Start every Q-value at the goal bonus (an upper bound on any return), so that greedy actions
-    explore untried joint actions systematically. With zero initialisation, "stay" (reward -0.01)
-    soon looks better than any tried move and epsilon-greedy never reaches a goal 10 edges away."""
+    initial_values: str = "bound"
+    """How untried Q-values start. ``"bound"`` (default): ``r(s, a) + gamma * U(s')``, with ``U`` the
+    admissible upper bound on the optimal return of :class:`ReturnBound`; it is optimistic, so the
+    greedy policy still tries every joint action that could be better, but it tries the ones that head
+    for the goals first. ``"flat"``: every value starts at the goal bonus, optimistic and uninformed;
+    the greedy policy then tries every joint action of every state near the start before it ever
+    heads for the goals, which on the seed's 10-node, 4-agent graphs (about 2M entries) takes longer
+    than the seed's budget. ``"zero"``: plain zeros; "stay" (reward -0.01) soon looks better than any
+    tried move and epsilon-greedy rarely reaches a goal 10 edges away."""
+
+    def __post_init__(self):
+        if self.initial_values not in INITIAL_VALUES:
+            raise ValueError(f"initial_values: {self.initial_values!r} is not one of {', '.join(INITIAL_VALUES)}")
+
+
+INITIAL_VALUES = ("bound", "flat", "zero")
+
+
+class ReturnBound:
+    """An upper bound ``U(s)`` on the optimal discounted shaped return from any joint position.
+
+    Per agent, the best reward a traversal of edge ``e`` can earn is ``-w_e``: ``-w2 c_e`` on a safe
+    edge, ``max(-w2 c~_e + w3 alpha, -w2 c_e - w3 beta)`` on a risky one (supporters earn
+    ``-w2 c' <= 0`` and stays 0, so they are dropped). When every ``w_e >= 0`` and no step reward can
+    be positive, a plan of ``T`` steps returns at most ``gamma^(T-1) (w1 * bonus - C)``, with ``C``
+    the sum over agents of their ``w``-shortest distance to the goal (each cost is discounted by at
+    most ``gamma^(T-1)``), and ``T`` is at least the largest hop distance ``d`` of an agent to its
+    goal; never reaching the goals returns at most 0. So ``U = max(0, gamma^(d-1) (w1 bonus - C))``.
+    Otherwise (a reward that could be earned again and again) ``U`` falls back to the goal bonus
+    plus the largest per-step gain for ever: valid, and no better informed than ``"flat"``.
+    """
+
+    def __init__(self, inst: Instance, reward: RewardConfig):
+        from .solvers.base import nominal_shortest_paths
+
+        self.gamma = reward.gamma
+        self.bonus = reward.w_goal * reward.goal_bonus
+        edge_reward = -reward.w_move * inst.edge_cost
+        risky = inst.edge_risky
+        supported = -reward.w_move * inst.edge_reduced_cost + reward.w_coord * reward.alpha
+        unsupported = -reward.w_move * inst.edge_cost - reward.w_coord * reward.beta
+        edge_reward = np.where(risky, np.maximum(supported, unsupported), edge_reward)
+        step_gain = max(0.0, -reward.w_goal * reward.step_penalty, -reward.w_move * inst.support_cost)
+        move_gain = max(0.0, float(edge_reward.max()))
+        goals = list(inst.goals)
+        if step_gain > 0 or move_gain > 0:
+            per_step = step_gain + inst.num_agents * move_gain
+            self.flat = max(self.bonus, 0.0) + per_step / (1.0 - self.gamma)
+            return
+        self.flat = None
+        hops, _ = nominal_shortest_paths(inst, np.ones(inst.num_edges))
+        costs, _ = nominal_shortest_paths(inst, -edge_reward)
+        self.hops = hops[:, goals].T  # (N, n): agent k's hop distance from node v to its goal
+        self.costs = costs[:, goals].T
+
+    def __call__(self, positions: np.ndarray) -> np.ndarray:
+        """``U`` of each row of ``positions`` (``(..., N)`` node indices); 0 at the goals."""
+        positions = np.asarray(positions)
+        if self.flat is not None:
+            return np.full(positions.shape[:-1], self.flat)
+        agents = np.arange(positions.shape[-1])
+        depth = self.hops[agents, positions].max(axis=-1)
+        cost = self.costs[agents, positions].sum(axis=-1)
+        bound = np.maximum(0.0, self.gamma ** np.maximum(depth - 1, 0) * (self.bonus - cost))
+        return np.where(depth == 0, 0.0, bound)
 
 
 class QTable:
     """Sparse Q-table: rows created on first visit with every valid joint action of the state."""
 
-    def __init__(self, inst: Instance, reward: RewardConfig, budget: int, initial_value: float = 0.0):
-        self.inst, self.reward, self.budget, self.initial_value = inst, reward, budget, initial_value
+    def __init__(self, inst: Instance, reward: RewardConfig, budget: int, initial_values: str = "zero"):
+        self.inst, self.reward, self.budget, self.initial_values = inst, reward, budget, initial_values
+        self.bound = ReturnBound(inst, reward) if initial_values == "bound" else None
         self.table, self.counts = option_table(inst)
         self.goal = int(encode_states(np.array(inst.goals), inst.num_nodes))
         self.rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -81,9 +154,18 @@ class QTable:
             out = joint_step(self.inst, positions, actions)
             nxt = encode_states(out.next_positions, self.inst.num_nodes)
             rewards = self.reward.reward(out.team_cost, out.cc, out.rc, nxt == self.goal)
-            row = (np.full(len(actions), self.initial_value), actions, nxt, np.asarray(rewards, dtype=np.float64))
+            rewards = np.asarray(rewards, dtype=np.float64)
+            row = (self.initial_q(rewards, out.next_positions, nxt), actions, nxt, rewards)
             self.rows[state] = row
         return row
+
+    def initial_q(self, rewards: np.ndarray, next_positions: np.ndarray, next_states: np.ndarray) -> np.ndarray:
+        if self.initial_values == "zero":
+            return np.zeros(len(rewards))
+        if self.initial_values == "flat":
+            return np.full(len(rewards), self.reward.goal_bonus)
+        to_go = np.where(next_states == self.goal, 0.0, self.reward.gamma * self.bound(next_positions))
+        return rewards + to_go
 
     def greedy_rollout(self, start: int, max_steps: int) -> tuple[list[list[int]], float, bool]:
         state, plan, ret = start, [], 0.0
@@ -103,8 +185,7 @@ def train_qlearning(inst: Instance, config: QLearningConfig = QLearningConfig(),
     """Train; returns ``(plan, reached, stats)`` of the final greedy rollout."""
     rng = np.random.default_rng(seed)
     deadline = Deadline(time_limit, "qlearning")
-    q_table = QTable(inst, reward, config.table_budget,
-                     initial_value=reward.goal_bonus if config.optimistic_init else 0.0)
+    q_table = QTable(inst, reward, config.table_budget, config.initial_values)
     start = int(encode_states(np.array(inst.starts), inst.num_nodes))
     max_steps = config.max_steps or 4 * inst.num_nodes
     gamma = reward.gamma
@@ -169,4 +250,4 @@ def solve_qlearning(inst: Instance, *, time_limit: float | None = None, seed: in
     return finish(inst, "qlearning", plan, optimal=False, started=started, stats=stats)
 
 
-__all__ = ["QLearningConfig", "train_qlearning", "solve_qlearning"]
+__all__ = ["QLearningConfig", "ReturnBound", "train_qlearning", "solve_qlearning"]
