@@ -1,4 +1,4 @@
-"""Table I's cells a learner missed at our cap that the seed solved, run again with the seed's own time as budget."""
+"""Table I's cells a method missed at our cap that the seed solved, run again with the seed's own time as budget."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--table", default=str(OUT / "table1.csv"), help="table1.csv to read the missed cells from")
     parser.add_argument("--graphs", default=str(GRAPHS), help="JSON Lines of the seed's graphs")
-    parser.add_argument("--method", default="ppo-mlp", choices=("qlearning", "ppo-mlp"))
+    parser.add_argument("--method", default="ppo-mlp", choices=("jsg", "qlearning", "ppo-mlp"))
     parser.add_argument("--seed", type=int, default=0, help="the learner's seed (table1.py's default: 0)")
     parser.add_argument("--max-budget", type=float, default=None,
                         help="skip cells whose published time exceeds this many seconds (listed as skipped)")
@@ -58,7 +58,9 @@ def main(argv: list[str] | None = None) -> int:
              f"(commit {commit}, {(time.perf_counter() - started) / 60:.1f} min of wall time).",
              f"- Cells: those of `{shown_table}` where {args.method} found no plan within the cap but the seed "
              "published a time; each is run again with that published time (seconds on the authors' machine) "
-             f"as its budget{skip_text}. Learner seed {args.seed}; time is training plus inference.",
+             f"as its budget{skip_text}. "
+             + (f"Learner seed {args.seed}; time is training plus inference." if args.method != "jsg"
+                else "Time is construction plus search."),
              f"- Machine: {machine()}.", "",
              "| graph | nodes | agents | budget (s) | status | time (s) | cost | optimal | optimality |",
              "|---|---|---|---|---|---|---|---|---|"]
