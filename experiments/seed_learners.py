@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from table1 import current_commit, optimality, write_csv  # experiments/ is on sys.path when a script here runs
+# experiments/ is on sys.path when a script here runs
+from table1 import current_commit, optimality, parse_overrides, write_csv
 
-from gnncoord import ppo_mlp
 from gnncoord.generator import generate
 from gnncoord.instance import atomic_write_text
 from gnncoord.solvers import solve
@@ -36,7 +35,7 @@ def instances(count: int, first_seed: int):
 def run_one(job):
     index, inst, method, seed, overrides = job
     optimal, naive = solve(inst, "astar").cost, solve(inst, "naive").cost
-    extra = {"overrides": overrides} if method == "ppo-mlp" and overrides else {}
+    extra = {"overrides": overrides[method]} if overrides.get(method) else {}
     result = solve(inst, method, seed=seed, time_limit=CAPS[method], **extra)
     score = optimality(result.cost, optimal) if result.reached else 0.0
     return {"instance": inst.name, "index": index, "nodes": inst.num_nodes, "density": inst.name.split("-")[1],
@@ -84,15 +83,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(OUT), help="directory for seed_learners.md and .csv")
     parser.add_argument("--ppo-overrides", default="",
                         help='ppo-mlp Args fields as JSON, e.g. \'{"autoregressive": false}\' (ablations)')
+    parser.add_argument("--qlearning-overrides", default="",
+                        help='QLearningConfig fields as JSON, e.g. \'{"initial_values": "flat"}\' (ablations)')
     parser.add_argument("--name", default="seed_learners", help="file stem of the report")
     args = parser.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    try:
-        overrides = json.loads(args.ppo_overrides) if args.ppo_overrides else {}
-        ppo_mlp.Args(**overrides)
-    except (ValueError, TypeError) as exc:
-        print(f"error: --ppo-overrides: {exc}", file=sys.stderr)
-        return 2
+    overrides = {}
+    for flag, method, text in (("--qlearning-overrides", "qlearning", args.qlearning_overrides),
+                               ("--ppo-overrides", "ppo-mlp", args.ppo_overrides)):
+        try:
+            overrides[method] = parse_overrides(text, method)
+        except ValueError as exc:
+            print(f"error: {flag}: {exc}", file=sys.stderr)
+            return 2
     unknown = [m for m in methods if m not in CAPS]
     if unknown or args.count < 1 or args.jobs < 1:
         print(f"error: --methods: unknown {unknown}" if unknown else "error: --count and --jobs must be >= 1",

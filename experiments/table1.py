@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import json
 import os
 import platform
 import subprocess
@@ -54,9 +55,25 @@ def published(density: str, nodes: int, agents: int, method: str):
     return row[agents][PUBLISHED_COLUMN[method]]
 
 
-def run_cell(inst, method: str, cap: float, seed: int) -> dict:
+def parse_overrides(text: str, method: str) -> dict:
+    """A learner's config fields from a JSON object (ablations); ``ValueError`` naming what is wrong."""
+    from gnncoord import ppo_mlp
+    from gnncoord.qlearning import QLearningConfig
+
+    overrides = json.loads(text) if text else {}
+    if not isinstance(overrides, dict):
+        raise ValueError(f"expected a JSON object of {method} config fields, got {text!r}")
     try:
-        result = solve(inst, method, time_limit=cap, seed=seed)
+        {"qlearning": QLearningConfig, "ppo-mlp": ppo_mlp.Args}[method](**overrides)
+    except TypeError as exc:
+        raise ValueError(str(exc)) from None
+    return overrides
+
+
+def run_cell(inst, method: str, cap: float, seed: int, overrides: dict | None = None) -> dict:
+    try:
+        extra = {"overrides": overrides} if overrides else {}
+        result = solve(inst, method, time_limit=cap, seed=seed, **extra)
     except BudgetExceeded as exc:
         # time or memory budget: the seed's "--"; the message says which
         return {"status": "budget", "time_s": None, "cost": None, "note": str(exc)}
@@ -221,8 +238,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(OUT))
     parser.add_argument("--resume", action="store_true", help="keep cells already in the CSV")
     parser.add_argument("--redo", default="", help="with --resume: comma-separated methods measured again anyway")
+    parser.add_argument("--qlearning-overrides", default="",
+                        help='QLearningConfig fields as JSON, e.g. \'{"initial_values": "flat"}\' (ablations)')
+    parser.add_argument("--ppo-overrides", default="",
+                        help='ppo-mlp Args fields as JSON, e.g. \'{"exploring_starts": 0}\' (ablations)')
     parser.add_argument("--note", default="", help="a sentence added to table1.md (e.g. how a resumed table was measured)")
     args = parser.parse_args(argv)
+    overrides = {}
+    for flag, method, text in (("--qlearning-overrides", "qlearning", args.qlearning_overrides),
+                               ("--ppo-overrides", "ppo-mlp", args.ppo_overrides)):
+        try:
+            overrides[method] = parse_overrides(text, method)
+        except ValueError as exc:
+            print(f"error: {flag}: {exc}", file=sys.stderr)
+            return 2
     out = Path(args.out)
     csv_path = out / "table1.csv"
     redo = {m for m in args.redo.split(",") if m}
@@ -242,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
                 cell_rows[method] = done[key]
                 continue
             cap = {"astar": args.astar_cap, "ppo-mlp": args.ppo_cap or args.cap}.get(method, args.cap)
-            res = run_cell(inst, method, cap, args.seed)
+            res = run_cell(inst, method, cap, args.seed, overrides.get(method))
             cell_rows[method] = {"density": density, "nodes": nodes, "agents": agents, "method": method,
                                  "published_time_s": published(density, nodes, agents, method), **res}
             print(f"{density:8s} n={nodes:2d} N={agents} {method:9s} {res['status']:6s} "

@@ -239,12 +239,17 @@ def solver_reward(inst: Instance) -> RewardConfig:
     return RewardConfig(goal_bonus=10.0 + 2.0 * naive_cost, gamma=0.99)
 
 
-def solve_qlearning(inst: Instance, *, time_limit: float | None = None, seed: int = 0, **_ignored) -> SolveResult:
-    """``gnncoord solve --method qlearning``: training plus greedy inference, timed together."""
+def solve_qlearning(inst: Instance, *, time_limit: float | None = None, seed: int = 0,
+                    overrides: dict | None = None, **_ignored) -> SolveResult:
+    """``gnncoord solve --method qlearning``: training plus greedy inference, timed together.
+
+    ``overrides``: :class:`QLearningConfig` fields to change (ablations, e.g. ``{"initial_values": "flat"}``).
+    """
     started = time.perf_counter()
+    config = QLearningConfig(**(overrides or {}))
     if inst.starts == inst.goals:
         return finish(inst, "qlearning", [], optimal=False, started=started)
-    plan, reached, stats = train_qlearning(inst, reward=solver_reward(inst), seed=seed, time_limit=time_limit)
+    plan, reached, stats = train_qlearning(inst, config, reward=solver_reward(inst), seed=seed, time_limit=time_limit)
     if not reached:
         return failure(inst, "qlearning", started=started, stats=stats)
     return finish(inst, "qlearning", plan, optimal=False, started=started, stats=stats)

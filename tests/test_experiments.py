@@ -1,0 +1,42 @@
+"""The experiment scripts: bad flags exit 2 with one error line, and a small Table I run is complete."""
+
+import csv
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import seed_budgets  # noqa: E402
+import table1  # noqa: E402
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--qlearning-overrides", "{bad json"], "--qlearning-overrides"),
+    (["--qlearning-overrides", '{"initial_values": "optimistic"}'], "initial_values"),
+    (["--qlearning-overrides", "[1, 2]"], "JSON object"),
+    (["--ppo-overrides", '{"no_such_field": 1}'], "no_such_field"),
+])
+def test_table1_rejects_bad_overrides(flags, message, tmp_path, capsys):
+    assert table1.main([*flags, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and message in err[0]
+    assert not (tmp_path / "table1.csv").exists()
+
+
+def test_seed_budgets_without_a_table_exits_2(tmp_path, capsys):
+    assert seed_budgets.main(["--table", str(tmp_path / "missing.csv"), "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_small_table1_run_has_every_cell_and_passes_overrides(tmp_path):
+    flat = '{"initial_values": "flat", "max_episodes": 3, "min_episodes": 10}'
+    assert table1.main(["--max-nodes", "5", "--methods", "naive,astar,qlearning", "--out", str(tmp_path),
+                        "--qlearning-overrides", flat]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "table1.csv")))
+    assert {(r["density"], r["agents"], r["method"]) for r in rows} == {
+        (d, str(a), m) for d in ("sparse", "moderate", "dense") for a in (2, 3, 4) for m in ("naive", "astar", "qlearning")}
+    assert all(r["status"] == "ok" and float(r["optimality"]) == 1.0 for r in rows if r["method"] == "astar")
+    # three flat-initialised episodes cannot reach the goals of every cell: the overrides got through
+    assert any(r["status"] == "failed" for r in rows if r["method"] == "qlearning")
+    assert "--qlearning-overrides" in (tmp_path / "table1.md").read_text()
