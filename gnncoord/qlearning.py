@@ -34,7 +34,7 @@ import numpy as np
 from .dynamics import encode_states, joint_step
 from .instance import Instance
 from .reward import RewardConfig
-from .solvers.base import BudgetExceeded, Deadline, SolveResult, failure, finish
+from .solvers.base import BudgetExceeded, Deadline, SolveResult, failure, finish, nominal_shortest_paths
 from .solvers.jsg import expand, option_table
 
 
@@ -97,8 +97,7 @@ class ReturnBound:
     """
 
     def __init__(self, inst: Instance, reward: RewardConfig):
-        from .solvers.base import nominal_shortest_paths
-
+        self.goals = np.asarray(inst.goals)
         self.gamma = reward.gamma
         self.bonus = reward.w_goal * reward.goal_bonus
         edge_reward = -reward.w_move * inst.edge_cost
@@ -108,7 +107,6 @@ class ReturnBound:
         edge_reward = np.where(risky, np.maximum(supported, unsupported), edge_reward)
         step_gain = max(0.0, -reward.w_goal * reward.step_penalty, -reward.w_move * inst.support_cost)
         move_gain = max(0.0, float(edge_reward.max()))
-        goals = list(inst.goals)
         if step_gain > 0 or move_gain > 0:
             per_step = step_gain + inst.num_agents * move_gain
             self.flat = max(self.bonus, 0.0) + per_step / (1.0 - self.gamma)
@@ -116,14 +114,14 @@ class ReturnBound:
         self.flat = None
         hops, _ = nominal_shortest_paths(inst, np.ones(inst.num_edges))
         costs, _ = nominal_shortest_paths(inst, -edge_reward)
-        self.hops = hops[:, goals].T  # (N, n): agent k's hop distance from node v to its goal
-        self.costs = costs[:, goals].T
+        self.hops = hops[:, self.goals].T  # (N, n): agent k's hop distance from node v to its goal
+        self.costs = costs[:, self.goals].T
 
     def __call__(self, positions: np.ndarray) -> np.ndarray:
         """``U`` of each row of ``positions`` (``(..., N)`` node indices); 0 at the goals."""
         positions = np.asarray(positions)
         if self.flat is not None:
-            return np.full(positions.shape[:-1], self.flat)
+            return np.where((positions == self.goals).all(axis=-1), 0.0, self.flat)
         agents = np.arange(positions.shape[-1])
         depth = self.hops[agents, positions].max(axis=-1)
         cost = self.costs[agents, positions].sum(axis=-1)
@@ -232,8 +230,6 @@ def solver_reward(inst: Instance) -> RewardConfig:
     ``10 + 2 * naive cost`` and gamma 0.99 make reaching the goals always worth it while keeping the
     discount's bias towards short plans small.
     """
-    from .solvers.base import nominal_shortest_paths
-
     dist, _ = nominal_shortest_paths(inst)
     naive_cost = float(sum(dist[s, g] for s, g in zip(inst.starts, inst.goals)))
     return RewardConfig(goal_bonus=10.0 + 2.0 * naive_cost, gamma=0.99)

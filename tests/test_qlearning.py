@@ -115,6 +115,11 @@ def test_bound_is_tight_on_a_path_and_zero_at_the_goal():
     assert bound(np.array([0, 0])) == pytest.approx(0.9 ** 2 * (10.0 - 4.2))
     assert bound(np.array([3, 3])) == 0.0
     assert bound(np.array([[2, 3], [3, 1]])) == pytest.approx([10.0 - 1.0, 0.9 * (10.0 - 1.1)])
+    # supported at 0.1 the crossing earns +0.3 per agent, again and again: bonus plus that gain for ever
+    farmable = make(4, [(0, 1, 1.0), (1, 2, 2.0), (2, 3, 1.0)], [(1, 2, 0.1, (1,))], starts=(0, 0), goals=(3, 3))
+    fallback = ReturnBound(farmable, reward)
+    assert fallback.flat == pytest.approx(10.0 + 2 * 0.3 / 0.1)
+    assert fallback(np.array([[0, 0], [3, 3]])) == pytest.approx([16.0, 0.0])
 
 
 def test_bound_steers_the_first_greedy_episode_to_the_goals():
