@@ -45,6 +45,8 @@ PUBLISHED = {
     ("dense", 25): {2: (0.915, 5.192, 700.9), 3: (1660, 7821, 1349), 4: (None, None, None)},
 }
 PUBLISHED_COLUMN = {"jsg": 0, "qlearning": 1, "ppo-mlp": 2}
+#: Table columns in order, with their short labels (naive is in the CSV and the figure only).
+COLUMNS = (("jsg", "JSG"), ("astar", "A*"), ("qlearning", "Q"), ("ppo-mlp", "PPO"))
 
 
 def published(density: str, nodes: int, agents: int, method: str):
@@ -126,14 +128,17 @@ def markdown(rows: list[dict], args, elapsed: float) -> str:
     graphs = sorted({(r["density"], int(r["nodes"])) for r in rows},
                     key=lambda g: (("sparse", "moderate", "dense").index(g[0]), g[1]))
     agents = sorted({int(r["agents"]) for r in rows})
+    present = {r["method"] for r in rows}
+    columns = [(m, label, m in PUBLISHED_COLUMN) for m, label in COLUMNS if m in present]
     header = ["graph", "nodes"]
     for N in agents:
-        header += [f"JSG {N}", f"JSG {N} pub", f"A* {N}", f"Q {N}", f"Q {N} pub", f"PPO {N}", f"PPO {N} pub"]
+        for _, label, pub in columns:
+            header += [f"{label} {N}", *([f"{label} {N} pub"] if pub else [])]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for density, nodes in graphs:
         cells = [density, str(nodes)]
         for N in agents:
-            for method, pub in (("jsg", True), ("astar", False), ("qlearning", True), ("ppo-mlp", True)):
+            for method, _, pub in columns:
                 row = by_cell.get((density, nodes, N, method))
                 cells.append(cell_text(row) if row else "")
                 if pub:
@@ -145,7 +150,8 @@ def markdown(rows: list[dict], args, elapsed: float) -> str:
 def summary(rows: list[dict]) -> list[str]:
     """Counts of solved cells, cells the seed solved that we did not, and faster/slower than published."""
     out = []
-    for method in ("jsg", "astar", "qlearning", "ppo-mlp"):
+    present = {r["method"] for r in rows}
+    for method in [m for m, _ in COLUMNS if m in present]:
         mine = [r for r in rows if r["method"] == method]
         solved = [r for r in mine if r["status"] == "ok"]
         line = f"- **{method}**: {len(solved)}/{len(mine)} cells solved"

@@ -40,3 +40,11 @@ def test_small_table1_run_has_every_cell_and_passes_overrides(tmp_path):
     # three flat-initialised episodes cannot reach the goals of every cell: the overrides got through
     assert any(r["status"] == "failed" for r in rows if r["method"] == "qlearning")
     assert "--qlearning-overrides" in (tmp_path / "table1.md").read_text()
+
+
+def test_table1_markdown_shows_only_the_methods_run():
+    rows = [{"density": "sparse", "nodes": 5, "agents": 2, "method": m, "status": "ok", "time_s": 0.5,
+             "optimality": 1.0, "published_time_s": table1.published("sparse", 5, 2, m)} for m in ("astar", "qlearning")]
+    header = table1.markdown(rows, None, 0.0).splitlines()[0]
+    assert header == "| graph | nodes | A* 2 | Q 2 | Q 2 pub |"
+    assert [line.split("**")[1] for line in table1.summary(rows)] == ["astar", "qlearning"]
