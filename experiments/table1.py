@@ -59,14 +59,17 @@ def published(density: str, nodes: int, agents: int, method: str):
 
 def parse_overrides(text: str, method: str) -> dict:
     """A learner's config fields from a JSON object (ablations); ``ValueError`` naming what is wrong."""
-    from gnncoord import ppo_mlp
-    from gnncoord.qlearning import QLearningConfig
-
-    overrides = json.loads(text) if text else {}
+    if not text:
+        return {}
+    overrides = json.loads(text)
     if not isinstance(overrides, dict):
         raise ValueError(f"expected a JSON object of {method} config fields, got {text!r}")
+    if method == "ppo-mlp":
+        from gnncoord.ppo_mlp import Args as config_class  # torch: imported only when asked for
+    else:
+        from gnncoord.qlearning import QLearningConfig as config_class
     try:
-        {"qlearning": QLearningConfig, "ppo-mlp": ppo_mlp.Args}[method](**overrides)
+        config_class(**overrides)
     except TypeError as exc:
         raise ValueError(str(exc)) from None
     return overrides

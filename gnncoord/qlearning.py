@@ -20,8 +20,8 @@ falls and untried alternatives that could be better still get tried: the fixed p
 policy's convergence to it, are those of plain Q-learning. What changes is the order of exploration:
 actions that head for the goals are tried first. (Initialising Q by a potential is equivalent to
 potential-based shaping with it, Wiewiora 2003.) ``initial_values="flat"`` is the uninformed optimism
-this learner used before; on Table I it missed 10 cells the seed solved, 9 of them even with the
-seed's own time as budget.
+this learner used before: on Table I, within 30 s a cell, it misses 9 of the 34 cells the seed's
+Q-learning solved, where the bound misses none (``docs/results/ablation_qlearning_flat/table1.md``).
 """
 
 from __future__ import annotations
@@ -70,8 +70,7 @@ class QLearningConfig:
     greedy policy still tries every joint action that could be better, but it tries the ones that head
     for the goals first. ``"flat"``: every value starts at the goal bonus, optimistic and uninformed;
     the greedy policy then tries every joint action of every state near the start before it ever
-    heads for the goals, which on the seed's 10-node, 4-agent graphs (about 2M entries) takes longer
-    than the seed's budget. ``"zero"``: plain zeros; "stay" (reward -0.01) soon looks better than any
+    heads for the goals, too slow on the seed's 4-agent, 10-node graphs. ``"zero"``: plain zeros; "stay" (reward -0.01) soon looks better than any
     tried move and epsilon-greedy rarely reaches a goal 10 edges away."""
 
     def __post_init__(self):
