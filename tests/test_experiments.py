@@ -6,6 +6,9 @@ from pathlib import Path
 
 import pytest
 
+from gnncoord.generator import generate
+from gnncoord.instance import save_instances
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 import seed_budgets  # noqa: E402
 import table1  # noqa: E402
@@ -30,8 +33,12 @@ def test_seed_budgets_without_a_table_exits_2(tmp_path, capsys):
 
 
 def test_small_table1_run_has_every_cell_and_passes_overrides(tmp_path):
+    # stand-ins for the seed's 5-node graphs (../shared is not part of a clone), tagged as its file is
+    graphs = tmp_path / "graphs.jsonl"
+    save_instances(graphs, [generate(num_nodes=5, num_agents=a, density=d, seed=10 * a + i).with_meta(density=d)
+                            for i, d in enumerate(("sparse", "moderate", "dense")) for a in (2, 3, 4)])
     flat = '{"initial_values": "flat", "max_episodes": 3, "min_episodes": 10}'
-    assert table1.main(["--max-nodes", "5", "--methods", "naive,astar,qlearning", "--out", str(tmp_path),
+    assert table1.main(["--graphs", str(graphs), "--methods", "naive,astar,qlearning", "--out", str(tmp_path),
                         "--qlearning-overrides", flat]) == 0
     rows = list(csv.DictReader(open(tmp_path / "table1.csv")))
     assert {(r["density"], r["agents"], r["method"]) for r in rows} == {
