@@ -70,8 +70,9 @@ class QLearningConfig:
     greedy policy still tries every joint action that could be better, but it tries the ones that head
     for the goals first. ``"flat"``: every value starts at the goal bonus, optimistic and uninformed;
     the greedy policy then tries every joint action of every state near the start before it ever
-    heads for the goals, too slow on the seed's 4-agent, 10-node graphs. ``"zero"``: plain zeros; "stay" (reward -0.01) soon looks better than any
-    tried move and epsilon-greedy rarely reaches a goal 10 edges away."""
+    heads for the goals, too slow on the seed's 4-agent, 10-node graphs. ``"zero"``: plain zeros;
+    "stay" (reward -0.01) soon looks better than any tried move and epsilon-greedy rarely reaches a
+    goal 10 edges away."""
 
     def __post_init__(self):
         if self.initial_values not in INITIAL_VALUES:
