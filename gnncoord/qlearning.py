@@ -15,10 +15,10 @@ rollout; one that does not reach the goals is a failure, not a plan.
 Initial values (our choice; the seed does not give its own): an untried ``Q(s, a)`` starts at
 ``r(s, a) + gamma * U(s')``, where ``U`` (:class:`ReturnBound`) is an upper bound on the optimal return
 built from each agent's hop and best-case-cost distances to its goal, the same kind of per-agent
-information as the A* heuristic. Being an upper bound it is optimistic, so a tried action's value only
-falls and untried alternatives that could be better still get tried: the fixed point, and the greedy
-policy's convergence to it, are those of plain Q-learning. What changes is the order of exploration:
-actions that head for the goals are tried first. (Initialising Q by a potential is equivalent to
+information as the A* heuristic. Being an upper bound it is optimistic: every value stays at or above
+its optimum (each update mixes it with a target built from values that are), so untried alternatives
+that could be better still get tried, and the fixed point is that of plain Q-learning. What changes
+is the order of exploration: actions that head for the goals are tried first. (Initialising Q by a potential is equivalent to
 potential-based shaping with it, Wiewiora 2003.) ``initial_values="flat"`` is the uninformed optimism
 this learner used before: on Table I, within 30 s a cell, it misses 9 of the 34 cells the seed's
 Q-learning solved, where the bound misses none (``docs/results/ablation_qlearning_flat/table1.md``).
@@ -89,8 +89,8 @@ class ReturnBound:
     edge, ``max(-w2 c~_e + w3 alpha, -w2 c_e - w3 beta)`` on a risky one (supporters earn
     ``-w2 c' <= 0`` and stays 0, so they are dropped). When every ``w_e >= 0`` and no step reward can
     be positive, a plan of ``T`` steps returns at most ``gamma^(T-1) (w1 * bonus - C)``, with ``C``
-    the sum over agents of their ``w``-shortest distance to the goal (each cost is discounted by at
-    most ``gamma^(T-1)``), and ``T`` is at least the largest hop distance ``d`` of an agent to its
+    the sum over agents of their ``w``-shortest distance to the goal (every step's cost is weighted by
+    at least ``gamma^(T-1)``), and ``T`` is at least the largest hop distance ``d`` of an agent to its
     goal; never reaching the goals returns at most 0. So ``U = max(0, gamma^(d-1) (w1 bonus - C))``.
     Otherwise (a reward that could be earned again and again) ``U`` falls back to the goal bonus
     plus the largest per-step gain for ever: valid, and no better informed than ``"flat"``.
