@@ -18,9 +18,9 @@ built from each agent's hop and best-case-cost distances to its goal, the same k
 information as the A* heuristic. Being an upper bound it is optimistic: every value stays at or above
 its optimum (each update mixes it with a target built from values that are), so untried alternatives
 that could be better still get tried, and the fixed point is that of plain Q-learning. What changes
-is the order of exploration: actions that head for the goals are tried first. (Initialising Q by a potential is equivalent to
-potential-based shaping with it, Wiewiora 2003.) ``initial_values="flat"`` is the uninformed optimism
-this learner used before: on Table I, within 30 s a cell, it misses 9 of the 34 cells the seed's
+is the order of exploration: actions that head for the goals are tried first. (Initialising Q by a
+potential is equivalent to potential-based shaping with it, Wiewiora 2003.) ``initial_values="flat"``
+is the uninformed optimism this learner used before: on Table I, within 30 s a cell, it misses 9 of the 34 cells the seed's
 Q-learning solved, where the bound misses none (``docs/results/ablation_qlearning_flat/table1.md``).
 """
 
