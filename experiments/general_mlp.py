@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import sys
 import time
@@ -109,8 +110,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {args.data}: no labelled set for {', '.join(missing)}", file=sys.stderr)
         return 2
     started, commit, rows = time.perf_counter(), current_commit(), []
-    with ProcessPoolExecutor(args.jobs) as pool:
-        for row in pool.map(run_one, [(*cell, args) for cell in cells]):
+    # One job runs in this process: no fork of a process that may already have run torch's thread pools.
+    with ProcessPoolExecutor(args.jobs) if args.jobs > 1 else contextlib.nullcontext() as pool:
+        for row in (pool.map if pool else map)(run_one, [(*cell, args) for cell in cells]):
             rows.append(row)
             print(f"[{len(rows)}/{len(cells)}] n={row['nodes']} N={row['agents']} {row['density']}: optimality "
                   f"{row['optimality']:.3f}, success {row['success']:.1%} after {row['train_s']:.0f} s", flush=True)

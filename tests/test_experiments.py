@@ -6,10 +6,15 @@ from pathlib import Path
 
 import pytest
 
+from gnncoord import load_instances
 from gnncoord.generator import generate
 from gnncoord.instance import save_instances
+from gnncoord.solvers import solve
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "data"
+sys.path.insert(0, str(ROOT / "experiments"))
+import general_mlp  # noqa: E402
 import seed_budgets  # noqa: E402
 import table1  # noqa: E402
 
@@ -55,3 +60,24 @@ def test_table1_markdown_shows_only_the_methods_run():
     header = table1.markdown(rows, None, 0.0).splitlines()[0]
     assert header == "| graph | nodes | A* 2 | Q 2 | Q 2 pub |"
     assert [line.split("**")[1] for line in table1.summary(rows)] == ["astar", "qlearning"]
+
+
+def test_general_mlp_needs_a_labelled_set_for_every_cell(tmp_path, capsys):
+    assert general_mlp.main(["--nodes", "7", "--data", str(DATA), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "n7_a2_sparse" in err[0]
+
+
+def test_general_mlp_scores_every_instance_of_the_set(tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    lines = next(DATA.glob("n5_a2_moderate_s*.jsonl")).read_text().splitlines()[:3]
+    (data / "n5_a2_moderate_s1.jsonl").write_text("\n".join(lines) + "\n")
+    assert general_mlp.main(["--nodes", "5", "--densities", "moderate", "--total-timesteps", "512", "--jobs", "1",
+                             "--data", str(data), "--out", str(tmp_path), "--name", "g"]) == 0
+    [row] = list(csv.DictReader(open(tmp_path / "g.csv")))
+    instances = load_instances(data / "n5_a2_moderate_s1.jsonl")
+    naive = sum(inst.meta["optimal_cost"] / solve(inst, "naive").cost for inst in instances) / 3
+    assert row["instances"] == "3" and row["global_step"] == "512"
+    assert float(row["naive_optimality"]) == pytest.approx(naive)
+    assert 0.0 <= float(row["optimality"]) <= 1.0 and float(row["success"]) in (0.0, 1 / 3, 2 / 3, 1.0)
