@@ -11,7 +11,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 # experiments/ is on sys.path when a script here runs
-from table1 import current_commit, machine, optimality, parse_overrides, write_csv
+from table1 import add_override_flags, current_commit, machine, optimality, read_override_flags, write_csv
 
 from gnncoord import load_instances
 from gnncoord.dynamics import replay
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--total-timesteps", type=int, default=1_000_000)
     parser.add_argument("--time-limit", type=float, default=None, help="training seconds per policy")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--ppo-overrides", default="", help="ppo_mlp.Args fields as JSON (ablations)")
+    add_override_flags(parser, ("ppo-mlp",))
     parser.add_argument("--data", default=str(ROOT / "data"), help="directory of the labelled sets")
     parser.add_argument("--jobs", type=int, default=2, help="policies trained at once")
     parser.add_argument("--log-dir", default=None, help="TensorBoard root for the trainings (default: none)")
@@ -96,11 +96,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--name", default="general_mlp", help="file stem of the report")
     args = parser.parse_args(argv)
     given = sys.argv[1:] if argv is None else argv
-    try:
-        args.overrides = parse_overrides(args.ppo_overrides, "ppo-mlp")
-    except ValueError as exc:
-        print(f"error: --ppo-overrides: {exc}", file=sys.stderr)
+    overrides = read_override_flags(args)
+    if overrides is None:
         return 2
+    args.overrides = overrides["ppo-mlp"]
     if args.jobs < 1 or args.total_timesteps < 1 or (args.time_limit is not None and args.time_limit <= 0):
         print("error: --jobs and --total-timesteps must be >= 1 and --time-limit > 0", file=sys.stderr)
         return 2

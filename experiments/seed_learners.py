@@ -10,7 +10,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 # experiments/ is on sys.path when a script here runs
-from table1 import current_commit, optimality, parse_overrides, write_csv
+from table1 import add_override_flags, current_commit, optimality, read_override_flags, write_csv
 
 from gnncoord.generator import generate
 from gnncoord.instance import atomic_write_text
@@ -81,21 +81,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--methods", default="qlearning,ppo-mlp", help="comma-separated subset of qlearning,ppo-mlp")
     parser.add_argument("--jobs", type=int, default=2, help="instances solved at once")
     parser.add_argument("--out", default=str(OUT), help="directory for seed_learners.md and .csv")
-    parser.add_argument("--ppo-overrides", default="",
-                        help='ppo-mlp Args fields as JSON, e.g. \'{"autoregressive": false}\' (ablations)')
-    parser.add_argument("--qlearning-overrides", default="",
-                        help='QLearningConfig fields as JSON, e.g. \'{"initial_values": "flat"}\' (ablations)')
+    add_override_flags(parser)
     parser.add_argument("--name", default="seed_learners", help="file stem of the report")
     args = parser.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    overrides = {}
-    for flag, method, text in (("--qlearning-overrides", "qlearning", args.qlearning_overrides),
-                               ("--ppo-overrides", "ppo-mlp", args.ppo_overrides)):
-        try:
-            overrides[method] = parse_overrides(text, method)
-        except ValueError as exc:
-            print(f"error: {flag}: {exc}", file=sys.stderr)
-            return 2
+    overrides = read_override_flags(args)
+    if overrides is None:
+        return 2
     unknown = [m for m in methods if m not in CAPS]
     if unknown or args.count < 1 or args.jobs < 1:
         print(f"error: --methods: unknown {unknown}" if unknown else "error: --count and --jobs must be >= 1",

@@ -75,6 +75,32 @@ def parse_overrides(text: str, method: str) -> dict:
     return overrides
 
 
+#: The learners' ablation flags: (flag, method, an example value).
+OVERRIDE_FLAGS = (("--qlearning-overrides", "qlearning", '{"initial_values": "flat"}'),
+                  ("--ppo-overrides", "ppo-mlp", '{"exploring_starts": 0}'))
+
+
+def add_override_flags(parser: argparse.ArgumentParser, methods=("qlearning", "ppo-mlp")) -> None:
+    for flag, method, example in OVERRIDE_FLAGS:
+        if method in methods:
+            parser.add_argument(flag, default="", help=f"{method} config fields as JSON, e.g. '{example}' (ablations)")
+
+
+def read_override_flags(args: argparse.Namespace) -> dict | None:
+    """``{method: overrides}`` from the flags :func:`add_override_flags` added; None after one ``error:`` line."""
+    overrides = {}
+    for flag, method, _ in OVERRIDE_FLAGS:
+        text = getattr(args, flag[2:].replace("-", "_"), None)
+        if text is None:
+            continue
+        try:
+            overrides[method] = parse_overrides(text, method)
+        except ValueError as exc:
+            print(f"error: {flag}: {exc}", file=sys.stderr)
+            return None
+    return overrides
+
+
 def run_cell(inst, method: str, cap: float, seed: int, overrides: dict | None = None) -> dict:
     try:
         extra = {"overrides": overrides} if overrides else {}
@@ -247,20 +273,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(OUT))
     parser.add_argument("--resume", action="store_true", help="keep cells already in the CSV")
     parser.add_argument("--redo", default="", help="with --resume: comma-separated methods measured again anyway")
-    parser.add_argument("--qlearning-overrides", default="",
-                        help='QLearningConfig fields as JSON, e.g. \'{"initial_values": "flat"}\' (ablations)')
-    parser.add_argument("--ppo-overrides", default="",
-                        help='ppo-mlp Args fields as JSON, e.g. \'{"exploring_starts": 0}\' (ablations)')
+    add_override_flags(parser)
     parser.add_argument("--note", default="", help="a sentence added to table1.md (e.g. how a resumed table was measured)")
     args = parser.parse_args(argv)
-    overrides = {}
-    for flag, method, text in (("--qlearning-overrides", "qlearning", args.qlearning_overrides),
-                               ("--ppo-overrides", "ppo-mlp", args.ppo_overrides)):
-        try:
-            overrides[method] = parse_overrides(text, method)
-        except ValueError as exc:
-            print(f"error: {flag}: {exc}", file=sys.stderr)
-            return 2
+    overrides = read_override_flags(args)
+    if overrides is None:
+        return 2
     out = Path(args.out)
     csv_path = out / "table1.csv"
     redo = {m for m in args.redo.split(",") if m}
