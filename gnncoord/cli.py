@@ -67,22 +67,62 @@ def _int_at_least(lowest: int):
 def cmd_generate(args) -> int:
     import numpy as np
 
-    from .generator import GeneratorConfig, generate
     from .instance import atomic_write_text
 
-    config = GeneratorConfig(
-        num_nodes=args.nodes, num_agents=args.agents, density=args.density,
-        risky_ratio=args.risky_ratio, support=args.support, support_size=args.support_size,
-        cost_jitter=args.jitter, support_cost=args.support_cost, common_endpoints=not args.per_agent_goals,
-    )
-    try:
-        config.validate()
-    except ValueError as exc:
-        raise UsageError(f"generate: {exc}") from None
     rng = np.random.default_rng(args.seed)
-    instances = [generate(config, rng) for _ in range(args.count)]
-    for i, inst in enumerate(instances):
-        instances[i] = inst.with_meta(seed=args.seed, index=i, density=args.density)
+    if args.family is not None:
+        from .families import generate_family
+
+        where = f"generate --family {args.family}"
+        options = {"support_cost": args.support_cost}
+        if args.density is not None and args.family != "random":
+            raise UsageError(f"{where}: --density applies to --family random only")
+        if args.family == "random":
+            options["density"] = args.density or "moderate"
+        if args.jitter is not None:
+            if args.family == "roadmap":
+                raise UsageError(f"{where}: --jitter applies to --family random and grid only "
+                                 "(roadmap costs are Euclidean lengths)")
+            options["cost_jitter"] = args.jitter
+        if args.risky_ratio is not None:
+            options["risky_fraction"] = args.risky_ratio
+        if args.support == "any":
+            raise UsageError(f"{where}: --support any is not available with --family "
+                             "(support nodes come from the edge's neighbourhood: neighbors or endpoints)")
+        if args.support == "endpoints":
+            if args.support_size is not None:
+                raise UsageError(f"{where}: --support endpoints takes no --support-size")
+            options["support_size"] = 0
+        elif args.support_size is not None:
+            options["support_size"] = args.support_size
+        # --per-agent-goals is accepted and changes nothing: family agents always have their own goals.
+        try:
+            instances = [generate_family(args.family, args.nodes, args.agents, rng, **options)
+                         for _ in range(args.count)]
+        except ValueError as exc:
+            raise UsageError(f"{where}: {exc}") from None
+        extra = {"density": options["density"]} if "density" in options else {}
+        instances = [inst.with_meta(seed=args.seed, index=i, family=args.family, **extra)
+                     for i, inst in enumerate(instances)]
+    else:
+        from .generator import GeneratorConfig, generate
+
+        if args.density is None:
+            raise UsageError("gnncoord generate: the following arguments are required: --density "
+                             "(or give --family)")
+        config = GeneratorConfig(
+            num_nodes=args.nodes, num_agents=args.agents, density=args.density,
+            risky_ratio=0.3 if args.risky_ratio is None else args.risky_ratio,
+            support=args.support or "endpoints", support_size=2 if args.support_size is None else args.support_size,
+            cost_jitter=args.jitter or 0.0, support_cost=args.support_cost, common_endpoints=not args.per_agent_goals,
+        )
+        try:
+            config.validate()
+        except ValueError as exc:
+            raise UsageError(f"generate: {exc}") from None
+        instances = [generate(config, rng) for _ in range(args.count)]
+        for i, inst in enumerate(instances):
+            instances[i] = inst.with_meta(seed=args.seed, index=i, density=args.density)
     if args.count == 1 and not (args.out and args.out.endswith(".jsonl")):
         text = json.dumps(instances[0].to_dict()) + "\n"
     else:
@@ -107,13 +147,27 @@ def _load(path: str):
         raise UsageError(str(exc)) from None
 
 
+def _at_least_one(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 1 <= x < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 1, got {text!r}")
+    return x
+
+
 def cmd_solve(args) -> int:
-    from .solvers import SOLVERS, BudgetExceeded, SolverInputError, solve
+    from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolverInputError, solve
 
     if args.method not in SOLVERS:
         raise UsageError(f"--method: unknown method {args.method!r}; choose from {', '.join(SOLVERS)}")
+    if args.weight is not None and args.method != "focal":
+        raise UsageError(f"--weight: only --method focal takes a weight (got --method {args.method})")
     instances = _load(args.file)
     options = {"time_limit": args.time_limit, "seed": args.seed}
+    if args.weight is not None:
+        options["weight"] = args.weight
     if args.memory_limit is not None:
         options["memory_budget"] = int(args.memory_limit * 2**20)
     lines = []
@@ -132,9 +186,11 @@ def cmd_solve(args) -> int:
             lines.append(f"{inst.name or where}: method={result.method} failed: the greedy rollout never "
                          f"reached the goals (time={result.time_s:.4f}s)")
         else:
+            gap = "" if result.proved_gap is None else f" gap={result.proved_gap:.4f}"
+            best = f" best_at={result.time_to_best_s:.3f}s" if args.method in ANYTIME else ""
             lines.append(f"{inst.name or where}: method={result.method} cost={result.cost:g} "
-                         f"steps={result.steps} optimal={'yes' if result.optimal else 'no'} "
-                         f"time={result.time_s:.4f}s")
+                         f"lower_bound={result.lower_bound:g}{gap} steps={result.steps} "
+                         f"optimal={'yes' if result.optimal else 'no'} time={result.time_s:.4f}s{best}")
     # Printed only once everything is solved: a budget failure midway leaves nothing partial.
     sys.stdout.write("".join(line + "\n" for line in lines))
     return 0
@@ -199,46 +255,78 @@ def cmd_demo(args) -> int:
 
 # ---------------------------------------------------------------------- make-eval-set
 def cmd_make_eval_set(args) -> int:
+    if args.hard:
+        from .families import MIN_NODES
+        from .hard_datasets import HARD_AGENTS, HARD_NODES, PER_FAMILY, make_hard_suite
+
+        nodes = args.nodes or HARD_NODES
+        if min(nodes) < MIN_NODES:
+            raise UsageError(f"make-eval-set --hard: --nodes must be >= {MIN_NODES}, got {min(nodes)}")
+        paths = make_hard_suite(args.out_dir or "data/hard", nodes=nodes, agents=args.agents or HARD_AGENTS,
+                                per_family=args.count or PER_FAMILY, budget=args.label_budget, workers=args.workers)
+        for path in paths:
+            print(f"wrote {path}")
+        return 0
     from .datasets import cell_seed, make_eval_set
 
+    if args.nodes is None or args.agents is None:
+        raise UsageError("make-eval-set: --nodes and --agents are required (or give --hard)")
     for n in args.nodes:
         for k in args.agents:
             for density in args.densities:
                 seed = cell_seed(args.seed, n, k, density)
-                path = make_eval_set(n, k, density, args.count, seed, args.out_dir, workers=args.workers)
+                path = make_eval_set(n, k, density, args.count or 50, seed, args.out_dir or "data",
+                                     workers=args.workers)
                 print(f"wrote {path}")
     return 0
 
 
 # ---------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
+    from .families import FAMILIES
     from .generator import DENSITIES, SUPPORT_POLICIES
 
     parser = _Parser(prog="gnncoord", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    g = sub.add_parser("generate", help="write one random instance (or --count of them as JSON Lines)")
-    g.add_argument("--nodes", type=_int_at_least(2), required=True, help="number of nodes (>= 2)")
+    g = sub.add_parser(
+        "generate", help="write one random instance (or --count of them as JSON Lines)",
+        description="Without --family: the seed's random generator (--density required). With --family: a "
+                    "hard-regime family (gnncoord.families): per-agent goals, shared goal hubs, risky edges "
+                    "at 2-3x and 0.3-0.6x of the edge's base cost, support from the edge's neighbourhood.")
+    g.add_argument("--family", choices=FAMILIES, default=None,
+                   help="hard-regime instance family (default: the seed's random generator)")
+    g.add_argument("--nodes", type=_int_at_least(2), required=True, help="number of nodes (>= 2; >= 4 with --family)")
     g.add_argument("--agents", type=_int_at_least(1), required=True, help="team size (>= 1)")
-    g.add_argument("--density", choices=DENSITIES, required=True)
+    g.add_argument("--density", choices=DENSITIES, default=None,
+                   help="edge density; required without --family, with --family random only (default moderate)")
     g.add_argument("--seed", type=_int_at_least(0), required=True)
     g.add_argument("--out", help="output file (default: stdout)")
     g.add_argument("--count", type=_int_at_least(1), default=1, help="instances to draw (JSON Lines if > 1)")
-    g.add_argument("--risky-ratio", type=_nonneg_float, default=0.3, help="fraction of risky edges")
-    g.add_argument("--support", choices=SUPPORT_POLICIES, default="endpoints", help="support-node policy")
-    g.add_argument("--support-size", type=_int_at_least(1), default=2,
-                   help="support nodes drawn by the neighbors/any policies")
+    g.add_argument("--risky-ratio", type=_nonneg_float, default=None,
+                   help="fraction of risky edges (default 0.3; with --family: the family's risky fraction)")
+    g.add_argument("--support", choices=SUPPORT_POLICIES, default=None,
+                   help="support-node policy (default endpoints; with --family the default is neighbors, "
+                        "endpoints means support size 0 and any is rejected)")
+    g.add_argument("--support-size", type=_int_at_least(1), default=None,
+                   help="support nodes drawn by the neighbors/any policies (default 2, with --family too)")
     g.add_argument("--support-cost", type=_nonneg_float, default=0.0, help="c', cost of one support step")
-    g.add_argument("--jitter", type=_nonneg_float, default=0.0, help="relative cost jitter in [0, 1)")
-    g.add_argument("--per-agent-goals", action="store_true", help="random start and goal for each agent")
+    g.add_argument("--jitter", type=_nonneg_float, default=None,
+                   help="relative cost jitter in [0, 1) (default 0; with --family: random and grid only)")
+    g.add_argument("--per-agent-goals", action="store_true",
+                   help="random start and goal for each agent (always so with --family)")
     g.set_defaults(func=cmd_generate)
 
     s = sub.add_parser("solve", help="solve an instance file (.json or .jsonl)")
     s.add_argument("file")
     s.add_argument("--method", default="astar", help="solver (default: the fast exact solver)")
-    s.add_argument("--time-limit", type=_positive_float, default=None, help="seconds per instance")
+    s.add_argument("--time-limit", type=_positive_float, default=None,
+                   help="seconds per instance (anytime methods focal, subteam, mip: default 10, best plan then)")
     s.add_argument("--memory-limit", type=_positive_float, default=None, help="MiB per instance")
-    s.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of learned methods")
+    s.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of learned and randomised methods")
+    s.add_argument("--weight", type=_at_least_one, default=None,
+                   help="focal: one weighted-A* search proving cost <= weight * optimum (default: anytime, "
+                        "decreasing weights)")
     s.add_argument("--json", action="store_true", help="one JSON object per instance")
     s.set_defaults(func=cmd_solve)
 
@@ -250,13 +338,22 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--title", default=None)
     r.set_defaults(func=cmd_render)
 
-    e = sub.add_parser("make-eval-set", help="generate instances and label them with the exact solver")
-    e.add_argument("--nodes", type=_int_at_least(2), nargs="+", required=True)
-    e.add_argument("--agents", type=_int_at_least(1), nargs="+", required=True)
+    e = sub.add_parser("make-eval-set", help="generate instances and label them (exactly, or --hard with bounds)",
+                       description="Exact sets: every line labelled by astar. --hard: the hard-regime suites of "
+                                   "gnncoord.hard_datasets (data/hard), labelled with lower bounds and the best "
+                                   "plans of naive, astar, focal, subteam and mip within --label-budget each.")
+    e.add_argument("--hard", action="store_true", help="build the hard-regime suites (defaults: data/hard's cells)")
+    e.add_argument("--nodes", type=_int_at_least(2), nargs="+", default=None,
+                   help="node counts (with --hard default 50 100 200 500)")
+    e.add_argument("--agents", type=_int_at_least(1), nargs="+", default=None,
+                   help="team sizes (with --hard default 8 16 32 64)")
     e.add_argument("--densities", choices=DENSITIES, nargs="+", default=list(DENSITIES))
-    e.add_argument("--count", type=_int_at_least(1), default=50, help="instances per file")
+    e.add_argument("--count", type=_int_at_least(1), default=None,
+                   help="instances per file (default 50), with --hard per family and cell (default 1)")
     e.add_argument("--seed", type=_int_at_least(0), default=10_000, help="base seed (each file's seed is derived)")
-    e.add_argument("--out-dir", default="data")
+    e.add_argument("--label-budget", type=_positive_float, default=5.0,
+                   help="--hard: seconds each labelling method gets per instance")
+    e.add_argument("--out-dir", default=None, help="output folder (default data, with --hard data/hard)")
     e.add_argument("--workers", type=_int_at_least(1), default=2, help="labelling processes")
     e.set_defaults(func=cmd_make_eval_set)
 

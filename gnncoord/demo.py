@@ -13,39 +13,61 @@ from .solvers import SOLVERS, BudgetExceeded, SolverInputError, solve
 DEMO_CELLS = [(5, 2, "sparse"), (8, 2, "moderate"), (10, 3, "dense"), (15, 2, "dense"), (15, 3, "moderate")]
 
 
-def run_demo(out_dir: str | Path = "runs/demo", seed: int = 0, time_limit: float = 30.0) -> list[dict]:
-    """Solve the demo cells with every method; returns the rows it printed."""
+def _row(name: str, method: str, result=None, error: str | None = None, best: float | None = None) -> dict:
+    """One table row: a solved method with its optimality ratio, or a failure with its reason."""
+    if result is None or not result.reached:
+        reason = error or "no plan: the rollout never reached the goals"
+        return {"instance": name, "method": method, "error": reason,
+                "time_s": None if result is None else result.time_s}
+    if best is None:
+        ratio = None
+    else:
+        ratio = 1.0 if best == result.cost == 0 else best / result.cost
+    return {"instance": name, "method": method, "cost": result.cost, "steps": result.steps,
+            "optimal": result.optimal, "optimality": ratio, "lower_bound": result.lower_bound,
+            "time_s": result.time_s}
+
+
+def run_demo(out_dir: str | Path = "runs/demo", seed: int = 0, time_limit: float = 30.0,
+             methods: list[str] | None = None) -> list[dict]:
+    """Solve the demo cells with every method (or ``methods``); returns the rows it printed.
+
+    A method that cannot take an instance, runs out of budget or never reaches the goals is a row
+    saying so; the optimality ratio is against the best proved-optimal cost of the cell.
+    """
     out_dir = Path(out_dir)
+    methods = list(SOLVERS) if methods is None else methods
     rows = []
     for i, (n, k, density) in enumerate(DEMO_CELLS):
         inst = generate(num_nodes=n, num_agents=k, density=density, seed=seed + i)
-        results = {}
-        for method in SOLVERS:
+        name = f"{inst.name}-s{seed + i}"
+        results, errors = {}, {}
+        for method in methods:
             try:
                 results[method] = solve(inst, method, time_limit=time_limit, seed=seed)
-            except SolverInputError:
-                continue  # e.g. cjsg is for two agents only
+            except SolverInputError as exc:  # e.g. cjsg is for two agents only
+                errors[method] = f"not applicable: {exc}"
             except BudgetExceeded as exc:
-                rows.append({"instance": inst.name, "method": method, "error": str(exc)})
-        best = min(r.cost for r in results.values() if r.optimal)
-        for method, r in results.items():
-            ratio = 1.0 if best == r.cost == 0 else best / r.cost
-            rows.append({"instance": f"{inst.name}-s{seed + i}", "method": method, "cost": r.cost,
-                         "steps": r.steps, "optimal": r.optimal, "optimality": ratio, "time_s": r.time_s})
+                errors[method] = str(exc)
+        proved = [r.cost for r in results.values() if r.reached and r.optimal]
+        best = min(proved) if proved else None
+        for method in methods:
+            rows.append(_row(name, method, results.get(method), errors.get(method), best))
         if i == len(DEMO_CELLS) - 1:
-            shown = min((r for r in results.values() if r.optimal), key=lambda r: r.time_s)
+            shown = min((r for r in results.values() if r.reached), key=lambda r: (not r.optimal, r.time_s))
             render_instance(inst, shown.plan, out_dir / "instance.png",
                             title=f"{inst.name}: {shown.method} plan, cost {shown.cost:g}")
 
-    header = f"{'instance':<28} {'method':<7} {'cost':>7} {'steps':>5} {'optimality':>10} {'time (s)':>9}"
+    header = f"{'instance':<28} {'method':<9} {'cost':>7} {'steps':>5} {'optimality':>10} {'time (s)':>9}"
     print(header)
     print("-" * len(header))
     for row in rows:
         if "error" in row:
-            print(f"{row['instance']:<28} {row['method']:<7} {row['error']}")
+            print(f"{row['instance']:<28} {row['method']:<9} failed: {row['error']}")
         else:
-            print(f"{row['instance']:<28} {row['method']:<7} {row['cost']:>7.3g} {row['steps']:>5} "
-                  f"{row['optimality']:>10.3f} {row['time_s']:>9.4f}")
+            ratio = "-" if row["optimality"] is None else f"{row['optimality']:.3f}"
+            print(f"{row['instance']:<28} {row['method']:<9} {row['cost']:>7.3g} {row['steps']:>5} "
+                  f"{ratio:>10} {row['time_s']:>9.4f}")
     atomic_write_text(out_dir / "results.json", json.dumps(rows, indent=1) + "\n")
     print(f"\nwrote {out_dir / 'results.json'} and {out_dir / 'instance.png'}")
     return rows

@@ -19,6 +19,11 @@ import numpy as np
 NO_EDGE = -1.0
 
 
+#: Largest ``num_agents * sum of edge costs (+ c')`` accepted: far enough below float overflow
+#: (1.8e308) that sums over any plan a solver keeps stay finite.
+MAX_TOTAL_COST = 1e300
+
+
 class InstanceError(ValueError):
     """A malformed instance; the message names the offending field and value."""
 
@@ -309,6 +314,13 @@ def _parse(d: Any) -> Instance:
     name = d.get("name", "")
     if not isinstance(name, str):
         raise InstanceError(f"name: must be a string, got {name!r}")
+
+    # Every plan worth keeping costs at most the naive plan (N shortest paths, each at most the
+    # sum of all edge costs); sums far below float overflow keep every search's arithmetic exact.
+    total = math.fsum(c for _, _, c in edges) * len(starts_t) + support_cost
+    if not total <= MAX_TOTAL_COST:
+        raise InstanceError(f"edges: costs too large: the agents times the sum of all edge costs is {total:.3g}, "
+                            f"above the limit {MAX_TOTAL_COST:g} (team costs could overflow)")
 
     component = _components(n, edges)
     for k, (s, g) in enumerate(zip(starts_t, goals_t)):

@@ -597,7 +597,7 @@ def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int 
     """
     started = time.perf_counter()
     if inst.starts == inst.goals:
-        return finish(inst, "ppo-mlp", [], optimal=False, started=started)
+        return finish(inst, "ppo-mlp", [], optimal=False, started=started, proves=False)
     args = Args(**{"seed": seed, "time_limit": time_limit, "log_dir": None, **(overrides or {})})
     best_plan, best_cost, runs = None, math.inf, []
     with single_thread():
@@ -622,7 +622,7 @@ def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int 
              "train_time_s": sum(r["train_time_s"] for r in runs), "success_rate": runs[-1]["success_rate"]}
     if best_plan is None:
         return failure(inst, "ppo-mlp", started=started, stats=stats)
-    return finish(inst, "ppo-mlp", best_plan, optimal=False, started=started, stats=stats)
+    return finish(inst, "ppo-mlp", best_plan, optimal=False, started=started, stats=stats, proves=False)
 
 
 def parse_args(argv: list[str] | None = None) -> Args:

@@ -244,11 +244,11 @@ def solve_qlearning(inst: Instance, *, time_limit: float | None = None, seed: in
     started = time.perf_counter()
     config = QLearningConfig(**(overrides or {}))
     if inst.starts == inst.goals:
-        return finish(inst, "qlearning", [], optimal=False, started=started)
+        return finish(inst, "qlearning", [], optimal=False, started=started, proves=False)
     plan, reached, stats = train_qlearning(inst, config, reward=solver_reward(inst), seed=seed, time_limit=time_limit)
     if not reached:
         return failure(inst, "qlearning", started=started, stats=stats)
-    return finish(inst, "qlearning", plan, optimal=False, started=started, stats=stats)
+    return finish(inst, "qlearning", plan, optimal=False, started=started, stats=stats, proves=False)
 
 
 __all__ = ["QLearningConfig", "ReturnBound", "train_qlearning", "solve_qlearning"]

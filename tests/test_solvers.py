@@ -43,7 +43,13 @@ def test_jsg_equals_brute_force_and_naive_is_never_below(inst):
     naive = solve(inst, "naive")
     assert jsg.optimal and jsg.cost == pytest.approx(best, abs=1e-9)
     assert replay(inst, jsg.plan).cost == pytest.approx(jsg.cost) and replay(inst, jsg.plan).reached
-    assert naive.cost >= jsg.cost - 1e-9 and not naive.optimal
+    assert naive.cost >= jsg.cost - 1e-9
+    # naive proves optimality only when its cost meets the baseline bound, and then it is optimal
+    assert naive.optimal == (naive.cost <= naive.lower_bound + 1e-9)
+    if naive.optimal:
+        assert naive.cost == pytest.approx(best, abs=1e-9)
+    for result in (jsg, naive):
+        assert result.lower_bound <= best + 1e-9
 
 
 @SETTINGS

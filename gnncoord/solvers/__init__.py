@@ -8,8 +8,10 @@ from ..instance import Instance
 from .astar import solve_astar
 from .base import BudgetExceeded, SolveResult, SolverInputError
 from .cjsg import solve_cjsg
+from .focal import solve_focal
 from .jsg import solve_jsg
 from .naive import solve_naive
+from .subteam import solve_subteam
 
 SOLVERS: dict[str, Callable[..., SolveResult]] = {
     "astar": solve_astar,
@@ -17,6 +19,19 @@ SOLVERS: dict[str, Callable[..., SolveResult]] = {
     "cjsg": solve_cjsg,
     "naive": solve_naive,
 }
+
+
+def _solve_mip(inst: Instance, **options) -> SolveResult:
+    from .mip import solve_mip  # imported on use: OR-Tools loads in about a second
+
+    return solve_mip(inst, **options)
+
+
+#: Anytime methods (SPEC section 7): best plan at ``time_limit``, ``lower_bound`` and ``proved_gap``.
+ANYTIME = ("focal", "subteam", "mip")
+SOLVERS["focal"] = solve_focal
+SOLVERS["subteam"] = solve_subteam
+SOLVERS["mip"] = _solve_mip
 
 
 def _solve_qlearning(inst: Instance, **options) -> SolveResult:
@@ -45,4 +60,4 @@ def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     return solver(inst, **options)
 
 
-__all__ = ["SOLVERS", "solve", "SolveResult", "BudgetExceeded", "SolverInputError"]
+__all__ = ["SOLVERS", "ANYTIME", "solve", "SolveResult", "BudgetExceeded", "SolverInputError"]

@@ -58,9 +58,11 @@ import itertools
 import math
 import time
 from bisect import insort
+from dataclasses import dataclass
 
 from ..instance import Instance
-from .base import BudgetExceeded, SolveResult, finish
+from .base import PROOF_TOLERANCE, BudgetExceeded, SolveResult, finish
+from .bounds import agent_heuristics, baseline_lower_bound, heuristic_weights, joint_heuristic  # noqa: F401
 
 DEFAULT_MEMORY_BUDGET = 4 * 2**30
 #: Estimated bytes held per search entry, from CPython object sizes and checked against the peak
@@ -72,7 +74,7 @@ BYTES_PER_AGENT = 8
 BYTES_PER_HEAP_ENTRY = 140
 BYTES_PER_CLOSED = 110
 #: Budgets are checked whenever this many more states have been generated (and every 256 pops).
-_CHECK_GENERATED = 4096
+_CHECK_GENERATED = 2048
 
 
 def goal_classes(inst: Instance, symmetry: bool = True) -> list[list[int]]:
@@ -85,55 +87,10 @@ def goal_classes(inst: Instance, symmetry: bool = True) -> list[list[int]]:
     return list(groups.values())
 
 
-def heuristic_weights(inst: Instance) -> dict[tuple[int, int], float]:
-    """``w_e`` of the heuristic for every edge ``(u, v)``, ``u < v`` (see the module docstring)."""
-    n_agents = inst.num_agents
-    share = inst.support_cost / (n_agents - 1) if n_agents > 1 else math.inf
-    weights = {(u, v): c for u, v, c in inst.edges}
-    for r in inst.risky_edges:
-        weights[(r.u, r.v)] = min(weights[(r.u, r.v)], r.reduced_cost + share)
-    return weights
-
-
-def distances_to(inst: Instance, goal: int, weights: dict[tuple[int, int], float]) -> list[float]:
-    """Single-source Dijkstra on the (undirected) EG; in plain Python, because on graphs of tens of
-    nodes it runs in tens of microseconds, well under scipy's sparse-matrix set-up."""
-    adjacency: list[list[tuple[int, float]]] = [[] for _ in range(inst.num_nodes)]
-    for (u, v), w in weights.items():
-        adjacency[u].append((v, w))
-        adjacency[v].append((u, w))
-    dist = [math.inf] * inst.num_nodes
-    dist[goal] = 0.0
-    heap = [(0.0, goal)]
-    while heap:
-        d, x = heapq.heappop(heap)
-        if d > dist[x]:
-            continue
-        for y, w in adjacency[x]:
-            nd = d + w
-            if nd < dist[y]:
-                dist[y] = nd
-                heapq.heappush(heap, (nd, y))
-    return dist
-
-
-def agent_heuristics(inst: Instance) -> list[list[float]]:
-    """``H[k][v]``: the heuristic's lower bound on agent ``k``'s cost-to-go from node ``v``."""
-    weights = heuristic_weights(inst)
-    by_goal = {g: distances_to(inst, g, weights) for g in set(inst.goals)}
-    return [by_goal[g] for g in inst.goals]
-
-
-def joint_heuristic(inst: Instance, positions) -> float:
-    """The admissible, consistent A* heuristic of a joint position (agent order)."""
-    table = agent_heuristics(inst)
-    return float(sum(table[k][v] for k, v in enumerate(positions)))
-
-
 class _Model:
     """Per-instance tables and the successor generators of the search."""
 
-    def __init__(self, inst: Instance, symmetry: bool, prune: bool):
+    def __init__(self, inst: Instance, symmetry: bool, prune: bool, heuristic_cache: dict | None = None):
         self.inst = inst
         n = self.n = inst.num_nodes
         self.classes = goal_classes(inst, symmetry)
@@ -143,7 +100,7 @@ class _Model:
         for cls in self.classes:
             self.blocks.append((lo, lo + len(cls)))
             lo += len(cls)
-        per_agent = agent_heuristics(inst)
+        per_agent = agent_heuristics(inst, heuristic_cache)
         self.slot_h = [per_agent[k] for k in self.slot_agent]
         self.slot_class = [b for b, (lo, hi) in enumerate(self.blocks) for _ in range(lo, hi)]
         self.support_cost = inst.support_cost
@@ -338,6 +295,51 @@ class _Model:
         return self.paid_support_steps(s)
 
     # ------------------------------------------------------------------ plan recovery
+    def _single_move_joint(self, a, b, step: float, positions: list[int]) -> list[int] | None:
+        """The joint action of a step from ``a`` to ``b`` in which exactly one agent moves, alone
+        (cost ``c_e``) or covered by one supporter (``c~_e``, plus ``c'`` when support is paid);
+        None when ``b`` differs from ``a`` otherwise or no such step costs ``step``."""
+        moved = None
+        for (lo, hi), cls in zip(self.blocks, self.classes):
+            if a[lo:hi] == b[lo:hi]:
+                continue
+            if moved is not None:
+                return None
+            removed, added = list(a[lo:hi]), []
+            for v in b[lo:hi]:
+                if v in removed:
+                    removed.remove(v)
+                else:
+                    added.append(v)
+            if len(removed) != 1 or len(added) != 1:
+                return None
+            moved = (cls, removed[0], added[0])
+        if moved is None:
+            return None
+        cls, v, j = moved
+        option = next((o for o in self.moves[v] if o[0] == j), None)
+        if option is None:
+            return None
+        _, c, cr, mask = option
+        mover = next(k for k in cls if positions[k] == v)
+        supporter = next((k for k in range(len(positions)) if k != mover and mask >> positions[k] & 1), None)
+        close = lambda x: math.isclose(x, step, rel_tol=1e-9, abs_tol=1e-9)
+        if self.support_cost == 0:  # the search's rule: covered whenever someone stands on Z_e
+            supported = supporter is not None
+            if not close(cr if supported else c):
+                return None
+        elif close(c):
+            supported = False
+        elif supporter is not None and close(self.support_cost + cr):
+            supported = True
+        else:
+            return None
+        joint = list(positions)
+        joint[mover] = j
+        if supported:
+            joint[supporter] = self.n
+        return joint
+
     def plan(self, chain: list[tuple[tuple[int, ...], float]]) -> list[list[int]]:
         """Agent-ordered joint actions along a chain of ``(state, g)``."""
         n_agents = self.inst.num_agents
@@ -345,6 +347,13 @@ class _Model:
         plan = []
         for (a, ga), (b, gb) in zip(chain, chain[1:]):
             step = gb - ga
+            joint = self._single_move_joint(a, b, step, positions)
+            if joint is not None:  # the common case, without enumerating every step of ``a``
+                for k in range(n_agents):
+                    if joint[k] != self.n:
+                        positions[k] = joint[k]
+                plan.append(joint)
+                continue
             best = None
             for cost, t, actions in self.steps_with_actions(a):
                 if t == b and (best is None or cost < best[0]):
@@ -364,56 +373,101 @@ class _Model:
         return plan
 
 
-def solve_astar(inst: Instance, *, time_limit: float | None = None,
-                memory_budget: int = DEFAULT_MEMORY_BUDGET, node_budget: int | None = None,
-                symmetry: bool = True, prune: bool = True, **_ignored) -> SolveResult:
-    """Optimal plan by A* (see the module docstring); raises :class:`BudgetExceeded` when the
-    search outgrows ``time_limit`` seconds, ``memory_budget`` bytes or ``node_budget`` stored states."""
-    started = time.perf_counter()
-    model = _Model(inst, symmetry, prune)
+#: ``solve_astar``'s restart behind an upper bound: after this many expansions, with this weight and
+#: at most this share of the time limit for the weighted search.
+INCUMBENT_AFTER_EXPANSIONS = 5_000
+INCUMBENT_WEIGHT = 1.5
+INCUMBENT_SHARE = 0.1
+
+
+class _ExpansionLimit(BudgetExceeded):
+    """``max_expansions`` reached (a phase boundary of ``solve_astar``, not a user budget)."""
+
+
+@dataclass
+class SearchOutcome:
+    """What :func:`best_first_search` found: the goal's chain of ``(state, g)``, or nothing below
+    the upper bound it was given (``chain`` None: no plan is cheaper than that bound)."""
+
+    chain: list[tuple[tuple[int, ...], float]] | None
+    cost: float
+    stats: dict
+
+
+def best_first_search(model: _Model, *, weight: float = 1.0, deadline: float = math.inf,
+                      memory_budget: int = DEFAULT_MEMORY_BUDGET, max_states: float = math.inf,
+                      upper_bound: float = math.inf, max_expansions: float = math.inf,
+                      what: str = "astar") -> SearchOutcome:
+    """The search core of ``astar`` and ``focal``: best-first on ``g + weight * h`` over the
+    model's canonical steps, states closed once (no reopening).
+
+    ``weight = 1`` is A*: the first goal popped is optimal. ``weight = w > 1`` is weighted A*; with
+    a consistent ``h`` and no reopening its plan costs at most ``w`` times the optimum (Likhachev,
+    Gordon and Thrun 2003). Successors with ``g + h`` at or above ``upper_bound`` are dropped: they
+    cannot lead to a cheaper plan, so an open list that runs dry proves the bound optimal.
+
+    Budgets raise :class:`BudgetExceeded`; with ``weight = 1`` it carries the largest ``f`` expanded,
+    a lower bound on the optimum (``f`` never decreases along expansions of a consistent heuristic).
+    """
     succ = model.successor_function()
     start, goal = model.start_state(), model.goal_state()
-    deadline = math.inf if time_limit is None else started + time_limit
-    state_bytes = BYTES_PER_STATE + BYTES_PER_AGENT * inst.num_agents
-    max_states = math.inf if node_budget is None else node_budget
+    state_bytes = BYTES_PER_STATE + BYTES_PER_AGENT * model.inst.num_agents
+    prune_at = upper_bound - PROOF_TOLERANCE * max(1.0, abs(upper_bound)) if upper_bound < math.inf else math.inf
 
     h0 = model.h(start)
     best_g = {start: 0.0}
     closed: dict[tuple[int, ...], tuple] = {}  # state -> (parent, g) once expanded
-    heap = [(h0, h0, start, 0.0, None)]
+    heap = [(weight * h0, h0, start, 0.0, None)]
     heappush, heappop, inf = heapq.heappush, heapq.heappop, math.inf
     expanded = generated = peak_open = 0
+    proved = h0  # largest g + h expanded so far (a lower bound when weight == 1)
     next_check = _CHECK_GENERATED
+
+    def bound_so_far() -> float | None:
+        return min(proved, upper_bound) if weight == 1.0 else None
+
     while heap:
-        f, h, s, g, parent = heappop(heap)
+        _, h, s, g, parent = heappop(heap)
         if s in closed:
             continue
         closed[s] = (parent, g)
+        if g + h > proved:
+            proved = g + h
         if s == goal:
             break
         expanded += 1
+        if expanded > max_expansions:
+            raise _ExpansionLimit(f"{what}: {max_expansions:,} expansions", lower_bound=bound_so_far())
         if generated >= next_check or not expanded & 255:
             next_check = generated + _CHECK_GENERATED
             peak_open = max(peak_open, len(heap))
             if time.perf_counter() > deadline:
-                raise BudgetExceeded(f"astar: time budget of {time_limit:g} s exceeded after "
-                                     f"{expanded:,} expansions")
+                raise BudgetExceeded(f"{what}: time budget exceeded after {expanded:,} expansions",
+                                     lower_bound=bound_so_far())
             held = len(best_g) * state_bytes + len(heap) * BYTES_PER_HEAP_ENTRY + len(closed) * BYTES_PER_CLOSED
             if held > memory_budget:
-                raise BudgetExceeded(f"astar: memory budget of {memory_budget / 2**20:.0f} MiB exceeded "
-                                     f"(~{held / 2**20:.0f} MiB held by {len(best_g):,} states)")
+                raise BudgetExceeded(f"{what}: memory budget of {memory_budget / 2**20:.0f} MiB exceeded "
+                                     f"(~{held / 2**20:.0f} MiB held by {len(best_g):,} states)",
+                                     lower_bound=bound_so_far())
             if len(best_g) > max_states:
-                raise BudgetExceeded(f"astar: node budget of {node_budget:,} stored states exceeded")
+                raise BudgetExceeded(f"{what}: node budget of {max_states:,} stored states exceeded",
+                                     lower_bound=bound_so_far())
         for cost, t, dh in succ(s):
             g2 = g + cost
             if g2 < best_g.get(t, inf):
+                h2 = h + dh
+                if g2 + h2 >= prune_at:
+                    continue
                 best_g[t] = g2
                 generated += 1
-                h2 = h + dh
-                heappush(heap, (g2 + h2, h2, t, g2, s))
-    else:
-        raise AssertionError("astar: goal unreachable although every goal is reachable")
+                heappush(heap, (g2 + weight * h2, h2, t, g2, s))
     peak_open = max(peak_open, len(heap))
+    stats = {"expanded": expanded, "generated": generated, "peak_open": peak_open,
+             "stored": len(best_g), "h_start": h0, "weight": weight}
+    if goal not in closed:
+        if upper_bound == math.inf:
+            raise AssertionError(f"{what}: goal unreachable although every goal is reachable")
+        return SearchOutcome(None, upper_bound, stats)
 
     chain = []
     node = goal
@@ -422,9 +476,62 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
         chain.append((node, g))
         node = parent
     chain.reverse()
+    return SearchOutcome(chain, closed[goal][1], stats)
+
+
+def solve_astar(inst: Instance, *, time_limit: float | None = None,
+                memory_budget: int = DEFAULT_MEMORY_BUDGET, node_budget: int | None = None,
+                symmetry: bool = True, prune: bool = True, incumbent: bool = True, **_ignored) -> SolveResult:
+    """Optimal plan by A* (see the module docstring); raises :class:`BudgetExceeded` when the
+    search outgrows ``time_limit`` seconds, ``memory_budget`` bytes or ``node_budget`` stored
+    states, carrying the lower bound proved by then.
+
+    With ``incumbent`` (the default), a search still open after :data:`INCUMBENT_AFTER_EXPANSIONS`
+    expansions is restarted behind an upper bound: a weighted-A* plan (``w`` =
+    :data:`INCUMBENT_WEIGHT`, at most :data:`INCUMBENT_SHARE` of the time) whose cost ``U`` prunes
+    every state with ``g + h >= U``. Those states cannot lead to a cheaper plan, so the optimum is
+    unchanged; the open list shrinks to the states that can, and if it runs dry the weighted plan
+    is the optimum.
+    """
+    started = time.perf_counter()
+    model = _Model(inst, symmetry, prune)
+    deadline = math.inf if time_limit is None else started + time_limit
+    max_states = math.inf if node_budget is None else node_budget
+    upper, upper_plan, phases = math.inf, None, []
+
+    def search(**kw):
+        try:
+            return best_first_search(model, deadline=deadline, memory_budget=memory_budget, max_states=max_states, **kw)
+        except BudgetExceeded as exc:
+            bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst))
+            raise BudgetExceeded(f"{exc} (lower bound {bound:.6g})", lower_bound=bound) from None
+
+    found = None
+    if incumbent and inst.num_agents > 1:
+        try:
+            found = best_first_search(model, deadline=deadline, memory_budget=memory_budget, max_states=max_states,
+                                      max_expansions=INCUMBENT_AFTER_EXPANSIONS)
+        except _ExpansionLimit:
+            phases.append("restarted behind a weighted-A* bound")
+            share = deadline if time_limit is None else time.perf_counter() + INCUMBENT_SHARE * time_limit
+            try:
+                quick = best_first_search(model, weight=INCUMBENT_WEIGHT, deadline=min(deadline, share),
+                                          memory_budget=memory_budget, max_states=max_states)
+                upper, upper_plan = quick.cost, quick.chain
+            except BudgetExceeded:
+                phases.append("no weighted-A* plan within its share")
+            found = None
+        except BudgetExceeded as exc:
+            bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst))
+            raise BudgetExceeded(f"{exc} (lower bound {bound:.6g})", lower_bound=bound) from None
+    if found is None:
+        found = search(upper_bound=upper)
+    chain, cost = found.chain, found.cost
+    if chain is None:  # nothing cheaper than the weighted plan: it is optimal
+        chain, cost = upper_plan, upper
+        phases.append("weighted-A* plan proved optimal")
     plan = model.plan(chain)
-    stats = {"expanded": expanded, "generated": generated, "peak_open": peak_open,
-             "stored": len(best_g), "h_start": h0, "symmetry": symmetry, "prune": prune,
-             "time_s": time.perf_counter() - started}
-    return finish(inst, "astar", plan, optimal=True, started=started, claimed_cost=closed[goal][1],
-                  stats=stats)
+    stats = {**found.stats, "symmetry": symmetry, "prune": prune, "upper_bound": None if upper == math.inf else upper,
+             "phases": phases, "time_s": time.perf_counter() - started}
+    stats.pop("weight")
+    return finish(inst, "astar", plan, optimal=True, started=started, claimed_cost=cost, stats=stats)

@@ -12,10 +12,19 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..dynamics import replay
 from ..instance import Instance
+from .bounds import baseline_lower_bound, proved_gap
 
 
 class BudgetExceeded(RuntimeError):
-    """A solver ran out of its time or memory budget; it returns nothing partial."""
+    """A solver ran out of its time or memory budget; it returns nothing partial.
+
+    ``lower_bound`` is what the search had proved by then (e.g. the largest ``f`` that ``astar``
+    expanded), or None.
+    """
+
+    def __init__(self, message: str, lower_bound: float | None = None):
+        super().__init__(message)
+        self.lower_bound = lower_bound
 
 
 class SolverInputError(ValueError):
@@ -24,7 +33,12 @@ class SolverInputError(ValueError):
 
 @dataclass
 class SolveResult:
-    """A solver's answer. ``cost`` is always the replayed cost of ``plan``."""
+    """A solver's answer. ``cost`` is always the replayed cost of ``plan``.
+
+    ``lower_bound`` is proved <= the optimal cost (SPEC section 7): the cost itself for an exact
+    answer, otherwise the best bound the method proved, never below the baseline bound.
+    ``time_to_best_s`` is when the returned plan was found (anytime methods; ``time_s`` otherwise).
+    """
 
     method: str
     cost: float | None  # None only for a failed learned method (reached is False)
@@ -34,29 +48,59 @@ class SolveResult:
     time_s: float
     stats: dict = field(default_factory=dict)
     reached: bool = True
+    lower_bound: float | None = None
+    time_to_best_s: float | None = None
+
+    @property
+    def proved_gap(self) -> float | None:
+        """``cost / lower_bound`` (>= 1; 1 proves optimality), None without both."""
+        return proved_gap(self.cost, self.lower_bound)
 
     def to_dict(self) -> dict:
         return {"method": self.method, "cost": self.cost, "steps": self.steps, "plan": self.plan,
                 "optimal": self.optimal, "time_s": self.time_s, "reached": self.reached,
-                "stats": self.stats}
+                "lower_bound": self.lower_bound, "proved_gap": self.proved_gap,
+                "time_to_best_s": self.time_to_best_s, "stats": self.stats}
+
+
+#: Relative slack under which a cost equal to a proved bound counts as proved optimal.
+PROOF_TOLERANCE = 1e-9
 
 
 def finish(inst: Instance, method: str, plan, *, optimal: bool, started: float,
-           claimed_cost: float | None = None, stats: dict | None = None) -> SolveResult:
-    """Replay ``plan`` and package it; a claimed cost that the replay contradicts is a bug."""
-    elapsed = time.perf_counter() - started
+           claimed_cost: float | None = None, stats: dict | None = None,
+           lower_bound: float | None = None, time_to_best: float | None = None,
+           proves: bool = True) -> SolveResult:
+    """Replay ``plan`` and package it; a claimed cost that the replay contradicts is a bug.
+
+    The result's bound is the cost when ``optimal``, else the larger of ``lower_bound`` and the
+    baseline bound. With ``proves`` (classical methods) a cost that meets its bound is reported as
+    proved optimal; learned methods pass False and never claim optimality (their ``proved_gap``
+    still shows 1).
+    """
     plan = [[int(a) for a in step] for step in plan]
     rep = replay(inst, plan)
     if claimed_cost is not None and not math.isclose(rep.cost, claimed_cost, rel_tol=1e-9, abs_tol=1e-9):
         raise AssertionError(f"{method}: claimed cost {claimed_cost} but the plan replays to {rep.cost}")
     if not rep.reached:
         raise AssertionError(f"{method}: plan does not bring every agent to its goal")
-    return SolveResult(method, rep.cost, rep.steps, plan, optimal, elapsed, stats or {}, True)
+    if optimal:
+        bound = rep.cost
+    else:
+        bound = max(baseline_lower_bound(inst), -math.inf if lower_bound is None else lower_bound)
+        if bound > rep.cost * (1 + PROOF_TOLERANCE) + PROOF_TOLERANCE:
+            raise AssertionError(f"{method}: lower bound {bound} exceeds the cost {rep.cost} of a valid plan")
+        if proves and rep.cost <= bound * (1 + PROOF_TOLERANCE) + PROOF_TOLERANCE:
+            optimal, bound = True, rep.cost
+    elapsed = time.perf_counter() - started
+    return SolveResult(method, rep.cost, rep.steps, plan, optimal, elapsed, stats or {}, True,
+                       lower_bound=bound, time_to_best_s=elapsed if time_to_best is None else time_to_best)
 
 
 def failure(inst: Instance, method: str, *, started: float, stats: dict | None = None) -> SolveResult:
     """A learned method whose greedy rollout never reached the goals: no plan, no cost."""
-    return SolveResult(method, None, 0, [], False, time.perf_counter() - started, stats or {}, False)
+    return SolveResult(method, None, 0, [], False, time.perf_counter() - started, stats or {}, False,
+                       lower_bound=baseline_lower_bound(inst))
 
 
 class Deadline:

@@ -1,0 +1,304 @@
+"""Every method at fixed wall-clock budgets on data/hard: gaps to the best proved bound, a table and a figure.
+
+A run is one (instance, method, budget). Its gap is ``cost / LB``, where ``LB`` is the instance's
+strongest proof: the larger of the bound stored in its data/hard line and every bound any run of
+this experiment proved on it. A method without a plan (``astar`` out of budget) counts as a
+failure: it is not in the mean gap, and it is never "no worse than naive". Rows are appended to a
+CSV as runs finish, so an interrupted run resumes where it stopped (``--resume``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+# experiments/ is on sys.path when a script here runs
+from table1 import current_commit, machine
+
+from gnncoord.instance import InstanceError, atomic_write_text, load_instances
+from gnncoord.solvers import SOLVERS, BudgetExceeded, solve
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "data" / "hard"
+OUT = ROOT / "docs" / "results"
+METHODS = ("naive", "astar", "focal", "subteam", "mip")
+FIELDS = ("cell", "nodes", "agents", "family", "index", "method", "budget_s", "cost", "lower_bound", "optimal",
+          "time_s", "time_to_best_s", "trace", "error")
+
+
+def parse_cell(text: str) -> tuple[int, int]:
+    try:
+        nodes, agents = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a cell is NODESxAGENTS, e.g. 100x16, got {text!r}") from None
+    return nodes, agents
+
+
+def parse_only(text: str) -> tuple[float, list[tuple[int, int]]]:
+    budget, _, cells = text.partition("=")
+    try:
+        value = float(budget)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--only takes BUDGET=CELL,CELL..., got {text!r}") from None
+    return value, [parse_cell(c) for c in cells.split(",") if c]
+
+
+def run_one(job: tuple[dict, str, float]) -> dict:
+    """One (instance, method, budget) run, as a CSV row."""
+    from gnncoord.instance import Instance
+
+    line, method, budget = job
+    inst = Instance.from_dict(line)
+    row = {"cell": f"{inst.num_nodes}x{inst.num_agents}", "nodes": inst.num_nodes, "agents": inst.num_agents,
+           "family": line.get("family", ""), "index": line.get("index", ""), "method": method, "budget_s": budget}
+    started = time.perf_counter()
+    try:
+        result = solve(inst, method, time_limit=budget)
+    except BudgetExceeded as exc:
+        return {**row, "cost": "", "lower_bound": "" if exc.lower_bound is None else exc.lower_bound,
+                "optimal": False, "time_s": round(time.perf_counter() - started, 3), "time_to_best_s": "",
+                "trace": "", "error": str(exc)}
+    trace = result.stats.get("trace") or [(round(result.time_to_best_s, 4), result.cost)]
+    return {**row, "cost": result.cost, "lower_bound": result.lower_bound, "optimal": result.optimal,
+            "time_s": round(result.time_s, 3), "time_to_best_s": round(result.time_to_best_s, 3),
+            "trace": json.dumps(trace), "error": ""}
+
+
+def key(row: dict) -> tuple:
+    return (row["cell"], str(row["index"]), row["method"], float(row["budget_s"]))
+
+
+def load_rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def append_row(path: Path, row: dict) -> None:
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore", lineterminator="\n")
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+
+
+# ---------------------------------------------------------------------- summaries
+def number(x) -> float | None:
+    return None if x in ("", None) else float(x)
+
+
+def best_bounds(rows: list[dict], lines: dict) -> dict:
+    """Per instance, the strongest lower bound proved anywhere (data/hard line or any run)."""
+    best = {k: float(line["lower_bound"]) for k, line in lines.items()}
+    for r in rows:
+        lb = number(r["lower_bound"])
+        k = (r["cell"], str(r["index"]))
+        if lb is not None and lb > best.get(k, -math.inf):
+            best[k] = lb
+    return best
+
+
+def summarise(rows: list[dict], bounds: dict, naive: dict) -> dict:
+    """``(cell, method, budget) -> stats`` over the instances of the cell."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["cell"], r["method"], float(r["budget_s"])), []).append(r)
+    out = {}
+    for k, mine in groups.items():
+        gaps, no_worse, best_times = [], 0, []
+        for r in mine:
+            cost = number(r["cost"])
+            inst = (r["cell"], str(r["index"]))
+            if cost is None:
+                continue
+            gaps.append(cost / bounds[inst])
+            no_worse += cost <= naive[inst] + 1e-9
+            best_times.append(float(r["time_to_best_s"]))
+        out[k] = {"instances": len(mine), "solved": len(gaps),
+                  "mean_gap": statistics.fmean(gaps) if gaps else None, "worst_gap": max(gaps) if gaps else None,
+                  "no_worse": no_worse / len(mine), "time_to_best": statistics.median(best_times) if best_times else None,
+                  "optimal": sum(r["optimal"] in (True, "True") for r in mine)}
+    return out
+
+
+def fmt(stats: dict | None) -> str:
+    if stats is None:
+        return ""
+    if stats["mean_gap"] is None:
+        return f"no plan (0/{stats['instances']})"
+    fail = "" if stats["solved"] == stats["instances"] else f", {stats['solved']}/{stats['instances']} with a plan"
+    return (f"{stats['mean_gap']:.3f} / {stats['worst_gap']:.3f} / {100 * stats['no_worse']:.0f}% / "
+            f"{stats['time_to_best']:.2f}{fail}")
+
+
+def markdown(rows, summary, cells, methods, budgets, args, elapsed, commit) -> str:
+    lines = ["# The hard regime: every method at 1, 10 and 60 s on data/hard", "",
+             "Generated by `experiments/hard_regime.py`; numbers from one run, nothing edited by hand.", "",
+             f"- Command: `python experiments/hard_regime.py {' '.join(sys.argv[1:])}` (commit {commit}, "
+             f"{elapsed / 60:.1f} min of wall time for the runs it made).",
+             f"- Machine: {machine()}; {args.workers} run(s) at a time, each method single-threaded.",
+             "- Instances: `data/hard/` (`gnncoord make-eval-set --hard`): per cell one roadmap, one obstacle grid "
+             "and one random graph with paid support (c' = 0.2); per-agent starts and goals with shared hubs.",
+             "- Gap = cost / LB, LB the instance's strongest proved lower bound (its data/hard label or any bound "
+             "proved in this run). A method with no plan (astar out of budget) is a failure, left out of the gap "
+             "and never counted as no worse than naive.",
+             "- Each entry: **mean gap / worst gap / share of instances no worse than naive / median time to best "
+             "(s)**.", ""]
+    for budget in budgets:
+        shown = [c for c in cells if any((c, m, budget) in summary for m in methods)]
+        if not shown:
+            continue
+        lines += [f"## Budget {budget:g} s", "", "| cell (nodes x agents) | " + " | ".join(methods) + " | best method |",
+                  "|---|" + "---|" * (len(methods) + 1)]
+        for c in shown:
+            entries = [summary.get((c, m, budget if m != "naive" else 0.0)) for m in methods]
+            ranked = [(s["mean_gap"], m) for s, m in zip(entries, methods)
+                      if s and s["mean_gap"] is not None and s["solved"] == s["instances"]]
+            best = min(ranked)[1] if ranked else ""
+            lines.append(f"| {c} | " + " | ".join(fmt(s) for s in entries) + f" | {best} |")
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def figure(rows, bounds, naive, methods, path: Path) -> None:
+    """Mean gap of the incumbent against wall time (log axis), one panel per team size, from each run's trace
+    at the largest budget it ran with; before its first plan a method counts at the naive cost."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    teams = sorted({int(r["agents"]) for r in rows})
+    fig, axes = plt.subplots(1, len(teams), figsize=(4 * len(teams), 3.4), squeeze=False, sharey=True)
+    grid = np.logspace(-2, math.log10(max(float(r["budget_s"]) for r in rows) or 1), 60)
+    for ax, team in zip(axes[0], teams):
+        for method in methods:
+            if method == "naive":
+                continue
+            longest: dict = {}
+            for r in rows:
+                if r["method"] == method and int(r["agents"]) == team:
+                    k = (r["cell"], str(r["index"]))
+                    if k not in longest or float(r["budget_s"]) > float(longest[k]["budget_s"]):
+                        longest[k] = r
+            if not longest:
+                continue
+            curves = []
+            for k, r in longest.items():
+                trace = json.loads(r["trace"]) if r["trace"] else []
+                gap = np.full(len(grid), naive[k] / bounds[k])
+                for t, cost in trace:
+                    gap[grid >= t] = np.minimum(gap[grid >= t], cost / bounds[k])
+                gap[grid > float(r["budget_s"])] = np.nan
+                curves.append(gap)
+            ax.plot(grid, np.nanmean(np.array(curves), axis=0), label=method)
+        ax.set_xscale("log")
+        ax.set_title(f"{team} agents")
+        ax.set_xlabel("wall time (s)")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("mean gap (cost / best lower bound)")
+    axes[0][-1].legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------- main
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", default=str(DATA), help="folder of hard_*.jsonl suites")
+    parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated methods")
+    parser.add_argument("--budgets", type=float, nargs="+", default=[1.0, 10.0, 60.0], help="seconds per run")
+    parser.add_argument("--only", type=parse_only, action="append", default=[],
+                        help="BUDGET=CELL,CELL: run that budget on these cells only (e.g. 60=100x8,100x16)")
+    parser.add_argument("--cells", type=parse_cell, nargs="+", default=None, help="cells to run (default all)")
+    parser.add_argument("--workers", type=int, default=2, help="runs at a time")
+    parser.add_argument("--name", default="hard_regime", help="output name under docs/results/")
+    parser.add_argument("--out", default=str(OUT))
+    parser.add_argument("--resume", action="store_true", help="keep the rows of an earlier run of this --name")
+    args = parser.parse_args(argv)
+
+    methods = [m for m in args.methods.split(",") if m]
+    unknown = [m for m in methods if m not in SOLVERS]
+    if unknown:
+        print(f"error: --methods: unknown method {unknown[0]!r}; choose from {', '.join(SOLVERS)}", file=sys.stderr)
+        return 2
+    if any(not (b > 0 and math.isfinite(b)) for b in args.budgets) or args.workers < 1:
+        print("error: --budgets must be finite numbers > 0 and --workers >= 1", file=sys.stderr)
+        return 2
+    files = sorted(Path(args.data).glob("hard_*.jsonl"))
+    if not files:
+        print(f"error: --data {args.data}: no hard_*.jsonl files (build them with gnncoord make-eval-set --hard)",
+              file=sys.stderr)
+        return 2
+    lines: dict[tuple, dict] = {}
+    for f in files:
+        try:
+            for inst in load_instances(f):
+                d = inst.to_dict()
+                cell = (inst.num_nodes, inst.num_agents)
+                if args.cells is None or cell in args.cells:
+                    lines[(f"{cell[0]}x{cell[1]}", str(d.get("index", "")))] = d
+        except InstanceError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    only = {budget: set(cells) for budget, cells in args.only}
+    jobs = []
+    for (cell, _), line in lines.items():
+        nodes, agents = parse_cell(cell)
+        for method in methods:
+            for budget in ([0.0] if method == "naive" else args.budgets):
+                if budget in only and (nodes, agents) not in only[budget]:
+                    continue
+                jobs.append((line, method, budget))
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / f"{args.name}.csv"
+    if csv_path.exists() and not args.resume:
+        csv_path.unlink()
+    done = {key(r) for r in load_rows(csv_path)}
+    todo = [j for j in jobs if (f"{j[0]['num_nodes']}x{len(j[0]['starts'])}", str(j[0].get("index", "")), j[1],
+                                float(j[2])) not in done]
+    todo.sort(key=lambda j: -j[2])  # longest first: the pool ends with short runs
+    from tqdm import tqdm
+
+    started, commit = time.perf_counter(), current_commit()
+    print(f"{len(todo)} runs to make ({len(jobs) - len(todo)} kept), about "
+          f"{sum(j[2] for j in todo) / args.workers / 60:.0f} min at most", file=sys.stderr)
+    with ProcessPoolExecutor(max_workers=args.workers) as pool, tqdm(total=len(todo), desc="hard regime") as bar:
+        futures = [pool.submit(run_one, j) for j in todo]
+        for future in as_completed(futures):
+            append_row(csv_path, future.result())
+            bar.update()
+    elapsed = time.perf_counter() - started
+
+    rows = load_rows(csv_path)
+    bounds = best_bounds(rows, lines)
+    naive = {(r["cell"], str(r["index"])): float(r["cost"]) for r in rows if r["method"] == "naive"}
+    summary = summarise(rows, bounds, naive)
+    cells = sorted({r["cell"] for r in rows}, key=lambda c: parse_cell(c))
+    text = markdown(rows, summary, cells, methods, args.budgets, args, elapsed, commit)
+    atomic_write_text(out / f"{args.name}.md", text)
+    atomic_write_text(out / f"{args.name}.json", json.dumps(
+        {f"{c}|{m}|{b:g}": s for (c, m, b), s in summary.items()}, indent=1) + "\n")
+    figure(rows, bounds, naive, methods, out / f"{args.name}.png")
+    print(text)
+    print(f"wrote {out / args.name}.md, .csv, .json and .png", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+

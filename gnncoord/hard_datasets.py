@@ -1,0 +1,133 @@
+"""Hard-regime suites (``data/hard/``): instances past exact search, labelled with bounds and best plans.
+
+A cell is (nodes, agents); its file ``hard_n{nodes}_a{agents}_s{seed}.jsonl`` holds, for every family
+of :data:`HARD_FAMILIES`, :data:`PER_FAMILY` instances drawn from one seeded stream. Each line is
+the instance plus its labels, all found within ``label_budget_s`` seconds per method:
+
+- ``lower_bound`` (and ``lower_bound_method``): the best proved bound: the baseline bound of SPEC
+  section 7, ``astar``'s largest expanded ``f`` when its budget ran out, a ``focal`` or ``mip``
+  proof;
+- ``naive_cost``; ``best_cost``, ``best_method``, ``best_budget_s`` and ``best_plan``: the cheapest
+  plan any labelling method found (replayed through the dynamics);
+- ``optimal_cost`` and ``optimal_plan`` only where optimality is proved;
+- ``label_budget_s`` and ``labels``: every method's cost, bound and time, so a line says how it
+  was made.
+"""
+
+from __future__ import annotations
+
+import json
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from .instance import Instance, atomic_write_text
+
+HARD_NODES = (50, 100, 200, 500)
+HARD_AGENTS = (8, 16, 32, 64)
+#: Family and generator options per instance kind: paid support is the random family's.
+HARD_FAMILIES: dict[str, tuple[str, dict]] = {
+    "roadmap": ("roadmap", {}),
+    "grid": ("grid", {}),
+    "random-paid": ("random", {"density": "moderate", "support_cost": 0.2}),
+}
+PER_FAMILY = 1
+HARD_SEED_BASE = 40_000
+DEFAULT_LABEL_BUDGET = 5.0
+#: Methods that label a line, in order; ``astar`` first, since a proof makes the rest unnecessary.
+LABEL_METHODS = ("naive", "astar", "focal", "subteam", "mip")
+
+
+def hard_cell_seed(nodes: int, agents: int, base: int = HARD_SEED_BASE) -> int:
+    return base + 10 * nodes + agents
+
+
+def hard_cell_path(out_dir: str | Path, nodes: int, agents: int, seed: int) -> Path:
+    return Path(out_dir) / f"hard_n{nodes}_a{agents}_s{seed}.jsonl"
+
+
+def hard_instances(nodes: int, agents: int, seed: int, per_family: int = PER_FAMILY) -> list[Instance]:
+    """The cell's unlabelled instances, in family order, tagged with their family and seed."""
+    from .families import generate_family
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for kind, (family, options) in HARD_FAMILIES.items():
+        for _ in range(per_family):
+            inst = generate_family(family, nodes, agents, rng, **options)
+            out.append(inst.with_meta(family=kind, seed=seed, index=len(out), nodes=nodes, agents=agents))
+    return out
+
+
+def label_hard(inst: Instance, budget: float = DEFAULT_LABEL_BUDGET) -> Instance:
+    """``inst`` with the labels of the module docstring, each method run for ``budget`` seconds."""
+    from .solvers import BudgetExceeded, solve
+    from .solvers.bounds import baseline_lower_bound
+
+    labels: dict[str, dict] = {}
+    bound, bound_method = baseline_lower_bound(inst), "baseline"
+    best = None
+    for method in LABEL_METHODS:
+        try:
+            result = solve(inst, method, time_limit=budget)
+        except BudgetExceeded as exc:
+            labels[method] = {"cost": None, "lower_bound": exc.lower_bound, "error": str(exc)}
+            if exc.lower_bound is not None and exc.lower_bound > bound:
+                bound, bound_method = exc.lower_bound, method
+            continue
+        labels[method] = {"cost": result.cost, "lower_bound": result.lower_bound, "optimal": result.optimal,
+                          "time_s": round(result.time_s, 4), "time_to_best_s": round(result.time_to_best_s, 4)}
+        if result.lower_bound > bound and not (method == "naive" and not result.optimal):
+            bound, bound_method = result.lower_bound, method
+        if best is None or result.cost < best.cost - 1e-9:
+            best = result
+        if result.optimal:
+            bound, bound_method = result.cost, method
+            break  # proved: nothing left to find
+    extra = {"lower_bound": bound, "lower_bound_method": bound_method, "naive_cost": labels["naive"]["cost"],
+             "best_cost": best.cost, "best_method": best.method, "best_budget_s": budget,
+             "best_plan": best.plan, "label_budget_s": budget, "labels": labels}
+    if best.cost <= bound * (1 + 1e-9) + 1e-9:
+        extra.update(optimal_cost=best.cost, optimal_plan=best.plan, solver=best.method)
+    return inst.with_meta(**extra)
+
+
+def _label_line(job: tuple[dict, float]) -> dict:
+    return label_hard(Instance.from_dict(job[0]), job[1]).to_dict()
+
+
+def make_hard_suite(out_dir: str | Path = "data/hard", nodes=HARD_NODES, agents=HARD_AGENTS,
+                    per_family: int = PER_FAMILY, budget: float = DEFAULT_LABEL_BUDGET, workers: int = 2,
+                    seed_base: int = HARD_SEED_BASE) -> list[Path]:
+    """Generate and label every cell (one process per instance), writing each file atomically."""
+    from tqdm import tqdm
+
+    cells = [(n, k, hard_cell_seed(n, k, seed_base)) for n in nodes for k in agents]
+    jobs, owners = [], []
+    for n, k, seed in cells:
+        for inst in hard_instances(n, k, seed, per_family):
+            jobs.append((inst.to_dict(), budget))
+            owners.append((n, k, seed))
+    bar = tqdm(total=len(jobs), desc=f"labelling data/hard ({budget:g} s per method)")
+    lines: list[dict | None] = [None] * len(jobs)
+    if workers <= 1:
+        for i, job in enumerate(jobs):
+            lines[i] = _label_line(job)
+            bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_label_line, job): i for i, job in enumerate(jobs)}
+            from concurrent.futures import as_completed
+
+            for future in as_completed(futures):
+                lines[futures[future]] = future.result()
+                bar.update()
+    bar.close()
+    paths = []
+    for n, k, seed in cells:
+        text = "".join(json.dumps(line) + "\n" for line, owner in zip(lines, owners) if owner == (n, k, seed))
+        path = hard_cell_path(out_dir, n, k, seed)
+        atomic_write_text(path, text)
+        paths.append(path)
+    return paths

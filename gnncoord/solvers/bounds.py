@@ -1,0 +1,105 @@
+"""Lower bounds on the optimal team cost (SPEC section 7): proofs, never estimates.
+
+The baseline bound relaxes coordination away: every agent walks alone, and every risky edge it
+crosses costs ``w_e = min(c_e, c~_e + c' / (N - 1))`` (``c_e`` when ``N = 1``), as if a teammate
+were always there to support it and the support cost were shared by the most movers one supporter
+can ever cover (``N - 1``). *Proof that it is a bound:* in any joint step, an unsupported mover
+pays ``c_e >= w_e``; a step with ``|S| >= 1`` supporters has at most ``N - |S| <= N - 1`` movers,
+so its supporters pay ``c' |S| >= (movers) c' / (N - 1)`` and every covered mover pays at least
+``c~_e``; so the step costs at least the sum of ``w_e`` over its movers. Summed over a plan, each
+agent's ``w``-length of its walk is at least its ``w``-shortest-path distance ``d_w(s_k, g_k)``.
+``astar``'s heuristic is the same quantity from any joint position.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+
+from ..instance import Instance
+
+#: Above this many nodes, distances come from scipy's C Dijkstra instead of the Python loop.
+_SCIPY_FROM_NODES = 2_000
+
+
+def heuristic_weights(inst: Instance) -> dict[tuple[int, int], float]:
+    """``w_e`` of the baseline bound for every edge ``(u, v)``, ``u < v`` (module docstring)."""
+    n_agents = inst.num_agents
+    share = inst.support_cost / (n_agents - 1) if n_agents > 1 else math.inf
+    weights = {(u, v): c for u, v, c in inst.edges}
+    for r in inst.risky_edges:
+        weights[(r.u, r.v)] = min(weights[(r.u, r.v)], r.reduced_cost + share)
+    return weights
+
+
+def distances_to(inst: Instance, goal: int, weights: dict[tuple[int, int], float]) -> list[float]:
+    """Single-source Dijkstra on the (undirected) EG with per-edge ``weights``.
+
+    In plain Python on graphs of up to a few thousand nodes (tens of microseconds at tens of
+    nodes, well under scipy's sparse-matrix set-up); scipy's C implementation beyond.
+    """
+    n = inst.num_nodes
+    if n > _SCIPY_FROM_NODES:
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        us = np.fromiter((u for u, _ in weights), dtype=np.int64, count=len(weights))
+        vs = np.fromiter((v for _, v in weights), dtype=np.int64, count=len(weights))
+        ws = np.fromiter(weights.values(), dtype=np.float64, count=len(weights))
+        graph = csr_matrix((np.concatenate([ws, ws]), (np.concatenate([us, vs]), np.concatenate([vs, us]))),
+                           shape=(n, n))
+        return dijkstra(graph, directed=True, indices=goal).tolist()
+    adjacency: list[list[tuple[int, float]]] = [[] for _ in range(n)]
+    for (u, v), w in weights.items():
+        adjacency[u].append((v, w))
+        adjacency[v].append((u, w))
+    dist = [math.inf] * n
+    dist[goal] = 0.0
+    heap = [(0.0, goal)]
+    while heap:
+        d, x = heapq.heappop(heap)
+        if d > dist[x]:
+            continue
+        for y, w in adjacency[x]:
+            nd = d + w
+            if nd < dist[y]:
+                dist[y] = nd
+                heapq.heappush(heap, (nd, y))
+    return dist
+
+
+def agent_heuristics(inst: Instance, cache: dict | None = None) -> list[list[float]]:
+    """``H[k][v]``: the baseline bound on agent ``k``'s cost-to-go from node ``v``.
+
+    ``cache`` (a dict kept by the caller) shares distance tables between sub-teams of one
+    instance: a table depends only on the goal and the team size (through ``c' / (N - 1)``).
+    """
+    cache = {} if cache is None else cache
+    weights = None
+    for g in set(inst.goals):
+        if (g, inst.num_agents) not in cache:
+            weights = heuristic_weights(inst) if weights is None else weights
+            cache[(g, inst.num_agents)] = distances_to(inst, g, weights)
+    return [cache[(g, inst.num_agents)] for g in inst.goals]
+
+
+def joint_heuristic(inst: Instance, positions) -> float:
+    """The baseline bound from a joint position (agent order): ``sum_k d_w(v_k, g_k)``."""
+    table = agent_heuristics(inst)
+    return float(sum(table[k][v] for k, v in enumerate(positions)))
+
+
+def baseline_lower_bound(inst: Instance) -> float:
+    """SPEC section 7's baseline bound: ``sum_k d_w(s_k, g_k)``."""
+    return joint_heuristic(inst, inst.starts)
+
+
+def proved_gap(cost: float | None, lower_bound: float | None) -> float | None:
+    """``cost / lower_bound`` (1 when both are 0), None without a cost or a bound."""
+    if cost is None or lower_bound is None:
+        return None
+    if lower_bound <= 0:  # nothing proved beyond "cost >= 0"; JSON has no infinity
+        return 1.0 if cost <= 0 else None
+    return max(1.0, cost / lower_bound)
