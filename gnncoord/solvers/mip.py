@@ -1,0 +1,621 @@
+"""``mip``: a time-expanded integer model of the whole team, solved by OR-Tools CP-SAT (anytime).
+
+An anytime method (SPEC section 7): the best valid plan found by the time limit, a proved lower
+bound, and ``optimal`` only when the two meet. The naive plan is the first incumbent, so a plan
+always exists; CP-SAT's solutions are decoded, replayed and offered to the
+:class:`~gnncoord.solvers.anytime.Incumbent` as they come (its trace records them).
+
+The model at horizon ``T``
+--------------------------
+**Aggregated flows per goal class.** Agents that share a goal are interchangeable (the step rule
+looks only at where agents stand, the objective only at where each one ends: ``astar``'s module
+docstring), so a goal class ``C`` of ``|C|`` agents is one integer flow. For every step
+``t = 0..T-1``: ``x[C, u->v, t]`` agents of ``C`` move along the directed edge ``u->v``,
+``stay[C, v, t]`` stay and ``sup[C, v, t]`` support at ``v``. Conservation: the class's count at
+``v`` at time ``t`` (its starts at ``t = 0``, else the previous step's in-moves + stays + supports
+at ``v``) equals the out-moves + stays + supports at ``v`` in step ``t``.
+
+**Support.** On a risky edge with ``c~_e < c_e`` (a *useful* one; ``N >= 2``) a traversal is split
+into a nominal and a reduced part, ``x = x_nom + x_red``, and in every step
+``sum_{C, both directions} x_red[e, t] <= (N - 1) * sum_{z in Z_e} sum_C sup[C, z, t]``. A mover
+never supports in the same step, so a supporter is always another agent; one supporter covers
+every traversal it can support, and a step with a supporter has at most ``N - 1`` movers, so the
+factor ``N - 1`` cuts off no real step. Supports are modelled only on the support nodes of useful
+edges (a support anywhere else pays ``c'`` for nothing: a stay is never worse). Step cost:
+``sum c_e x_nom + c~_e x_red + c' sum sup``.
+
+**Non-empty steps.** ``done[t]`` (monotone in ``t``) says that every agent stands on its goal and
+stays there in step ``t``; while not done, every step must move at least one agent.
+*Valid:* dropping a step in which nobody moves leaves every position unchanged and saves its
+supports, so some optimal plan has no empty step (and visits no joint state twice: cutting a cycle
+costs nothing either).
+
+**Terminal term.** A plan may need more than ``T`` steps, so the objective is the cost of the
+first ``T`` steps plus ``sum_{C, v} cnt[C, v, T] * h_C(v)``, ``h_C`` the baseline cost-to-go of
+:mod:`.bounds` (``w_e = min(c_e, c~_e + c'/(N - 1))``, 0 at the goal).
+
+Why this is a lower bound, and why the non-empty steps are needed
+-----------------------------------------------------------------
+*Lower bound for every T.* Take an optimal plan with no empty step, of ``L`` steps. If
+``L <= T``, it is a solution of the model (``done`` from ``L`` on) whose objective is its cost.
+If ``L > T``, its first ``T`` steps are a solution (each moves someone) whose objective is their
+cost plus ``h`` of the joint position at ``T``, at most the cost of the rest of the plan (the
+baseline bound from that position, :mod:`.bounds`). Either way ``model optimum <= OPT``, and so is
+any dual bound CP-SAT proves.
+
+*Without the non-empty rule the model would prove nothing:* ``h`` is consistent (a step costs at
+least the ``h`` it removes), so every solution has objective ``>= h(starts)`` and "everyone stays
+``T`` steps" attains it: the optimum would always equal the baseline bound. With it, a solution
+that is not done by ``T`` has ``T`` steps with a mover each; a step costs at least the sum of
+``w_e`` over its movers (the baseline-bound argument, which holds for the model's coefficients),
+so its objective is at least ``T * w_min``.
+
+*When the bound is exact.* (a) If ``T * w_min >= UB`` (the incumbent's cost), every solution not
+done by ``T`` costs ``>= UB >= OPT`` and every done one is a real plan (cost ``>= OPT`` with an
+exact integer scale, below), so the model's optimum equals ``OPT``: ``T_w = ceil(UB / w_min)``
+(when ``w_min > 0``). (b) An optimal plan with no repeated joint state (up to permuting
+interchangeable agents) has at most ``S - 1`` steps, ``S = prod_C multiset-count(n, |C|)``; for
+``T >= T_s = S - 1`` the model *forces* every agent onto its goal at ``T`` (no terminal term
+needed) and is exact. This covers the case
+``w_min = 0`` on small instances (``c~_e = 0`` with free support).
+
+**Horizon and iterative deepening.** ``T_0 = ceil(1.5 * H) + 2`` (:data:`FIRST_HORIZON_FACTOR`),
+``H`` the largest hop count of an agent's ``w``-shortest path, capped at ``T* = min(T_w, T_s)``.
+After an ``OPTIMAL`` solve whose plan does not meet the bound, ``T`` doubles (capped at ``T*``,
+recomputed from the improved incumbent); each solve's dual bound is raised on the incumbent. A
+solve stopped by the time limit ends the run with the best plan and the best bound.
+
+**Pruning by the incumbent.** An agent of class ``C`` whose walk uses node ``v`` (or edge ``u->v``)
+adds at least ``min_s d_w(s, v) + h_C(v) - h_C(s)`` (or ``... d_w(s, u) + w_uv + h_C(v) ...``) to
+the baseline bound ``LB_0`` (every step cost is at least its movers' ``w``, the terminal is ``h``),
+so such variables are only created where ``LB_0 +`` that excess ``<= UB``, and at step ``t`` only
+on the nodes the class can reach from its starts in ``t`` moves along the arcs kept. The
+restricted optimum ``z`` then proves ``min(z, UB)``, which is what is recorded. The model also
+carries the redundant cut ``objective >= LB_0`` (true of every solution, ``h`` being consistent).
+
+From a solution to a plan
+-------------------------
+Step by step, the agents of class ``C`` standing on ``v`` are handed the out-moves, supports and
+stays counted at ``v`` (any assignment: they are interchangeable); move = target node, stay = own
+node, support = ``n`` (SPEC section 2). The plan stops at the first ``done`` step; then every agent
+not on its goal walks its nominal shortest path (all at once, nobody supports). The nominal tails
+cost ``>= h``, so the replay of an optimal solution's plan costs at least its objective, and exactly
+that when everyone is done by ``T``. (A non-optimal solution may leave a traversal nominal while a
+supporter stands on ``Z_e``; the replay then charges ``c~_e``, as the step rule says.) A reduced
+traversal without a supporter on ``Z_e``, or a replay that differs from the cost the decoded flows
+predict, is a bug and raises. Empty steps and joint-state cycles are cut before
+the plan is offered.
+
+**Integer costs.** CP-SAT needs integer coefficients: costs are multiplied by the smallest
+``10^k``, ``k <= 6``, that makes every ``c_e``, ``c~_e`` and ``c'`` integral (relative slack
+``1e-12``); ``c'/(N - 1)`` is floored and ``h`` / ``d_w`` are integer Dijkstra on the scaled ``w``.
+When no such ``k`` exists the scale is ``10^6`` and every coefficient is floored: the model only
+under-estimates, so ``bound / scale`` stays a proof (and optimality is proved only when a plan's
+replayed cost meets it). Reported costs are always replays, never model objectives.
+
+**Time.** Everything counts against the limit (OR-Tools' import, tables, building, solving,
+decoding): a model is not built when its estimated size exceeds :data:`MAX_VARIABLES` or its
+estimated build time half of what is left, the build watches the clock, and CP-SAT gets what is
+left before the incumbent's deadline minus a small margin. CP-SAT runs with ``num_workers``
+threads (default 1) and ``random_seed = seed``; see :data:`DEFAULT_CPSAT_PARAMETERS`.
+
+**What it proves in practice.** Short horizons rarely prove more than the baseline bound (the
+model can spend ``T`` steps on moves that cost exactly their ``w``); the bound beats the baseline
+when an ``OPTIMAL`` solve at a horizon with room for the optimal plan proves it, which happens on
+small instances. Its plans come from CP-SAT's search started from the naive plan.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from ..dynamics import replay
+from ..instance import Instance
+from .anytime import Incumbent, validate_time_limit
+from .base import SolveResult, nominal_shortest_paths, path_nodes, walk_plan
+from .naive import solve_naive
+
+#: A model with more variables than this is not built.
+MAX_VARIABLES = 2_000_000
+#: Python-side cost of building one variable with its share of the constraints (measured: ~13 us).
+BUILD_SECONDS_PER_VARIABLE = 15e-6
+#: Largest power of ten tried for an exact integer scale.
+MAX_SCALE_EXPONENT = 6
+#: ``T_0 = ceil(FIRST_HORIZON_FACTOR * H) + 2`` (module docstring).
+FIRST_HORIZON_FACTOR = 1.5
+#: CP-SAT parameters set on every solve (``cpsat_parameters`` overrides them). ``interleave_search``
+#: runs CP-SAT's portfolio (LNS included) deterministically inside ``num_workers`` threads, so one
+#: worker gets more than the lone default search; ``linearization_level = 2`` puts more of the model
+#: into the LP. Chosen on 36 generated instances (10-30 nodes, 2-6 agents, 8 s): mean cost / optimum
+#: 1.08 against 1.13 with CP-SAT's defaults.
+DEFAULT_CPSAT_PARAMETERS: dict = {"interleave_search": True, "linearization_level": 2}
+_INT_SLACK = 1e-12
+_STAY, _SUP, _NOM, _RED = 0, 1, 2, 3
+
+
+def _near_int(x: float) -> bool:
+    return abs(x - round(x)) <= _INT_SLACK * max(1.0, abs(x))
+
+
+def integer_scale(values) -> tuple[int, bool]:
+    """Smallest ``10^k`` (``k <= 6``) making every value integral, and whether one exists."""
+    values = [float(v) for v in values]
+    for k in range(MAX_SCALE_EXPONENT + 1):
+        if all(_near_int(v * 10**k) for v in values):
+            return 10**k, True
+    return 10**MAX_SCALE_EXPONENT, False
+
+
+def _scaled(value: float, scale: int) -> int:
+    """``value * scale`` rounded when (nearly) integral, else floored: never above the true value."""
+    x = float(value) * scale
+    return int(round(x)) if _near_int(x) else math.floor(x)
+
+
+def _goal_classes(inst: Instance) -> list[list[int]]:
+    groups: dict[int, list[int]] = {}
+    for k, g in enumerate(inst.goals):
+        groups.setdefault(g, []).append(k)
+    return list(groups.values())
+
+
+class _Tables:
+    """Per-instance data: integer costs, distances, classes; independent of the horizon."""
+
+    def __init__(self, inst: Instance):
+        self.inst = inst
+        n = self.n = inst.num_nodes
+        N = self.N = inst.num_agents
+        risky = {(r.u, r.v): r for r in inst.risky_edges}
+        self.eu = [u for u, _, _ in inst.edges]
+        self.ev = [v for _, v, _ in inst.edges]
+        self.c = [float(c) for _, _, c in inst.edges]
+        self.cr = list(self.c)
+        self.zs: list[tuple[int, ...]] = [() for _ in inst.edges]
+        for i, (u, v, c) in enumerate(inst.edges):
+            r = risky.get((u, v))
+            if r is not None and N >= 2 and r.reduced_cost < c:
+                self.cr[i], self.zs[i] = float(r.reduced_cost), tuple(sorted(set(r.support_nodes)))
+        self.cs = float(inst.support_cost)
+        self.scale, self.exact = integer_scale([*self.c, *self.cr, self.cs])
+        s = self.scale
+        self.cn_int = [_scaled(c, s) for c in self.c]
+        self.cr_int = [_scaled(c, s) for c in self.cr]
+        self.cs_int = _scaled(self.cs, s)
+        share = self.cs_int // (N - 1) if N > 1 else 0
+        # an edge is useful when support can make it cheaper, in the integer model too
+        self.useful = [bool(self.zs[i]) and self.cr_int[i] < self.cn_int[i] for i in range(len(self.c))]
+        self.w_int = [min(self.cn_int[i], self.cr_int[i] + share) if self.useful[i] else self.cn_int[i]
+                      for i in range(len(self.c))]
+        self.w_min = min(self.w_int) if self.w_int else 0
+        self.support_nodes = sorted({z for i, zs in enumerate(self.zs) if self.useful[i] for z in zs})
+        self.arcs = [(self.eu[i], self.ev[i], i) for i in range(len(self.c))] + \
+                    [(self.ev[i], self.eu[i], i) for i in range(len(self.c))]
+
+        self.classes = _goal_classes(inst)
+        goals = [inst.goals[cls[0]] for cls in self.classes]
+        starts = sorted(set(inst.starts))
+        sources = sorted(set(goals) | set(starts))
+        w = np.asarray(self.w_int, dtype=np.float64)
+        graph = csr_matrix((np.concatenate([w, w]), (np.concatenate([self.eu, self.ev]),
+                                                      np.concatenate([self.ev, self.eu]))), shape=(n, n))
+        dist, pred = dijkstra(graph, directed=True, indices=sources, return_predecessors=True)
+        row = {s: i for i, s in enumerate(sources)}
+        self.h = [dist[row[g]] for g in goals]  # integer-valued floats (inf: unreachable)
+        self.lb0 = float(sum(self.h[ci][inst.starts[k]] for ci, cls in enumerate(self.classes) for k in cls))
+        self.class_size = [len(cls) for cls in self.classes]
+        self.goal = goals
+        self.agent_class = [0] * N
+        for ci, cls in enumerate(self.classes):
+            for k in cls:
+                self.agent_class[k] = ci
+        # per class: a(v) = min_s d_w(s, v) - h(s) over its starts
+        self.a, self.start_count = [], []
+        for ci, cls in enumerate(self.classes):
+            ss = sorted({inst.starts[k] for k in cls})
+            self.a.append(np.min([dist[row[s]] - self.h[ci][s] for s in ss], axis=0))
+            counts: dict[int, int] = {}
+            for k in cls:
+                counts[inst.starts[k]] = counts.get(inst.starts[k], 0) + 1
+            self.start_count.append(counts)
+        # T_0 = ceil(FIRST_HORIZON_FACTOR * H) + 2, H the largest hop count of an agent's w-shortest path
+        longest = 0
+        for k in range(N):
+            ci, s = self.agent_class[k], inst.starts[k]
+            g = self.goal[ci]
+            steps, x = 0, s
+            while x != g and x >= 0:
+                x = int(pred[row[g], x])  # predecessors towards the goal on the undirected graph
+                steps += 1
+            longest = max(longest, steps)
+        self.t0 = math.ceil(FIRST_HORIZON_FACTOR * longest) + 2
+        # S - 1: joint states up to permuting a class, the longest optimal plan without cycles
+        states = 1
+        for size in self.class_size:
+            states *= math.comb(n + size - 1, size)
+        self.t_states = states - 1
+        self.nom_dist, self.nom_pred = nominal_shortest_paths(inst)
+
+    def t_exact(self, ub: float) -> float:
+        """A horizon at which the model's optimum is the true optimum (module docstring)."""
+        t_w = math.ceil(ub * self.scale * (1 + 1e-12) / self.w_min) if self.w_min > 0 else math.inf
+        return min(t_w, self.t_states)
+
+
+class _Model:
+    """One CP-SAT model at horizon ``T``, with what decoding and hinting need."""
+
+    def __init__(self, tab: _Tables, T: int, ub: float, forced: bool):
+        self.tab, self.T, self.ub, self.forced = tab, T, ub, forced
+        self.var: dict[tuple, object] = {}  # (class, t, kind, u, v) -> variable
+        self.steps: list[list[tuple]] = []  # [t][class] -> (index, kind, u, v, e) arrays
+        self.done: list = []  # [t] -> Boolean variable or None (cannot be done at t)
+        self.cp = None
+        self.estimate: int | None = None  # estimated number of variables
+
+    # ------------------------------------------------------------------ building
+    def build(self, deadline: float) -> str | None:
+        """Build the model (module docstring); the reason when it is not built (size, time)."""
+        from ortools.sat.python import cp_model
+
+        tab, T = self.tab, self.T
+        N = tab.N
+        slack = self.ub * tab.scale - tab.lb0
+        slack += 1e-9 * max(1.0, abs(self.ub * tab.scale)) + 1e-6  # pruning may only be looser
+        classes = range(len(tab.classes))
+        node_ok = [(tab.a[ci] + tab.h[ci] <= slack) & np.isfinite(tab.h[ci]) for ci in classes]
+        arcs, hops = [], []  # per class: allowed arcs (u, v, e, hop(u)); hops from the starts over them
+        for ci in classes:
+            a, h, ok = tab.a[ci], tab.h[ci], node_ok[ci]
+            allowed = [(u, v, e) for u, v, e in tab.arcs if ok[u] and ok[v] and a[u] + tab.w_int[e] + h[v] <= slack]
+            hop = _bfs(tab.n, allowed, tab.start_count[ci])
+            hops.append(hop)
+            arcs.append([(u, v, e, hop[u]) for u, v, e in allowed if hop[u] < math.inf])
+        support = set(tab.support_nodes)
+        estimate = 0
+        for ci in classes:
+            hop = hops[ci]
+            groups = [hop, hop[tab.support_nodes], [x[3] for x in arcs[ci]], [x[3] for x in arcs[ci] if tab.useful[x[2]]]]
+            for values in groups:
+                if len(values):
+                    estimate += int(np.clip(T - np.asarray(values, dtype=np.float64), 0, None).sum())
+        self.estimate = estimate
+        if estimate > MAX_VARIABLES:
+            return "size"
+        if estimate * BUILD_SECONDS_PER_VARIABLE > 0.5 * (deadline - time.perf_counter()):
+            return "time"  # it would leave CP-SAT too little of the limit to be of use
+
+        model = self.cp = cp_model.CpModel()
+        new, total = model.new_int_var, cp_model.LinearExpr.sum
+        obj_vars, obj_coefs = [], []
+        inflow: list[dict] = [{v: c for v, c in tab.start_count[ci].items()} for ci in classes]
+        prev_done = None
+        for t in range(T):
+            if time.perf_counter() > deadline:
+                return "time"
+            last = t == T - 1
+            sup_here = {z for z in support for ci in classes if hops[ci][z] <= t}
+            moves, red_by_edge, sup_by_node, tables = [], {}, {}, []
+            next_inflow: list[dict] = [{} for _ in classes]
+            for ci in classes:
+                if time.perf_counter() > deadline:
+                    return "time"
+                size, hop, h = tab.class_size[ci], hops[ci], tab.h[ci]
+                rows: list[tuple] = []
+                out: dict[int, list] = {}
+
+                def add(k, u, v, e, coef, _ci=ci, _size=size, _rows=rows, _out=out, _nxt=next_inflow[ci], _t=t):
+                    var = new(0, _size, "")
+                    _rows.append((var.index, k, u, v, e))
+                    self.var[(_ci, _t, k, u, v)] = var
+                    _out.setdefault(u, []).append(var)
+                    _nxt.setdefault(v, []).append(var)
+                    if coef:
+                        obj_vars.append(var)
+                        obj_coefs.append(coef)
+                    return var
+
+                for u in np.flatnonzero(hop <= t).tolist():
+                    term = int(h[u]) if last else 0
+                    add(_STAY, u, u, -1, term)
+                    if u in sup_here:
+                        sup_by_node.setdefault(u, []).append(add(_SUP, u, u, -1, tab.cs_int + term))
+                for u, v, e, hu in arcs[ci]:
+                    if hu > t:
+                        continue
+                    term = int(h[v]) if last else 0
+                    moves.append(add(_NOM, u, v, e, tab.cn_int[e] + term))
+                    if tab.useful[e] and any(z in sup_here for z in tab.zs[e]):
+                        var = add(_RED, u, v, e, tab.cr_int[e] + term)
+                        moves.append(var)
+                        red_by_edge.setdefault(e, []).append(var)
+                # conservation: what stands on u at time t leaves u (move, stay or support) in step t
+                if inflow[ci].keys() != out.keys():
+                    raise AssertionError(f"mip: class {ci} at time {t}: nodes reached and nodes with actions differ")
+                for u, src in inflow[ci].items():
+                    model.add(total(out[u]) == (src if isinstance(src, int) else total(src)))
+                tables.append(tuple(np.array([r[j] for r in rows], dtype=np.int64) for j in range(5)))
+            for e, reds in red_by_edge.items():
+                sups = [var for z in tab.zs[e] for var in sup_by_node.get(z, [])]
+                model.add(total(reds) <= (N - 1) * total(sups))
+            # done[t]: everyone on its goal and staying there (monotone); otherwise someone moves
+            stays = [self.var.get((ci, t, _STAY, tab.goal[ci], tab.goal[ci])) for ci in classes]
+            if all(s is not None for s in stays):
+                done = model.new_bool_var("")
+                for ci, s in zip(classes, stays):
+                    model.add(s == tab.class_size[ci]).only_enforce_if(done)
+                model.add(total(moves) >= 1).only_enforce_if(~done)
+                if prev_done is not None:
+                    model.add_implication(prev_done, done)
+                prev_done = done
+            else:
+                if prev_done is not None:
+                    raise AssertionError("mip: a goal was reachable before this step but is not now")
+                done = None
+                model.add(total(moves) >= 1)
+            self.done.append(done)
+            self.steps.append(tables)
+            inflow = next_inflow
+        if self.forced:
+            for ci in classes:
+                for v, src in inflow[ci].items():
+                    model.add(total(src) == (tab.class_size[ci] if v == tab.goal[ci] else 0))
+        objective = cp_model.LinearExpr.weighted_sum(obj_vars, obj_coefs)
+        # redundant but valid (h is consistent): every solution costs at least the baseline bound
+        model.add(objective >= math.ceil(tab.lb0 - 1e-6))
+        model.minimize(objective)
+        proto = model.proto
+        self.num_variables, self.num_constraints = len(proto.variables), len(proto.constraints)
+        return None
+
+    # ------------------------------------------------------------------ plans <-> flows
+    def hint(self, plan) -> None:
+        """Hint the flows of ``plan`` (its first ``T`` steps, then everyone stays on its goal)."""
+        tab, inst, n = self.tab, self.tab.inst, self.tab.n
+        positions = replay(inst, plan).positions
+        values: dict[int, int] = {}
+
+        def bump(key):
+            var = self.var.get(key)
+            if var is not None:
+                values[var.index] = values.get(var.index, 0) + 1
+                return True
+            return False
+
+        for t in range(self.T):
+            if t < len(plan):
+                pos, actions = positions[t], plan[t]
+                supporters = {int(pos[k]) for k in range(tab.N) if actions[k] == n}
+                for k in range(tab.N):
+                    ci, u, a = tab.agent_class[k], int(pos[k]), int(actions[k])
+                    if a == n:
+                        bump((ci, t, _SUP, u, u)) or bump((ci, t, _STAY, u, u))
+                    elif a == u:
+                        bump((ci, t, _STAY, u, u))
+                    else:
+                        e = int(inst.edge_id[u, a])
+                        red = tab.useful[e] and any(z in supporters for z in tab.zs[e])
+                        (red and bump((ci, t, _RED, u, a))) or bump((ci, t, _NOM, u, a))
+            else:
+                for ci in range(len(tab.classes)):
+                    g = tab.goal[ci]
+                    for _ in range(tab.class_size[ci]):
+                        bump((ci, t, _STAY, g, g))
+            if self.done[t] is not None:
+                self.cp.add_hint(self.done[t], t >= len(plan))
+        for var in self.var.values():
+            self.cp.add_hint(var, values.get(var.index, 0))
+
+    def decode(self, solution: np.ndarray) -> tuple[list[list[int]], float]:
+        """The plan of a solution (module docstring) and the cost its flows predict."""
+        tab, inst, n = self.tab, self.tab.inst, self.tab.n
+        pos = list(inst.starts)
+        plan: list[list[int]] = []
+        predicted = 0.0
+        for t in range(self.T):
+            done = self.done[t]
+            if done is not None and solution[done.index]:
+                break
+            actions = list(pos)
+            supporters: set[int] = set()
+            moves = []
+            for ci, (index, kind, uu, vv, ee) in enumerate(self.steps[t]):
+                values = solution[index]
+                active = np.flatnonzero((values > 0) & (kind != _STAY))
+                if not active.size:
+                    continue
+                standing: dict[int, list[int]] = {}
+                for k in tab.classes[ci]:
+                    standing.setdefault(pos[k], []).append(k)
+                for j in active.tolist():
+                    u, count = int(uu[j]), int(values[j])
+                    here = standing.get(u, [])
+                    if len(here) < count:
+                        raise AssertionError(f"mip: step {t} sends {count} agents of class {ci} from {u}, "
+                                             f"{len(here)} stand there")
+                    for _ in range(count):
+                        k = here.pop()
+                        if kind[j] == _SUP:
+                            actions[k] = n
+                            supporters.add(u)
+                            predicted += tab.cs
+                        else:
+                            actions[k] = int(vv[j])
+                            moves.append((int(ee[j]), kind[j] == _RED))
+            for e, red in moves:
+                supported = tab.useful[e] and any(z in supporters for z in tab.zs[e])
+                if red and not supported:
+                    raise AssertionError(f"mip: step {t} has a reduced traversal of edge {e} without a supporter")
+                predicted += tab.cr[e] if supported else tab.c[e]
+            plan.append(actions)
+            pos = [p if a == n else a for p, a in zip(pos, actions)]
+        paths = []
+        for k, g in enumerate(inst.goals):
+            paths.append(path_nodes(tab.nom_pred, pos[k], g) if pos[k] != g else [g])
+            predicted += float(tab.nom_dist[pos[k], g])
+        if any(len(p) > 1 for p in paths):
+            plan += walk_plan(paths)
+        return plan, predicted
+
+
+def _bfs(n: int, arcs, sources) -> np.ndarray:
+    """Hop distances from ``sources`` over directed ``arcs`` ``(u, v, e)`` (inf: unreached)."""
+    succ: list[list[int]] = [[] for _ in range(n)]
+    for u, v, _ in arcs:
+        succ[u].append(v)
+    hop = np.full(n, math.inf)
+    frontier = list(sources)
+    hop[frontier] = 0
+    depth = 0
+    while frontier:
+        depth += 1
+        nxt = []
+        for u in frontier:
+            for v in succ[u]:
+                if hop[v] == math.inf:
+                    hop[v] = depth
+                    nxt.append(v)
+        frontier = nxt
+    return hop
+
+
+def _tidy(inst: Instance, plan: list[list[int]]) -> list[list[int]]:
+    """``plan`` without steps in which nobody moves and without joint-state cycles (cost never rises)."""
+    positions = replay(inst, plan).positions
+    states = [tuple(positions[0].tolist())]
+    seen = {states[0]: 0}
+    out: list[list[int]] = []
+    for t, step in enumerate(plan):
+        nxt = tuple(positions[t + 1].tolist())
+        if nxt == states[-1]:
+            continue
+        if nxt in seen:
+            i = seen[nxt]
+            for s in states[i + 1:]:
+                del seen[s]
+            del states[i + 1:], out[i:]
+            continue
+        seen[nxt] = len(states)
+        states.append(nxt)
+        out.append(step)
+    return out
+
+
+def _make_callback(cp_model, model: _Model, incumbent: Incumbent, errors: list):
+    class _OnSolution(cp_model.CpSolverSolutionCallback):
+        """Decode every improving solution and offer it to the incumbent."""
+
+        def __init__(self):
+            super().__init__()
+            self.solutions = 0
+
+        def on_solution_callback(self):
+            self.solutions += 1
+            try:
+                solution = np.asarray(self.response_proto.solution, dtype=np.int64)
+                _offer(model, incumbent, solution)
+            except Exception as exc:  # surfaced after the solve: CP-SAT's thread must not die
+                errors.append(exc)
+                self.stop_search()
+
+    return _OnSolution()
+
+
+def _offer(model: _Model, incumbent: Incumbent, solution: np.ndarray) -> bool:
+    """Decode ``solution``, check its replay against the predicted cost, offer the tidied plan."""
+    inst = model.tab.inst
+    plan, predicted = model.decode(solution)
+    rep = replay(inst, plan)
+    if not rep.reached or not math.isclose(rep.cost, predicted, rel_tol=1e-9, abs_tol=1e-9):
+        raise AssertionError(f"mip: decoded plan replays to {rep.cost} (reached: {rep.reached}), "
+                             f"its flows predict {predicted}")
+    return incumbent.offer(_tidy(inst, plan))
+
+
+def solve_mip(inst: Instance, *, time_limit: float | None = None, seed: int = 0, workers: int = 1,
+              horizon: int | None = None, deepen: bool = True, cpsat_parameters: dict | None = None,
+              **_ignored) -> SolveResult:
+    """Best plan of the time-expanded CP-SAT model within ``time_limit`` (module docstring).
+
+    ``horizon`` overrides the first horizon ``T_0``; ``deepen=False`` solves that one model only.
+    Raises :class:`~gnncoord.solvers.base.BudgetExceeded` only when no plan was found at all.
+    """
+    validate_time_limit(time_limit)
+    incumbent = Incumbent(inst, "mip", time_limit)
+    limit = incumbent.time_limit
+    margin = 0.02 + 0.005 * limit  # CP-SAT's shutdown and decoding (the incumbent's deadline keeps more back)
+    naive = solve_naive(inst)
+    incumbent.offer(naive.plan, claimed_cost=naive.cost)
+    stats: dict = {"solves": []}
+    if incumbent.solved():
+        stats["status"] = "naive meets the baseline bound"
+        return incumbent.result(stats)
+
+    from ortools.sat.python import cp_model
+
+    build_started = time.perf_counter()
+    tab = _Tables(inst)
+    stats.update(scale=tab.scale, scale_exact=tab.exact, t_states=tab.t_states, w_min=tab.w_min / tab.scale)
+    build_s = time.perf_counter() - build_started
+    T = max(1, int(horizon)) if horizon is not None else tab.t0
+    errors: list = []
+    while not incumbent.solved():
+        ub = incumbent.cost
+        target = tab.t_exact(ub)
+        T = int(min(T, target))
+        forced = T >= tab.t_states
+        record = {"horizon": T, "forced": forced, "ub": ub}
+        stats["solves"].append(record)
+        deadline = incumbent.deadline - margin
+        if deadline - time.perf_counter() < 0.01:
+            record["status"] = "no time left"
+            break
+        started = time.perf_counter()
+        model = _Model(tab, T, ub, forced)
+        why = model.build(deadline - 0.01)
+        if why is None:
+            model.hint(incumbent.plan)
+        record["build_s"] = time.perf_counter() - started
+        build_s += record["build_s"]
+        if why is not None:
+            record.update(status=f"not built ({why})", estimated_variables=model.estimate)
+            break
+        record.update(variables=model.num_variables, constraints=model.num_constraints)
+        left = deadline - time.perf_counter()
+        if left < 0.01:
+            record["status"] = "no time left"
+            break
+        solver = cp_model.CpSolver()
+        solver.parameters.max_time_in_seconds = left
+        record["cpsat_limit_s"] = left
+        solver.parameters.num_workers = max(1, int(workers))
+        solver.parameters.random_seed = int(seed)
+        for key, value in {**DEFAULT_CPSAT_PARAMETERS, **(cpsat_parameters or {})}.items():
+            setattr(solver.parameters, key, value)
+        callback = _make_callback(cp_model, model, incumbent, errors)
+        started = time.perf_counter()
+        status = solver.solve(model.cp, callback)
+        if errors:
+            raise errors[0]
+        name = solver.status_name(status)
+        record.update(status=name, solve_s=time.perf_counter() - started, solutions=callback.solutions)
+        if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+            bound = min(solver.best_objective_bound / tab.scale, ub)
+            record["bound"] = bound
+            incumbent.raise_bound(bound)
+        elif status == cp_model.INFEASIBLE:
+            raise AssertionError(f"mip: the model at horizon {T} is infeasible, yet the hinted plan fits it")
+        if status != cp_model.OPTIMAL or not deepen or T >= target:
+            break
+        T *= 2
+    last = stats["solves"][-1] if stats["solves"] else {}
+    bounds = [r["bound"] for r in stats["solves"] if "bound" in r]
+    stats.update(horizons=[r["horizon"] for r in stats["solves"]], status=last.get("status"),
+                 variables=last.get("variables"), constraints=last.get("constraints"),
+                 cpsat_bound=max(bounds) if bounds else None, build_s=build_s)
+    return incumbent.result(stats)
