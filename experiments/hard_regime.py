@@ -169,6 +169,57 @@ def markdown(rows, summary, cells, methods, budgets, args, elapsed, commit) -> s
     return "\n".join(lines) + "\n"
 
 
+#: Issue 14's targets: (cell, budget, mean gap at most).
+TARGETS = (("100x16", 10.0, 1.10), ("200x32", 10.0, 1.15), ("100x16", 1.0, 1.20))
+
+
+def target_report(summary: dict, methods: list[str]) -> list[str]:
+    """Each target against the best single method of its cell and budget."""
+    out = ["## Targets (issue 14)", "", "| cell | budget | target mean gap | best method | its mean gap | met | "
+           "no worse than naive |", "|---|---|---|---|---|---|---|"]
+    for cell, budget, target in TARGETS:
+        ranked = sorted((s["mean_gap"], m, s) for m in methods if m != "naive"
+                        for s in [summary.get((cell, m, budget))]
+                        if s and s["mean_gap"] is not None and s["solved"] == s["instances"])
+        if not ranked:
+            out.append(f"| {cell} | {budget:g} s | {target:.2f} | not run | | | |")
+            continue
+        gap, method, stats = ranked[0]
+        out.append(f"| {cell} | {budget:g} s | {target:.2f} | {method} | {gap:.3f} | {'yes' if gap <= target else 'no'} "
+                   f"| {100 * stats['no_worse']:.0f}% |")
+    return out + [""]
+
+
+def bound_report(rows: list[dict], lines: dict, baseline: dict) -> list[str]:
+    """Which proofs beat the baseline bound, and whether the exact answers agree."""
+    out = ["## Lower bounds and proofs", "",
+           "Per method: instances on which some run proved a bound above the baseline bound (by how much, "
+           "at most), instances proved optimal, and whether proved optima agree across methods.", "",
+           "| method | bound above baseline | largest gain | proved optimal |", "|---|---|---|---|"]
+    proved: dict[tuple, dict[str, float]] = {}
+    for method in sorted({r["method"] for r in rows}):
+        above, gain, optimal = set(), 1.0, set()
+        for r in rows:
+            if r["method"] != method:
+                continue
+            k = (r["cell"], str(r["index"]))
+            lb = number(r["lower_bound"])
+            if lb is not None and lb > baseline[k] * (1 + 1e-9):
+                above.add(k)
+                gain = max(gain, lb / baseline[k])
+            if r["optimal"] in (True, "True"):
+                optimal.add(k)
+                proved.setdefault(k, {})[method] = float(r["cost"])
+        out.append(f"| {method} | {len(above)} | {gain:.3f}x | {len(optimal)} |")
+    label_above = sum(float(line["lower_bound"]) > baseline[k] * (1 + 1e-9) for k, line in lines.items())
+    disagree = [k for k, costs in proved.items() if max(costs.values()) - min(costs.values()) > 1e-6]
+    both = [k for k, costs in proved.items() if len(costs) > 1]
+    out += ["", f"data/hard's own labels hold a bound above the baseline on {label_above} of {len(lines)} instances. "
+            f"Instances proved optimal by two or more methods: {len(both)}, with different optima on "
+            f"{len(disagree)}{': ' + ', '.join(f'{c} #{i}' for c, i in disagree) if disagree else ''}.", ""]
+    return out
+
+
 def figure(rows, bounds, naive, methods, path: Path) -> None:
     """Mean gap of the incumbent against wall time (log axis), one panel per team size, from each run's trace
     at the largest budget it ran with; before its first plan a method counts at the naive cost."""
@@ -202,6 +253,9 @@ def figure(rows, bounds, naive, methods, path: Path) -> None:
                 gap[grid > float(r["budget_s"])] = np.nan
                 curves.append(gap)
             ax.plot(grid, np.nanmean(np.array(curves), axis=0), label=method)
+        team_naive = [naive[k] / bounds[k] for k in naive if int(k[0].split("x")[1]) == team]
+        if team_naive:
+            ax.axhline(statistics.fmean(team_naive), color="grey", linestyle="--", label="naive")
         ax.set_xscale("log")
         ax.set_title(f"{team} agents")
         ax.set_xlabel("wall time (s)")
@@ -289,7 +343,12 @@ def main(argv: list[str] | None = None) -> int:
     naive = {(r["cell"], str(r["index"])): float(r["cost"]) for r in rows if r["method"] == "naive"}
     summary = summarise(rows, bounds, naive)
     cells = sorted({r["cell"] for r in rows}, key=lambda c: parse_cell(c))
+    from gnncoord.instance import Instance
+    from gnncoord.solvers.bounds import baseline_lower_bound
+
+    baseline = {k: baseline_lower_bound(Instance.from_dict(line)) for k, line in lines.items()}
     text = markdown(rows, summary, cells, methods, args.budgets, args, elapsed, commit)
+    text += "\n".join(target_report(summary, methods) + bound_report(rows, lines, baseline)) + "\n"
     atomic_write_text(out / f"{args.name}.md", text)
     atomic_write_text(out / f"{args.name}.json", json.dumps(
         {f"{c}|{m}|{b:g}": s for (c, m, b), s in summary.items()}, indent=1) + "\n")

@@ -31,24 +31,24 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
-def _positive_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not x > 0 or x != x or x == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return x
+def _float_from(lowest: float, strict: bool):
+    """An argparse type: a finite float above ``lowest`` (``strict``) or at least ``lowest``."""
+    sign = ">" if strict else ">="
+
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (x > lowest if strict else x >= lowest) or x == float("inf"):
+            raise argparse.ArgumentTypeError(f"expected a finite number {sign} {lowest:g}, got {text!r}")
+        return x
+    return parse
 
 
-def _nonneg_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 <= x < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
-    return x
+_positive_float = _float_from(0.0, strict=True)
+_nonneg_float = _float_from(0.0, strict=False)
+_at_least_one = _float_from(1.0, strict=False)
 
 
 def _int_at_least(lowest: int):
@@ -145,16 +145,6 @@ def _load(path: str):
         return load_instances(path)
     except InstanceError as exc:
         raise UsageError(str(exc)) from None
-
-
-def _at_least_one(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 1 <= x < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 1, got {text!r}")
-    return x
 
 
 def cmd_solve(args) -> int:
@@ -263,7 +253,8 @@ def cmd_make_eval_set(args) -> int:
         if min(nodes) < MIN_NODES:
             raise UsageError(f"make-eval-set --hard: --nodes must be >= {MIN_NODES}, got {min(nodes)}")
         paths = make_hard_suite(args.out_dir or "data/hard", nodes=nodes, agents=args.agents or HARD_AGENTS,
-                                per_family=args.count or PER_FAMILY, budget=args.label_budget, workers=args.workers)
+                                per_family=args.count or PER_FAMILY, budget=args.label_budget, workers=args.workers,
+                                resume=args.resume)
         for path in paths:
             print(f"wrote {path}")
         return 0
@@ -351,6 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--count", type=_int_at_least(1), default=None,
                    help="instances per file (default 50), with --hard per family and cell (default 1)")
     e.add_argument("--seed", type=_int_at_least(0), default=10_000, help="base seed (each file's seed is derived)")
+    e.add_argument("--resume", action="store_true", help="--hard: keep the cells whose files are complete")
     e.add_argument("--label-budget", type=_positive_float, default=5.0,
                    help="--hard: seconds each labelling method gets per instance")
     e.add_argument("--out-dir", default=None, help="output folder (default data, with --hard data/hard)")

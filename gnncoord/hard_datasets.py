@@ -99,35 +99,45 @@ def _label_line(job: tuple[dict, float]) -> dict:
 
 def make_hard_suite(out_dir: str | Path = "data/hard", nodes=HARD_NODES, agents=HARD_AGENTS,
                     per_family: int = PER_FAMILY, budget: float = DEFAULT_LABEL_BUDGET, workers: int = 2,
-                    seed_base: int = HARD_SEED_BASE) -> list[Path]:
-    """Generate and label every cell (one process per instance), writing each file atomically."""
+                    seed_base: int = HARD_SEED_BASE, resume: bool = False) -> list[Path]:
+    """Generate and label every cell (one process per instance), writing each cell's file atomically
+    as soon as its last line is labelled; with ``resume``, cells whose files are complete are kept."""
+    from concurrent.futures import as_completed
+
     from tqdm import tqdm
 
-    cells = [(n, k, hard_cell_seed(n, k, seed_base)) for n in nodes for k in agents]
-    jobs, owners = [], []
-    for n, k, seed in cells:
-        for inst in hard_instances(n, k, seed, per_family):
-            jobs.append((inst.to_dict(), budget))
-            owners.append((n, k, seed))
-    bar = tqdm(total=len(jobs), desc=f"labelling data/hard ({budget:g} s per method)")
-    lines: list[dict | None] = [None] * len(jobs)
-    if workers <= 1:
-        for i, job in enumerate(jobs):
-            lines[i] = _label_line(job)
-            bar.update()
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_label_line, job): i for i, job in enumerate(jobs)}
-            from concurrent.futures import as_completed
+    from .instance import load_instances
 
-            for future in as_completed(futures):
-                lines[futures[future]] = future.result()
+    cells = [(n, k, hard_cell_seed(n, k, seed_base)) for n in nodes for k in agents]
+    per_cell = per_family * len(HARD_FAMILIES)
+    paths = {cell: hard_cell_path(out_dir, *cell) for cell in cells}
+    if resume:
+        cells = [c for c in cells if not (paths[c].exists() and len(load_instances(paths[c])) == per_cell)]
+    jobs, owners = [], []
+    for cell in cells:
+        for inst in hard_instances(cell[0], cell[1], cell[2], per_family):
+            jobs.append((inst.to_dict(), budget))
+            owners.append(cell)
+    lines: list[dict | None] = [None] * len(jobs)
+    left = {cell: per_cell for cell in cells}
+
+    def done(i: int, line: dict) -> None:
+        lines[i] = line
+        cell = owners[i]
+        left[cell] -= 1
+        if not left[cell]:
+            text = "".join(json.dumps(x) + "\n" for x, owner in zip(lines, owners) if owner == cell)
+            atomic_write_text(paths[cell], text)
+
+    with tqdm(total=len(jobs), desc=f"labelling data/hard ({budget:g} s per method)") as bar:
+        if workers <= 1:
+            for i, job in enumerate(jobs):
+                done(i, _label_line(job))
                 bar.update()
-    bar.close()
-    paths = []
-    for n, k, seed in cells:
-        text = "".join(json.dumps(line) + "\n" for line, owner in zip(lines, owners) if owner == (n, k, seed))
-        path = hard_cell_path(out_dir, n, k, seed)
-        atomic_write_text(path, text)
-        paths.append(path)
-    return paths
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = {pool.submit(_label_line, job): i for i, job in enumerate(jobs)}
+                for future in as_completed(futures):
+                    done(futures[future], future.result())
+                    bar.update()
+    return list(paths.values())

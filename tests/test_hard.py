@@ -14,7 +14,7 @@ from gnncoord import load_instances
 from gnncoord.dynamics import replay
 from gnncoord.families import generate_family
 from gnncoord.hard_datasets import hard_cell_seed, hard_instances, label_hard
-from gnncoord.solvers import astar, solve
+from gnncoord.solvers import BudgetExceeded, astar, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
@@ -58,6 +58,27 @@ def test_make_eval_set_hard_writes_labelled_cells(tmp_path, capsys):
     assert len(lines) == 3 and all("lower_bound" in i.meta and "best_cost" in i.meta for i in lines)
     code, _, err = call(capsys, "make-eval-set", "--hard", "--nodes", 3, "--out-dir", tmp_path)
     assert_one_error_line(code, err, 2, "--nodes")
+
+
+def test_resume_keeps_complete_cells(tmp_path, capsys):
+    flags = ["make-eval-set", "--hard", "--nodes", 12, "--agents", 2, "--label-budget", 0.2, "--workers", 1,
+             "--out-dir", tmp_path]
+    assert call(capsys, *flags)[0] == 0
+    (path,) = tmp_path.glob("hard_*.jsonl")
+    path.write_text(path.read_text() + "")  # same content, new mtime
+    before = path.stat().st_mtime_ns
+    assert call(capsys, *flags, "--resume")[0] == 0
+    assert path.stat().st_mtime_ns == before
+
+
+def test_paid_support_with_a_crowd_stops_astar_instead_of_exhausting_memory():
+    # 64 agents on 50 nodes with paid support: some joint states have astronomically many
+    # supported steps. astar must give up cleanly (exit 3), the anytime methods keep their plans.
+    inst = hard_instances(50, 64, hard_cell_seed(50, 64))[2]
+    with pytest.raises(BudgetExceeded, match="supported steps"):
+        solve(inst, "astar", time_limit=60)
+    result = solve(inst, "focal", time_limit=2)
+    assert result.cost <= solve(inst, "naive").cost + 1e-9
 
 
 # ---------------------------------------------------------------------- CLI bad input

@@ -7,6 +7,7 @@ from bruteforce import brute_force_optimum
 from conftest import make
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_solvers import tiny_instances
 
 from gnncoord.dynamics import replay
 from gnncoord.generator import generate
@@ -15,25 +16,6 @@ from gnncoord.solvers.bounds import baseline_lower_bound
 from gnncoord.solvers.mip import integer_scale, solve_mip
 
 pytest.importorskip("ortools")
-
-
-@st.composite
-def tiny_instances(draw, agents=st.integers(1, 3)):
-    """Random instances small enough for brute force (as in test_solvers), every generator option."""
-    num_agents = draw(agents)
-    num_nodes = draw(st.integers(2, 5 if num_agents == 3 else 6))
-    return generate(
-        num_nodes=num_nodes, num_agents=num_agents,
-        density=draw(st.sampled_from(["sparse", "moderate", "dense"])),
-        risky_ratio=draw(st.sampled_from([0.3, 0.6, 1.0])),
-        support=draw(st.sampled_from(["endpoints", "neighbors", "any"])),
-        support_size=draw(st.integers(1, 3)),
-        cost_jitter=draw(st.sampled_from([0.0, 0.5, 0.9])),
-        reduced_cost=draw(st.sampled_from([0.0, 0.5, 1.5])),
-        support_cost=draw(st.sampled_from([0.0, 0.2, 1.0])),
-        common_endpoints=draw(st.booleans()),
-        seed=draw(st.integers(0, 2**31)),
-    )
 
 
 def check_valid(inst, result, optimum):

@@ -234,6 +234,7 @@ class _Model:
         if len(s) < 2:
             return
         slot_class, risky_moves = self.slot_class, self.risky_moves
+        made = 0  # supported steps generated from this state
         # Supporter: one slot per distinct (class, node), since identical agents are interchangeable.
         seen = set()
         for sup in range(len(s)):
@@ -255,6 +256,11 @@ class _Model:
                 opts = [None, *((j, cr) for j, cr, mask in risky_moves[v] if mask & bit)]
                 per_group.append([(slots, pick) for pick in
                                   itertools.combinations_with_replacement(opts, len(slots))])
+            combos = math.prod(len(options) for options in per_group)
+            made += combos
+            if made > MAX_SUPPORTED_STEPS:
+                raise BudgetExceeded(f"astar: a joint state has more than {MAX_SUPPORTED_STEPS:,} supported steps "
+                                     f"(paid support, {len(s)} agents): too many to enumerate")
             for choice in itertools.product(*per_group):
                 lst = list(s)
                 actions = list(s)
@@ -373,6 +379,10 @@ class _Model:
         return plan
 
 
+#: Most supported steps (paid support) one joint state may generate; beyond, the search stops
+#: with :class:`BudgetExceeded` rather than drop a step (which could lose the optimum). Many agents
+#: of different goal classes next to one supporter multiply their options.
+MAX_SUPPORTED_STEPS = 100_000
 #: ``solve_astar``'s restart behind an upper bound: after this many expansions, with this weight and
 #: at most this share of the time limit for the weighted search.
 INCUMBENT_AFTER_EXPANSIONS = 5_000
