@@ -23,7 +23,8 @@ large-neighbourhood search on top:
 Composition (SPEC section 7): waiting is free and the objective has no time term, so the plans of
 disjoint groups executed one after another, everyone else staying, form a valid plan whose cost is
 the sum of theirs. Every composed plan is replayed before it is kept. Every group solve runs under
-a share of the budget (:data:`GROUP_SHARE` of the limit), so no single group can use it up.
+a share of the budget (:data:`GROUP_SHARE` of the limit, capped at :data:`MAX_GROUP_BUDGET`
+seconds), so no single group can use it up.
 The bound reported is the baseline bound (sub-team costs are not bounds on the whole team).
 """
 
@@ -46,9 +47,11 @@ EXACT_GROUP_SIZE = 4
 MAX_GROUP_SIZE = 8
 #: Weight of the bounded-suboptimal search used on groups above the exact size.
 LARGE_GROUP_WEIGHT = 1.5
-#: Fraction of the time limit one group solve may take (and at least MIN_GROUP_BUDGET seconds).
+#: Fraction of the time limit one group solve may take, at least MIN_GROUP_BUDGET and at most
+#: MAX_GROUP_BUDGET seconds: past the cap a longer limit buys more improvement steps, not slower ones.
 GROUP_SHARE = 0.03
 MIN_GROUP_BUDGET = 0.02
+MAX_GROUP_BUDGET = 0.3
 #: Pairs solved exactly per agent in phase 2 (its best-scored partners).
 PARTNERS_PER_AGENT = 3
 #: Share of improvement steps that try a random order of the groups instead of a re-solve.
@@ -72,7 +75,7 @@ class _Decomposition:
         self.incumbent = incumbent
         self.rng = np.random.default_rng(seed)
         self.heuristic_cache: dict = {}
-        self.budget = max(MIN_GROUP_BUDGET, GROUP_SHARE * incumbent.time_limit)
+        self.budget = min(MAX_GROUP_BUDGET, max(MIN_GROUP_BUDGET, GROUP_SHARE * incumbent.time_limit))
         self.solves = self.exact_solves = self.budget_outs = 0
         n, N = inst.num_nodes, inst.num_agents
         sources = sorted(set(inst.starts) | set(inst.goals))
