@@ -144,7 +144,7 @@ def test_hard_regime_experiment_writes_its_table_figure_and_resumes(tmp_path, ca
     call(capsys, "make-eval-set", "--hard", "--nodes", 16, "--agents", 3, "--label-budget", 0.2, "--workers", 1,
          "--out-dir", data)
     flags = ["--data", str(data), "--budgets", "0.2", "0.4", "--only", "0.4=16x3", "--methods", "naive,astar,focal",
-             "--workers", "1", "--out", str(tmp_path / "out")]
+             "--workers", "1", "--figure-budget", "0.4", "--out", str(tmp_path / "out")]
     assert hard_regime.main(flags) == 0
     text = (tmp_path / "out" / "hard_regime.md").read_text()
     assert "## Budget 0.2 s" in text and "| 16x3 |" in text
