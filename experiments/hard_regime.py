@@ -77,6 +77,13 @@ def key(row: dict) -> tuple:
     return (row["cell"], str(row["index"]), row["method"], float(row["budget_s"]))
 
 
+def job_key(job: tuple) -> tuple:
+    """:func:`key` of the row a job will write."""
+    line, method, budget, _ = job
+    return key({"cell": f"{line['num_nodes']}x{len(line['starts'])}", "index": line.get("index", ""),
+                "method": method, "budget_s": budget})
+
+
 def load_rows(path: Path) -> list[dict]:
     if not path.exists():
         return []
@@ -325,8 +332,7 @@ def main(argv: list[str] | None = None) -> int:
     if csv_path.exists() and not args.resume:
         csv_path.unlink()
     done = {key(r) for r in load_rows(csv_path)}
-    todo = [j for j in jobs if (f"{j[0]['num_nodes']}x{len(j[0]['starts'])}", str(j[0].get("index", "")), j[1],
-                                float(j[2])) not in done]
+    todo = [j for j in jobs if job_key(j) not in done]
     todo.sort(key=lambda j: -j[2])  # longest first: the pool ends with short runs
     from tqdm import tqdm
 

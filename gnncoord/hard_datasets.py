@@ -78,7 +78,7 @@ def label_hard(inst: Instance, budget: float = DEFAULT_LABEL_BUDGET) -> Instance
             continue
         labels[method] = {"cost": result.cost, "lower_bound": result.lower_bound, "optimal": result.optimal,
                           "time_s": round(result.time_s, 4), "time_to_best_s": round(result.time_to_best_s, 4)}
-        if result.lower_bound > bound and not (method == "naive" and not result.optimal):
+        if result.lower_bound > bound:
             bound, bound_method = result.lower_bound, method
         if best is None or result.cost < best.cost - 1e-9:
             best = result

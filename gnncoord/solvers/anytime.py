@@ -41,7 +41,6 @@ class Incumbent:
         self.found_at: float | None = None
         self.lower_bound = baseline_lower_bound(inst)
         self.trace: list[tuple[float, float]] = []  # (seconds since start, cost) per improvement
-        self.proved_optimal = False
 
     # ------------------------------------------------------------------ time
     def elapsed(self) -> float:
@@ -80,15 +79,9 @@ class Incumbent:
         if bound is not None and bound > self.lower_bound:
             self.lower_bound = bound
 
-    def gap(self) -> float:
-        if self.plan is None:
-            return math.inf
-        return self.cost / self.lower_bound if self.lower_bound > 0 else (1.0 if self.cost <= 0 else math.inf)
-
     def solved(self) -> bool:
         """The incumbent meets the bound: nothing is left to improve."""
-        return self.proved_optimal or (
-            self.plan is not None and self.cost <= self.lower_bound * (1 + PROOF_TOLERANCE) + PROOF_TOLERANCE)
+        return self.plan is not None and self.cost <= self.lower_bound * (1 + PROOF_TOLERANCE) + PROOF_TOLERANCE
 
     # ------------------------------------------------------------------ the answer
     def result(self, stats: dict | None = None) -> SolveResult:

@@ -510,8 +510,12 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
     upper, upper_plan, phases = math.inf, None, []
 
     def search(**kw):
+        """The search under the caller's budgets; a budget error names the bound proved (the
+        expansion limit of the first phase passes through as it is)."""
         try:
             return best_first_search(model, deadline=deadline, memory_budget=memory_budget, max_states=max_states, **kw)
+        except _ExpansionLimit:
+            raise
         except BudgetExceeded as exc:
             bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst))
             raise BudgetExceeded(f"{exc} (lower bound {bound:.6g})", lower_bound=bound) from None
@@ -519,8 +523,7 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
     found = None
     if incumbent and inst.num_agents > 1:
         try:
-            found = best_first_search(model, deadline=deadline, memory_budget=memory_budget, max_states=max_states,
-                                      max_expansions=INCUMBENT_AFTER_EXPANSIONS)
+            found = search(max_expansions=INCUMBENT_AFTER_EXPANSIONS)
         except _ExpansionLimit:
             phases.append("restarted behind a weighted-A* bound")
             share = deadline if time_limit is None else time.perf_counter() + INCUMBENT_SHARE * time_limit
@@ -531,9 +534,6 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
             except BudgetExceeded:
                 phases.append("no weighted-A* plan within its share")
             found = None
-        except BudgetExceeded as exc:
-            bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst))
-            raise BudgetExceeded(f"{exc} (lower bound {bound:.6g})", lower_bound=bound) from None
     if found is None:
         found = search(upper_bound=upper)
     chain, cost = found.chain, found.cost

@@ -116,10 +116,12 @@ class Deadline:
             raise BudgetExceeded(f"{self.what}: time budget of {self.seconds:g} s exceeded")
 
 
-def nominal_shortest_paths(inst: Instance, costs: np.ndarray | None = None):
-    """All-pairs shortest paths over the EG with per-edge ``costs`` (default: nominal).
+def nominal_shortest_paths(inst: Instance, costs: np.ndarray | None = None, sources: list[int] | None = None):
+    """Shortest paths over the EG with per-edge ``costs`` (default: nominal), from every node or
+    only from ``sources``.
 
-    Returns ``(dist, predecessors)`` as scipy's ``dijkstra`` gives them (``(n, n)`` each).
+    Returns ``(dist, predecessors)`` as scipy's ``dijkstra`` gives them: ``(n, n)`` each, or one row
+    per source in ``sources`` order.
     """
     costs = inst.edge_cost if costs is None else costs
     n = inst.num_nodes
@@ -127,14 +129,19 @@ def nominal_shortest_paths(inst: Instance, costs: np.ndarray | None = None):
     w = np.asarray(costs, dtype=np.float64)
     graph = csr_matrix((np.concatenate([w, w]), (np.concatenate([inst.edge_u, inst.edge_v]),
                                                   np.concatenate([inst.edge_v, inst.edge_u]))), shape=(n, n))
-    return dijkstra(graph, directed=True, return_predecessors=True)
+    return dijkstra(graph, directed=True, indices=sources, return_predecessors=True)
 
 
 def path_nodes(pred: np.ndarray, source: int, target: int) -> list[int]:
     """Node sequence ``source .. target`` from a predecessor matrix."""
+    return path_from_row(pred[source], source, target)
+
+
+def path_from_row(pred_row: np.ndarray, source: int, target: int) -> list[int]:
+    """Node sequence ``source .. target`` from the predecessor row of ``source``."""
     path = [target]
     while path[-1] != source:
-        p = int(pred[source, path[-1]])
+        p = int(pred_row[path[-1]])
         if p < 0:
             raise ValueError(f"node {target} is unreachable from {source}")
         path.append(p)

@@ -38,7 +38,7 @@ import numpy as np
 from ..instance import Instance
 from .anytime import Incumbent
 from .astar import _Model, best_first_search
-from .base import BudgetExceeded, SolveResult, walk_plan
+from .base import BudgetExceeded, SolveResult, nominal_shortest_paths, path_from_row, walk_plan
 from .bounds import heuristic_weights
 
 #: Largest group solved by exact A* (larger neighbourhoods use weighted A*).
@@ -77,16 +77,14 @@ class _Decomposition:
         self.heuristic_cache: dict = {}
         self.budget = min(MAX_GROUP_BUDGET, max(MIN_GROUP_BUDGET, GROUP_SHARE * incumbent.time_limit))
         self.solves = self.exact_solves = self.budget_outs = 0
-        n, N = inst.num_nodes, inst.num_agents
         sources = sorted(set(inst.starts) | set(inst.goals))
         index = {v: i for i, v in enumerate(sources)}
-        dist, pred = nominal_shortest_paths_from(inst, sources)
+        dist, pred = nominal_shortest_paths(inst, sources=sources)
         self.single_cost = np.array([dist[index[s], g] for s, g in zip(inst.starts, inst.goals)])
-        self.single_plan = [walk_plan([path_nodes_from(pred[index[s]], s, g)]) for s, g in zip(inst.starts, inst.goals)]
+        self.single_plan = [walk_plan([path_from_row(pred[index[s]], s, g)]) for s, g in zip(inst.starts, inst.goals)]
         # Detour of agent j through node z: d(s_j, z) + d(z, g_j) - d(s_j, g_j).
         through = np.stack([dist[index[s]] + dist[index[g]] for s, g in zip(inst.starts, inst.goals)])
         self.scores = self._pair_scores(through - self.single_cost[:, None])
-        assert self.scores.shape == (N, N) and n > 0
 
     # ------------------------------------------------------------------ scores
     def _pair_scores(self, detour: np.ndarray) -> np.ndarray:
@@ -101,12 +99,12 @@ class _Decomposition:
             return np.zeros((N, N))
         w_vec = np.array([weights[(u, v)] for u, v, _ in inst.edges])
         # Supported-cost shortest paths from each agent's start (rows in agent order).
-        _, pred = nominal_shortest_paths_from(inst, list(inst.starts), w_vec)
+        _, pred = nominal_shortest_paths(inst, w_vec, sources=list(inst.starts))
         edge_index = {(r.u, r.v): e for e, r in enumerate(risky)}
         saving = np.array([cost_of[(r.u, r.v)] - weights[(r.u, r.v)] for r in risky])
         on_path = np.zeros((N, len(risky)), dtype=bool)
         for k, (s, g) in enumerate(zip(inst.starts, inst.goals)):
-            nodes = path_nodes_from(pred[k], s, g)
+            nodes = path_from_row(pred[k], s, g)
             for a, b in zip(nodes, nodes[1:]):
                 e = edge_index.get((min(a, b), max(a, b)))
                 if e is not None:
@@ -173,27 +171,6 @@ class _Decomposition:
     def offer(self, groups: list[_Group]) -> bool:
         """Offer the composition in the given order (the support pass makes the order matter)."""
         return self.incumbent.offer(self.compose(groups), sum(g.cost for g in groups))
-
-
-def nominal_shortest_paths_from(inst: Instance, sources: list[int], costs: np.ndarray | None = None):
-    """Distances and predecessors from ``sources`` only (rows in ``sources`` order), per-edge
-    ``costs`` (default: nominal)."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import dijkstra
-
-    n = inst.num_nodes
-    w = inst.edge_cost if costs is None else np.asarray(costs, dtype=np.float64)
-    graph = csr_matrix((np.concatenate([w, w]), (np.concatenate([inst.edge_u, inst.edge_v]),
-                                                  np.concatenate([inst.edge_v, inst.edge_u]))), shape=(n, n))
-    return dijkstra(graph, directed=True, indices=sources, return_predecessors=True)
-
-
-def path_nodes_from(pred_row: np.ndarray, source: int, target: int) -> list[int]:
-    """Node sequence ``source .. target`` from one row of a predecessor matrix."""
-    path = [target]
-    while path[-1] != source:
-        path.append(int(pred_row[path[-1]]))
-    return path[::-1]
 
 
 def solve_subteam(inst: Instance, *, time_limit: float | None = None, seed: int = 0, **_ignored) -> SolveResult:
