@@ -1,4 +1,4 @@
-"""Train the GNN policy with masked PPO: ``python train.py --preset quick`` (logic in gnncoord.ppo)."""
+"""Train the GNN policy with masked PPO: ``python train.py --preset quick`` (logic in gnncoord.training.ppo)."""
 
 import sys
 

@@ -30,8 +30,8 @@ def eval_sets(data: Path, nodes: int, agents: int, density: str) -> list[Path]:
 
 def run_one(job) -> dict:
     """Train one multi-EG policy on ``(nodes, agents, density)`` random EGs, then score it on data/'s set."""
-    from gnncoord import ppo_mlp
     from gnncoord.envs import TeamCoordEnv
+    from gnncoord.seed_learners import ppo_mlp
     from gnncoord.solvers import solve
     from gnncoord.threads import single_thread
 
@@ -62,7 +62,7 @@ def report(rows: list[dict], argv: list[str], elapsed: float, commit: str, args)
              f"- Command: `python experiments/general_mlp.py {' '.join(argv)}` "
              f"(commit {commit}, {elapsed / 60:.1f} min of wall time).",
              f"- Machine: {machine()}; {args.jobs} training(s) at a time, one torch thread each.",
-             "- One policy per row: `gnncoord.ppo_mlp` multi-EG (`full` observations: one-hot positions and "
+             "- One policy per row: `gnncoord.seed_learners.ppo_mlp` multi-EG (`full` observations: one-hot positions and "
              "goals, ADJ, SUP), trained on fresh random EGs of that size, team size and density, "
              f"{args.total_timesteps:,} steps at most"
              + (f" or {args.time_limit:g} s" if args.time_limit else "") + f", seed {args.seed}"

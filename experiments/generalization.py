@@ -29,7 +29,7 @@ from gnncoord.evaluation import evaluate_policy, markdown_table  # noqa: E402
 from gnncoord.generator import DENSITIES, generate, generate_grid  # noqa: E402
 from gnncoord.instance import atomic_write_bytes, atomic_write_text  # noqa: E402
 from gnncoord.plots import examples_figure, generalization_figure, optimality_time_figure  # noqa: E402
-from gnncoord.ppo import load_checkpoint  # noqa: E402
+from gnncoord.training.ppo import load_checkpoint  # noqa: E402
 
 SIZES = (5, 10, 20, 30, 40, 50)
 TEAMS = (1, 2, 3, 4, 6)

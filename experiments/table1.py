@@ -65,9 +65,9 @@ def parse_overrides(text: str, method: str) -> dict:
     if not isinstance(overrides, dict):
         raise ValueError(f"expected a JSON object of {method} config fields, got {text!r}")
     if method == "ppo-mlp":
-        from gnncoord.ppo_mlp import Args as config_class  # torch: imported only when asked for
+        from gnncoord.seed_learners.ppo_mlp import Args as config_class  # torch: imported only when asked for
     else:
-        from gnncoord.qlearning import QLearningConfig as config_class
+        from gnncoord.seed_learners.qlearning import QLearningConfig as config_class
     try:
         config_class(**overrides)
     except TypeError as exc:

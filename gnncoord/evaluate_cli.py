@@ -48,7 +48,7 @@ def run(args) -> dict:
         raise UsageError(f"--out {args.out}: exists and is not a folder")
 
     from .evaluation import ensure_labels, evaluate_policy, write_report
-    from .ppo import CheckpointError, load_checkpoint
+    from .training.ppo import CheckpointError, load_checkpoint
 
     try:
         policy, data = load_checkpoint(args.checkpoint)

@@ -11,7 +11,7 @@ from statistics import median
 import numpy as np
 
 from .instance import Instance, atomic_write_bytes, atomic_write_text
-from .rollout import best_of, optimality, run_policy
+from .policy.decoding import best_of, optimality, run_policy
 
 
 def ensure_labels(instances: list[Instance], workers: int = 2) -> list[Instance]:

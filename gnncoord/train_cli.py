@@ -1,4 +1,4 @@
-"""``train.py``'s command line: a preset from ``configs/`` plus one flag per :class:`gnncoord.ppo.Args` field."""
+"""``train.py``'s command line: a preset from ``configs/`` plus one flag per :class:`gnncoord.training.ppo.Args` field."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def _field_type(field: dataclasses.Field):
 
 
 def _args_class():
-    from .ppo import Args
+    from .training.ppo import Args
 
     return Args
 
@@ -134,7 +134,7 @@ def resolve_args(ns: argparse.Namespace):
         raise UsageError("need 2 <= min_nodes <= max_nodes and 1 <= min_agents <= max_agents")
     try:
         from .envs import InstanceSampler
-        from .ppo import generator_options
+        from .training.ppo import generator_options
 
         InstanceSampler(**generator_options(args))
     except (TypeError, ValueError) as exc:
@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         if ns.print_args:
             print(json.dumps(dataclasses.asdict(args), indent=2))
             return 0
-        from .ppo import CheckpointError, train
+        from .training.ppo import CheckpointError, train
 
         started = time.perf_counter()
         try:

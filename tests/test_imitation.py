@@ -6,10 +6,10 @@ import torch
 
 from gnncoord.dynamics import action_mask, replay
 from gnncoord.generator import generate, generate_grid
-from gnncoord.imitation import canonical_plan, dagger_samples, expert_samples
-from gnncoord.policy import GNNPolicy, PolicyConfig
+from gnncoord.policy.network import GNNPolicy, PolicyConfig
 from gnncoord.reward import RewardConfig
 from gnncoord.solvers import solve
+from gnncoord.training.imitation import canonical_plan, dagger_samples, expert_samples
 
 
 @pytest.mark.parametrize("seed", range(8))

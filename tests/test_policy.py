@@ -6,10 +6,10 @@ import torch
 
 from gnncoord import Instance
 from gnncoord.dynamics import action_mask as env_mask
-from gnncoord.features import build_batch
 from gnncoord.generator import generate
-from gnncoord.policy import GNNPolicy, PolicyConfig, action_mask, evaluate_actions, masked_distribution
-from gnncoord.ppo import Args, minibatch_loss
+from gnncoord.policy.features import build_batch
+from gnncoord.policy.network import GNNPolicy, PolicyConfig, action_mask, evaluate_actions, masked_distribution
+from gnncoord.training.ppo import Args, minibatch_loss
 
 
 def relabel(inst: Instance, perm: np.ndarray) -> Instance:
@@ -112,7 +112,7 @@ def test_ppo_update_on_a_fixed_batch_lowers_its_loss():
 
 
 def test_concatenated_batches_score_like_separate_ones():
-    from gnncoord.features import concat_batches, concat_masks
+    from gnncoord.policy.features import concat_batches, concat_masks
 
     torch.manual_seed(0)
     policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()

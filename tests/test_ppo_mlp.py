@@ -8,7 +8,7 @@ import torch
 
 from gnncoord.dynamics import action_mask, replay
 from gnncoord.generator import generate
-from gnncoord.ppo_mlp import (
+from gnncoord.seed_learners.ppo_mlp import (
     Agent,
     Args,
     exploring_start,
@@ -185,7 +185,7 @@ def test_independent_heads_ignore_teammates():
 
 def test_shaping_potential_is_minus_the_supported_distance_to_the_goals():
     from gnncoord.envs import TeamCoordEnv
-    from gnncoord.ppo_mlp import GoalDistancePotential
+    from gnncoord.seed_learners.ppo_mlp import GoalDistancePotential
     from gnncoord.solvers.base import nominal_shortest_paths
 
     inst = generate(num_nodes=7, num_agents=2, density="moderate", seed=5005)
@@ -216,7 +216,7 @@ def test_greedy_rollout_breaks_cycles():
     from plan_checks import revisits
 
     from gnncoord.envs import TeamCoordEnv
-    from gnncoord.ppo_mlp import greedy_rollout
+    from gnncoord.seed_learners.ppo_mlp import greedy_rollout
 
     looped = escaped = 0
     for seed in range(6):
@@ -241,7 +241,7 @@ def episode(rng, agent, length, rewards, agents=2, nodes=6):
 
 
 def test_self_imitation_buffer_keeps_the_best_distinct_episodes_with_their_returns():
-    from gnncoord.ppo_mlp import SelfImitationBuffer
+    from gnncoord.seed_learners.ppo_mlp import SelfImitationBuffer
 
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
@@ -262,7 +262,7 @@ def test_self_imitation_buffer_keeps_the_best_distinct_episodes_with_their_retur
 
 
 def test_self_imitation_step_imitates_only_where_the_return_beats_the_critic():
-    from gnncoord.ppo_mlp import SelfImitationBuffer, self_imitation_update
+    from gnncoord.seed_learners.ppo_mlp import SelfImitationBuffer, self_imitation_update
 
     torch.manual_seed(0)
     rng = np.random.default_rng(1)

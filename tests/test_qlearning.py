@@ -8,8 +8,15 @@ from hypothesis import strategies as st
 
 from gnncoord.dynamics import action_mask, decode_states
 from gnncoord.generator import generate
-from gnncoord.qlearning import QLearningConfig, QTable, ReturnBound, solve_qlearning, solver_reward, train_qlearning
 from gnncoord.reward import RewardConfig
+from gnncoord.seed_learners.qlearning import (
+    QLearningConfig,
+    QTable,
+    ReturnBound,
+    solve_qlearning,
+    solver_reward,
+    train_qlearning,
+)
 from gnncoord.solvers import BudgetExceeded, solve
 
 

@@ -35,13 +35,13 @@ SOLVERS["mip"] = _solve_mip
 
 
 def _solve_qlearning(inst: Instance, **options) -> SolveResult:
-    from ..qlearning import solve_qlearning  # imported on use: learners are heavier than solvers
+    from ..seed_learners.qlearning import solve_qlearning  # imported on use: learners are heavier than solvers
 
     return solve_qlearning(inst, **options)
 
 
 def _solve_ppo_mlp(inst: Instance, **options) -> SolveResult:
-    from ..ppo_mlp import solve_ppo_mlp  # imported on use: torch must not load for the other methods
+    from ..seed_learners.ppo_mlp import solve_ppo_mlp  # imported on use: torch must not load for the other methods
 
     return solve_ppo_mlp(inst, **options)
 

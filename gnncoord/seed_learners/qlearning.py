@@ -31,11 +31,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dynamics import encode_states, joint_step
-from .instance import Instance
-from .reward import RewardConfig
-from .solvers.base import BudgetExceeded, Deadline, SolveResult, failure, finish, nominal_shortest_paths
-from .solvers.jsg import expand, option_table
+from ..dynamics import encode_states, joint_step
+from ..instance import Instance
+from ..reward import RewardConfig
+from ..solvers.base import BudgetExceeded, Deadline, SolveResult, failure, finish, nominal_shortest_paths
+from ..solvers.jsg import expand, option_table
 
 
 @dataclass(frozen=True)

@@ -20,14 +20,14 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from .dynamics import joint_step, replay
-from .envs import TeamCoordEnv
-from .instance import Instance
-from .ppo_objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
+from ..dynamics import joint_step, replay
+from ..envs import TeamCoordEnv
+from ..instance import Instance
+from ..reward import RewardConfig
+from ..solvers.base import SolveResult, failure, finish, nominal_shortest_paths
+from ..threads import single_thread
+from ..training.objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
 from .qlearning import solver_reward
-from .reward import RewardConfig
-from .solvers.base import SolveResult, failure, finish, nominal_shortest_paths
-from .threads import single_thread
 
 #: Logit given to an invalid action: exp() of it underflows to exactly 0 in float32, unlike a
 #: merely large negative number, and unlike -inf it keeps ``p * log p`` finite (0 * -1e9 = 0).
@@ -639,7 +639,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from .instance import load_instances
+    from ..instance import load_instances
 
     args = parse_args(argv)
     instance = load_instances(args.instance)[0] if args.instance else None

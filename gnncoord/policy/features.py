@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .instance import Instance
-from .solvers.base import nominal_shortest_paths
+from ..instance import Instance
+from ..solvers.base import nominal_shortest_paths
 
 NODE_DIM = 12
 EDGE_DIM = 8

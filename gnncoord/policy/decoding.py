@@ -9,12 +9,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .dynamics import joint_step, replay
-from .envs.sampling import default_max_steps
+from ..dynamics import joint_step, replay
+from ..envs.sampling import default_max_steps
+from ..instance import Instance
+from ..threads import single_thread
 from .features import build_batch
-from .instance import Instance
-from .policy import GNNPolicy, action_mask, evaluate_actions
-from .threads import single_thread
+from .network import GNNPolicy, action_mask, evaluate_actions
 
 
 @dataclass

@@ -15,11 +15,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from .dynamics import joint_step
-from .features import build_batch
-from .instance import Instance
-from .policy import GNNPolicy, action_mask, masked_distribution
-from .reward import RewardConfig
+from ..dynamics import joint_step
+from ..instance import Instance
+from ..policy.features import build_batch
+from ..policy.network import GNNPolicy, action_mask, masked_distribution
+from ..reward import RewardConfig
 
 
 @dataclasses.dataclass
@@ -31,7 +31,7 @@ class Sample:
 
 
 def expert_plan(inst: Instance, positions: np.ndarray) -> list[list[int]]:
-    from .solvers import solve
+    from ..solvers import solve
 
     start = dataclasses.replace(inst, starts=tuple(int(p) for p in positions), meta={})
     return solve(start, "astar", time_limit=30).plan
@@ -94,7 +94,7 @@ def expert_samples(instances: list[Instance], reward: RewardConfig) -> list[Samp
 def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: RewardConfig,
                    generator: torch.Generator, max_steps_per_node: int = 3) -> list[Sample]:
     """States the (sampling) policy visits, each labelled with astar's first action from there."""
-    from .policy import evaluate_actions
+    from ..policy.network import evaluate_actions
 
     policy.eval()
     positions = [np.asarray(i.starts) for i in instances]

@@ -20,14 +20,14 @@ import numpy as np
 import torch
 from torch import nn
 
-from .envs import BatchedTeamCoordEnv, InstanceSampler
-from .features import build_batch, concat_batches, concat_masks
-from .generator import DENSITIES
-from .instance import atomic_write_bytes, atomic_write_text, load_instances
-from .policy import GNNPolicy, PolicyConfig, action_mask, evaluate_actions
-from .ppo_objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
-from .reward import RewardConfig
-from .rollout import optimality, run_policy
+from ..envs import BatchedTeamCoordEnv, InstanceSampler
+from ..generator import DENSITIES
+from ..instance import atomic_write_bytes, atomic_write_text, load_instances
+from ..policy.decoding import optimality, run_policy
+from ..policy.features import build_batch, concat_batches, concat_masks
+from ..policy.network import GNNPolicy, PolicyConfig, action_mask, evaluate_actions
+from ..reward import RewardConfig
+from .objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
 
 CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/1"
 

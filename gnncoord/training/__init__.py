@@ -1,0 +1,1 @@
+"""Training the GNN policy: masked PPO, imitation of exact plans, and the PPO objective."""
