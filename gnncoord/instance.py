@@ -143,6 +143,53 @@ class Instance:
         return sup
 
     @cached_property
+    def support_index(self) -> np.ndarray:
+        """``(2, S)`` int64 pairs ``(edge id, support node)``, sorted by edge then node: the sparse ``Z_e``."""
+        if not self.risky_edges:
+            return np.zeros((2, 0), dtype=np.int64)
+        ids = self.edge_between(np.array([r.u for r in self.risky_edges]), np.array([r.v for r in self.risky_edges]))
+        counts = np.array([len(r.support_nodes) for r in self.risky_edges])
+        pairs = np.stack([np.repeat(ids, counts),
+                          np.concatenate([np.asarray(r.support_nodes, dtype=np.int64) for r in self.risky_edges])])
+        return pairs[:, np.lexsort((pairs[1], pairs[0]))]
+
+    @cached_property
+    def is_support_node(self) -> np.ndarray:
+        """``(n,)`` bool: the node supports at least one risky edge."""
+        out = np.zeros(self.num_nodes, dtype=bool)
+        out[self.support_index[1]] = True
+        return out
+
+    @cached_property
+    def csr(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(indptr, neighbour, edge)``: node ``i``'s neighbours ascending are
+        ``neighbour[indptr[i]:indptr[i + 1]]``, joined by edge ids ``edge[...]``."""
+        src = np.concatenate([self.edge_u, self.edge_v])
+        dst = np.concatenate([self.edge_v, self.edge_u])
+        eid = np.concatenate([np.arange(self.num_edges), np.arange(self.num_edges)])
+        order = np.lexsort((dst, src))
+        indptr = np.zeros(self.num_nodes + 1, dtype=np.int64)
+        np.cumsum(np.bincount(src, minlength=self.num_nodes), out=indptr[1:])
+        return indptr, dst[order].astype(np.int64), eid[order].astype(np.int64)
+
+    def edge_between(self, u, v) -> np.ndarray:
+        """Edge ids of the node pairs ``(u[i], v[i])`` (any order), -1 where there is no edge; vectorised."""
+        u, v = np.asarray(u, dtype=np.int64), np.asarray(v, dtype=np.int64)
+        lo, hi = np.minimum(u, v), np.maximum(u, v)
+        keys = self._edge_keys
+        query = lo * self.num_nodes + hi
+        at = np.clip(np.searchsorted(keys[0], query), 0, max(len(keys[0]) - 1, 0))
+        if len(keys[0]) == 0:
+            return np.full(query.shape, -1, dtype=np.int64)
+        return np.where(keys[0][at] == query, keys[1][at], -1)
+
+    @cached_property
+    def _edge_keys(self) -> tuple[np.ndarray, np.ndarray]:
+        keys = self.edge_u * self.num_nodes + self.edge_v
+        order = np.argsort(keys, kind="stable")
+        return keys[order], order.astype(np.int64)
+
+    @cached_property
     def neighbors(self) -> tuple[np.ndarray, ...]:
         """Sorted neighbour array of every node."""
         return tuple(np.flatnonzero(self.edge_id[i] >= 0) for i in range(self.num_nodes))
