@@ -51,14 +51,17 @@ _nonneg_float = _float_from(0.0, strict=False)
 _at_least_one = _float_from(1.0, strict=False)
 
 
-def _int_at_least(lowest: int):
+def _int_at_least(lowest: int, highest: int | None = None, why: str = ""):
+    """An argparse type: an integer >= ``lowest`` (and <= ``highest``, the limit ``why`` names)."""
     def parse(text: str) -> int:
         try:
             x = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text[:40]!r}") from None
         if x < lowest:
             raise argparse.ArgumentTypeError(f"expected an integer >= {lowest}, got {x}")
+        if highest is not None and x > highest:
+            raise argparse.ArgumentTypeError(f"{x} is above the limit of {highest:,} ({why}, docs/sizes.md)")
         return x
     return parse
 
@@ -196,6 +199,10 @@ def _read_plan(path: str) -> list:
         raise UsageError(f"--plan {path}: cannot read ({exc})") from None
     except json.JSONDecodeError as exc:
         raise UsageError(f"--plan {path}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise UsageError(f"--plan {path}: JSON nested too deeply") from None
+    except ValueError as exc:
+        raise UsageError(f"--plan {path}: invalid JSON ({exc})") from None
     plan = data.get("plan") if isinstance(data, dict) else data
     if not isinstance(plan, list) or not all(
             isinstance(step, list) and all(isinstance(a, int) and not isinstance(a, bool) for a in step)
@@ -276,6 +283,7 @@ def cmd_make_eval_set(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from .families import FAMILIES
     from .generator import DENSITIES, SUPPORT_POLICIES
+    from .instance import MAX_AGENTS, MAX_NODES
 
     parser = _Parser(prog="gnncoord", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -287,8 +295,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "at 2-3x and 0.3-0.6x of the edge's base cost, support from the edge's neighbourhood.")
     g.add_argument("--family", choices=FAMILIES, default=None,
                    help="hard-regime instance family (default: the seed's random generator)")
-    g.add_argument("--nodes", type=_int_at_least(2), required=True, help="number of nodes (>= 2; >= 4 with --family)")
-    g.add_argument("--agents", type=_int_at_least(1), required=True, help="team size (>= 1)")
+    node_count = _int_at_least(2, MAX_NODES, "gnncoord.instance.MAX_NODES")
+    team_size = _int_at_least(1, MAX_AGENTS, "gnncoord.instance.MAX_AGENTS")
+    g.add_argument("--nodes", type=node_count, required=True, help="number of nodes (>= 2; >= 4 with --family)")
+    g.add_argument("--agents", type=team_size, required=True, help="team size (>= 1)")
     g.add_argument("--density", choices=DENSITIES, default=None,
                    help="edge density; required without --family, with --family random only (default moderate)")
     g.add_argument("--seed", type=_int_at_least(0), required=True)
@@ -334,9 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "gnncoord.hard_datasets (data/hard), labelled with lower bounds and the best "
                                    "plans of naive, astar, focal, subteam and mip within --label-budget each.")
     e.add_argument("--hard", action="store_true", help="build the hard-regime suites (defaults: data/hard's cells)")
-    e.add_argument("--nodes", type=_int_at_least(2), nargs="+", default=None,
+    e.add_argument("--nodes", type=node_count, nargs="+", default=None,
                    help="node counts (with --hard default 50 100 200 500)")
-    e.add_argument("--agents", type=_int_at_least(1), nargs="+", default=None,
+    e.add_argument("--agents", type=team_size, nargs="+", default=None,
                    help="team sizes (with --hard default 8 16 32 64)")
     e.add_argument("--densities", choices=DENSITIES, nargs="+", default=list(DENSITIES))
     e.add_argument("--count", type=_int_at_least(1), default=None,
@@ -371,6 +381,10 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    except MemoryError:
+        print("error: out of memory: the input is beyond this machine's memory (size limits: docs/sizes.md)",
+              file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":
