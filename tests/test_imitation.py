@@ -22,11 +22,12 @@ def test_canonical_plan_keeps_the_optimal_cost_and_drops_idle_supports(seed):
     traj = replay(inst, canon).positions
     for t, actions in enumerate(canon):
         pos = traj[t]
-        risky = [inst.edge_id[pos[j], a] for j, a in enumerate(actions) if a not in (inst.num_nodes, pos[j])]
+        risky = [int(inst.edge_between(pos[j], a)) for j, a in enumerate(actions) if a not in (inst.num_nodes, pos[j])]
         risky = [e for e in risky if inst.edge_risky[e]]
+        edge_of, node_of = inst.support_index
         for k, a in enumerate(actions):
             if a == inst.num_nodes:
-                assert any(inst.edge_support[e, pos[k]] for e in risky)
+                assert any(((edge_of == e) & (node_of == pos[k])).any() for e in risky)
 
 
 def test_expert_and_dagger_samples_are_valid_and_valued():
@@ -55,5 +56,5 @@ def test_expert_and_dagger_samples_are_valid_and_valued():
 def test_grid_family():
     g = generate_grid(4, 5, 3, seed=0)
     assert g.num_nodes == 20 and g.num_edges == 4 * 4 + 3 * 5
-    assert g.degrees.max() <= 4 and all(s % 5 == 0 for s in g.starts) and all(t % 5 == 4 for t in g.goals)
+    assert np.diff(g.csr[0]).max() <= 4 and all(s % 5 == 0 for s in g.starts) and all(t % 5 == 4 for t in g.goals)
     assert generate_grid(4, 5, 3, seed=0) == g and generate_grid(4, 5, 3, seed=1) != g

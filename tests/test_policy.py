@@ -1,4 +1,5 @@
-"""The GNN policy: relabelling equivariance, size independence, masking, and a PPO update that helps."""
+"""The GNN policy: relabelling equivariance, scale and size independence, options = env mask,
+parallel decoding = one-by-one decoding, coordination inputs, and a PPO update that helps."""
 
 import numpy as np
 import pytest
@@ -7,8 +8,8 @@ import torch
 from gnncoord import Instance
 from gnncoord.dynamics import action_mask as env_mask
 from gnncoord.generator import generate
-from gnncoord.policy.features import build_batch
-from gnncoord.policy.network import GNNPolicy, PolicyConfig, action_mask, evaluate_actions, masked_distribution
+from gnncoord.policy.features import build_batch, concat_batches
+from gnncoord.policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from gnncoord.training.ppo import Args, minibatch_loss
 
 
@@ -22,12 +23,36 @@ def relabel(inst: Instance, perm: np.ndarray) -> Instance:
     return Instance.from_dict(d)
 
 
+def scaled(inst: Instance, factor: float) -> Instance:
+    d = inst.to_dict()
+    for e in d["edges"]:
+        e["cost"] *= factor
+    for r in d["risky_edges"]:
+        r["reduced_cost"] *= factor
+    d["support_cost"] *= factor
+    return Instance.from_dict(d)
+
+
 def random_team_states(seed: int, count: int, nodes: tuple[int, int], density: str):
     """``count`` random instances (1-4 agents) with every agent at a random node."""
     rng = np.random.default_rng(seed)
     instances = [generate(num_nodes=int(rng.integers(*nodes)), num_agents=int(rng.integers(1, 5)),
-                          density=density, seed=s) for s in range(count)]
+                          density=density, seed=s, support=["endpoints", "any"][s % 2], common_endpoints=s % 3 == 0)
+                 for s in range(count)]
     return instances, [rng.integers(0, i.num_nodes, size=i.num_agents) for i in instances]
+
+
+def option_logits(policy, batch) -> list[dict[int, float]]:
+    """Each agent's logit per SPEC action, with nobody decided."""
+    with torch.no_grad():
+        encoded = policy.encode(batch)
+        none = torch.full((batch.rank.shape[0],), -1)
+        logits = policy.option_logits(batch, encoded, none, torch.ones_like(none, dtype=torch.bool))
+    out = []
+    for k in range(batch.rank.shape[0]):
+        rows = batch.slots[k]
+        out.append({int(batch.cand_action[r]): float(logits[k, j]) for j, r in enumerate(rows) if r >= 0})
+    return out
 
 
 @pytest.mark.parametrize("conv", ["gine", "gatv2", "transformer"])
@@ -39,50 +64,62 @@ def test_logits_are_equivariant_under_node_relabelling(conv):
     perm = np.random.default_rng(1).permutation(9)
     twin = relabel(inst, perm)
     positions = np.array([1, 4, 4])
-    with torch.no_grad():
-        logits, value = policy(build_batch([inst], [positions]))
-        logits2, value2 = policy(build_batch([twin], [perm[positions]]))
+    logits = option_logits(policy, build_batch([inst], [positions]))
+    logits2 = option_logits(policy, build_batch([twin], [perm[positions]]))
     n = inst.num_nodes
-    mask = env_mask(inst, positions)
     for k in range(3):
-        for j in np.flatnonzero(mask[k]):
-            mapped = n if j == n else perm[j]
-            assert logits[k, j].item() == pytest.approx(logits2[k, mapped].item(), abs=1e-4)
-    assert value.item() == pytest.approx(value2.item(), abs=1e-4)
+        assert len(logits[k]) == len(logits2[k])
+        for action, value in logits[k].items():
+            mapped = n if action == n else int(perm[action])
+            assert value == pytest.approx(logits2[k][mapped], abs=1e-4)
+    with torch.no_grad():
+        assert policy(build_batch([inst], [positions])).item() == pytest.approx(
+            policy(build_batch([twin], [perm[positions]])).item(), abs=1e-4)
+
+
+def test_features_and_logits_do_not_change_when_every_cost_is_scaled():
+    torch.manual_seed(0)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()
+    inst = generate(num_nodes=10, num_agents=3, density="moderate", seed=5, support="any", support_cost=0.2,
+                    common_endpoints=False, cost_jitter=0.4)
+    positions = np.array([0, 3, 3])
+    a, b = build_batch([inst], [positions]), build_batch([scaled(inst, 7.5)], [positions])
+    for key in ("x", "edge_attr", "agent_x", "cand_x"):
+        assert torch.allclose(getattr(a, key), getattr(b, key), atol=1e-5), key
+    for la, lb in zip(option_logits(policy, a), option_logits(policy, b)):
+        assert la == pytest.approx(lb, abs=1e-4)
 
 
 def test_one_set_of_weights_runs_on_any_size_and_team():
     policy = GNNPolicy(PolicyConfig(hidden=32, layers=2)).eval()
     instances = [generate(num_nodes=n, num_agents=k, density="moderate", seed=n + k) for n, k in
                  [(5, 1), (5, 6), (60, 2), (60, 6), (23, 4)]]
-    positions = [np.array(i.starts) for i in instances]
-    batch = build_batch(instances, positions)
+    batch = build_batch(instances, [np.array(i.starts) for i in instances])
     with torch.no_grad():
-        actions, logprob, entropy, value = evaluate_actions(policy, batch, action_mask(batch))
+        actions, logprob, entropy, value = evaluate_actions(policy, batch)
     assert actions.shape == (19,) and logprob.shape == value.shape == (5,)
     assert torch.isfinite(logprob).all() and torch.isfinite(entropy).all() and torch.isfinite(value).all()
 
 
-def test_masked_actions_have_probability_zero_and_match_the_env():
+def test_options_are_exactly_the_env_mask_and_sampled_actions_are_allowed():
     policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()
     instances, positions = random_team_states(0, 20, (3, 15), "dense")
     batch = build_batch(instances, positions)
-    mask = action_mask(batch)
-    expected = np.zeros(mask.shape, dtype=bool)
     row = 0
     for inst, pos in zip(instances, positions):
-        m = env_mask(inst, pos)
-        expected[row: row + inst.num_agents, : inst.num_nodes + 1] = m
+        mask = env_mask(inst, pos)
+        for k in range(inst.num_agents):
+            listed = sorted(int(batch.cand_action[r]) for r in batch.slots[row + k] if r >= 0)
+            assert listed == np.flatnonzero(mask[k]).tolist()
         row += inst.num_agents
-    assert np.array_equal(mask.numpy(), expected)
-    with torch.no_grad():
-        logits, _ = policy(batch)
-        probs = masked_distribution(logits, mask).probs
-    assert torch.all(probs[~mask] == 0)
-    assert torch.allclose(probs.sum(dim=1), torch.ones(len(probs)))
-    for _ in range(20):
-        actions, _, _, _ = evaluate_actions(policy, batch, mask)
-        assert mask[torch.arange(len(actions)), actions].all()
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(10):
+        with torch.no_grad():
+            actions, _, _, _ = evaluate_actions(policy, batch, generator=generator)
+        row = 0
+        for inst, pos in zip(instances, positions):
+            assert env_mask(inst, pos)[np.arange(inst.num_agents), actions[row: row + inst.num_agents].numpy()].all()
+            row += inst.num_agents
 
 
 def test_ppo_update_on_a_fixed_batch_lowers_its_loss():
@@ -91,16 +128,14 @@ def test_ppo_update_on_a_fixed_batch_lowers_its_loss():
     args = Args(num_envs=8, num_steps=2)
     instances = [generate(num_nodes=7, num_agents=2, density="moderate", seed=s) for s in range(8)]
     batches = [build_batch(instances, [np.array(i.starts) for i in instances])]
-    masks = [action_mask(batches[0])]
     with torch.no_grad():
-        actions, old_logprob, _, old_values = evaluate_actions(policy, batches[0], masks[0])
+        actions, old_logprob, _, old_values = evaluate_actions(policy, batches[0])
     advantages = torch.linspace(-1, 1, 8)
     returns = old_values + advantages
     optimizer = torch.optim.Adam(policy.parameters(), lr=1e-2)
     losses, clipfracs = [], []
     for _ in range(15):
-        loss, stats = minibatch_loss(policy, args, batches, masks, [actions], old_logprob, advantages, returns,
-                                     old_values)
+        loss, stats = minibatch_loss(policy, args, batches, [actions], old_logprob, advantages, returns, old_values)
         assert torch.isfinite(loss) and torch.isfinite(stats["kl"])
         losses.append(loss.item())
         clipfracs.append(stats["clipfrac"].item())
@@ -112,21 +147,43 @@ def test_ppo_update_on_a_fixed_batch_lowers_its_loss():
 
 
 def test_concatenated_batches_score_like_separate_ones():
-    from gnncoord.policy.features import concat_batches, concat_masks
-
     torch.manual_seed(0)
     policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()
     groups = [[generate(num_nodes=n, num_agents=k, density="dense", seed=n * k) for n, k in pairs]
               for pairs in ([(5, 2), (8, 3)], [(12, 1)], [(6, 4), (9, 2), (7, 2)])]
     batches = [build_batch(g, [np.array(i.starts) for i in g]) for g in groups]
-    masks = [action_mask(b) for b in batches]
     with torch.no_grad():
-        separate = [evaluate_actions(policy, b, m, greedy=True) for b, m in zip(batches, masks)]
-        actions, logprob, entropy, value = evaluate_actions(policy, concat_batches(batches), concat_masks(masks),
+        separate = [evaluate_actions(policy, b, greedy=True) for b in batches]
+        actions, logprob, entropy, value = evaluate_actions(policy, concat_batches(batches),
                                                             actions=torch.cat([s[0] for s in separate]))
     assert torch.allclose(logprob, torch.cat([s[1] for s in separate]), atol=1e-5)
     assert torch.allclose(value, torch.cat([s[3] for s in separate]), atol=1e-5)
     assert torch.allclose(entropy, torch.cat([s[2] for s in separate]), atol=1e-5)
+
+
+def one_by_one(policy, batch, greedy_pick=True):
+    """Reference decoder: agents decide strictly one after another in team order."""
+    with torch.no_grad():
+        encoded = policy.encode(batch)
+        chosen = torch.full((batch.rank.shape[0],), -1)
+        for r in range(int(batch.rank.max()) + 1):
+            who = batch.rank == r
+            logits = policy.option_logits(batch, encoded, chosen, who)
+            pick = logits.argmax(dim=1)
+            chosen[who] = batch.slots[who].gather(1, pick[:, None]).squeeze(1)
+    return batch.cand_action[chosen]
+
+
+def test_parallel_rounds_decode_exactly_like_one_agent_at_a_time():
+    """Uncoupled agents decide at once; the plan and its probability equal strict sequential decoding."""
+    torch.manual_seed(3)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()
+    instances, positions = random_team_states(4, 40, (5, 20), "moderate")
+    batch = build_batch(instances, positions)
+    assert 0 < int(batch.coupled.sum()) < batch.rank.shape[0]  # both kinds occur
+    with torch.no_grad():
+        actions, _, _, _ = evaluate_actions(policy, batch, greedy=True)
+    assert torch.equal(actions, one_by_one(policy, batch))
 
 
 def test_decoded_teams_never_idle_and_log_probs_match_teacher_forcing():
@@ -134,31 +191,64 @@ def test_decoded_teams_never_idle_and_log_probs_match_teacher_forcing():
     policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()
     instances, positions = random_team_states(2, 16, (4, 12), "moderate")
     batch = build_batch(instances, positions)
-    mask = action_mask(batch)
     generator = torch.Generator().manual_seed(0)
+    stay = batch.agent_node - torch.repeat_interleave(
+        torch.tensor([0] + list(np.cumsum([i.num_nodes for i in instances])[:-1])),
+        torch.tensor([i.num_agents for i in instances]))
+    support = torch.repeat_interleave(torch.tensor([i.num_nodes for i in instances]),
+                                      torch.tensor([i.num_agents for i in instances]))
     for _ in range(10):
         with torch.no_grad():
-            actions, logprob, _, _ = evaluate_actions(policy, batch, mask, generator=generator)
-            _, rescored, _, _ = evaluate_actions(policy, batch, mask, actions=actions)
+            actions, logprob, _, _ = evaluate_actions(policy, batch, generator=generator)
+            _, rescored, _, _ = evaluate_actions(policy, batch, actions=actions)
         assert torch.allclose(logprob, rescored, atol=1e-5)
         assert torch.isfinite(logprob).all()
-        moved = (actions != batch.stay_action) & (actions != batch.support_action)
-        per_team = torch.zeros(batch.num_graphs).index_add_(0, batch.graph_of_agent, moved.float())
+        moved = (actions != stay) & (actions != support)
+        per_team = torch.zeros(batch.num_graphs).index_add_(0, batch.agent_graph, moved.float())
         assert (per_team >= 1).all()  # a joint step in which nobody moves is never chosen
 
 
 def test_later_agents_see_earlier_support():
-    """Flipping agent 0 between stay and support changes agent 1's move scores only on edges it covers."""
+    """Flipping agent 0 between stay and support changes agent 1's scores only on the move it covers."""
     from conftest import make
 
     torch.manual_seed(0)
     policy = GNNPolicy(PolicyConfig(hidden=16, layers=1)).eval()
     inst = make(4, [(0, 1, 2.0), (1, 2, 1.0), (0, 3, 1.0)], [(0, 1, 0.5, (0,))], starts=(0, 0), goals=(2, 2))
     batch = build_batch([inst], [np.array([0, 0])])
+    assert batch.coupled.all()
+    slot = {int(batch.cand_action[r]): int(r) for r in batch.slots[0] if r >= 0}
     with torch.no_grad():
         encoded = policy.encode(batch)
-        decided = torch.tensor([True, False])
-        stay = policy.action_logits(batch, encoded, torch.tensor([0, 0]), decided)
-        support = policy.action_logits(batch, encoded, torch.tensor([4, 0]), decided)
-    assert torch.equal(stay[0], support[0])  # agent 0 decides first: unaffected
-    assert not torch.allclose(stay[1, 1], support[1, 1])  # agent 1's move along the covered risky edge 0-1
+        second = torch.tensor([False, True])
+        stay = policy.option_logits(batch, encoded, torch.tensor([slot[0], -1]), second)[0]
+        support = policy.option_logits(batch, encoded, torch.tensor([slot[4], -1]), second)[0]
+    actions = [int(batch.cand_action[r]) for r in batch.slots[1] if r >= 0]
+    changed = [a for a, x, y in zip(actions, stay, support) if abs(float(x - y)) > 1e-6]
+    assert changed == [1]  # agent 1's move along the covered risky edge 0-1, nothing else
+
+
+def test_two_identical_agents_split_into_mover_and_supporter():
+    """Two agents with one start and one goal, a risky edge worth supporting: after a few imitation steps
+    greedy decoding sends one across while the other supports (no symmetric deadlock)."""
+    from conftest import make
+
+    from gnncoord.dynamics import replay
+    from gnncoord.policy.decoding import run_policy
+    from gnncoord.reward import RewardConfig
+    from gnncoord.solvers import solve
+    from gnncoord.training.imitation import expert_samples, fit
+
+    torch.manual_seed(0)
+    inst = make(2, [(0, 1, 4.0)], [(0, 1, 0.5, (0,))], starts=(0, 0), goals=(1, 1))
+    batch = build_batch([inst], [np.array([0, 0])])
+    assert not torch.equal(batch.agent_x[0], batch.agent_x[1])  # the rank at the node tells them apart
+    policy = GNNPolicy(PolicyConfig(hidden=32, layers=2))
+    optimizer = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    samples = expert_samples([inst], RewardConfig())
+    fit(policy, optimizer, samples, 150, 8, np.random.default_rng(0), 0.5)
+    outcome = run_policy(policy, [inst], break_cycles=False)[0]
+    assert outcome.reached and outcome.cost == pytest.approx(solve(inst, "astar").cost)
+    first = outcome.plan[0]
+    assert sorted(first) == [1, inst.num_nodes]  # one moves to node 1, the other supports
+    assert replay(inst, outcome.plan).cost == pytest.approx(outcome.cost)

@@ -14,7 +14,7 @@ from ..envs.sampling import default_max_steps
 from ..instance import Instance
 from ..threads import single_thread
 from .features import build_batch
-from .network import GNNPolicy, action_mask, evaluate_actions
+from .network import GNNPolicy, evaluate_actions
 
 
 @dataclass
@@ -77,7 +77,7 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles):
     active = [i for i, inst in enumerate(instances) if not np.array_equal(positions[i], inst.goals)]
     while active:
         batch = build_batch([instances[i] for i in active], [positions[i] for i in active])
-        actions, _, _, _ = evaluate_actions(policy, batch, action_mask(batch), greedy=greedy, generator=generator)
+        actions, _, _, _ = evaluate_actions(policy, batch, greedy=greedy, generator=generator)
         actions = actions.numpy()
         chosen, offset = {}, 0
         for i in active:
@@ -107,7 +107,7 @@ def _escapes(policy, instances, positions, visited, looping, generator) -> dict[
     """For each looping team, the most probable sampled joint action leading to an unvisited state."""
     copies = [i for i in looping for _ in range(ESCAPE_SAMPLES)]
     batch = build_batch([instances[i] for i in copies], [positions[i] for i in copies])
-    actions, logprob, _, _ = evaluate_actions(policy, batch, action_mask(batch), greedy=False, generator=generator)
+    actions, logprob, _, _ = evaluate_actions(policy, batch, greedy=False, generator=generator)
     actions, logprob = actions.numpy(), logprob.numpy()
     escapes, offset = {}, 0
     for copy, i in enumerate(copies):

@@ -1,13 +1,19 @@
-"""The size-generalising GNN actor-critic: message passing over agent copies, pointer-style action heads.
+"""The size-generalising GNN actor-critic: one shared graph encoding per state, a pointer over each agent's options.
 
-No parameter depends on the number of nodes or agents: node and edge encoders are shared, each
-move is scored from (agent, destination, edge) embeddings, stay and support from the agent's own
-embedding, and the value is a sum of per-agent terms (team cost is a sum over agents).
+No parameter depends on the number of nodes or agents. The encoder runs message passing once over
+the team's graph (O(n + m) per state, not per agent); each agent is read out at its node together
+with its own goal-relative inputs; every option (move along an edge, stay, support) is scored from
+(agent, destination node, edge, option features). The value is a sum of per-agent terms.
 
-Agents decide one after another (in team order) from one shared encoding: each sees an embedding of
-its earlier teammates' choices and, per candidate move, whether an earlier teammate's support covers
-it. Independent per-agent heads cannot coordinate two identical agents: greedily both would support
-(or both cross) and a team could wait forever; measured in docs/training.md.
+Agents decide in team order, and two *dynamic* inputs carry what coordination needs: whether an
+earlier teammate's support already covers a move, and whether an earlier teammate crosses an edge
+that my node supports; the team's last agent must move when nobody else did (a joint step in which
+nobody moves never helps). Identical agents stay distinguishable through their rank at a node, so
+two of them split into mover and supporter instead of deadlocking. Because the dynamic inputs only
+ever come from *coupled* agents (see :mod:`gnncoord.policy.features`), uncoupled agents decide in
+one parallel round, then the coupled ones one rank at a time, then the last agent: the same
+distribution as deciding one by one, in ``2 + (coupled ranks)`` cheap rounds over cached encodings
+(the first layer of the option scorer is precomputed; a round adds only the dynamic term).
 """
 
 from __future__ import annotations
@@ -19,10 +25,11 @@ from torch import nn
 from torch_geometric.nn import GATv2Conv, GINEConv, TransformerConv
 from torch_geometric.utils import scatter
 
-from .features import EDGE_DIM, NODE_DIM, AgentBatch
+from .features import AGENT_DIM, CAND_DIM, DYNAMIC_DIM, EDGE_DIM, MOVE, NODE_DIM, SUPPORT, StateBatch
 
-#: Logit of a forbidden action: exp() of it is exactly 0 in float32, and 0 * it stays finite.
+#: Logit of a forbidden option: exp() of it is exactly 0 in float32, and 0 * it stays finite.
 MASKED_LOGIT = -1e9
+_NO_RANK = 1 << 30
 
 
 @dataclass(frozen=True)
@@ -48,8 +55,16 @@ def mlp(*sizes: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+@dataclass
+class Encoded:
+    """What one encoder pass caches for every decision round."""
+
+    pre: torch.Tensor  # (C, h) first layer of the option scorer, without the dynamic term
+    value: torch.Tensor  # (B,)
+
+
 class GNNPolicy(nn.Module):
-    """Actor-critic over an :class:`AgentBatch`: ``(logits (K, A), value (B,))``."""
+    """Actor-critic over a :class:`StateBatch`."""
 
     def __init__(self, config: PolicyConfig = PolicyConfig()):
         super().__init__()
@@ -71,109 +86,131 @@ class GNNPolicy(nn.Module):
             self.convs.append(conv)
             # LayerNorm per node keeps activations independent of graph size (no batch statistics).
             self.norms.append(nn.LayerNorm(h))
-        # Agents decide in team order; each sees a summary of its earlier teammates' choices, and every
-        # candidate move knows whether an earlier teammate's support already covers its edge.
-        self.choice_embed = mlp(3 + h, h, h)
-        self.move_head = mlp(5 * h + 2, h, 1)
-        self.stay_head = mlp(3 * h + 1, h, 1)
-        self.support_head = mlp(3 * h + 1, h, 1)
-        self.value_head = mlp(2 * h, h, 1)
+        self.agent_in = mlp(AGENT_DIM + 2 * h, h, h)
+        self.no_edge = nn.Parameter(torch.zeros(h))
+        self.option_static = nn.Linear(3 * h + CAND_DIM, h)
+        self.option_dynamic = nn.Linear(DYNAMIC_DIM, h, bias=False)
+        self.option_out = mlp(h, h, 1)
+        self.value_head = mlp(h, h, 1)
 
-    def encode(self, batch: AgentBatch):
-        """Node embeddings, edge embeddings, per-agent embeddings and the team values."""
+    def encode(self, batch: StateBatch) -> Encoded:
         h = self.node_in(batch.x)
         e = self.edge_in(batch.edge_attr)
         for conv, norm in zip(self.convs, self.norms):
             h = norm(h + conv(h, batch.edge_index, e))
-        num_agents = batch.self_node.shape[0]
-        me = h[batch.self_node]
-        context = scatter(h, batch.copy_of_node, dim=0, dim_size=num_agents, reduce="mean")
-        agent = torch.cat([me, context], dim=1)
-        value = scatter(self.value_head(agent).squeeze(1), batch.graph_of_agent, dim=0,
-                        dim_size=batch.num_graphs, reduce="sum")
-        return h, e, agent, value
+        context = scatter(h, batch.node_graph, dim=0, dim_size=batch.num_graphs, reduce="mean")
+        agent = self.agent_in(torch.cat([batch.agent_x, h[batch.agent_node], context[batch.agent_graph]], dim=1))
+        edge = torch.where((batch.cand_edge >= 0)[:, None], e[batch.cand_edge.clamp(min=0)], self.no_edge)
+        pre = self.option_static(torch.cat([agent[batch.cand_agent], h[batch.cand_node], edge, batch.cand_x], dim=1))
+        value = scatter(self.value_head(agent).squeeze(1), batch.agent_graph, dim=0, dim_size=batch.num_graphs,
+                        reduce="sum")
+        return Encoded(pre, value)
 
-    def action_logits(self, batch: AgentBatch, encoded, actions: torch.Tensor, decided: torch.Tensor):
-        """``(K, A)`` logits of every agent given the actions of the ``decided`` teammates before it."""
-        h, e, agent, _ = encoded
-        num_agents = agent.shape[0]
-        is_stay = actions == batch.stay_action
-        is_support = actions == batch.support_action
-        kind = torch.stack([is_stay, is_support, ~(is_stay | is_support)], dim=1).to(h.dtype)
-        dest = torch.where(is_stay | is_support, batch.self_node, batch.self_node - batch.stay_action + actions)
-        choice = self.choice_embed(torch.cat([kind, h[dest]], dim=1)) * decided[:, None].to(h.dtype)
-        mates_before = scatter(choice[batch.mate_src], batch.mate_dst, dim=0, dim_size=num_agents, reduce="sum")
-        supporting = (is_support & decided)[batch.mate_src].to(h.dtype)
-        support_at = scatter(supporting, batch.mate_node, dim=0, dim_size=h.shape[0], reduce="max")
-        covered = scatter(support_at[batch.pair_node], batch.pair_cand, dim=0,
-                          dim_size=batch.cand_edge.shape[0], reduce="max")
-        full = torch.cat([agent, mates_before, batch.last[:, None].to(h.dtype)], dim=1)
-        dest_node = batch.edge_index[1, batch.cand_edge]
-        move = self.move_head(torch.cat([full[batch.cand_agent], h[dest_node], e[batch.cand_edge],
-                                         covered[:, None]], dim=1))
-        logits = torch.full((num_agents, batch.num_actions), MASKED_LOGIT, dtype=h.dtype, device=h.device)
-        rows = torch.arange(num_agents, device=h.device)
-        logits[batch.cand_agent, batch.cand_action] = move.squeeze(1)
-        idle = self.stay_head(full).squeeze(1), self.support_head(full).squeeze(1)
-        # A joint step in which nobody moves leaves the state as it is at a cost >= 0: never useful. The
-        # last agent to decide must therefore move when every earlier teammate stayed or supported.
-        moved_before = scatter((~(is_stay | is_support) & decided)[batch.mate_src].to(h.dtype), batch.mate_dst,
-                               dim=0, dim_size=num_agents, reduce="max")
-        forced = batch.last & (moved_before == 0) & (batch.cand_agent.bincount(minlength=num_agents) > 0)
-        logits[rows, batch.stay_action] = torch.where(forced, torch.full_like(idle[0], MASKED_LOGIT), idle[0])
-        logits[rows, batch.support_action] = torch.where(forced, torch.full_like(idle[1], MASKED_LOGIT), idle[1])
-        return logits
+    def option_logits(self, batch: StateBatch, encoded: Encoded, chosen: torch.Tensor, who: torch.Tensor):
+        """``(len(who), D)`` logits over the option slots of agents ``who`` given the ``chosen`` options
+        (candidate rows, -1 = undecided) of their teammates."""
+        dynamic, forced = dynamic_inputs(batch, chosen)
+        slots = batch.slots[who]
+        valid = slots >= 0
+        rows = slots.clamp(min=0)
+        z = encoded.pre[rows] + self.option_dynamic(dynamic[rows])
+        logits = self.option_out(nn.functional.silu(z)).squeeze(-1)
+        idle = batch.cand_kind[rows] != MOVE
+        allowed = valid & ~(forced[who][:, None] & idle)
+        return torch.where(allowed, logits, torch.full_like(logits, MASKED_LOGIT))
 
-    def forward(self, batch: AgentBatch, actions: torch.Tensor | None = None):
-        """Teacher-forced logits for given joint ``actions`` (default: everyone stays) and values."""
-        encoded = self.encode(batch)
-        if actions is None:
-            actions = batch.stay_action
-        decided = torch.ones_like(actions, dtype=torch.bool)
-        return self.action_logits(batch, encoded, actions, decided), encoded[3]
+    def forward(self, batch: StateBatch) -> torch.Tensor:
+        """The team values ``(B,)``."""
+        return self.encode(batch).value
 
     def config_dict(self) -> dict:
         return asdict(self.config)
 
 
-def masked_distribution(logits: torch.Tensor, mask: torch.Tensor) -> torch.distributions.Categorical:
-    """Per-agent categorical over allowed actions only (``mask`` True = allowed)."""
-    return torch.distributions.Categorical(logits=torch.where(mask, logits, torch.full_like(logits, MASKED_LOGIT)))
+def dynamic_inputs(batch: StateBatch, chosen: torch.Tensor):
+    """Per option: covered by an earlier teammate's support / my node supports an earlier teammate's
+    crossing; per agent: forced to move. ``chosen`` holds each agent's option row, -1 if undecided."""
+    device = batch.rank.device
+    decided = chosen >= 0
+    kind = torch.where(decided, batch.cand_kind[chosen.clamp(min=0)], -1)
+    num_nodes = batch.x.shape[0]
+    supporting = decided & (kind == SUPPORT)
+    min_support = torch.full((num_nodes,), _NO_RANK, dtype=torch.long, device=device)
+    min_support = min_support.scatter_reduce(0, batch.agent_node[supporting], batch.rank[supporting], "amin")
+    mover_rank = batch.rank[batch.cand_agent[batch.pair_cand]]
+    pair_covered = (min_support[batch.pair_node] < mover_rank).to(batch.x.dtype)
+    covered = torch.zeros(batch.cand_x.shape[0], dtype=batch.x.dtype, device=device)
+    covered = covered.scatter_reduce(0, batch.pair_cand, pair_covered, "amax")
+    is_chosen = torch.zeros(batch.cand_x.shape[0], dtype=torch.bool, device=device)
+    is_chosen[chosen[decided]] = True
+    crossing = is_chosen[batch.pair_cand]
+    min_cross = torch.full((num_nodes,), _NO_RANK, dtype=torch.long, device=device)
+    min_cross = min_cross.scatter_reduce(0, batch.pair_node[crossing], mover_rank[crossing], "amin")
+    needed_agent = min_cross[batch.agent_node] < batch.rank
+    needed = ((batch.cand_kind == SUPPORT) & needed_agent[batch.cand_agent]).to(batch.x.dtype)
+    moved = (decided & (kind == MOVE) & ~batch.last).to(batch.x.dtype)
+    team_moved = scatter(moved, batch.agent_graph, dim=0, dim_size=batch.num_graphs, reduce="max")
+    has_move = scatter((batch.cand_kind == MOVE).to(batch.x.dtype), batch.cand_agent, dim=0,
+                       dim_size=batch.rank.shape[0], reduce="max")
+    forced = batch.last & (team_moved[batch.agent_graph] == 0) & (has_move > 0)
+    return torch.stack([covered, needed], dim=1), forced
 
 
-def action_mask(batch: AgentBatch) -> torch.Tensor:
-    """``(K, A)`` bool: the actions the featuriser listed (neighbours, stay, support)."""
-    num_agents = batch.self_node.shape[0]
-    mask = torch.zeros((num_agents, batch.num_actions), dtype=torch.bool)
-    mask[batch.cand_agent, batch.cand_action] = True
-    rows = torch.arange(num_agents)
-    mask[rows, batch.stay_action] = True
-    mask[rows, batch.support_action] = True
-    return mask
+def _rounds(batch: StateBatch) -> list[torch.Tensor]:
+    """Agent masks of the decision rounds: uncoupled (not last) at once, coupled rank by rank, then the last."""
+    free = ~batch.coupled & ~batch.last
+    rounds = [free] if bool(free.any()) else []
+    coupled = batch.coupled & ~batch.last
+    if bool(coupled.any()):
+        for r in torch.unique(batch.rank[coupled]).tolist():
+            rounds.append(coupled & (batch.rank == r))
+    rounds.append(batch.last.clone())
+    return rounds
 
 
-def evaluate_actions(policy: GNNPolicy, batch: AgentBatch, mask: torch.Tensor, actions: torch.Tensor | None = None,
+def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor | None = None,
                      greedy: bool = False, generator: torch.Generator | None = None):
-    """Sample (or score given) joint actions; returns ``(actions, logprob, entropy, value)`` per team.
+    """Decode (greedy or sampled) or score given joint ``actions``: ``(actions, logprob, entropy, value)``.
 
-    Agents decide one after another in team order, each conditioned on its earlier teammates' choices;
-    log-probabilities and entropies are summed over a team, entropies over valid actions only.
+    Actions are SPEC actions per agent (destination node, own node = stay, ``n`` = support);
+    log-probabilities and entropies are summed over each team.
     """
     encoded = policy.encode(batch)
-    if actions is None:
-        actions = batch.stay_action.clone()
-        for r in range(int(batch.rank.max()) + 1 if len(batch.rank) else 0):
-            logits = policy.action_logits(batch, encoded, actions, batch.rank < r)
-            now = batch.rank == r
-            dist = masked_distribution(logits[now], mask[now])
+    num_agents = batch.rank.shape[0]
+    if actions is not None:
+        chosen_slot = _slot_of(batch, actions)
+        chosen = batch.slots.gather(1, chosen_slot[:, None]).squeeze(1)
+        logits = policy.option_logits(batch, encoded, chosen, torch.ones(num_agents, dtype=torch.bool,
+                                                                         device=chosen.device))
+        logp = torch.log_softmax(logits, dim=1)
+        agent_logp = logp.gather(1, chosen_slot[:, None]).squeeze(1)
+        agent_entropy = -(logp.exp() * logp).sum(dim=1)
+    else:
+        chosen = torch.full((num_agents,), -1, dtype=torch.long, device=batch.rank.device)
+        agent_logp = torch.zeros(num_agents, device=batch.rank.device)
+        agent_entropy = torch.zeros(num_agents, device=batch.rank.device)
+        for who in _rounds(batch):
+            logits = policy.option_logits(batch, encoded, chosen, who)
+            logp = torch.log_softmax(logits, dim=1)
             if greedy:
-                chosen = dist.probs.argmax(dim=1)
+                pick = logits.argmax(dim=1)
             else:
-                chosen = torch.multinomial(dist.probs, 1, generator=generator).squeeze(1)
-            actions = actions.clone()
-            actions[now] = chosen
-    logits = policy.action_logits(batch, encoded, actions, torch.ones_like(actions, dtype=torch.bool))
-    dist = masked_distribution(logits, mask)
-    logprob = scatter(dist.log_prob(actions), batch.graph_of_agent, dim=0, dim_size=batch.num_graphs, reduce="sum")
-    entropy = scatter(dist.entropy(), batch.graph_of_agent, dim=0, dim_size=batch.num_graphs, reduce="sum")
-    return actions, logprob, entropy, encoded[3]
+                pick = torch.multinomial(logp.exp(), 1, generator=generator).squeeze(1)
+            chosen = chosen.clone()
+            chosen[who] = batch.slots[who].gather(1, pick[:, None]).squeeze(1)
+            agent_logp[who] = logp.gather(1, pick[:, None]).squeeze(1)
+            agent_entropy[who] = -(logp.exp() * logp).sum(dim=1)
+        actions = batch.cand_action[chosen]
+    logprob = scatter(agent_logp, batch.agent_graph, dim=0, dim_size=batch.num_graphs, reduce="sum")
+    entropy = scatter(agent_entropy, batch.agent_graph, dim=0, dim_size=batch.num_graphs, reduce="sum")
+    return actions, logprob, entropy, encoded.value
+
+
+def _slot_of(batch: StateBatch, actions: torch.Tensor) -> torch.Tensor:
+    """The option slot of each agent's SPEC action; an action the agent does not have is an error."""
+    table = torch.where(batch.slots >= 0, batch.cand_action[batch.slots.clamp(min=0)], -1)
+    match = table == actions[:, None]
+    if not bool(match.any(dim=1).all()):
+        bad = int((~match.any(dim=1)).nonzero()[0])
+        raise ValueError(f"agent row {bad}: action {int(actions[bad])} is not one of its options")
+    return match.to(torch.int8).argmax(dim=1)

@@ -18,7 +18,7 @@ from torch import nn
 from ..dynamics import joint_step
 from ..instance import Instance
 from ..policy.features import build_batch
-from ..policy.network import GNNPolicy, action_mask, masked_distribution
+from ..policy.network import GNNPolicy, evaluate_actions
 from ..reward import RewardConfig
 
 
@@ -71,11 +71,12 @@ def canonical_plan(inst: Instance, positions: np.ndarray, plan: list[list[int]])
     out = []
     for actions in plan:
         actions = np.asarray(actions).copy()
-        movers = [j for j in range(len(actions)) if actions[j] not in (n, pos[j])]
-        risky_edges = [inst.edge_id[pos[j], actions[j]] for j in movers]
-        risky_edges = [e for e in risky_edges if inst.edge_risky[e]]
+        movers = np.array([j for j in range(len(actions)) if actions[j] not in (n, pos[j])], dtype=np.int64)
+        crossed = inst.edge_between(pos[movers], actions[movers]) if len(movers) else np.zeros(0, dtype=np.int64)
+        edge_of, node_of = inst.support_index
+        helpful = set(node_of[np.isin(edge_of, crossed[inst.edge_risky[crossed]])].tolist())
         for k in np.flatnonzero(actions == n):
-            if not any(inst.edge_support[e, pos[k]] for e in risky_edges):
+            if int(pos[k]) not in helpful:
                 actions[k] = pos[k]
         out.append(actions.tolist())
         pos = joint_step(inst, pos, actions).next_positions
@@ -94,8 +95,6 @@ def expert_samples(instances: list[Instance], reward: RewardConfig) -> list[Samp
 def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: RewardConfig,
                    generator: torch.Generator, max_steps_per_node: int = 3) -> list[Sample]:
     """States the (sampling) policy visits, each labelled with astar's first action from there."""
-    from ..policy.network import evaluate_actions
-
     policy.eval()
     positions = [np.asarray(i.starts) for i in instances]
     active = list(range(len(instances)))
@@ -104,7 +103,7 @@ def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: RewardC
         if not active:
             break
         batch = build_batch([instances[i] for i in active], [positions[i] for i in active])
-        actions, _, _, _ = evaluate_actions(policy, batch, action_mask(batch), generator=generator)
+        actions, _, _, _ = evaluate_actions(policy, batch, generator=generator)
         actions = actions.numpy()
         offset, still = 0, []
         for i in active:
@@ -129,8 +128,9 @@ def fit(policy: GNNPolicy, optimizer, samples: list[Sample], steps: int, batch_s
         chosen = [samples[i] for i in pick]
         batch = build_batch([s.instance for s in chosen], [s.positions for s in chosen])
         target = torch.from_numpy(np.concatenate([s.action for s in chosen]))
-        logits, value = policy(batch, target)  # teacher forcing: each agent sees the expert's earlier choices
-        ce = -masked_distribution(logits, action_mask(batch)).log_prob(target).mean()
+        # teacher forcing: each agent sees the expert's earlier choices
+        _, logprob, _, value = evaluate_actions(policy, batch, actions=target)
+        ce = -logprob.sum() / len(target)
         returns = torch.tensor([s.value for s in chosen], dtype=value.dtype)
         loss = ce + value_coef * 0.5 * ((value - returns) ** 2).mean()
         optimizer.zero_grad()

@@ -1,8 +1,8 @@
 """Masked PPO for the GNN policy on random EGs of mixed sizes (CleanRL's ppo.py, read top to bottom).
 
 A rollout steps ``num_envs`` episodes of :class:`gnncoord.envs.BatchedTeamCoordEnv` for ``num_steps``;
-every step's agent-copy batch, masks, actions, log-probabilities and values are kept, GAE runs per
-environment, and the update re-scores stored actions under stored masks (minibatches are groups of
+every step's state batch (its option lists are the action masks), actions, log-probabilities and values
+are kept, GAE runs per environment, and the update re-scores stored actions (minibatches are groups of
 rollout steps, each a batch of whole teams). An optional imitation warm start fits the policy to
 exact (``astar``) plans first; every run records whether it was used.
 """
@@ -24,12 +24,14 @@ from ..envs import BatchedTeamCoordEnv, InstanceSampler
 from ..generator import DENSITIES
 from ..instance import atomic_write_bytes, atomic_write_text, load_instances
 from ..policy.decoding import optimality, run_policy
-from ..policy.features import build_batch, concat_batches, concat_masks
-from ..policy.network import GNNPolicy, PolicyConfig, action_mask, evaluate_actions
+from ..policy.features import build_batch, concat_batches
+from ..policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from ..reward import RewardConfig
 from .objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
 
-CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/1"
+CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/2"
+#: Checkpoints of the per-agent-copy architecture (before the shared encoding), which cannot be loaded.
+OLD_FORMATS = ("gnncoord-gnn-ppo/1",)
 
 
 @dataclass
@@ -137,6 +139,9 @@ def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[GNNPo
     except Exception as exc:  # torch raises many types for a corrupt file
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
     found = data.get("format") if isinstance(data, dict) else None
+    if found in OLD_FORMATS:
+        raise CheckpointError(f"{path}: a checkpoint of the old per-agent-copy GNN ({found}); this version's "
+                              f"policy encodes the graph once per state: retrain it with train.py")
     if found != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a gnncoord GNN checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
     config = data["policy_config"]
@@ -235,12 +240,12 @@ def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.
 
 
 # ---------------------------------------------------------------------- the PPO objective
-def minibatch_loss(policy: GNNPolicy, args: Args, batches, masks, actions, old_logprob, advantages, returns,
+def minibatch_loss(policy: GNNPolicy, args: Args, batches, actions, old_logprob, advantages, returns,
                    old_values):
-    """Clipped PPO loss of stored actions under stored masks, over a minibatch of rollout steps.
+    """Clipped PPO loss of stored actions, over a minibatch of rollout steps.
 
     The steps' graphs are merged into one batch, so the network runs once per minibatch."""
-    _, new_logprob, entropy, new_value = evaluate_actions(policy, concat_batches(batches), concat_masks(masks),
+    _, new_logprob, entropy, new_value = evaluate_actions(policy, concat_batches(batches),
                                                           actions=torch.cat(actions))
     new_logprob, entropy, new_value = new_logprob.cpu(), entropy.cpu(), new_value.cpu()
     return clipped_ppo_loss(new_logprob, old_logprob, advantages, new_value, old_values, returns, entropy, args)
@@ -322,7 +327,7 @@ def train(args: Args, resume: bool = False) -> Path:
         if args.anneal_lr:
             optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (iteration - 1) / args.num_iterations)
 
-        batches, masks, actions_buf = [], [], []
+        batches, actions_buf = [], []
         logprobs = torch.zeros(args.num_steps, args.num_envs)
         values = torch.zeros(args.num_steps, args.num_envs)
         rewards = torch.zeros(args.num_steps, args.num_envs)
@@ -331,12 +336,10 @@ def train(args: Args, resume: bool = False) -> Path:
         policy.eval()
         for t in range(args.num_steps):
             batch = build_batch(env.instances, team_positions(env))
-            mask = action_mask(batch)
             with torch.no_grad():
-                action, logprob, _, value = evaluate_actions(policy, batch.to(device), mask.to(device),
+                action, logprob, _, value = evaluate_actions(policy, batch.to(device),
                                                              generator=sample_gen)
             batches.append(batch)
-            masks.append(mask)
             actions_buf.append(action.cpu())
             logprobs[t], values[t] = logprob.cpu(), value.cpu()
             _, reward, terminated, truncated, info = env.step(to_env_actions(env, action.cpu()))
@@ -350,7 +353,7 @@ def train(args: Args, resume: bool = False) -> Path:
         state["global_step"] += args.batch_size
         with torch.no_grad():
             batch = build_batch(env.instances, team_positions(env))
-            _, next_value = policy(batch.to(device))
+            next_value = policy(batch.to(device))
             next_value = next_value.cpu()
 
         # GAE: an episode that ended at step t does not bootstrap from t + 1 (its slot restarted).
@@ -372,7 +375,7 @@ def train(args: Args, resume: bool = False) -> Path:
             for lo in range(0, args.num_steps, steps_per_minibatch):
                 mb = order[lo: lo + steps_per_minibatch].tolist()
                 loss, stats = minibatch_loss(
-                    policy, args, [batches[t].to(device) for t in mb], [masks[t].to(device) for t in mb],
+                    policy, args, [batches[t].to(device) for t in mb],
                     [actions_buf[t].to(device) for t in mb], logprobs[mb].reshape(-1), advantages[mb].reshape(-1),
                     returns[mb].reshape(-1), values[mb].reshape(-1))
                 pg_loss, v_loss, entropy_loss, approx_kl = (stats[k] for k in ("pg", "v", "entropy", "kl"))

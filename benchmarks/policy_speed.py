@@ -1,0 +1,160 @@
+"""Greedy decoding speed of a GNN checkpoint by team and graph size, and PPO training throughput.
+
+Per cell (agents x nodes) it decodes ``--instances`` roadmap instances of the hard-regime family
+(``gnncoord.families``, seeded per cell) one at a time with greedy decoding and cycle breaking,
+each under a wall-clock cap (a decode still running at the cap counts as ">cap" and unfinished).
+It prints the median seconds per instance, the share that reached the goals, the median gap
+``cost / lower bound`` of those that did, the naive plan's gap on the same instances, and the
+size of the first step's feature batch (the memory the policy's inputs take).
+
+``--sps`` also times PPO (no imitation, no evaluation) on the ``quick`` preset's distribution:
+environment steps per second over ``--sps-iterations`` iterations after one warm-up iteration.
+
+    python benchmarks/policy_speed.py --checkpoint models/default --out docs/results/policy_speed.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import signal
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gnncoord.families import generate_family  # noqa: E402
+from gnncoord.instance import atomic_write_text  # noqa: E402
+from gnncoord.solvers import solve  # noqa: E402
+
+CELLS = ((8, 50), (16, 100), (32, 200), (64, 1000))
+TARGETS = {(16, 100): 0.2, (32, 200): 1.0, (64, 1000): 5.0}
+
+
+class Timeout(Exception):
+    pass
+
+
+def _alarm(signum, frame):
+    raise Timeout
+
+
+def batch_bytes(batch) -> int:
+    return sum(v.element_size() * v.nelement() for v in vars(batch).values() if isinstance(v, torch.Tensor))
+
+
+def cell_rows(policy, agents: int, nodes: int, count: int, cap: float) -> dict:
+    from gnncoord.policy.decoding import run_policy
+    from gnncoord.policy.features import build_batch
+
+    times, gaps, naive_gaps, reached = [], [], [], 0
+    memory = 0
+    for i in range(count):
+        inst = generate_family("roadmap", nodes, agents, seed=10_000 * agents + nodes + i)
+        naive = solve(inst, "naive")
+        naive_gaps.append(naive.proved_gap)
+        memory = max(memory, batch_bytes(build_batch([inst], [inst.starts])))
+        signal.signal(signal.SIGALRM, _alarm)
+        signal.setitimer(signal.ITIMER_REAL, cap)
+        started = time.perf_counter()
+        try:
+            outcome = run_policy(policy, [inst])[0]
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            times.append(time.perf_counter() - started)
+            if outcome.reached:
+                reached += 1
+                gaps.append(outcome.cost / naive.lower_bound)
+        except Timeout:
+            times.append(float("inf"))
+    return {"agents": agents, "nodes": nodes, "median_s": statistics.median(times), "reached": reached / count,
+            "gap": statistics.median(gaps) if gaps else None, "naive_gap": statistics.median(naive_gaps),
+            "batch_mb": memory / 2**20, "instances": count, "cap_s": cap}
+
+
+def training_sps(iterations: int) -> float:
+    """Environment steps per second of PPO on the quick preset's distribution."""
+    import tempfile
+
+    from gnncoord.training.ppo import Args
+
+    preset = json.loads((ROOT / "configs" / "quick.json").read_text())
+    preset.update(imitation_steps=0, dagger_rounds=0, eval_sets=[])
+    with tempfile.TemporaryDirectory() as tmp:
+        args = Args(**{**preset, "total_timesteps": 1, "run_dir": tmp})
+        from gnncoord.training import ppo
+
+        args.total_timesteps = args.batch_size  # warm-up: imports, first allocations
+        ppo.train(args)
+    with tempfile.TemporaryDirectory() as tmp:
+        args = Args(**{**preset, "run_dir": tmp})
+        args.total_timesteps = args.batch_size * iterations
+        started = time.perf_counter()
+        ppo.train(args)
+        return args.total_timesteps / (time.perf_counter() - started)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", default=str(ROOT / "models" / "default"))
+    parser.add_argument("--instances", type=int, default=3)
+    parser.add_argument("--cap", type=float, default=60.0, help="seconds per decode before it counts as unfinished")
+    parser.add_argument("--cells", default=",".join(f"{a}x{n}" for a, n in CELLS), help="AGENTSxNODES,...")
+    parser.add_argument("--sps", action="store_true", help="also time PPO training throughput")
+    parser.add_argument("--sps-iterations", type=int, default=4)
+    parser.add_argument("--label", default="", help="name of this code version in the table (e.g. before, after)")
+    parser.add_argument("--out", default="", help="write the markdown table here (and JSON beside it)")
+    args = parser.parse_args(argv)
+    try:
+        cells = [tuple(int(x) for x in c.lower().split("x")) for c in args.cells.split(",") if c]
+        assert cells and all(len(c) == 2 and c[0] >= 1 and c[1] >= 4 for c in cells)
+        assert args.instances >= 1 and args.cap > 0 and args.sps_iterations >= 1
+    except (ValueError, AssertionError):
+        print("error: --cells is AGENTSxNODES,... (nodes >= 4), --instances >= 1, --cap > 0", file=sys.stderr)
+        return 2
+    from gnncoord.training.ppo import CheckpointError, load_checkpoint
+
+    try:
+        policy, _ = load_checkpoint(args.checkpoint)
+    except CheckpointError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    torch.set_num_threads(1)
+    rows = []
+    for agents, nodes in cells:
+        row = cell_rows(policy, agents, nodes, args.instances, args.cap)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    sps = training_sps(args.sps_iterations) if args.sps else None
+    label = args.label or "this version"
+    lines = [f"Greedy decoding with `{Path(args.checkpoint).name}` ({label}), roadmap instances, "
+             f"{args.instances} per cell, cap {args.cap:g} s per decode, one torch thread; "
+             f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}.",
+             "",
+             "| agents x nodes | median s / instance | target | reached | median gap | naive gap | batch MB |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        t = r["median_s"]
+        shown = f">{args.cap:g}" if t == float("inf") else f"{t:.3f}"
+        target = TARGETS.get((r["agents"], r["nodes"]))
+        lines.append(f"| {r['agents']} x {r['nodes']} | {shown} | {'<= %g' % target if target else '-'} | "
+                     f"{r['reached']:.0%} | {'-' if r['gap'] is None else '%.3f' % r['gap']} | {r['naive_gap']:.3f} | "
+                     f"{r['batch_mb']:.2f} |")
+    if sps is not None:
+        lines += ["", f"PPO training throughput on the quick preset's distribution: **{sps:,.0f} env steps/s** "
+                      f"({args.sps_iterations} iterations of 2,048 steps)."]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out:
+        atomic_write_text(args.out, text)
+        atomic_write_text(Path(args.out).with_suffix(".json"), json.dumps({"rows": rows, "sps": sps}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
