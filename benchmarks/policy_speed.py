@@ -142,9 +142,10 @@ def main(argv: list[str] | None = None) -> int:
         t = r["median_s"]
         shown = f">{args.cap:g}" if t == float("inf") else f"{t:.3f}"
         target = TARGETS.get((r["agents"], r["nodes"]))
-        lines.append(f"| {r['agents']} x {r['nodes']} | {shown} | {'<= %g' % target if target else '-'} | "
-                     f"{r['reached']:.0%} | {'-' if r['gap'] is None else '%.3f' % r['gap']} | {r['naive_gap']:.3f} | "
-                     f"{r['batch_mb']:.2f} |")
+        target_text = f"<= {target:g}" if target else "-"
+        gap_text = "-" if r["gap"] is None else f"{r['gap']:.3f}"
+        lines.append(f"| {r['agents']} x {r['nodes']} | {shown} | {target_text} | {r['reached']:.0%} | {gap_text} | "
+                     f"{r['naive_gap']:.3f} | {r['batch_mb']:.2f} |")
     if sps is not None:
         lines += ["", f"PPO training throughput on the quick preset's distribution: **{sps:,.0f} env steps/s** "
                       f"({args.sps_iterations} iterations of 2,048 steps)."]

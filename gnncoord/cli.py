@@ -219,6 +219,11 @@ def cmd_render(args) -> int:
     if len(instances) != 1:
         raise UsageError(f"{args.file}: render takes one instance, the file holds {len(instances)}")
     inst = instances[0]
+    from .render import RENDER_MAX_NODES
+
+    if inst.num_nodes > RENDER_MAX_NODES:  # before any solving: the picture could not be drawn
+        raise UsageError(f"{args.file}: cannot draw {inst.num_nodes:,} nodes: rendering is limited to "
+                         f"{RENDER_MAX_NODES} (docs/sizes.md)")
     plan = None
     if args.plan:
         plan = _read_plan(args.plan)
@@ -232,10 +237,12 @@ def cmd_render(args) -> int:
         from .solvers import solve
 
         plan = solve(inst, args.solve).plan
-    from .render import render_instance
+    from .render import RenderSizeError, render_instance
 
     try:
         render_instance(inst, plan, args.out, title=args.title)
+    except RenderSizeError as exc:
+        raise UsageError(f"{args.file}: {exc}") from None
     except OSError as exc:
         raise UsageError(f"--out {args.out}: cannot write ({exc.strerror})") from None
     print(f"wrote {args.out}")

@@ -32,6 +32,52 @@ class StepOutcome:
         return self.agent_costs.sum(axis=-1)
 
 
+@dataclass(frozen=True)
+class EdgeTables:
+    """The sparse tables :func:`joint_step_batched` reads, for one or several graphs.
+
+    ``stride`` (``V``) bounds every node id. Graph ``g``'s edge ``{lo, hi}`` (``lo < hi``) has the key
+    ``(g * V + lo) * V + hi``; ``keys`` is sorted and ``ids`` gives each key's *global* edge id into
+    the flat ``(E,)`` arrays (``-1``: a padding key, whose ``lo == hi`` no move can ask for). The
+    support nodes of global edge ``e`` are ``support_node[support_start[e]:][:support_count[e]]``
+    (graph-local node ids). Memory is O(E + support entries): nothing is ``V x V``.
+    """
+
+    stride: int
+    keys: np.ndarray  # (K,) int64, sorted
+    ids: np.ndarray  # (K,) int64
+    cost: np.ndarray  # (E,) float
+    reduced_cost: np.ndarray  # (E,) float
+    risky: np.ndarray  # (E,) bool
+    support_start: np.ndarray  # (E,) int64
+    support_count: np.ndarray  # (E,) int64
+    support_node: np.ndarray  # (P,) int64
+
+    def edge(self, graph: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Global edge ids of ``{u, v}`` in graph ``graph`` (broadcast), -1 where there is none."""
+        V = self.stride
+        query = (graph * V + np.minimum(u, v)) * V + np.maximum(u, v)
+        at = np.minimum(np.searchsorted(self.keys, query), len(self.keys) - 1)
+        return np.where(self.keys[at] == query, self.ids[at], -1)
+
+
+def edge_tables(inst: Instance) -> EdgeTables:
+    """``inst``'s :class:`EdgeTables` (graph 0, stride ``n``), built once and kept on the instance."""
+    tables = inst.__dict__.get("_edge_tables")
+    if tables is None:
+        keys, ids = inst._edge_keys
+        cost, reduced, risky = inst.edge_cost, inst.edge_reduced_cost, inst.edge_risky
+        ptr = inst.support_indptr
+        start, count = ptr[:-1], np.diff(ptr)
+        if inst.num_edges == 0:  # a graph of isolated nodes: one dummy edge that no move can find
+            keys, ids = np.zeros(1, dtype=np.int64), np.full(1, -1, dtype=np.int64)
+            cost, reduced, risky = np.ones(1), np.ones(1), np.zeros(1, dtype=bool)
+            start, count = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+        tables = EdgeTables(inst.num_nodes, keys, ids, cost, reduced, risky, start, count, inst.support_index[1])
+        inst.__dict__["_edge_tables"] = tables
+    return tables
+
+
 def joint_step(inst: Instance, positions: np.ndarray, actions: np.ndarray) -> StepOutcome:
     """Apply one joint step to a batch of joint states at once.
 
@@ -44,18 +90,13 @@ def joint_step(inst: Instance, positions: np.ndarray, actions: np.ndarray) -> St
     actions = np.asarray(actions, dtype=np.int64)
     if positions.shape != actions.shape:
         raise ValueError(f"positions {positions.shape} and actions {actions.shape} differ in shape")
-    # One rule for the whole project: every row is the same instance, seen by joint_step_batched.
+    # One rule for the whole project: every row is the same instance (graph 0), seen by joint_step_batched.
     shape = positions.shape
     flat_pos = positions.reshape(-1, shape[-1])
     rows = flat_pos.shape[0]
-    n = inst.num_nodes
-    edges = (inst.edge_cost, inst.edge_reduced_cost, inst.edge_risky, inst.edge_support)
-    if inst.num_edges == 0:  # a graph of isolated nodes: one dummy edge that no move can use
-        edges = (np.ones(1), np.ones(1), np.zeros(1, dtype=bool), np.zeros((1, n), dtype=bool))
     out = joint_step_batched(
-        flat_pos, actions.reshape(-1, shape[-1]), num_nodes=np.full(rows, n),
-        edge_id=np.broadcast_to(inst.edge_id, (rows, n, n)), edge_cost=edges[0],
-        edge_reduced_cost=edges[1], edge_risky=edges[2], edge_support=edges[3],
+        flat_pos, actions.reshape(-1, shape[-1]), num_nodes=np.full(rows, inst.num_nodes),
+        tables=edge_tables(inst), graph_of_row=np.zeros(rows, dtype=np.int64),
         support_cost=np.full(rows, inst.support_cost), agent_valid=np.ones(flat_pos.shape, dtype=bool))
     return StepOutcome(
         next_positions=out.next_positions.reshape(shape), agent_costs=out.agent_costs.reshape(shape),
@@ -63,19 +104,17 @@ def joint_step(inst: Instance, positions: np.ndarray, actions: np.ndarray) -> St
 
 
 def joint_step_batched(positions: np.ndarray, actions: np.ndarray, *, num_nodes: np.ndarray,
-                       edge_id: np.ndarray, edge_cost: np.ndarray, edge_reduced_cost: np.ndarray,
-                       edge_risky: np.ndarray, edge_support: np.ndarray, support_cost: np.ndarray,
+                       tables: EdgeTables, graph_of_row: np.ndarray, support_cost: np.ndarray,
                        agent_valid: np.ndarray) -> StepOutcome:
-    """:func:`joint_step` for ``B`` different instances at once, packed into padded arrays.
+    """:func:`joint_step` for ``B`` rows, each a state of one of the graphs of ``tables``.
 
-    Row ``b`` holds one instance: ``positions`` / ``actions`` / ``agent_valid`` are ``(B, A)``
-    (agents past the row's team size have ``agent_valid`` False and do nothing); ``num_nodes`` and
-    ``support_cost`` are ``(B,)``; ``edge_id`` is ``(B, V, V)`` with *global* edge ids (-1 = no
-    edge) into the flat ``(E,)`` arrays ``edge_cost``, ``edge_reduced_cost``, ``edge_risky`` and
-    the ``(E, V)`` bool ``edge_support`` (row-local node ids). A mover is supported when some
-    supporter of its row stands on a support node of its edge; a mover never supports in the same
-    step, so the supporter is always *another* agent. This is the project's only implementation of
-    the rule: :func:`joint_step` calls it.
+    Row ``b`` is a state of graph ``graph_of_row[b]``: ``positions`` / ``actions`` / ``agent_valid``
+    are ``(B, A)`` (agents past the row's team size have ``agent_valid`` False and do nothing);
+    ``num_nodes``, ``graph_of_row`` and ``support_cost`` are ``(B,)``; node ids are row-local. A
+    mover is supported when some supporter of its row stands on a support node of its edge; a
+    mover never supports in the same step, so the supporter is always *another* agent. This is the
+    project's only implementation of the rule: :func:`joint_step` calls it. Work and memory are
+    O(B A) plus the support entries of the risky edges being crossed.
     """
     B, A = positions.shape
     n = num_nodes[:, None]
@@ -83,19 +122,30 @@ def joint_step_batched(positions: np.ndarray, actions: np.ndarray, *, num_nodes:
     in_range = (actions >= 0) & (actions < n)
     target = np.where(in_range, actions, positions)
     stay = in_range & (target == positions)
-    rows = np.arange(B)[:, None]
-    edge = np.where(in_range, edge_id[rows, positions, target], -1)
+    edge = np.where(in_range & ~stay, tables.edge(graph_of_row[:, None], positions, target), -1)
     move = in_range & ~stay & (edge >= 0) & agent_valid
     invalid = ~(support | stay | move) & agent_valid
 
     safe_edge = np.where(move, edge, 0)
-    risky_move = move & edge_risky[safe_edge]
-    supporter_nodes = np.zeros((B, edge_support.shape[1]), dtype=bool)
+    risky_move = move & tables.risky[safe_edge]
+    supported = np.zeros((B, A), dtype=bool)
     who = np.nonzero(support)
-    supporter_nodes[who[0], positions[who]] = True
-    supported = risky_move & (edge_support[safe_edge] & supporter_nodes[:, None, :]).any(axis=-1)
+    if len(who[0]):
+        V = tables.stride
+        supporter_keys = np.unique(who[0] * V + positions[who])  # (row, node) with a supporter
+        movers = np.flatnonzero(risky_move)
+        e = safe_edge.ravel()[movers]
+        count = tables.support_count[e]
+        owner = np.repeat(np.arange(len(movers)), count)
+        offsets = np.cumsum(count) - count
+        entry = np.arange(int(count.sum()), dtype=np.int64) - np.repeat(offsets, count) + np.repeat(
+            tables.support_start[e], count)
+        cand = (movers // A)[owner] * V + tables.support_node[entry]
+        at = np.minimum(np.searchsorted(supporter_keys, cand), len(supporter_keys) - 1)
+        hit = supporter_keys[at] == cand
+        supported.ravel()[movers] = np.bincount(owner[hit], minlength=len(movers)) > 0
 
-    move_cost = np.where(supported, edge_reduced_cost[safe_edge], edge_cost[safe_edge])
+    move_cost = np.where(supported, tables.reduced_cost[safe_edge], tables.cost[safe_edge])
     agent_costs = np.where(move, move_cost, 0.0) + np.where(support, support_cost[:, None], 0.0)
     return StepOutcome(
         next_positions=np.where(move, target, positions),
@@ -106,15 +156,27 @@ def joint_step_batched(positions: np.ndarray, actions: np.ndarray, *, num_nodes:
     )
 
 
+def neighbour_mask(lo: np.ndarray, hi: np.ndarray, neighbour: np.ndarray, width: int) -> np.ndarray:
+    """``(K, width)`` bool, row ``i`` True at the nodes ``neighbour[lo[i]:hi[i]]`` (CSR rows):
+    O(K width) to allocate, O(sum of the rows' lengths) to fill."""
+    lo, hi = np.asarray(lo, dtype=np.int64).ravel(), np.asarray(hi, dtype=np.int64).ravel()
+    mask = np.zeros((len(lo), width), dtype=bool)
+    deg = hi - lo
+    rows = np.repeat(np.arange(len(lo)), deg)
+    entry = np.arange(int(deg.sum()), dtype=np.int64) - np.repeat(np.cumsum(deg) - deg, deg) + np.repeat(lo, deg)
+    mask[rows, neighbour[entry]] = True
+    return mask
+
+
 def action_mask(inst: Instance, positions: np.ndarray) -> np.ndarray:
     """``(..., N, n + 1)`` bool, True = allowed: neighbours, own node (stay) and support."""
     positions = np.asarray(positions, dtype=np.int64)
     n = inst.num_nodes
-    mask = np.zeros(positions.shape + (n + 1,), dtype=bool)
-    mask[..., :n] = inst.edge_id[positions] >= 0
-    np.put_along_axis(mask, positions[..., None], True, axis=-1)
-    mask[..., n] = True
-    return mask
+    indptr, neighbour, _ = inst.csr
+    mask = neighbour_mask(indptr[positions], indptr[positions + 1], neighbour, n + 1)
+    mask[np.arange(positions.size), positions.ravel()] = True
+    mask[:, n] = True
+    return mask.reshape(positions.shape + (n + 1,))
 
 
 @dataclass(frozen=True)

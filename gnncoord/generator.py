@@ -99,15 +99,11 @@ def generate(config: GeneratorConfig | None = None, seed: int | np.random.Genera
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     n = config.num_nodes
 
-    edges = _random_tree(n, rng)
-    present = {(min(u, v), max(u, v)) for u, v in edges}
-    missing = [(u, v) for u in range(n) for v in range(u + 1, n) if (u, v) not in present]
-    extra = target_num_edges(n, config.density) - len(edges)
-    if extra > 0:
-        chosen = rng.choice(len(missing), size=extra, replace=False)
-        edges += [missing[i] for i in np.sort(chosen)]
-    edges = [(min(u, v), max(u, v)) for u, v in edges]
+    from .families import random_graph
 
+    # The tree plus uniformly random extra pairs, without listing every node pair (O(m log m)
+    # above 1,000,000 pairs; below, the pairs are listed so that old seeds keep their graphs).
+    edges = [tuple(e) for e in random_graph(n, rng, config.density).tolist()]
     m = len(edges)
     num_risky = min(m, max(1, int(round(config.risky_ratio * m)))) if config.risky_ratio > 0 else 0
     risky_ids = set(rng.choice(m, size=num_risky, replace=False).tolist())
@@ -167,27 +163,42 @@ def _support_nodes(u: int, v: int, neighbours: list[list[int]], config: Generato
     return sorted(rng.choice(config.num_nodes, size=k, replace=False).tolist())
 
 
+#: Up to this many nodes the start/goal pair is a uniform draw among *all* pairs at the graph's
+#: hop diameter (exact, O(n m) time in scipy, O(chunk n) memory); above, a double sweep finds a
+#: far pair in O(m) (docs/sizes.md).
+EXACT_DIAMETER_UP_TO = 5_000
+_HOPS_CHUNK = 256
+
+
 def _far_apart_pair(n: int, neighbours: list[list[int]], rng: np.random.Generator) -> tuple[int, int]:
-    """A random pair among those at maximal hop distance (a diameter of the graph)."""
-    hops = np.array([_bfs_hops(s, n, neighbours) for s in range(n)])
-    pairs = np.argwhere(hops == hops.max())
+    """A random pair among those at maximal hop distance (a diameter of the graph); above
+    :data:`EXACT_DIAMETER_UP_TO` nodes, the far end of a double BFS sweep from a random node."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    src = np.array([u for u in range(n) for _ in neighbours[u]], dtype=np.int64)
+    dst = np.array([v for u in range(n) for v in neighbours[u]], dtype=np.int64)
+    graph = csr_matrix((np.ones(len(src)), (src, dst)), shape=(n, n))
+    hops = lambda sources: shortest_path(graph, unweighted=True, directed=False, indices=sources)
+    if n > EXACT_DIAMETER_UP_TO:
+        row = hops(int(rng.integers(n)))
+        far = np.flatnonzero(row == row[np.isfinite(row)].max())
+        s = int(far[rng.integers(len(far))])
+        row = hops(s)
+        far = np.flatnonzero(row == row[np.isfinite(row)].max())
+        return s, int(far[rng.integers(len(far))])
+    best, pairs = -1.0, []
+    for lo in range(0, n, _HOPS_CHUNK):  # row-major order of (s, g), as np.argwhere over all pairs
+        block = hops(np.arange(lo, min(n, lo + _HOPS_CHUNK)))
+        block[~np.isfinite(block)] = -1
+        top = block.max()
+        if top > best:
+            best, pairs = top, []
+        if top == best:
+            pairs.append(np.argwhere(block == best) + [lo, 0])
+    pairs = np.concatenate(pairs)
     s, g = pairs[int(rng.integers(len(pairs)))]
     return int(s), int(g)
-
-
-def _bfs_hops(source: int, n: int, neighbours: list[list[int]]) -> list[int]:
-    dist = [-1] * n
-    dist[source] = 0
-    frontier = [source]
-    while frontier:
-        nxt = []
-        for x in frontier:
-            for y in neighbours[x]:
-                if dist[y] < 0:
-                    dist[y] = dist[x] + 1
-                    nxt.append(y)
-        frontier = nxt
-    return dist
 
 
 def generate_grid(rows: int, cols: int, num_agents: int, seed: int | np.random.Generator | None = 0, *,

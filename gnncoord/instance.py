@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -22,6 +23,23 @@ NO_EDGE = -1.0
 #: Largest ``num_agents * sum of edge costs (+ c')`` accepted: far enough below float overflow
 #: (1.8e308) that sums over any plan a solver keeps stay finite.
 MAX_TOTAL_COST = 1e300
+
+# Size limits (docs/sizes.md says why): checked by validation before anything is allocated, so
+# an oversized instance is an InstanceError naming the field, never a MemoryError.
+#: Most nodes: node-indexed arrays (CSR offsets, distances) stay at 80 MB each, and node-pair keys
+#: ``u * n + v`` (and the batched env's ``(slot * V + u) * V + v``) stay far inside int64.
+MAX_NODES = 10_000_000
+#: Most edges (about an average degree of 10 at MAX_NODES): the parsed edge list costs ~150 B an edge.
+MAX_EDGES = 50_000_000
+#: Most agents: joint actions, plans and masks are per agent, and no solver goes near this.
+MAX_AGENTS = 10_000
+#: Most support entries ``sum_e |Z_e|`` over all risky edges (the sparse ``support_index``).
+MAX_SUPPORT_ENTRIES = 100_000_000
+#: Largest instance file :func:`load_instances` reads; Python's JSON objects take ~10x the text.
+MAX_FILE_BYTES = 512 * 2**20
+#: Above this many nodes, :meth:`Instance.adjacency_matrix` / :meth:`Instance.support_tensor`
+#: (the seed's dense ``ADJ`` n^2 and ``SUP`` n^3) refuse: SUP would take over 8 MB.
+MAX_DENSE_NODES = 100
 
 
 class InstanceError(ValueError):
@@ -112,46 +130,39 @@ class Instance:
         return np.array([e[2] for e in self.edges], dtype=np.float64)
 
     @cached_property
-    def edge_id(self) -> np.ndarray:
-        """``(n, n)`` edge id of ``{i, j}``, -1 where there is no edge."""
-        ids = np.full((self.num_nodes, self.num_nodes), -1, dtype=np.int64)
-        ids[self.edge_u, self.edge_v] = np.arange(self.num_edges)
-        ids[self.edge_v, self.edge_u] = np.arange(self.num_edges)
-        return ids
-
-    @cached_property
     def edge_risky(self) -> np.ndarray:
         risky = np.zeros(self.num_edges, dtype=bool)
-        for r in self.risky_edges:
-            risky[self.edge_id[r.u, r.v]] = True
+        risky[self._risky_ids] = True
         return risky
 
     @cached_property
     def edge_reduced_cost(self) -> np.ndarray:
         """``c~_e`` for risky edges, ``c_e`` for the others (support changes nothing there)."""
         reduced = self.edge_cost.copy()
-        for r in self.risky_edges:
-            reduced[self.edge_id[r.u, r.v]] = r.reduced_cost
+        reduced[self._risky_ids] = [r.reduced_cost for r in self.risky_edges]
         return reduced
 
     @cached_property
-    def edge_support(self) -> np.ndarray:
-        """``(m, n)`` bool: node ``i`` is a support node of risky edge ``e`` (all False if not risky)."""
-        sup = np.zeros((self.num_edges, self.num_nodes), dtype=bool)
-        for r in self.risky_edges:
-            sup[self.edge_id[r.u, r.v], list(r.support_nodes)] = True
-        return sup
+    def _risky_ids(self) -> np.ndarray:
+        """Edge id of every risky edge, in ``risky_edges`` order."""
+        return self.edge_between(np.array([r.u for r in self.risky_edges], dtype=np.int64),
+                                 np.array([r.v for r in self.risky_edges], dtype=np.int64))
 
     @cached_property
     def support_index(self) -> np.ndarray:
         """``(2, S)`` int64 pairs ``(edge id, support node)``, sorted by edge then node: the sparse ``Z_e``."""
         if not self.risky_edges:
             return np.zeros((2, 0), dtype=np.int64)
-        ids = self.edge_between(np.array([r.u for r in self.risky_edges]), np.array([r.v for r in self.risky_edges]))
+        ids = self._risky_ids
         counts = np.array([len(r.support_nodes) for r in self.risky_edges])
         pairs = np.stack([np.repeat(ids, counts),
                           np.concatenate([np.asarray(r.support_nodes, dtype=np.int64) for r in self.risky_edges])])
         return pairs[:, np.lexsort((pairs[1], pairs[0]))]
+
+    @cached_property
+    def support_indptr(self) -> np.ndarray:
+        """``(m + 1,)`` offsets: edge ``e``'s support nodes are ``support_index[1, indptr[e]:indptr[e + 1]]``."""
+        return np.searchsorted(self.support_index[0], np.arange(self.num_edges + 1)).astype(np.int64)
 
     @cached_property
     def is_support_node(self) -> np.ndarray:
@@ -191,29 +202,38 @@ class Instance:
 
     @cached_property
     def neighbors(self) -> tuple[np.ndarray, ...]:
-        """Sorted neighbour array of every node."""
-        return tuple(np.flatnonzero(self.edge_id[i] >= 0) for i in range(self.num_nodes))
+        """Sorted neighbour array of every node (views into ``csr``)."""
+        indptr, neighbour, _ = self.csr
+        return tuple(np.split(neighbour, indptr[1:-1]))
 
     @cached_property
     def degrees(self) -> np.ndarray:
-        return (self.edge_id >= 0).sum(axis=1)
+        return np.diff(self.csr[0])
+
+    def _check_dense(self, what: str) -> None:
+        if self.num_nodes > MAX_DENSE_NODES:
+            raise ValueError(f"{what}: the dense n x n view is built only up to {MAX_DENSE_NODES} nodes, "
+                             f"the instance has {self.num_nodes} (use the sparse views csr / support_index)")
 
     def adjacency_matrix(self) -> np.ndarray:
-        """SPEC's ``ADJ``: ``(n, n)`` nominal costs, :data:`NO_EDGE` where there is no edge."""
+        """SPEC's ``ADJ``: ``(n, n)`` nominal costs, :data:`NO_EDGE` where there is no edge
+        (dense: up to :data:`MAX_DENSE_NODES` nodes)."""
+        self._check_dense("adjacency_matrix")
         adj = np.full((self.num_nodes, self.num_nodes), NO_EDGE)
         adj[self.edge_u, self.edge_v] = self.edge_cost
         adj[self.edge_v, self.edge_u] = self.edge_cost
         return adj
 
     def support_tensor(self) -> np.ndarray:
-        """SPEC's ``SUP``: ``SUP[i, j, k]`` = cost of ``j-k`` while an agent supports from ``i``."""
+        """SPEC's ``SUP``: ``SUP[i, j, k]`` = cost of ``j-k`` while an agent supports from ``i``
+        (dense: up to :data:`MAX_DENSE_NODES` nodes)."""
+        self._check_dense("support_tensor")
         n = self.num_nodes
         sup = np.broadcast_to(self.adjacency_matrix(), (n, n, n)).copy()
-        for e in np.flatnonzero(self.edge_risky):
-            u, v = self.edge_u[e], self.edge_v[e]
-            supporters = self.edge_support[e]
-            sup[supporters, u, v] = self.edge_reduced_cost[e]
-            sup[supporters, v, u] = self.edge_reduced_cost[e]
+        e, z = self.support_index
+        u, v, reduced = self.edge_u[e], self.edge_v[e], self.edge_reduced_cost[e]
+        sup[z, u, v] = reduced
+        sup[z, v, u] = reduced
         return sup
 
     # ------------------------------------------------------------------ conversions
@@ -301,7 +321,13 @@ def _entry(item: Any, where: str, keys: tuple[str, ...]) -> dict:
     return item
 
 
+def _limit(count: int, limit: int, where: str, what: str) -> None:
+    if count > limit:
+        raise InstanceError(f"{where}: {count:,} {what}, above the limit of {limit:,} (docs/sizes.md)")
+
+
 def _parse(d: Any) -> Instance:
+    """Validate and build; O(m log m) time, a few arrays of O(n + m) memory beyond the input."""
     if not isinstance(d, dict):
         raise InstanceError(f"instance: must be a JSON object, got {type(d).__name__}")
     if "num_nodes" not in d:
@@ -309,50 +335,77 @@ def _parse(d: Any) -> Instance:
     n = d["num_nodes"]
     if not _is_int(n) or n < 2:
         raise InstanceError(f"num_nodes: must be an integer >= 2, got {n!r}")
+    _limit(int(n), MAX_NODES, "num_nodes", "nodes")
     n = int(n)
 
-    edges: list[tuple[int, int, float]] = []
-    index: dict[tuple[int, int], int] = {}
-    for i, item in enumerate(_list(d, "edges")):
+    raw_edges = _list(d, "edges")
+    _limit(len(raw_edges), MAX_EDGES, "edges", "edges")
+    m = len(raw_edges)
+    us = np.empty(m, dtype=np.int64)
+    vs = np.empty(m, dtype=np.int64)
+    costs = np.empty(m, dtype=np.float64)
+    for i, item in enumerate(raw_edges):
         where = f"edges[{i}]"
         item = _entry(item, where, ("u", "v", "cost"))
         u, v = _node(item["u"], n, f"{where}.u"), _node(item["v"], n, f"{where}.v")
         if u == v:
             raise InstanceError(f"{where}: self-loop at node {u}")
-        key = (min(u, v), max(u, v))
-        if key in index:
-            raise InstanceError(f"{where}: duplicate edge {{{u}, {v}}} (already edges[{index[key]}])")
-        index[key] = i
-        edges.append((key[0], key[1], _number(item["cost"], f"{where}.cost", positive=True)))
+        us[i], vs[i] = (u, v) if u < v else (v, u)
+        costs[i] = _number(item["cost"], f"{where}.cost", positive=True)
+    keys = us * n + vs
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    repeat = np.flatnonzero(sorted_keys[1:] == sorted_keys[:-1]) + 1
+    if len(repeat):  # the first later occurrence in file order, and the edge it repeats
+        at = repeat[np.argmin(order[repeat])]
+        first = order[np.searchsorted(sorted_keys, sorted_keys[at])]
+        i = int(order[at])
+        raise InstanceError(f"edges[{i}]: duplicate edge {{{raw_edges[i]['u']}, {raw_edges[i]['v']}}} "
+                            f"(already edges[{first}])")
 
-    risky: list[RiskyEdge] = []
-    seen_risky: dict[tuple[int, int], int] = {}
     if "risky_edges" in d and not isinstance(d["risky_edges"], list):
         raise InstanceError(f"risky_edges: must be a list, got {type(d['risky_edges']).__name__}")
-    for i, item in enumerate(d.get("risky_edges", [])):
+    raw_risky = d.get("risky_edges", [])
+    _limit(len(raw_risky), MAX_EDGES, "risky_edges", "risky edges")
+    risky_keys = np.empty(len(raw_risky), dtype=np.int64)
+    parsed: list[tuple[int, int, float, tuple[int, ...]]] = []
+    entries = 0
+    for i, item in enumerate(raw_risky):
         where = f"risky_edges[{i}]"
         item = _entry(item, where, ("u", "v", "reduced_cost", "support_nodes"))
         u, v = _node(item["u"], n, f"{where}.u"), _node(item["v"], n, f"{where}.v")
-        key = (min(u, v), max(u, v))
-        if key not in index:
+        lo, hi = min(u, v), max(u, v)
+        risky_keys[i] = lo * n + hi
+        at = np.searchsorted(sorted_keys, risky_keys[i])
+        if u == v or at == m or sorted_keys[at] != risky_keys[i]:
             raise InstanceError(f"{where}: {{{u}, {v}}} is not listed in edges")
-        if key in seen_risky:
-            raise InstanceError(f"{where}: duplicate risky edge {{{u}, {v}}} (already risky_edges[{seen_risky[key]}])")
-        seen_risky[key] = i
         reduced = _number(item["reduced_cost"], f"{where}.reduced_cost")
-        cost = edges[index[key]][2]
+        cost = float(costs[order[at]])
         if reduced > cost:
             raise InstanceError(f"{where}.reduced_cost: {reduced!r} exceeds the edge's cost {cost!r}")
         support = item["support_nodes"]
         if not isinstance(support, list) or not support:
             raise InstanceError(f"{where}.support_nodes: must be a non-empty list of nodes, got {support!r}")
+        entries += len(support)
+        _limit(entries, MAX_SUPPORT_ENTRIES, f"{where}.support_nodes", "support entries in all")
         nodes = sorted({_node(z, n, f"{where}.support_nodes[{j}]") for j, z in enumerate(support)})
-        risky.append(RiskyEdge(key[0], key[1], reduced, tuple(nodes)))
+        parsed.append((lo, hi, reduced, tuple(nodes)))
+    r_order = np.argsort(risky_keys, kind="stable")
+    r_sorted = risky_keys[r_order]
+    repeat = np.flatnonzero(r_sorted[1:] == r_sorted[:-1]) + 1
+    if len(repeat):
+        at = repeat[np.argmin(r_order[repeat])]
+        first = r_order[np.searchsorted(r_sorted, r_sorted[at])]
+        i = int(r_order[at])
+        raise InstanceError(f"risky_edges[{i}]: duplicate risky edge {{{raw_risky[i]['u']}, {raw_risky[i]['v']}}} "
+                            f"(already risky_edges[{first}])")
+    risky = [RiskyEdge(*p) for p in parsed]
 
     support_cost = _number(d.get("support_cost", 0.0), "support_cost")
     starts, goals = _list(d, "starts"), _list(d, "goals")
     if not starts:
         raise InstanceError("starts: must list at least one agent")
+    _limit(len(starts), MAX_AGENTS, "starts", "agents")
     if len(starts) != len(goals):
         raise InstanceError(f"goals: {len(goals)} goals for {len(starts)} starts")
     starts_t = tuple(_node(x, n, f"starts[{k}]") for k, x in enumerate(starts))
@@ -364,21 +417,36 @@ def _parse(d: Any) -> Instance:
 
     # Every plan worth keeping costs at most the naive plan (N shortest paths, each at most the
     # sum of all edge costs); sums far below float overflow keep every search's arithmetic exact.
-    total = math.fsum(c for _, _, c in edges) * len(starts_t) + support_cost
+    try:
+        total = math.fsum(costs.tolist()) * len(starts_t) + support_cost
+    except OverflowError:  # fsum's partial sums overflowed: far above the limit
+        total = math.inf
     if not total <= MAX_TOTAL_COST:
         raise InstanceError(f"edges: costs too large: the agents times the sum of all edge costs is {total:.3g}, "
                             f"above the limit {MAX_TOTAL_COST:g} (team costs could overflow)")
 
-    component = _components(n, edges)
+    component = _components(n, us, vs)
     for k, (s, g) in enumerate(zip(starts_t, goals_t)):
         if component[s] != component[g]:
             raise InstanceError(f"goals[{k}]: node {g} is unreachable from starts[{k}] = {s}")
 
     meta = {k: v for k, v in d.items() if k not in _INSTANCE_KEYS}
-    return Instance(n, tuple(edges), tuple(risky), support_cost, starts_t, goals_t, name, meta)
+    edges = tuple(zip(us.tolist(), vs.tolist(), costs.tolist()))
+    inst = Instance(n, edges, tuple(risky), support_cost, starts_t, goals_t, name, meta)
+    # The arrays just built are the cached views (cached_property reads the instance __dict__).
+    inst.__dict__.update(edge_u=us, edge_v=vs, edge_cost=costs, _edge_keys=(sorted_keys, order.astype(np.int64)))
+    return inst
 
 
-def _components(n: int, edges: list[tuple[int, int, float]]) -> list[int]:
+def _components(n: int, us: np.ndarray, vs: np.ndarray) -> np.ndarray | list[int]:
+    """Connected-component label of every node: scipy's C code for big graphs (O(n + m)), a
+    Python union-find below :data:`_SCIPY_COMPONENTS_FROM` nodes (so small loads need no scipy)."""
+    if n >= _SCIPY_COMPONENTS_FROM:
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        graph = csr_matrix((np.ones(len(us), dtype=np.int8), (us, vs)), shape=(n, n))
+        return connected_components(graph, directed=False)[1]
     parent = list(range(n))
 
     def find(x: int) -> int:
@@ -387,19 +455,28 @@ def _components(n: int, edges: list[tuple[int, int, float]]) -> list[int]:
             x = parent[x]
         return x
 
-    for u, v, _ in edges:
+    for u, v in zip(us.tolist(), vs.tolist()):
         parent[find(u)] = find(v)
     return [find(x) for x in range(n)]
+
+
+_SCIPY_COMPONENTS_FROM = 20_000
 
 
 # ---------------------------------------------------------------------- files
 def load_instances(path: str | os.PathLike) -> list[Instance]:
     """Read a ``.json`` file (one instance) or a JSON Lines file (one per line).
 
-    Errors are :class:`InstanceError` whose message starts with the path (and line).
+    Errors are :class:`InstanceError` whose message starts with the path (and line): also a file
+    over :data:`MAX_FILE_BYTES`, JSON nested deeper than the parser's recursion limit, and numbers
+    Python refuses to convert (integers of more than 4300 digits).
     """
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if path.is_file() and size > MAX_FILE_BYTES:
+            raise InstanceError(f"{path}: file of {size:,} bytes, above the limit of {MAX_FILE_BYTES:,} bytes "
+                                "(docs/sizes.md)")
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InstanceError(f"{path}: no such file") from None
@@ -407,13 +484,15 @@ def load_instances(path: str | os.PathLike) -> list[Instance]:
         raise InstanceError(f"{path}: is a directory, not an instance file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InstanceError(f"{path}: cannot read ({exc})") from None
+    except MemoryError:
+        raise InstanceError(f"{path}: out of memory reading the file") from None
 
     stripped = text.strip()
     if not stripped:
         raise InstanceError(f"{path}: empty file")
     if path.suffix != ".jsonl":
         try:
-            whole = json.loads(stripped)
+            whole = _decode(stripped, f"{path}")
         except json.JSONDecodeError as exc:
             if "\n" not in stripped:  # one line that is not JSON: report it as such
                 raise InstanceError(f"{path}: invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
@@ -425,11 +504,26 @@ def load_instances(path: str | os.PathLike) -> list[Instance]:
         if not line.strip():
             continue
         try:
-            d = json.loads(line)
+            d = _decode(line, f"{path} line {lineno}")
         except json.JSONDecodeError as exc:
             raise InstanceError(f"{path} line {lineno}: invalid JSON ({exc.msg} at column {exc.colno})") from None
         instances.append(_load_one(d, f"{path} line {lineno}"))
     return instances
+
+
+def _decode(text: str, where: str) -> Any:
+    """``json.loads`` whose non-syntax failures (nesting, huge numbers, memory) are InstanceErrors."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        raise
+    except RecursionError:
+        raise InstanceError(f"{where}: JSON nested too deeply (more than ~{sys.getrecursionlimit()} levels; "
+                            "an instance needs 4)") from None
+    except MemoryError:
+        raise InstanceError(f"{where}: out of memory decoding the JSON") from None
+    except ValueError as exc:  # e.g. an integer literal beyond Python's 4300-digit conversion limit
+        raise InstanceError(f"{where}: invalid JSON ({exc})") from None
 
 
 def _load_one(d: Any, where: str) -> Instance:

@@ -10,11 +10,23 @@ import numpy as np
 from .dynamics import replay
 from .instance import Instance, atomic_write_bytes
 
+#: Largest instance drawn. The layout (Kamada-Kawai) keeps an n x n distance matrix and costs
+#: O(n^2) per iteration, and a picture of thousands of labelled nodes shows nothing: above this,
+#: :func:`layout` raises :class:`RenderSizeError` (``gnncoord render`` exits 2).
+RENDER_MAX_NODES = 500
+
 AGENT_COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf"]
+
+
+class RenderSizeError(ValueError):
+    """The instance is too big to draw (more than :data:`RENDER_MAX_NODES` nodes)."""
 
 
 def layout(inst: Instance) -> np.ndarray:
     """Deterministic 2-D node positions (Kamada-Kawai on hop distances)."""
+    if inst.num_nodes > RENDER_MAX_NODES:
+        raise RenderSizeError(f"cannot draw {inst.num_nodes:,} nodes: rendering is limited to {RENDER_MAX_NODES} "
+                              "(the layout is O(n^2) in memory and time; docs/sizes.md)")
     import networkx as nx
 
     g = nx.Graph()
@@ -34,12 +46,11 @@ def draw(ax, inst: Instance, plan=None, *, xy: np.ndarray | None = None, title: 
         label = f"{c:g}/{inst.edge_reduced_cost[e]:g}" if risky[e] else f"{c:g}"
         ax.text(*xy[[u, v]].mean(axis=0), label, fontsize=6, color=style["color"], ha="center", va="center",
                 bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none", alpha=0.8), zorder=2)
-    supporters = np.flatnonzero(inst.edge_support.any(axis=0))
-    for e in np.flatnonzero(risky):
-        mid = xy[[inst.edge_u[e], inst.edge_v[e]]].mean(axis=0)
-        for z in np.flatnonzero(inst.edge_support[e]):
-            if z not in (inst.edge_u[e], inst.edge_v[e]):
-                ax.plot(*np.stack([xy[z], mid]).T, color="#fdae6b", lw=0.8, ls=":", zorder=1)
+    supporters = np.flatnonzero(inst.is_support_node)
+    for e, z in inst.support_index.T.tolist():
+        if z not in (inst.edge_u[e], inst.edge_v[e]):
+            mid = xy[[inst.edge_u[e], inst.edge_v[e]]].mean(axis=0)
+            ax.plot(*np.stack([xy[z], mid]).T, color="#fdae6b", lw=0.8, ls=":", zorder=1)
     ax.scatter(*xy.T, s=160, c="white", edgecolors="#333", zorder=3)
     ax.scatter(*xy[supporters].T, s=260, facecolors="none", edgecolors="#e6550d", lw=1.5, zorder=3)
     for i, p in enumerate(xy):
@@ -71,13 +82,14 @@ def draw(ax, inst: Instance, plan=None, *, xy: np.ndarray | None = None, title: 
 
 def render_instance(inst: Instance, plan, out_path: str | os.PathLike, title: str | None = None) -> None:
     """Write a PNG of ``inst`` with ``plan``'s paths (arrows; a cross marks a support step)."""
+    xy = layout(inst)  # first: an instance too big to draw fails before any figure exists
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 6))
-    draw(ax, inst, plan, title=title)
+    draw(ax, inst, plan, xy=xy, title=title)
     fig.text(0.01, 0.01, "dashed orange: risky (cost/supported)   ring: support node   "
              "square: start   star: goal   cross: support step", fontsize=6)
     buf = io.BytesIO()
@@ -88,13 +100,13 @@ def render_instance(inst: Instance, plan, out_path: str | os.PathLike, title: st
 
 def render_rgb(inst: Instance, positions, size: int = 400) -> np.ndarray:
     """An ``(H, W, 3)`` uint8 picture of the instance with agents at ``positions`` (for envs)."""
+    xy = layout(inst)
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(size / 100, size / 100), dpi=100)
-    xy = layout(inst)
     draw(ax, inst, xy=xy)
     for k, v in enumerate(np.asarray(positions)):
         ax.scatter(*(xy[v] + (k - (len(positions) - 1) / 2) * 0.02), s=60,

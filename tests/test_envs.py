@@ -269,10 +269,9 @@ def test_joint_step_batched_matches_joint_step():
         env.positions = np.where(env.agent_valid, rng.integers(0, env.num_nodes[:, None], size=env.positions.shape), 0)
         actions = rng.integers(0, env.num_nodes[:, None] + 1, size=env.positions.shape)
         actions = np.where(rng.random(actions.shape) < 0.2, rng.integers(-1, env.V + 2, size=actions.shape), actions)
-        out = joint_step_batched(env.positions, actions, num_nodes=env.num_nodes, edge_id=env.edge_id,
-                                 edge_cost=env.edge_cost, edge_reduced_cost=env.edge_reduced_cost,
-                                 edge_risky=env.edge_risky, edge_support=env.edge_support,
-                                 support_cost=env.support_cost, agent_valid=env.agent_valid)
+        out = joint_step_batched(env.positions, actions, num_nodes=env.num_nodes, tables=env.edge_tables,
+                                 graph_of_row=np.arange(env.num_envs), support_cost=env.support_cost,
+                                 agent_valid=env.agent_valid)
         for b, inst in enumerate(env.instances):
             N = inst.num_agents
             ref = joint_step(inst, env.positions[b, :N], actions[b, :N])

@@ -55,7 +55,7 @@ def test_risky_ratio_costs_and_support_policies():
     inst = generate(num_nodes=20, num_agents=2, density="dense", seed=1, risky_ratio=0.5)
     assert len(inst.risky_edges) == round(0.5 * inst.num_edges)
     for r in inst.risky_edges:
-        assert inst.edge_cost[inst.edge_id[r.u, r.v]] == 2.0 and r.reduced_cost == 0.5
+        assert inst.edge_cost[inst.edge_between(r.u, r.v)] == 2.0 and r.reduced_cost == 0.5
         assert r.support_nodes == (r.u, r.v)
     normal = ~inst.edge_risky
     assert np.all(inst.edge_cost[normal] == 1.0)
@@ -72,7 +72,7 @@ def test_jitter_keeps_reduced_below_nominal_and_per_agent_goals():
     inst = generate(num_nodes=25, num_agents=4, density="moderate", seed=2, cost_jitter=0.9,
                     common_endpoints=False, support_cost=0.3)
     assert len(set(inst.edge_cost.tolist())) > 5
-    assert all(r.reduced_cost <= inst.edge_cost[inst.edge_id[r.u, r.v]] for r in inst.risky_edges)
+    assert all(r.reduced_cost <= inst.edge_cost[inst.edge_between(r.u, r.v)] for r in inst.risky_edges)
     assert inst.support_cost == 0.3 and len(set(inst.goals)) > 1
 
 

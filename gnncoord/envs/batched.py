@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ..dynamics import InvalidActionError, joint_step_batched
+from ..dynamics import EdgeTables, InvalidActionError, joint_step_batched, neighbour_mask
 from ..generator import GeneratorConfig
 from ..instance import Instance
 from ..reward import RewardConfig
@@ -65,26 +65,32 @@ class BatchedTeamCoordEnv:
         self.instances: list[Instance] = []
         # A fixed pool's instances live as long as the sampler, so their graph arrays can be kept.
         self._graph_cache: dict[int, object] | None = {} if self.sampler.instances is not None else None
-        self._allocate(self.sampler.max_nodes, self.sampler.max_agents, edges=1, support_pairs=1)
+        self._allocate(self.sampler.max_nodes, self.sampler.max_agents, edges=1, support_pairs=1, support_entries=1)
         self._mask: np.ndarray | None = None  # set by reset(), which must come first
 
     # ------------------------------------------------------------------ packing
-    def _allocate(self, nodes: int, agents: int, edges: int, support_pairs: int) -> None:
+    def _allocate(self, nodes: int, agents: int, edges: int, support_pairs: int, support_entries: int) -> None:
         """(Re)create the padded per-slot arrays for at most ``nodes``/``agents``/``edges``/
-        ``support_pairs`` (graph observation's support columns) a slot."""
+        ``support_pairs`` (graph observation's support columns)/``support_entries`` (``sum |Z_e|``)
+        a slot. Everything is O(B (V + M + P)): slot ``b`` owns edges ``b M .. b M + M - 1`` and
+        support entries ``b P ..``, and its edge keys sort after every key of slot ``b - 1``."""
         B = self.num_envs
-        self.V, self.A, self.M, self.S = nodes, agents, edges, support_pairs
+        self.V, self.A, self.M, self.S, self.P = nodes, agents, edges, support_pairs, support_entries
         self.num_nodes = np.zeros(B, dtype=np.int64)
         self.num_agents = np.zeros(B, dtype=np.int64)
         self.support_cost = np.zeros(B)
         self.max_steps = np.zeros(B, dtype=np.int64)
-        # Dynamics tables (joint_step_batched's inputs).
-        self.edge_id = np.full((B, nodes, nodes), -1, dtype=np.int64)
-        self.edge_cost = np.zeros(B * edges)
-        self.edge_reduced_cost = np.zeros(B * edges)
-        self.edge_risky = np.zeros(B * edges, dtype=bool)
-        self.edge_support = np.zeros((B * edges, nodes), dtype=bool)
-        self.node_mask = np.zeros((B, nodes, nodes + 1), dtype=bool)
+        # Dynamics tables (joint_step_batched's inputs): padding keys are (slot, V-1, V-1), never an edge.
+        pad = (np.arange(B, dtype=np.int64) * nodes + nodes - 1) * nodes + nodes - 1
+        self.edge_tables = EdgeTables(
+            stride=nodes, keys=np.repeat(pad, edges), ids=np.full(B * edges, -1, dtype=np.int64),
+            cost=np.zeros(B * edges), reduced_cost=np.zeros(B * edges), risky=np.zeros(B * edges, dtype=bool),
+            support_start=np.zeros(B * edges, dtype=np.int64), support_count=np.zeros(B * edges, dtype=np.int64),
+            support_node=np.zeros(B * support_entries, dtype=np.int64))
+        self.slot_rows = np.arange(B, dtype=np.int64)
+        # Per-slot CSR (neighbours ascending) for the action masks.
+        self.csr_indptr = np.zeros((B, nodes + 1), dtype=np.int64)
+        self.csr_neighbour = np.zeros((B, 2 * edges), dtype=np.int64)
         self.agent_valid = np.zeros((B, agents), dtype=bool)
         self.starts = np.zeros((B, agents), dtype=np.int64)
         self.goals = np.zeros((B, agents), dtype=np.int64)
@@ -109,32 +115,40 @@ class BatchedTeamCoordEnv:
             if self._graph_cache is not None:
                 self._graph_cache[id(inst)] = graph
         S = graph.support_index.shape[1]
-        if n > self.V or N > self.A or m > self.M or S > self.S:
+        P = inst.support_index.shape[1]
+        if n > self.V or N > self.A or m > self.M or S > self.S or P > self.P:
             # Rare (a bigger instance than any before): repack every slot, keeping the episodes.
             positions, A = self.positions, self.A
-            self._allocate(max(n, self.V), max(N, self.A), max(m, 2 * self.M), max(S, 2 * self.S))
+            self._allocate(max(n, self.V), max(N, self.A), max(m, 2 * self.M), max(S, 2 * self.S),
+                           max(P, 2 * self.P))
             for slot, old in enumerate(list(self.instances)):
                 if slot != b:
                     self._write_slot(slot, old)
                     self.positions[slot, :A] = positions[slot]
-        M = self.M
+        M, P, V = self.M, self.P, self.V
         self.num_nodes[b], self.num_agents[b] = n, N
         self.support_cost[b] = inst.support_cost
         self.max_steps[b] = default_max_steps(inst) if self.max_steps_option is None else self.max_steps_option
-        ids = inst.edge_id
-        self.edge_id[b] = -1
-        self.edge_id[b, :n, :n] = np.where(ids >= 0, ids + b * M, -1)
+        t = self.edge_tables
         lo = b * M
-        self.edge_cost[lo:lo + m] = inst.edge_cost
-        self.edge_reduced_cost[lo:lo + m] = inst.edge_reduced_cost
-        self.edge_risky[lo:lo + m] = inst.edge_risky
-        self.edge_support[lo:lo + M] = False
-        self.edge_support[lo:lo + m, :n] = inst.edge_support
-        mask = self.node_mask[b]
-        mask[:] = False
-        mask[:n, :n] = ids >= 0
-        mask[np.arange(n), np.arange(n)] = True
-        mask[:n, n] = True
+        order = inst._edge_keys[1]  # local edge ids by (u, v): the slot's keys ascending
+        t.keys[lo:lo + M] = (b * V + V - 1) * V + V - 1
+        t.keys[lo:lo + m] = (b * V + inst.edge_u[order]) * V + inst.edge_v[order]
+        t.ids[lo:lo + M] = -1
+        t.ids[lo:lo + m] = lo + order
+        t.cost[lo:lo + m] = inst.edge_cost
+        t.reduced_cost[lo:lo + m] = inst.edge_reduced_cost
+        t.risky[lo:lo + M] = False
+        t.risky[lo:lo + m] = inst.edge_risky
+        ptr = inst.support_indptr
+        t.support_count[lo:lo + M] = 0
+        t.support_count[lo:lo + m] = np.diff(ptr)
+        t.support_start[lo:lo + m] = b * P + ptr[:-1]
+        t.support_node[b * P:b * P + ptr[-1]] = inst.support_index[1]
+        indptr, neighbour, _ = inst.csr
+        self.csr_indptr[b, :n + 1] = indptr
+        self.csr_indptr[b, n + 1:] = indptr[-1]
+        self.csr_neighbour[b, :2 * m] = neighbour
         self.agent_valid[b] = False
         self.agent_valid[b, :N] = True
         self.starts[b] = 0
@@ -177,7 +191,8 @@ class BatchedTeamCoordEnv:
         drawn = [self.sampler.sample(self.rng) for _ in range(B)]
         self._allocate(max(self.V, *(i.num_nodes for i in drawn)), max(self.A, *(i.num_agents for i in drawn)),
                        max(self.M, *(i.num_edges for i in drawn)),
-                       max(self.S, *(2 * int(i.edge_support.sum()) for i in drawn)))
+                       max(self.S, *(2 * i.support_index.shape[1] for i in drawn)),
+                       max(self.P, *(i.support_index.shape[1] for i in drawn)))
         self.instances = []
         for b, inst in enumerate(drawn):
             self._write_slot(b, inst)
@@ -196,9 +211,8 @@ class BatchedTeamCoordEnv:
         if actions.shape != self.positions.shape:
             raise ValueError(f"actions must have shape {self.positions.shape}, got {actions.shape}")
         out = joint_step_batched(
-            self.positions, actions, num_nodes=self.num_nodes, edge_id=self.edge_id,
-            edge_cost=self.edge_cost, edge_reduced_cost=self.edge_reduced_cost, edge_risky=self.edge_risky,
-            edge_support=self.edge_support, support_cost=self.support_cost, agent_valid=self.agent_valid)
+            self.positions, actions, num_nodes=self.num_nodes, tables=self.edge_tables, graph_of_row=self.slot_rows,
+            support_cost=self.support_cost, agent_valid=self.agent_valid)
         invalid = out.invalid.sum(axis=1)
         if self.strict and invalid.any():
             b, k = (int(i[0]) for i in np.nonzero(out.invalid))
@@ -236,7 +250,15 @@ class BatchedTeamCoordEnv:
 
     # ------------------------------------------------------------------ observations
     def _masks(self) -> np.ndarray:
-        mask = self.node_mask[np.arange(self.num_envs)[:, None], self.positions]
+        B, A = self.positions.shape
+        rows = np.repeat(np.arange(B), A)
+        pos = self.positions.ravel()
+        base = rows * self.csr_neighbour.shape[1]
+        mask = neighbour_mask(self.csr_indptr[rows, pos] + base, self.csr_indptr[rows, pos + 1] + base,
+                              self.csr_neighbour.ravel(), self.V + 1)
+        mask[np.arange(B * A), pos] = True
+        mask[np.arange(B * A), self.num_nodes[rows]] = True
+        mask = mask.reshape(B, A, self.V + 1)
         mask &= self.agent_valid[:, :, None]
         return mask
 

@@ -59,7 +59,7 @@ def graph_static(inst: Instance) -> GraphStatic:
                            np.concatenate([inst.edge_v, inst.edge_u])])
     per_edge = np.stack([inst.edge_cost, inst.edge_reduced_cost, inst.edge_risky.astype(np.float64)], axis=1)
     edge_attr = np.concatenate([per_edge, per_edge]).astype(np.float32)
-    e, z = np.nonzero(inst.edge_support)  # sorted by edge, then node
+    e, z = inst.support_index  # sorted by edge, then node
     support_index = np.stack([np.concatenate([z, z]), np.concatenate([e, e + m])]).astype(np.int64)
     goals = np.asarray(inst.goals, dtype=np.int64)
     return GraphStatic(
@@ -68,7 +68,7 @@ def graph_static(inst: Instance) -> GraphStatic:
         support_index=support_index,
         goal_node=goals,
         goals_here=agent_fraction(np.bincount(goals, minlength=n), np.full(n, N)),
-        support_node=inst.edge_support.any(axis=0).astype(np.float32),
+        support_node=inst.is_support_node.astype(np.float32),
         support_cost=np.array([inst.support_cost], dtype=np.float32),
     )
 

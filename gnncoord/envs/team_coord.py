@@ -36,14 +36,17 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..dynamics import InvalidActionError, joint_step
+from ..dynamics import InvalidActionError, action_mask, joint_step
 from ..generator import GeneratorConfig
-from ..instance import Instance
+from ..instance import MAX_DENSE_NODES, Instance
 from ..reward import RewardConfig
 from .graph import GraphObservationSpace, graph_observation, graph_static
 from .sampling import InstanceSampler, default_max_steps, is_generator_option
 
 OBSERVATIONS = ("positions", "full", "graph")
+#: Largest ``n`` of the ``full`` observation (``n^3`` SUP entries: 4 MB of float32 at 100 nodes,
+#: copied every step); ``positions`` and ``graph`` are O(N n) and O(n + m) and have no such limit.
+FULL_MAX_NODES = MAX_DENSE_NODES
 _REWARD_FIELDS = {f.name for f in fields(RewardConfig)}
 
 
@@ -76,15 +79,13 @@ class EpisodeTables:
         self.starts = np.array(inst.starts, dtype=np.int64)
         self.goals = np.array(inst.goals, dtype=np.int64)
         self.max_steps = default_max_steps(inst) if max_steps is None else int(max_steps)
-        # Row v: the mask of an agent standing on v (neighbours, v itself, support).
-        node_mask = np.zeros((n, n + 1), dtype=bool)
-        node_mask[:, :n] = inst.edge_id >= 0
-        node_mask[np.arange(n), np.arange(n)] = True
-        node_mask[:, n] = True
-        self.node_mask = node_mask
         self.one_hot_offsets = np.arange(N, dtype=np.int64) * n
         self._full_static: np.ndarray | None = None
         self._graph_static = None
+
+    def mask(self, positions: np.ndarray) -> np.ndarray:
+        """``(N, n + 1)`` masks of agents at ``positions`` (neighbours from the CSR, stay, support)."""
+        return action_mask(self.instance, positions)
 
     @property
     def full_static(self) -> np.ndarray:
@@ -132,6 +133,9 @@ class TeamCoordEnv(gym.Env):
         if observation != "graph" and not self.sampler.fixed_size:
             raise ValueError(f"observation {observation!r} needs a fixed num_nodes and num_agents; "
                              "use observation='graph' for size ranges")
+        if observation == "full" and self.sampler.max_nodes > FULL_MAX_NODES:
+            raise ValueError(f"observation 'full' (dense ADJ n^2 and SUP n^3) is limited to {FULL_MAX_NODES} nodes, "
+                             f"got instances of up to {self.sampler.max_nodes}; use observation='graph' (sparse)")
         self.observation_mode = observation
         self.max_steps_option = max_steps
         self.strict = strict
@@ -190,6 +194,9 @@ class TeamCoordEnv(gym.Env):
             if (chosen.num_nodes, chosen.num_agents) != (n, N) and self.observation_mode != "graph":
                 raise ValueError(f"options['instance'] has {chosen.num_nodes} nodes and {chosen.num_agents} "
                                  f"agents; this {self.observation_mode!r} env needs {n} and {N}")
+            if self.observation_mode == "full" and chosen.num_nodes > FULL_MAX_NODES:
+                raise ValueError(f"observation 'full' is limited to {FULL_MAX_NODES} nodes, "
+                                 f"options['instance'] has {chosen.num_nodes}")
             tables = EpisodeTables(chosen, self.max_steps_option)
         elif self._fixed_tables is not None:
             tables = self._fixed_tables
@@ -214,7 +221,7 @@ class TeamCoordEnv(gym.Env):
         self.steps = 0
         self.episode_team_cost = 0.0
         self.episode_return = 0.0
-        self._mask = tables.node_mask[self.positions]
+        self._mask = tables.mask(self.positions)
         return self._observation(), {"action_mask": self._mask.copy(),
                                      "at_goal": bool(np.array_equal(self.positions, tables.goals))}
 
@@ -241,7 +248,7 @@ class TeamCoordEnv(gym.Env):
         self.episode_team_cost += team_cost
         self.episode_return += reward
         truncated = not at_goal and self.steps >= tables.max_steps
-        self._mask = tables.node_mask[self.positions]
+        self._mask = tables.mask(self.positions)
         info = {"team_cost": team_cost, "cc": cc, "rc": rc, "invalid": invalid,
                 "r_g": float(r_g), "r_m": float(r_m), "r_c": float(r_c),
                 "action_mask": self._mask.copy(), "at_goal": at_goal}

@@ -124,9 +124,10 @@ def static_graph(inst: Instance) -> StaticGraph:
 #: Fields of a :class:`StateBatch` and the count each one's values are offsets into ("" = plain
 #: values), so that :func:`concat_batches` can shift them like PyG's ``Batch``.
 INDEX_OF = {
-    "x": "", "node_graph": "graphs", "edge_index": "nodes", "edge_attr": "", "agent_x": "", "agent_node": "nodes", "agent_graph": "graphs",
-    "rank": "", "last": "", "coupled": "", "cand_agent": "agents", "cand_node": "nodes", "cand_edge": "edges",
-    "cand_kind": "", "cand_x": "", "cand_action": "", "slots": "cands", "pair_cand": "cands", "pair_node": "nodes",
+    "x": "", "node_graph": "graphs", "edge_index": "nodes", "edge_attr": "", "agent_x": "", "agent_node": "nodes",
+    "agent_graph": "graphs", "rank": "", "last": "", "coupled": "", "cand_agent": "agents", "cand_node": "nodes",
+    "cand_edge": "edges", "cand_kind": "", "cand_x": "", "cand_action": "", "slots": "cands", "pair_cand": "cands",
+    "pair_node": "nodes",
 }
 
 

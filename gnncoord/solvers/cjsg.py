@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from ..instance import Instance
-from .base import SolveResult, SolverInputError, finish, nominal_shortest_paths, path_nodes, walk_plan
+from .base import SolveResult, SolverInputError, finish, nominal_shortest_paths, path_from_row, walk_plan
 
 
 def critical_states(inst: Instance) -> list[tuple[int, int]]:
@@ -44,11 +44,14 @@ def solve_cjsg(inst: Instance, **_ignored) -> SolveResult:
         raise SolverInputError(f"cjsg is defined for exactly 2 agents, the instance has {inst.num_agents}")
     started = time.perf_counter()
     n = inst.num_nodes
-    dist, pred = nominal_shortest_paths(inst)
     states = critical_states(inst)
     index = {s: i for i, s in enumerate(states)}
     arr = np.array(states)
-    macro = dist[arr[:, None, 0], arr[None, :, 0]] + dist[arr[:, None, 1], arr[None, :, 1]]  # walk edges
+    # Distances only from the nodes that appear in critical states: k x n, not n x n.
+    sources = np.unique(arr)
+    dist, pred = nominal_shortest_paths(inst, sources=sources.tolist())
+    row = np.searchsorted(sources, arr)
+    macro = dist[row[:, None, 0], arr[None, :, 0]] + dist[row[:, None, 1], arr[None, :, 1]]  # walk edges
     crossing: dict[tuple[int, int], list[int]] = {}
     for r in inst.risky_edges:
         c = r.reduced_cost + inst.support_cost
@@ -69,7 +72,7 @@ def solve_cjsg(inst: Instance, **_ignored) -> SolveResult:
         if (i, j) in crossing:
             plan.append(crossing[(i, j)])
         else:
-            plan += walk_plan([path_nodes(pred, states[i][k], states[j][k]) for k in range(2)])
+            plan += walk_plan([path_from_row(pred[row[i, k]], states[i][k], states[j][k]) for k in range(2)])
     stats = {"critical_states": len(states)}
     return finish(inst, "cjsg", plan, optimal=True, started=started, claimed_cost=claimed, stats=stats)
 

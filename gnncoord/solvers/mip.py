@@ -117,7 +117,7 @@ from scipy.sparse.csgraph import dijkstra
 from ..dynamics import replay
 from ..instance import Instance
 from .anytime import Incumbent, validate_time_limit
-from .base import SolveResult, nominal_shortest_paths, path_nodes, walk_plan
+from .base import SolveResult, nominal_shortest_paths, path_from_row, walk_plan
 from .naive import solve_naive
 
 #: A model with more variables than this is not built.
@@ -239,7 +239,10 @@ class _Tables:
         for size in self.class_size:
             states *= math.comb(n + size - 1, size)
         self.t_states = states - 1
-        self.nom_dist, self.nom_pred = nominal_shortest_paths(inst)
+        # Nominal distances to the goals only (undirected: a row from g gives every d(x, g)): k x n.
+        self.nom_sources = sorted(set(inst.goals))
+        self.nom_row = {g: i for i, g in enumerate(self.nom_sources)}
+        self.nom_dist, self.nom_pred = nominal_shortest_paths(inst, sources=self.nom_sources)
 
     def t_exact(self, ub: float) -> float:
         """A horizon at which the model's optimum is the true optimum (module docstring)."""
@@ -398,7 +401,7 @@ class _Model:
                     elif a == u:
                         bump((ci, t, _STAY, u, u))
                     else:
-                        e = int(inst.edge_id[u, a])
+                        e = int(inst.edge_between(u, a))
                         red = tab.useful[e] and any(z in supporters for z in tab.zs[e])
                         (red and bump((ci, t, _RED, u, a))) or bump((ci, t, _NOM, u, a))
             else:
@@ -456,8 +459,9 @@ class _Model:
             pos = [p if a == n else a for p, a in zip(pos, actions)]
         paths = []
         for k, g in enumerate(inst.goals):
-            paths.append(path_nodes(tab.nom_pred, pos[k], g) if pos[k] != g else [g])
-            predicted += float(tab.nom_dist[pos[k], g])
+            r = tab.nom_row[g]
+            paths.append(path_from_row(tab.nom_pred[r], g, pos[k])[::-1] if pos[k] != g else [g])
+            predicted += float(tab.nom_dist[r, pos[k]])
         if any(len(p) > 1 for p in paths):
             plan += walk_plan(paths)
         return plan, predicted
