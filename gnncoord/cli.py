@@ -151,27 +151,41 @@ def _load(path: str):
 
 
 def cmd_solve(args) -> int:
-    from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolverInputError, solve
+    from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolverInputError, solve, solve_many
 
     if args.method not in SOLVERS:
         raise UsageError(f"--method: unknown method {args.method!r}; choose from {', '.join(SOLVERS)}")
     if args.weight is not None and args.method != "focal":
         raise UsageError(f"--weight: only --method focal takes a weight (got --method {args.method})")
+    for flag, value in (("--checkpoint", args.checkpoint), ("--device", args.device)):
+        if value is not None and args.method != "gnn":
+            raise UsageError(f"{flag}: only --method gnn takes it (got --method {args.method})")
     instances = _load(args.file)
     options = {"time_limit": args.time_limit, "seed": args.seed}
     if args.weight is not None:
         options["weight"] = args.weight
     if args.memory_limit is not None:
         options["memory_budget"] = int(args.memory_limit * 2**20)
+    if args.method == "gnn":
+        options.update(checkpoint=args.checkpoint, device=args.device or "cpu")
+        try:  # decoded in batches; a failure names the file
+            results = solve_many(instances, "gnn", **options)
+        except SolverInputError as exc:
+            raise UsageError(str(exc)) from None
+        except BudgetExceeded as exc:
+            raise BudgetError(f"{args.file}: {exc}") from None
     lines = []
     for i, inst in enumerate(instances):
         where = args.file if len(instances) == 1 else f"{args.file} instance {i + 1}"
-        try:
-            result = solve(inst, args.method, **options)
-        except SolverInputError as exc:
-            raise UsageError(f"{where}: {exc}") from None
-        except BudgetExceeded as exc:
-            raise BudgetError(f"{where}: {exc}") from None
+        if args.method == "gnn":
+            result = results[i]
+        else:
+            try:
+                result = solve(inst, args.method, **options)
+            except SolverInputError as exc:
+                raise UsageError(f"{where}: {exc}") from None
+            except BudgetExceeded as exc:
+                raise BudgetError(f"{where}: {exc}") from None
         record = {"name": inst.name, **result.to_dict()}
         if args.json:
             lines.append(json.dumps(record))
@@ -180,7 +194,7 @@ def cmd_solve(args) -> int:
                          f"reached the goals (time={result.time_s:.4f}s)")
         else:
             gap = "" if result.proved_gap is None else f" gap={result.proved_gap:.4f}"
-            best = f" best_at={result.time_to_best_s:.3f}s" if args.method in ANYTIME else ""
+            best = f" best_at={result.time_to_best_s:.3f}s" if args.method in (*ANYTIME, "gnn") else ""
             lines.append(f"{inst.name or where}: method={result.method} cost={result.cost:g} "
                          f"lower_bound={result.lower_bound:g}{gap} steps={result.steps} "
                          f"optimal={'yes' if result.optimal else 'no'} time={result.time_s:.4f}s{best}")
@@ -329,12 +343,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("file")
     s.add_argument("--method", default="astar", help="solver (default: the fast exact solver)")
     s.add_argument("--time-limit", type=_positive_float, default=None,
-                   help="seconds per instance (anytime methods focal, subteam, mip: default 10, best plan then)")
+                   help="seconds per instance (anytime methods focal, subteam, mip: default 10, best plan then; "
+                        "gnn: sampled improvements until then, greedy only without it)")
     s.add_argument("--memory-limit", type=_positive_float, default=None, help="MiB per instance")
     s.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of learned and randomised methods")
     s.add_argument("--weight", type=_at_least_one, default=None,
                    help="focal: one weighted-A* search proving cost <= weight * optimum (default: anytime, "
                         "decreasing weights)")
+    s.add_argument("--checkpoint", default=None,
+                   help="--method gnn: a checkpoint file or folder (default: models/default)")
+    s.add_argument("--device", default=None, help="--method gnn: torch device, cpu (default), cuda[:N] or auto")
     s.add_argument("--json", action="store_true", help="one JSON object per instance")
     s.set_defaults(func=cmd_solve)
 

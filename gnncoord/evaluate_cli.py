@@ -25,6 +25,7 @@ def build_parser():
     parser.add_argument("--out", default=None, help="folder for summary.json, table.md, results.csv and figures")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--workers", type=_int_at_least(1), default=2, help="processes for labelling")
+    parser.add_argument("--device", default="cpu", help="torch device of the policy: cpu, cuda[:N] or auto")
     parser.add_argument("--train-nodes", type=_int_at_least(2), nargs=2, default=None, metavar=("MIN", "MAX"),
                         help="training size range to shade in the figures (default: from the checkpoint)")
     return parser
@@ -48,11 +49,12 @@ def run(args) -> dict:
         raise UsageError(f"--out {args.out}: exists and is not a folder")
 
     from .evaluation import ensure_labels, evaluate_policy, write_report
+    from .policy.device import DeviceError, resolve_device
     from .training.ppo import CheckpointError, load_checkpoint
 
     try:
-        policy, data = load_checkpoint(args.checkpoint)
-    except CheckpointError as exc:
+        policy, data = load_checkpoint(args.checkpoint, str(resolve_device(args.device)))
+    except (CheckpointError, DeviceError) as exc:
         raise UsageError(str(exc)) from None
     instances = ensure_labels(instances, workers=args.workers)
     summary, rows = evaluate_policy(policy, instances, decode=args.decode, samples=args.samples, seed=args.seed)

@@ -141,8 +141,12 @@ def resolve_args(ns: argparse.Namespace):
         raise UsageError(f"generator_options: {exc}") from None
     if args.conv not in ("gine", "gatv2", "transformer"):
         raise UsageError(f"--conv: unknown layer {args.conv!r} (gine, gatv2, transformer)")
-    if args.device not in ("auto", "cpu") and not args.device.startswith("cuda"):
-        raise UsageError(f"--device: expected auto, cpu or cuda[:N], got {args.device!r}")
+    from .policy.device import DeviceError, resolve_device
+
+    try:
+        resolve_device(args.device)
+    except DeviceError as exc:
+        raise UsageError(str(exc)) from None
     return args
 
 

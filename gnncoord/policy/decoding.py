@@ -34,7 +34,7 @@ ESCAPE_SAMPLES = 16
 @torch.no_grad()
 def run_policy(policy: GNNPolicy, instances: list[Instance], *, greedy: bool = True, max_steps: int | None = None,
                generator: torch.Generator | None = None, chunk: int = 256,
-               break_cycles: bool = True) -> list[PolicyOutcome]:
+               break_cycles: bool = True, deadline: float | None = None) -> list[PolicyOutcome]:
     """Decode every instance in parallel batches of one size; time is the batch's wall time split evenly.
 
     ``break_cycles``: a team never re-enters a joint state it has visited. Under greedy decoding a
@@ -43,12 +43,15 @@ def run_policy(policy: GNNPolicy, instances: list[Instance], *, greedy: bool = T
     step the most probable of :data:`ESCAPE_SAMPLES` sampled joint actions that leads somewhere new
     is taken instead; if none does, the decoded action stands. The samples come from ``generator``
     (default: seeded with 0), so decoding stays reproducible.
+
+    The policy runs on the device of its parameters. At ``deadline`` (a ``time.perf_counter()``
+    value) decoding stops: teams not home by then did not reach their goals.
     """
     with single_thread():
-        return _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles)
+        return _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles, deadline)
 
 
-def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles):
+def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles, deadline):
     policy.eval()
     if generator is None and break_cycles:
         generator = torch.Generator().manual_seed(0)
@@ -61,7 +64,8 @@ def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cy
         for lo in range(0, len(members), chunk):
             part = members[lo: lo + chunk]
             started = time.perf_counter()
-            plans = _decode(policy, [instances[i] for i in part], greedy, max_steps, generator, break_cycles)
+            plans = _decode(policy, [instances[i] for i in part], greedy, max_steps, generator, break_cycles,
+                            deadline)
             per_instance = (time.perf_counter() - started) / len(part)
             for i, plan in zip(part, plans):
                 rep = replay(instances[i], plan)
@@ -69,16 +73,21 @@ def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cy
     return outcomes
 
 
-def _decode(policy, instances, greedy, max_steps, generator, break_cycles):
+def _device(policy) -> torch.device:
+    return next(policy.parameters()).device
+
+
+def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadline=None):
     positions = [np.array(inst.starts, dtype=np.int64) for inst in instances]
     visited = [{p.tobytes()} for p in positions]
     plans: list[list[list[int]]] = [[] for _ in instances]
     horizon = [max_steps or default_max_steps(inst) for inst in instances]
     active = [i for i, inst in enumerate(instances) if not np.array_equal(positions[i], inst.goals)]
-    while active:
-        batch = build_batch([instances[i] for i in active], [positions[i] for i in active])
+    device = _device(policy)
+    while active and (deadline is None or time.perf_counter() < deadline):
+        batch = build_batch([instances[i] for i in active], [positions[i] for i in active]).to(device)
         actions, _, _, _ = evaluate_actions(policy, batch, greedy=greedy, generator=generator)
-        actions = actions.numpy()
+        actions = actions.cpu().numpy()
         chosen, offset = {}, 0
         for i in active:
             chosen[i] = actions[offset: offset + instances[i].num_agents]
@@ -106,9 +115,9 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles):
 def _escapes(policy, instances, positions, visited, looping, generator) -> dict[int, np.ndarray]:
     """For each looping team, the most probable sampled joint action leading to an unvisited state."""
     copies = [i for i in looping for _ in range(ESCAPE_SAMPLES)]
-    batch = build_batch([instances[i] for i in copies], [positions[i] for i in copies])
+    batch = build_batch([instances[i] for i in copies], [positions[i] for i in copies]).to(_device(policy))
     actions, logprob, _, _ = evaluate_actions(policy, batch, greedy=False, generator=generator)
-    actions, logprob = actions.numpy(), logprob.numpy()
+    actions, logprob = actions.cpu().numpy(), logprob.cpu().numpy()
     escapes, offset = {}, 0
     for copy, i in enumerate(copies):
         act = actions[offset: offset + instances[i].num_agents]

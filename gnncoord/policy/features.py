@@ -65,6 +65,7 @@ class StaticGraph:
     indptr: np.ndarray  # CSR of the EG
     nbr: np.ndarray
     nbr_edge: np.ndarray
+    nbr_row: np.ndarray  # edge row of the move from the CSR entry's node to its neighbour
     sup_ptr: np.ndarray  # (m + 1,) Z_e of edge e is sup_node[sup_ptr[e]:sup_ptr[e + 1]]
     sup_node: np.ndarray
     is_support_node: np.ndarray  # (n,) f32
@@ -111,9 +112,11 @@ def static_graph(inst: Instance) -> StaticGraph:
     sg = StaticGraph(
         n=n, m=m, scale=scale, src=src.astype(np.int64), dst=dst.astype(np.int64),
         base_attr=np.concatenate([per_edge, per_edge, sup_rows]).astype(np.float32), row_support=row_support,
-        indptr=indptr, nbr=nbr, nbr_edge=nbr_edge, sup_ptr=sup_ptr, sup_node=z_sup,
+        indptr=indptr, nbr=nbr, nbr_edge=nbr_edge,
+        nbr_row=np.where(inst.edge_u[nbr_edge] == np.repeat(np.arange(n), np.diff(indptr)), nbr_edge, nbr_edge + m),
+        sup_ptr=sup_ptr, sup_node=z_sup,
         is_support_node=inst.is_support_node.astype(np.float32), goals=goals, goal_row=goal_row.astype(np.int64),
-        dist_nominal=(dn / scale).astype(np.float32), dist_reduced=(dr / scale).astype(np.float32), graph=graph,
+        dist_nominal=dn / scale, dist_reduced=dr / scale, graph=graph,
         support_cost=inst.support_cost / scale)
     if len(_CACHE) > 20_000:
         _CACHE.clear()
@@ -174,154 +177,157 @@ def _log1p(a) -> np.ndarray:
     return np.log1p(np.asarray(a, dtype=np.float32))
 
 
-def state_arrays(inst: Instance, positions) -> dict[str, np.ndarray]:
-    """The numpy arrays of one team state (local indices)."""
-    sg = static_graph(inst)
-    n, m = sg.n, sg.m
-    pos = np.asarray(positions, dtype=np.int64)
-    N = len(pos)
-    goals = sg.goals
+def _offsets(sizes) -> np.ndarray:
+    return np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+
+
+def _cat(parts) -> np.ndarray:
+    return np.concatenate(parts) if len(parts) > 1 else np.asarray(parts[0])
+
+
+def _joined_csr(parts, offsets, total):
+    """``indptr``s of consecutive blocks joined: block ``b``'s pointers shifted by ``offsets[b]``."""
+    return np.concatenate([p[:-1] + o for p, o in zip(parts, offsets)] + [[total]]).astype(np.int64)
+
+
+def build_batch(instances: list[Instance], positions: list) -> StateBatch:
+    """Featurise the team of ``instances[b]`` at ``positions[b]`` for every ``b``, vectorised over the batch.
+
+    Graphs are laid out one after another (node, edge-row, agent and option indices are batch-global),
+    so every feature is a handful of array operations over the whole batch.
+    """
+    sgs = [static_graph(inst) for inst in instances]
+    B = len(sgs)
+    n_b = np.array([sg.n for sg in sgs], dtype=np.int64)
+    N_b = np.array([len(p) for p in positions], dtype=np.int64)
+    rows_b = np.array([len(sg.src) for sg in sgs], dtype=np.int64)
+    node_off, agent_off, row_off = _offsets(n_b), _offsets(N_b), _offsets(rows_b)
+    P, K, E = int(n_b.sum()), int(N_b.sum()), int(rows_b.sum())
+    graph_of_agent = np.repeat(np.arange(B), N_b)
+    graph_of_node = np.repeat(np.arange(B), n_b)
+    pos = _cat([np.asarray(p, dtype=np.int64) for p in positions]) + node_off[graph_of_agent]
+    goals = _cat([sg.goals for sg in sgs]) + node_off[graph_of_agent]
+    team = N_b[graph_of_agent]
+    support_cost = np.array([sg.support_cost for sg in sgs])
+
+    # nodes
     unfinished = pos != goals
-    here = np.bincount(pos, minlength=n)
-    here_unfinished = np.bincount(pos[unfinished], minlength=n)
-    goal_unfinished = np.bincount(goals[unfinished], minlength=n)
+    here = np.bincount(pos, minlength=P)
+    here_unfinished = np.bincount(pos[unfinished], minlength=P)
+    goal_unfinished = np.bincount(goals[unfinished], minlength=P)
     if unfinished.any():
-        nearest = dijkstra(sg.graph, directed=True, indices=np.unique(pos[unfinished]), min_only=True,
-                           limit=CLIP * 1.000001)
-        nearest = np.minimum(np.nan_to_num(nearest, posinf=CLIP), CLIP)
+        indices = _cat([sg.graph.indices + o for sg, o in zip(sgs, node_off)])
+        graph = csr_matrix((_cat([sg.graph.data for sg in sgs]), indices,
+                            _joined_csr([sg.graph.indptr for sg in sgs], _offsets([sg.graph.nnz for sg in sgs]),
+                                        sum(sg.graph.nnz for sg in sgs))), shape=(P, P))
+        nearest = dijkstra(graph, directed=True, indices=np.unique(pos[unfinished]), min_only=True, limit=CLIP * 1.000001)
+        nearest = np.minimum(nearest, CLIP)
     else:
-        nearest = np.full(n, CLIP)
-    x = np.stack([here > 0, _log1p(here), _log1p(here_unfinished), _log1p(goal_unfinished), sg.is_support_node,
-                  nearest, np.full(n, float(N > 1)), np.full(n, sg.support_cost)], axis=1).astype(np.float32)
+        nearest = np.full(P, CLIP)
+    x = np.stack([here > 0, _log1p(here), _log1p(here_unfinished), _log1p(goal_unfinished),
+                  _cat([sg.is_support_node for sg in sgs]), nearest, (N_b > 1)[graph_of_node],
+                  support_cost[graph_of_node]], axis=1).astype(np.float32)
 
-    rs_row, rs_node = sg.row_support
-    on_support = np.zeros(len(sg.src), dtype=np.float32)
-    np.maximum.at(on_support, rs_row, (here[rs_node] > 0).astype(np.float32))
-    edge_attr = np.concatenate([sg.base_attr, on_support[:, None]], axis=1)
+    # edge rows
+    src = _cat([sg.src + o for sg, o in zip(sgs, node_off)])
+    dst = _cat([sg.dst + o for sg, o in zip(sgs, node_off)])
+    rs_row = _cat([sg.row_support[0] + o for sg, o in zip(sgs, row_off)])
+    rs_node = _cat([sg.row_support[1] + o for sg, o in zip(sgs, node_off)])
+    on_support = np.bincount(rs_row, weights=here[rs_node] > 0, minlength=E) > 0
+    base_attr = _cat([sg.base_attr for sg in sgs])
+    edge_attr = np.concatenate([base_attr, on_support[:, None]], axis=1).astype(np.float32)
 
-    # agents
-    gr = sg.goal_row
-    my_nom, my_red = sg.dist_nominal[gr, pos], sg.dist_reduced[gr, pos]
-    order = np.lexsort((np.arange(N), goals, pos))  # same node and goal: lower index first
-    same_before = np.zeros(N)
-    sorted_key = pos[order] * max(n, 1) + goals[order]
-    run_start = np.r_[0, np.flatnonzero(np.diff(sorted_key)) + 1]
-    run_id = np.repeat(np.arange(len(run_start)), np.diff(np.r_[run_start, N]))
-    same_before[order] = np.arange(N) - run_start[run_id]
-    lower_here = _lower_here(pos)
+    # agents: distances to one's own goal, read from each graph's flattened (goals x nodes) table
+    table_off = _offsets([sg.dist_nominal.size for sg in sgs])
+    flat_nom = _cat([sg.dist_nominal.ravel() for sg in sgs])
+    flat_red = _cat([sg.dist_reduced.ravel() for sg in sgs])
+    goal_row = _cat([sg.goal_row for sg in sgs])
+    base = table_off[graph_of_agent] + goal_row * n_b[graph_of_agent] - node_off[graph_of_agent]
+    my_nom, my_red = flat_nom[base + pos], flat_red[base + pos]
+    order = np.lexsort((np.arange(K), goals, pos))  # same node and goal: lower index first
+    same_before = _rank_in_runs(order, pos[order] * max(P, 1) + goals[order])
+    lower_here = _rank_in_runs(np.argsort(pos, kind="stable"), np.sort(pos, kind="stable"))
+    rank = np.arange(K) - agent_off[graph_of_agent]
     agent_x = np.stack([~unfinished, _log1p(np.minimum(my_nom, 1e6)), _log1p(np.minimum(my_red, 1e6)),
-                        _log1p(here[pos] - 1), _log1p(lower_here), _log1p(same_before), np.full(N, float(N > 1)),
-                        np.full(N, sg.support_cost)], axis=1).astype(np.float32)
+                        _log1p(here[pos] - 1), _log1p(lower_here), _log1p(same_before), team > 1,
+                        support_cost[graph_of_agent]], axis=1).astype(np.float32)
 
-    # candidates: moves, stay, support per agent
-    deg = sg.indptr[pos + 1] - sg.indptr[pos]
-    nb_idx = _ragged(sg.indptr[pos], deg)
-    move_agent = np.repeat(np.arange(N), deg)
-    move_dst = sg.nbr[nb_idx]
-    move_e = sg.nbr_edge[nb_idx]
-    move_src = pos[move_agent]
-    move_row = np.where(np.asarray(inst.edge_u)[move_e] == move_src, move_e, move_e + m)
-    cost = sg.base_attr[move_row, 0]
-    reduced = sg.base_attr[move_row, 1]
-    risky = sg.base_attr[move_row, 2]
-    prog_nom = np.clip(my_nom[move_agent] - sg.dist_nominal[gr[move_agent], move_dst], -CLIP, CLIP)
-    prog_red = np.clip(my_red[move_agent] - sg.dist_reduced[gr[move_agent], move_dst], -CLIP, CLIP)
-    # pairs (move, support node of its edge)
-    zlen = sg.sup_ptr[move_e + 1] - sg.sup_ptr[move_e]
+    # options: moves along incident edges (CSR order), stay, support
+    edge_off = _offsets([sg.m for sg in sgs])
+    pair_off = _offsets([len(sg.sup_node) for sg in sgs])
+    indptr = _joined_csr([sg.indptr for sg in sgs], _offsets([len(sg.nbr) for sg in sgs]),
+                         sum(len(sg.nbr) for sg in sgs))
+    nbr = _cat([sg.nbr + o for sg, o in zip(sgs, node_off)])
+    nbr_row = _cat([sg.nbr_row + o for sg, o in zip(sgs, row_off)])
+    nbr_edge = _cat([sg.nbr_edge + o for sg, o in zip(sgs, edge_off)])
+    sup_ptr = _joined_csr([sg.sup_ptr for sg in sgs], pair_off, int(sum(len(sg.sup_node) for sg in sgs)))
+    sup_node = _cat([sg.sup_node + o for sg, o in zip(sgs, node_off)])
+    deg = indptr[pos + 1] - indptr[pos]
+    nb_idx = _ragged(indptr[pos], deg)
+    move_agent = np.repeat(np.arange(K), deg)
+    move_dst, move_row, move_e = nbr[nb_idx], nbr_row[nb_idx], nbr_edge[nb_idx]
+    cost, reduced, risky = base_attr[move_row, 0], base_attr[move_row, 1], base_attr[move_row, 2]
+    dst_nom = flat_nom[base[move_agent] + move_dst]
+    dst_red = flat_red[base[move_agent] + move_dst]
+    prog_nom = np.clip(my_nom[move_agent] - dst_nom, -CLIP, CLIP)
+    prog_red = np.clip(my_red[move_agent] - dst_red, -CLIP, CLIP)
+    zlen = sup_ptr[move_e + 1] - sup_ptr[move_e]
     pair_move = np.repeat(np.arange(len(move_e)), zlen)
-    pair_z = sg.sup_node[_ragged(sg.sup_ptr[move_e], zlen)]
+    pair_z = sup_node[_ragged(sup_ptr[move_e], zlen)]
     mover = move_agent[pair_move]
     others_at_z = here[pair_z] - (pos[mover] == pair_z)
-    mate_on_support = np.zeros(len(move_e))
-    np.add.at(mate_on_support, pair_move, others_at_z)
+    mate_on_support = np.bincount(pair_move, weights=others_at_z, minlength=len(move_e))
     # support demand: teammates whose move lies on a reduced-cost shortest path to their goal, at my node
-    useful = (np.abs(reduced[pair_move] - (my_red[mover] - sg.dist_reduced[gr[mover], move_dst[pair_move]])) < 1e-6) & \
-        unfinished[mover]
-    demand_node = np.bincount(pair_z[useful], minlength=n)
-    own = np.bincount(mover[useful & (pair_z == pos[mover])], minlength=N)
-    demand = demand_node[pos] - own
-    relevant_node = np.bincount(pair_z, minlength=n)
-    relevant_own = np.bincount(mover[pair_z == pos[mover]], minlength=N)
-    coupled = (np.bincount(move_agent, weights=mate_on_support > 0, minlength=N) > 0) | \
-        (relevant_node[pos] - relevant_own > 0)
+    useful = (np.abs(reduced[pair_move] - (my_red[mover] - dst_red[pair_move])) < 1e-6) & unfinished[mover]
+    demand = np.bincount(pair_z[useful], minlength=P)[pos] - \
+        np.bincount(mover[useful & (pair_z == pos[mover])], minlength=K)
+    relevant = np.bincount(pair_z, minlength=P)[pos] - np.bincount(mover[pair_z == pos[mover]], minlength=K)
+    coupled = (np.bincount(move_agent, weights=mate_on_support > 0, minlength=K) > 0) | (relevant > 0)
 
     per_agent = deg + 2
     first = np.cumsum(per_agent) - per_agent
     C = int(per_agent.sum())
     move_slot = first[move_agent] + (np.arange(len(move_agent)) - np.repeat(np.cumsum(deg) - deg, deg))
     stay_slot, support_slot = first + deg, first + deg + 1
-    cand_agent = np.repeat(np.arange(N), per_agent)
-    cand_node = pos[cand_agent].copy()
+    cand_agent = np.repeat(np.arange(K), per_agent)
+    cand_node = pos[cand_agent]
     cand_node[move_slot] = move_dst
     cand_edge = np.full(C, -1, dtype=np.int64)
     cand_edge[move_slot] = move_row
     cand_kind = np.full(C, SUPPORT, dtype=np.int64)
     cand_kind[move_slot] = MOVE
     cand_kind[stay_slot] = STAY
-    cand_action = cand_node.copy()
-    cand_action[support_slot] = n
+    cand_action = cand_node - node_off[graph_of_agent[cand_agent]]
+    cand_action[support_slot] = n_b[graph_of_agent]
     cand_x = np.zeros((C, CAND_DIM), dtype=np.float32)
     cand_x[np.arange(C), cand_kind] = 1.0
-    cand_x[move_slot, 3:10] = np.stack([cost, reduced, risky, prog_nom, prog_red, _log1p(mate_on_support),
-                                        np.zeros_like(cost)], axis=1)
+    cand_x[move_slot, 3:9] = np.stack([cost, reduced, risky, prog_nom, prog_red, _log1p(mate_on_support)], axis=1)
     cand_x[:, 9] = (~unfinished)[cand_agent]
     cand_x[support_slot, 10] = _log1p(demand)
-    cand_x[stay_slot, 11] = 1.0 - unfinished  # staying at one's goal
-    width = int(per_agent.max()) if N else 0
-    slots = np.full((N, width), -1, dtype=np.int64)
+    cand_x[stay_slot, 11] = ~unfinished  # staying at one's goal
+    width = int(per_agent.max()) if K else 0
+    slots = np.full((K, width), -1, dtype=np.int64)
     slots[cand_agent, np.arange(C) - first[cand_agent]] = np.arange(C)
-    return {"x": x, "edge_index": np.stack([sg.src, sg.dst]), "edge_attr": edge_attr, "agent_x": agent_x,
-            "agent_node": pos, "rank": np.arange(N), "last": np.arange(N) == N - 1, "coupled": coupled,
-            "cand_agent": cand_agent, "cand_node": cand_node, "cand_edge": cand_edge, "cand_kind": cand_kind,
-            "cand_x": cand_x, "cand_action": cand_action, "slots": slots,
-            "pair_cand": move_slot[pair_move], "pair_node": pair_z}
+    t = torch.from_numpy
+    return StateBatch(
+        x=t(x), node_graph=t(graph_of_node), edge_index=t(np.stack([src, dst])), edge_attr=t(edge_attr),
+        agent_x=t(agent_x), agent_node=t(pos), agent_graph=t(graph_of_agent), rank=t(rank),
+        last=t(rank == team - 1), coupled=t(coupled), cand_agent=t(cand_agent), cand_node=t(cand_node),
+        cand_edge=t(cand_edge), cand_kind=t(cand_kind), cand_x=t(cand_x), cand_action=t(cand_action), slots=t(slots),
+        pair_cand=t(move_slot[pair_move]), pair_node=t(pair_z), num_graphs=B,
+        counts={"nodes": P, "edges": E, "agents": K, "cands": C, "graphs": B})
 
 
-def _lower_here(pos: np.ndarray) -> np.ndarray:
-    order = np.argsort(pos, kind="stable")
-    sorted_pos = pos[order]
-    run_start = np.r_[0, np.flatnonzero(np.diff(sorted_pos)) + 1]
-    run_id = np.repeat(np.arange(len(run_start)), np.diff(np.r_[run_start, len(pos)]))
-    out = np.zeros(len(pos))
-    out[order] = np.arange(len(pos)) - run_start[run_id]
+def _rank_in_runs(order: np.ndarray, sorted_keys: np.ndarray) -> np.ndarray:
+    """For items visited in ``order`` with keys ``sorted_keys`` (grouped), each item's index within its group."""
+    count = len(order)
+    out = np.zeros(count)
+    if count == 0:
+        return out
+    run_start = np.r_[0, np.flatnonzero(np.diff(sorted_keys)) + 1]
+    run_id = np.repeat(np.arange(len(run_start)), np.diff(np.r_[run_start, count]))
+    out[order] = np.arange(count) - run_start[run_id]
     return out
-
-
-_DTYPES = {"x": np.float32, "edge_attr": np.float32, "agent_x": np.float32, "cand_x": np.float32,
-           "last": np.bool_, "coupled": np.bool_}
-
-
-def build_batch(instances: list[Instance], positions: list) -> StateBatch:
-    """Featurise the team of ``instances[b]`` at ``positions[b]`` for every ``b``."""
-    states = [state_arrays(inst, pos) for inst, pos in zip(instances, positions)]
-    return _stack(states)
-
-
-def _stack(states: list[dict]) -> StateBatch:
-    sizes = {"nodes": [s["x"].shape[0] for s in states], "edges": [s["edge_attr"].shape[0] for s in states],
-             "agents": [s["agent_x"].shape[0] for s in states], "cands": [s["cand_x"].shape[0] for s in states],
-             "graphs": [1] * len(states)}
-    offsets = {k: np.cumsum([0] + v[:-1]) for k, v in sizes.items()}
-    width = max(s["slots"].shape[1] for s in states)
-    fields = {}
-    for key, kind in INDEX_OF.items():
-        if key in ("agent_graph", "node_graph"):
-            rows = "agent_x" if key == "agent_graph" else "x"
-            parts = [np.full(s[rows].shape[0], b) for b, s in enumerate(states)]
-        elif key == "slots":
-            parts = [np.pad(np.where(s["slots"] >= 0, s["slots"] + offsets["cands"][b], -1),
-                            ((0, 0), (0, width - s["slots"].shape[1])), constant_values=-1)
-                     for b, s in enumerate(states)]
-        elif kind in ("", "graphs"):
-            parts = [s[key] for s in states]
-        elif key == "cand_edge":
-            parts = [np.where(s[key] >= 0, s[key] + offsets["edges"][b], -1) for b, s in enumerate(states)]
-        else:
-            parts = [s[key] + offsets[kind][b] for b, s in enumerate(states)]
-        axis = 1 if key == "edge_index" else 0
-        fields[key] = torch.from_numpy(np.ascontiguousarray(np.concatenate(parts, axis=axis)
-                                                            .astype(_DTYPES.get(key, np.int64), copy=False)))
-    return StateBatch(**fields, num_graphs=len(states), counts={k: int(sum(v)) for k, v in sizes.items()})
 
 
 def concat_batches(batches: list[StateBatch]) -> StateBatch:

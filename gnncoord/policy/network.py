@@ -76,7 +76,9 @@ class GNNPolicy(nn.Module):
         self.norms = nn.ModuleList()
         for _ in range(config.layers):
             if config.conv == "gine":
-                conv = GINEConv(mlp(h, h, h), edge_dim=h)
+                # edge_dim=None: the edge embedding (width h) is added to messages as it is; a per-layer
+                # projection of every edge row would cost O(E h^2) per layer, the bulk of the work.
+                conv = GINEConv(mlp(h, h, h))
             elif config.conv == "gatv2":
                 conv = GATv2Conv(h, h // config.heads, heads=config.heads, edge_dim=h)
             elif config.conv == "transformer":
@@ -195,7 +197,10 @@ def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor
             if greedy:
                 pick = logits.argmax(dim=1)
             else:
-                pick = torch.multinomial(logp.exp(), 1, generator=generator).squeeze(1)
+                # drawn on the generator's device (the CPU by default), so a seed gives one plan on any device
+                probs = logp.exp()
+                on = generator.device if generator is not None else probs.device
+                pick = torch.multinomial(probs.to(on), 1, generator=generator).squeeze(1).to(probs.device)
             chosen = chosen.clone()
             chosen[who] = batch.slots[who].gather(1, pick[:, None]).squeeze(1)
             agent_logp[who] = logp.gather(1, pick[:, None]).squeeze(1)

@@ -46,9 +46,26 @@ def _solve_ppo_mlp(inst: Instance, **options) -> SolveResult:
     return solve_ppo_mlp(inst, **options)
 
 
+def _solve_gnn(inst: Instance, **options) -> SolveResult:
+    from ..policy.solver import solve_gnn  # imported on use: torch must not load for the other methods
+
+    return solve_gnn(inst, **options)
+
+
+SOLVERS["gnn"] = _solve_gnn
+
 #: Learned single-EG methods: their ``time_s`` is training plus inference and ``optimal`` is False.
 SOLVERS["qlearning"] = _solve_qlearning
 SOLVERS["ppo-mlp"] = _solve_ppo_mlp
+
+
+def solve_many(instances: list[Instance], method: str = "astar", **options) -> list[SolveResult]:
+    """Solve every instance; ``gnn`` decodes them in batches, the others one after another."""
+    if method == "gnn":
+        from ..policy.solver import solve_gnn_many
+
+        return solve_gnn_many(instances, **options)
+    return [solve(inst, method, **options) for inst in instances]
 
 
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
@@ -60,4 +77,4 @@ def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     return solver(inst, **options)
 
 
-__all__ = ["SOLVERS", "ANYTIME", "solve", "SolveResult", "BudgetExceeded", "SolverInputError"]
+__all__ = ["SOLVERS", "ANYTIME", "solve", "solve_many", "SolveResult", "BudgetExceeded", "SolverInputError"]

@@ -103,8 +103,8 @@ def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: RewardC
         if not active:
             break
         batch = build_batch([instances[i] for i in active], [positions[i] for i in active])
-        actions, _, _, _ = evaluate_actions(policy, batch, generator=generator)
-        actions = actions.numpy()
+        actions, _, _, _ = evaluate_actions(policy, batch.to(next(policy.parameters()).device), generator=generator)
+        actions = actions.cpu().numpy()
         offset, still = 0, []
         for i in active:
             inst = instances[i]
@@ -122,16 +122,17 @@ def fit(policy: GNNPolicy, optimizer, samples: list[Sample], steps: int, batch_s
         rng: np.random.Generator, max_grad_norm: float, value_coef: float = 0.5, on_step=None) -> float:
     """Cross-entropy on expert actions plus value regression; returns the last loss."""
     loss_value = float("nan")
+    device = next(policy.parameters()).device
     policy.train()
     for step in range(steps):
         pick = rng.choice(len(samples), size=min(batch_size, len(samples)), replace=False)
         chosen = [samples[i] for i in pick]
-        batch = build_batch([s.instance for s in chosen], [s.positions for s in chosen])
-        target = torch.from_numpy(np.concatenate([s.action for s in chosen]))
+        batch = build_batch([s.instance for s in chosen], [s.positions for s in chosen]).to(device)
+        target = torch.from_numpy(np.concatenate([s.action for s in chosen])).to(device)
         # teacher forcing: each agent sees the expert's earlier choices
         _, logprob, _, value = evaluate_actions(policy, batch, actions=target)
         ce = -logprob.sum() / len(target)
-        returns = torch.tensor([s.value for s in chosen], dtype=value.dtype)
+        returns = torch.tensor([s.value for s in chosen], dtype=value.dtype, device=device)
         loss = ce + value_coef * 0.5 * ((value - returns) ** 2).mean()
         optimizer.zero_grad()
         loss.backward()
