@@ -200,16 +200,32 @@ def replay(inst: Instance, plan, *, strict: bool = True) -> Replay:
     """
     plan = np.asarray(plan, dtype=np.int64).reshape(-1, inst.num_agents) if len(plan) else np.zeros(
         (0, inst.num_agents), dtype=np.int64)
-    pos = np.array(inst.starts, dtype=np.int64)
+    start = np.array(inst.starts, dtype=np.int64)
+    if len(plan):
+        # Fast path, one batched step for the whole plan: if every action is valid, an agent stands
+        # where its last non-support action took it (stay and move both name the node).
+        n = inst.num_nodes
+        named = plan != n
+        last = np.where(named, np.arange(len(plan))[:, None], -1)
+        np.maximum.accumulate(last, axis=0, out=last)
+        after = np.where(last >= 0, np.take_along_axis(plan, np.maximum(last, 0), axis=0), start)
+        before = np.concatenate([start[None], after[:-1]])
+        out = joint_step(inst, before, plan)
+        bad = np.flatnonzero(out.invalid.any(axis=1))
+        if not len(bad):
+            return Replay(float(np.cumsum(out.team_cost)[-1]), len(plan), int(out.cc.sum()), int(out.rc.sum()), 0,
+                          bool(np.array_equal(after[-1], inst.goals)), np.concatenate([start[None], after]))
+        if strict:  # the first invalid step: every step before it was valid, so its state is right
+            t = int(bad[0])
+            k = int(np.flatnonzero(out.invalid[t])[0])
+            raise InvalidActionError(
+                f"plan step {t}: agent {k} at node {before[t, k]} cannot take action {plan[t, k]} "
+                f"(not a neighbour, its own node, or {inst.num_nodes} = support)")
+    pos = start
     trajectory = [pos]
     cost, cc, rc, invalid = 0.0, 0, 0, 0
-    for t, actions in enumerate(plan):
+    for actions in plan:  # an invalid action, not strict: the agent stays, so step by step
         out = joint_step(inst, pos, actions)
-        if strict and out.invalid.any():
-            k = int(np.flatnonzero(out.invalid)[0])
-            raise InvalidActionError(
-                f"plan step {t}: agent {k} at node {pos[k]} cannot take action {actions[k]} "
-                f"(not a neighbour, its own node, or {inst.num_nodes} = support)")
         cost += float(out.team_cost)
         cc += int(out.cc)
         rc += int(out.rc)

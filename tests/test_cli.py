@@ -135,3 +135,82 @@ def test_solve_path_does_not_import_torch(tmp_path):
              "assert 'torch' not in sys.modules, 'torch imported'")
     result = subprocess.run([sys.executable, "-c", probe, str(inst)], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
+
+
+# ---------------------------------------------------------------------- size limits and hostile input
+def _write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("mutation,words", [
+    ({"num_nodes": 10**9}, ["num_nodes", "10,000,000"]),
+    ({"starts": [0] * 100_000, "goals": [3] * 100_000}, ["starts", "100,000 agents", "10,000"]),
+    ({"edges": [{"u": 0, "v": 1, "cost": 1e308}, {"u": 1, "v": 2, "cost": 1e308}, {"u": 2, "v": 3, "cost": 1.0}],
+      "risky_edges": []}, ["costs too large"]),
+    ({"edges": [{"u": 0, "v": 1, "cost": 1e300}, {"u": 1, "v": 2, "cost": 2.0}, {"u": 2, "v": 3, "cost": 1.0}]},
+     ["costs too large", "1e+300"]),
+])
+def test_oversized_instances_exit_2(tmp_path, capsys, mutation, words):
+    path = _write(tmp_path, "big.json", json.dumps({**VALID, **mutation}))
+    for method in ("naive", "astar"):
+        code, out, err = call(capsys, "solve", path, "--method", method)
+        assert_one_error_line(code, err, 2, str(path), *words)
+        assert out == ""
+
+
+def test_hostile_json_exits_2(tmp_path, capsys, monkeypatch):
+    import gnncoord.instance as instance_module
+
+    cases = [
+        (_write(tmp_path, "deep.json", "[" * 100_000 + "]" * 100_000), ["deep.json", "nested too deeply"]),
+        (_write(tmp_path, "deep.jsonl", json.dumps(VALID) + "\n" + "[" * 100_000 + "\n"),
+         ["deep.jsonl line 2", "nested too deeply"]),
+        (_write(tmp_path, "digits.json", json.dumps({**VALID, "num_nodes": 0}).replace(": 0", ": " + "7" * 10_000)),
+         ["digits.json", "invalid JSON"]),
+    ]
+    for path, words in cases:
+        code, out, err = call(capsys, "solve", path)
+        assert_one_error_line(code, err, 2, *words)
+    monkeypatch.setattr(instance_module, "MAX_FILE_BYTES", 64)
+    code, _, err = call(capsys, "solve", _write(tmp_path, "ok.json", json.dumps(VALID)))
+    assert_one_error_line(code, err, 2, "ok.json", "above the limit of 64 bytes")
+
+
+def test_hostile_json_exits_2_as_a_subprocess(tmp_path):
+    path = _write(tmp_path, "deep.json", '{"num_nodes": ' * 100_000 + "4" + "}" * 100_000)
+    res = run("solve", path)
+    assert_one_error_line(res.returncode, res.stderr, 2, "nested too deeply")
+    res = run("render", path, "--out", tmp_path / "x.png")
+    assert_one_error_line(res.returncode, res.stderr, 2, "nested too deeply")
+
+
+@pytest.mark.parametrize("args,words", [
+    (["generate", "--nodes", 10**9, "--agents", 2, "--density", "sparse", "--seed", 0], ["--nodes", "10,000,000"]),
+    (["generate", "--family", "roadmap", "--nodes", 10**12, "--agents", 2, "--seed", 0], ["--nodes", "limit"]),
+    (["generate", "--nodes", 10, "--agents", 10**6, "--density", "sparse", "--seed", 0], ["--agents", "10,000"]),
+    (["make-eval-set", "--nodes", 10**9, "--agents", 2, "--out-dir", "x"], ["--nodes", "limit"]),
+    (["make-eval-set", "--nodes", 10, "--agents", 10**5, "--out-dir", "x"], ["--agents", "limit"]),
+])
+def test_oversized_generate_exits_2_before_allocating(capsys, args, words):
+    code, out, err = call(capsys, *args)
+    assert_one_error_line(code, err, 2, *words)
+    assert out == ""
+
+
+def test_out_of_memory_and_undrawable_exit_2(tmp_path, capsys, monkeypatch):
+    import gnncoord.instance as instance_module
+    import gnncoord.render as render_module
+
+    path = _write(tmp_path, "ok.json", json.dumps(VALID))
+    monkeypatch.setattr(render_module, "RENDER_MAX_NODES", 3)
+    code, _, err = call(capsys, "render", path, "--out", tmp_path / "x.png", "--solve", "naive")
+    assert_one_error_line(code, err, 2, "ok.json", "rendering is limited to 3")
+
+    def no_memory(path):
+        raise MemoryError
+
+    monkeypatch.setattr(instance_module, "load_instances", no_memory)
+    code, _, err = call(capsys, "solve", path)
+    assert_one_error_line(code, err, 2, "out of memory")

@@ -142,3 +142,88 @@ def test_load_errors_name_the_file_and_line(tmp_path):
 def test_make_helper_builds_valid_instances():
     inst = make(3, [(0, 1, 1.0), (1, 2, 1.0)])
     assert inst.num_agents == 2 and inst.goals == (2, 2)
+
+
+# ---------------------------------------------------------------------- size limits (docs/sizes.md)
+def test_oversized_counts_name_field_and_limit(monkeypatch):
+    import gnncoord.instance as instance_module
+
+    with pytest.raises(InstanceError, match=r"num_nodes: 1,000,000,000 nodes, above the limit of 10,000,000"):
+        Instance.from_dict({**VALID, "num_nodes": 10**9})
+    with pytest.raises(InstanceError, match=r"starts: 10,001 agents, above the limit of 10,000"):
+        Instance.from_dict({**VALID, "starts": [0] * 10_001, "goals": [3] * 10_001})
+    monkeypatch.setattr(instance_module, "MAX_EDGES", 2)
+    with pytest.raises(InstanceError, match=r"edges: 3 edges, above the limit of 2"):
+        Instance.from_dict(VALID)
+    monkeypatch.setattr(instance_module, "MAX_EDGES", 10)
+    monkeypatch.setattr(instance_module, "MAX_SUPPORT_ENTRIES", 1)
+    with pytest.raises(InstanceError, match=r"risky_edges\[0\].support_nodes: 2 support entries in all, above"):
+        Instance.from_dict(VALID)
+
+
+@pytest.mark.parametrize("costs", [[1e308, 1e308, 1.0], [2e299, 2e299, 2e299]])
+def test_costs_whose_sums_overflow_are_refused(costs):
+    d = copy.deepcopy(VALID)
+    for e, c in zip(d["edges"], costs):
+        e["cost"] = c
+    d["risky_edges"] = []
+    with pytest.raises(InstanceError, match="costs too large"):
+        Instance.from_dict(d)
+
+
+def test_duplicates_found_in_file_order():
+    d = copy.deepcopy(VALID)
+    d["edges"] += [{"u": 3, "v": 2, "cost": 1.0}, {"u": 1, "v": 0, "cost": 1.0}]
+    with pytest.raises(InstanceError, match=r"edges\[3\]: duplicate edge \{3, 2\} \(already edges\[2\]\)"):
+        Instance.from_dict(d)
+    d = copy.deepcopy(VALID)
+    d["risky_edges"] += [{"u": 2, "v": 1, "reduced_cost": 0.5, "support_nodes": [3]}]
+    with pytest.raises(InstanceError, match=r"risky_edges\[1\]: duplicate risky edge \{2, 1\}"):
+        Instance.from_dict(d)
+
+
+def test_deep_huge_and_oversized_files(tmp_path, monkeypatch):
+    import gnncoord.instance as instance_module
+
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(InstanceError, match=r"deep.json: JSON nested too deeply"):
+        load_instances(deep)
+    lines = tmp_path / "deep.jsonl"
+    lines.write_text(json.dumps(VALID) + "\n" + '{"a": ' * 50_000 + "1" + "}" * 50_000 + "\n")
+    with pytest.raises(InstanceError, match=r"deep.jsonl line 2: JSON nested too deeply"):
+        load_instances(lines)
+    huge = tmp_path / "huge.json"
+    huge.write_text(json.dumps(VALID).replace('"num_nodes": 4', '"num_nodes": ' + "9" * 5000))
+    with pytest.raises(InstanceError, match=r"huge.json: invalid JSON"):
+        load_instances(huge)
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(VALID))
+    monkeypatch.setattr(instance_module, "MAX_FILE_BYTES", 100)
+    with pytest.raises(InstanceError, match=r"good.json: file of [0-9,]+ bytes, above the limit of 100 bytes"):
+        load_instances(good)
+
+
+def test_dense_views_refuse_big_graphs():
+    from gnncoord.instance import MAX_DENSE_NODES
+
+    n = MAX_DENSE_NODES + 1
+    inst = make(n, [(i, i + 1, 1.0) for i in range(n - 1)], [(0, 1, 0.5, (2,))])
+    with pytest.raises(ValueError, match="dense n x n view"):
+        inst.adjacency_matrix()
+    with pytest.raises(ValueError, match="dense n x n view"):
+        inst.support_tensor()
+
+
+def test_sparse_views_agree_with_the_edge_lists(path4):
+    inst = generate(num_nodes=25, num_agents=2, density="dense", seed=3, support="any")
+    for e, (u, v, _) in enumerate(inst.edges):
+        assert inst.edge_between(u, v) == inst.edge_between(v, u) == e
+    assert inst.edge_between(0, 0) == -1
+    for r in inst.risky_edges:
+        e = inst.edge_between(r.u, r.v)
+        assert inst.edge_risky[e] and inst.edge_reduced_cost[e] == r.reduced_cost
+        ptr = inst.support_indptr
+        assert inst.support_index[1, ptr[e]:ptr[e + 1]].tolist() == list(r.support_nodes)
+    assert inst.edge_risky.sum() == len(inst.risky_edges)
+    assert inst.degrees.tolist() == [len(nb) for nb in inst.neighbors]

@@ -61,8 +61,14 @@ from bisect import insort
 from dataclasses import dataclass
 
 from ..instance import Instance
-from .base import PROOF_TOLERANCE, BudgetExceeded, SolveResult, finish
-from .bounds import agent_heuristics, baseline_lower_bound, heuristic_weights, joint_heuristic  # noqa: F401
+from .base import PROOF_TOLERANCE, BudgetExceeded, SolveResult, finish, walk_plan
+from .bounds import (  # noqa: F401
+    agent_heuristics,
+    baseline_lower_bound,
+    heuristic_weights,
+    joint_heuristic,
+    separation_bound,
+)
 
 DEFAULT_MEMORY_BUDGET = 4 * 2**30
 #: Estimated bytes held per search entry, from CPython object sizes and checked against the peak
@@ -107,18 +113,20 @@ class _Model:
         self.prune = prune
 
         risky = {(r.u, r.v): r for r in inst.risky_edges}
-        # Per node: (target, nominal, reduced, support-node bitmask); mask 0 = support cannot help.
-        self.moves: list[list[tuple[int, float, float, int]]] = [[] for _ in range(n)]
+        # Per node: (target, nominal, reduced, support nodes Z_e); an empty set = support cannot
+        # help. Sets, not bitmasks over node ids: those would take n / 8 bytes each on big graphs.
+        self.moves: list[list[tuple[int, float, float, frozenset]]] = [[] for _ in range(n)]
+        none: frozenset = frozenset()
         for u, v, c in inst.edges:
             r = risky.get((u, v))
             if r is not None and r.reduced_cost < c:
-                cr, mask = r.reduced_cost, sum(1 << z for z in r.support_nodes)
+                cr, zs = r.reduced_cost, frozenset(r.support_nodes)
             else:
-                cr, mask = c, 0
-            self.moves[u].append((v, c, cr, mask))
-            self.moves[v].append((u, c, cr, mask))
+                cr, zs = c, none
+            self.moves[u].append((v, c, cr, zs))
+            self.moves[v].append((u, c, cr, zs))
         if self.support_cost > 0:
-            self.risky_moves = [[(j, cr, mask) for j, _, cr, mask in self.moves[v] if mask]
+            self.risky_moves = [[(j, cr, zs) for j, _, cr, zs in self.moves[v] if zs]
                                 for v in range(n)]
         if not prune:  # look-ups of the plain step rule, for the unpruned search only
             self.edge_cost, self.support_nodes = {}, {}
@@ -165,40 +173,31 @@ class _Model:
         block_of = [b for b, (lo, hi) in enumerate(blocks) for _ in range(lo, hi)]
         first_of_block = [lo for lo, hi in blocks for _ in range(lo, hi)]
         block_h = [self.slot_h[lo] for lo, _ in blocks]
-        # Per goal class and node: (target, nominal, reduced, support mask, change of h).
-        block_moves = [[[(j, c, cr, mask, table[j] - table[v]) for j, c, cr, mask in self.moves[v]]
+        # Per goal class and node: (target, nominal, reduced, support nodes, change of h).
+        block_moves = [[[(j, c, cr, zs, table[j] - table[v]) for j, c, cr, zs in self.moves[v]]
                         for v in range(self.n)] for table in block_h]
 
         def succ(s):
-            occupied = 0
-            shared = 0  # nodes holding two or more agents
-            for v in s:
-                bit = 1 << v
-                if occupied & bit:
-                    shared |= bit
-                occupied |= bit
             out = []
             append = out.append
             for i, v in enumerate(s):
                 # Identical agents (same class, same node) give the same successors: expand one.
                 if i and s[i - 1] == v and first_of_block[i] < i:
                     continue
-                bit = 1 << v
-                others = occupied if shared & bit else occupied ^ bit
+                rest = list(s)
+                del rest[i]  # where the other agents stand (any of them on Z_e supports, for free)
                 if single_block:
-                    rest = list(s)
-                    del rest[i]
-                    for j, c, cr, mask, dh in block_moves[block_of[i]][v]:
+                    for j, c, cr, zs, dh in block_moves[block_of[i]][v]:
                         lst = rest[:]
                         insort(lst, j)
-                        append((cr if mask & others else c, tuple(lst), dh))
+                        append((cr if zs and not zs.isdisjoint(rest) else c, tuple(lst), dh))
                 else:
                     lo, hi = blocks[block_of[i]]
-                    for j, c, cr, mask, dh in block_moves[block_of[i]][v]:
+                    for j, c, cr, zs, dh in block_moves[block_of[i]][v]:
                         lst = list(s)
                         lst[i] = j
                         lst[lo:hi] = sorted(lst[lo:hi])
-                        append((cr if mask & others else c, tuple(lst), dh))
+                        append((cr if zs and not zs.isdisjoint(rest) else c, tuple(lst), dh))
             return out
 
         return succ
@@ -207,12 +206,12 @@ class _Model:
         """``c' = 0`` canonical steps with their slot-ordered joint actions (for plan recovery)."""
         n = self.n
         for i, v in enumerate(s):
-            for j, c, cr, mask in self.moves[v]:
+            for j, c, cr, zs in self.moves[v]:
                 actions = list(s)
                 actions[i] = j
                 cost = c
                 for k, z in enumerate(s):
-                    if k != i and mask >> z & 1:
+                    if k != i and z in zs:
                         actions[k] = n
                         cost = cr
                         break
@@ -242,18 +241,18 @@ class _Model:
             if key in seen:
                 continue
             seen.add(key)
-            bit = 1 << s[sup]
+            at = s[sup]
             # Movers grouped by (class, node): a group of m identical agents picks a multiset of
             # m options (None = stay), which avoids generating the same successor m! times.
             groups: dict[tuple[int, int], list[int]] = {}
             for i, v in enumerate(s):
-                if i != sup and any(mask & bit for _, _, mask in risky_moves[v]):
+                if i != sup and any(at in zs for _, _, zs in risky_moves[v]):
                     groups.setdefault((slot_class[i], v), []).append(i)
             if not groups:
                 continue
             per_group = []
             for (_, v), slots in groups.items():
-                opts = [None, *((j, cr) for j, cr, mask in risky_moves[v] if mask & bit)]
+                opts = [None, *((j, cr) for j, cr, zs in risky_moves[v] if at in zs)]
                 per_group.append([(slots, pick) for pick in
                                   itertools.combinations_with_replacement(opts, len(slots))])
             combos = math.prod(len(options) for options in per_group)
@@ -326,9 +325,9 @@ class _Model:
         option = next((o for o in self.moves[v] if o[0] == j), None)
         if option is None:
             return None
-        _, c, cr, mask = option
+        _, c, cr, zs = option
         mover = next(k for k in cls if positions[k] == v)
-        supporter = next((k for k in range(len(positions)) if k != mover and mask >> positions[k] & 1), None)
+        supporter = next((k for k in range(len(positions)) if k != mover and positions[k] in zs), None)
         close = lambda x: math.isclose(x, step, rel_tol=1e-9, abs_tol=1e-9)
         if self.support_cost == 0:  # the search's rule: covered whenever someone stands on Z_e
             supported = supporter is not None
@@ -383,6 +382,9 @@ class _Model:
 #: with :class:`BudgetExceeded` rather than drop a step (which could lose the optimum). Many agents
 #: of different goal classes next to one supporter multiply their options.
 MAX_SUPPORTED_STEPS = 100_000
+#: From this many nodes ``solve_astar`` first tries :func:`bounds.separation_bound` (a few
+#: Dijkstras): agents whose walks cannot meet profitably get the naive plan, proved optimal.
+SEPARATION_FROM_NODES = 1_000
 #: ``solve_astar``'s restart behind an upper bound: after this many expansions, with this weight and
 #: at most this share of the time limit for the weighted search.
 INCUMBENT_AFTER_EXPANSIONS = 5_000
@@ -504,6 +506,18 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
     is the optimum.
     """
     started = time.perf_counter()
+    proved_floor = 0.0
+    if inst.num_nodes >= SEPARATION_FROM_NODES:
+        separation = separation_bound(inst)
+        if separation is not None:
+            naive, meeting, paths = separation
+            if meeting >= naive * (1 - PROOF_TOLERANCE):  # no meeting can pay off: the naive plan is optimal
+                stats = {"expanded": 0, "generated": 0, "peak_open": 0, "stored": 0, "h_start": None,
+                         "symmetry": symmetry, "prune": prune, "upper_bound": naive,
+                         "phases": ["agents separated: naive plan proved optimal"], "meeting_bound": meeting}
+                return finish(inst, "astar", walk_plan(paths), optimal=True, started=started, claimed_cost=naive,
+                              stats=stats)
+            proved_floor = min(naive, meeting)
     model = _Model(inst, symmetry, prune)
     deadline = math.inf if time_limit is None else started + time_limit
     max_states = math.inf if node_budget is None else node_budget
@@ -517,7 +531,7 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
         except _ExpansionLimit:
             raise
         except BudgetExceeded as exc:
-            bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst))
+            bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst), proved_floor)
             raise BudgetExceeded(f"{exc} (lower bound {bound:.6g})", lower_bound=bound) from None
 
     found = None

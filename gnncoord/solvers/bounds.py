@@ -103,3 +103,64 @@ def proved_gap(cost: float | None, lower_bound: float | None) -> float | None:
     if lower_bound <= 0:  # nothing proved beyond "cost >= 0"; JSON has no infinity
         return 1.0 if cost <= 0 else None
     return max(1.0, cost / lower_bound)
+
+
+#: Most agents :func:`separation_bound` considers (it scans every ordered pair of agents).
+SEPARATION_MAX_AGENTS = 8
+
+
+def separation_bound(inst: Instance) -> tuple[float, float, list[list[int]]] | None:
+    """``(naive cost, meeting bound M, naive paths)``: when ``M >= naive cost`` the naive plan is optimal.
+
+    *Proof.* A plan in which no crossing is supported with ``c~_e < c_e`` costs at least every
+    agent's nominal shortest-path distance, i.e. the naive cost (support steps only add ``c' >= 0``).
+    Any other plan has a step where an agent ``i`` crosses such an edge ``e`` from ``x`` to ``y``
+    while an agent ``j != i`` stands on ``z`` in ``Z_e``. By the baseline bound's argument (module
+    docstring) the plan costs at least the ``w``-lengths of the agents' walks, and ``i``'s walk
+    passes ``x`` then ``y``, ``j``'s passes ``z``, so it costs at least
+    ``M = min [d_w(s_i, x) + w_e + d_w(y, g_i)] + [d_w(s_j, z) + d_w(z, g_j)] + sum_{k != i, j} d_w(s_k, g_k)``
+    over all such ``(i, j, e, x, y, z)``. So the optimum is at least ``min(naive, M)``. Agents whose
+    walks can never come near each other (two agents on a big graph, far apart) give
+    ``M >= naive``. Cost: Dijkstra from every start and goal and O(N^2) passes over the support
+    entries; None for one agent or more than :data:`SEPARATION_MAX_AGENTS`.
+    """
+    N = inst.num_agents
+    if N < 2 or N > SEPARATION_MAX_AGENTS:
+        return None
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    n = inst.num_nodes
+    weights = heuristic_weights(inst)
+    w = np.array([weights[(u, v)] for u, v, _ in inst.edges], dtype=np.float64)
+    rows, cols = np.concatenate([inst.edge_u, inst.edge_v]), np.concatenate([inst.edge_v, inst.edge_u])
+    sources = sorted(set(inst.starts) | set(inst.goals))
+    index = {v: i for i, v in enumerate(sources)}
+    nominal, pred = dijkstra(csr_matrix((np.concatenate([inst.edge_cost] * 2), (rows, cols)), shape=(n, n)),
+                             directed=True, indices=sources, return_predecessors=True)
+    d_w = dijkstra(csr_matrix((np.concatenate([w, w]), (rows, cols)), shape=(n, n)), directed=True, indices=sources)
+    naive = float(sum(nominal[index[s], g] for s, g in zip(inst.starts, inst.goals)))
+    paths = []
+    for s, g in zip(inst.starts, inst.goals):
+        path = [g]
+        while path[-1] != s:
+            path.append(int(pred[index[s], path[-1]]))
+        paths.append(path[::-1])
+    e, z = inst.support_index
+    helps = inst.edge_reduced_cost[e] < inst.edge_cost[e]
+    e, z = e[helps], z[helps]
+    if not len(e):
+        return naive, math.inf, paths
+    u, v, we = inst.edge_u[e], inst.edge_v[e], w[e]
+    from_s = [d_w[index[s]] for s in inst.starts]
+    to_g = [d_w[index[g]] for g in inst.goals]
+    alone = [float(from_s[k][g]) for k, g in enumerate(inst.goals)]
+    total = sum(alone)
+    best = math.inf
+    for i in range(N):
+        cross = np.minimum(from_s[i][u] + we + to_g[i][v], from_s[i][v] + we + to_g[i][u])
+        for j in range(N):
+            if i != j:
+                here = cross + from_s[j][z] + to_g[j][z]
+                best = min(best, float(here.min()) + total - alone[i] - alone[j])
+    return naive, best, paths
