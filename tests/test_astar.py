@@ -189,3 +189,23 @@ def test_seeded_instances_agree_with_jsg_at_table_sizes():
                         support_cost=rnd.choice([0.0, 0.5]), common_endpoints=rnd.random() < 0.5,
                         cost_jitter=0.2)
         assert math.isclose(solve_astar(inst).cost, solve_jsg(inst).cost, rel_tol=1e-9, abs_tol=1e-9)
+
+
+def test_separation_bound_is_a_lower_bound_and_its_shortcut_is_exact(monkeypatch):
+    import gnncoord.solvers.astar as astar_module
+    from gnncoord.families import generate_family
+    from gnncoord.solvers.bounds import separation_bound
+
+    fired = 0
+    for seed in range(24):
+        inst = generate_family(["random", "grid", "roadmap"][seed % 3], 12 + seed, 2 + seed % 2, seed,
+                               support_cost=0.2 * (seed % 2), support_size=seed % 3)
+        naive, meeting, _ = separation_bound(inst)
+        exact = solve_astar(inst)
+        assert min(naive, meeting) <= exact.cost * (1 + 1e-9)
+        monkeypatch.setattr(astar_module, "SEPARATION_FROM_NODES", 0)
+        quick = solve_astar(inst)
+        monkeypatch.undo()
+        assert quick.optimal and quick.cost == pytest.approx(exact.cost, rel=1e-9)
+        fired += "agents separated: naive plan proved optimal" in quick.stats["phases"]
+    assert fired  # some instances are separated
