@@ -252,3 +252,17 @@ def test_two_identical_agents_split_into_mover_and_supporter():
     first = outcome.plan[0]
     assert sorted(first) == [1, inst.num_nodes]  # one moves to node 1, the other supports
     assert replay(inst, outcome.plan).cost == pytest.approx(outcome.cost)
+
+
+def test_feature_memory_grows_linearly_with_graph_and_team():
+    """Doubling nodes, edges and agents at most doubles the batch (plus slack): no n x N or N^2 tensor."""
+    from gnncoord.families import generate_family
+
+    def size(nodes, agents):
+        inst = generate_family("roadmap", nodes, agents, seed=7)
+        batch = build_batch([inst], [inst.starts])
+        return sum(v.element_size() * v.nelement() for v in vars(batch).values() if isinstance(v, torch.Tensor))
+
+    sizes = [size(100 * 2**k, 8 * 2**k) for k in range(4)]  # up to 800 nodes x 64 agents
+    for small, large in zip(sizes, sizes[1:]):
+        assert large <= 2.3 * small

@@ -21,13 +21,14 @@ Candidates: every agent's options, agent after agent: a move along each incident
 neighbour), stay, support. Static per row (``CAND_DIM``): kind (move / stay / support), cost,
 reduced cost, risky, progress to my goal ``d(p, g) - d(v, g)`` nominal and reduced, a teammate
 stands on a support node of this edge, I am at my goal, how many teammates could use my support on
-a reduced-cost shortest path. Two more columns are *dynamic* (set by the decoder, see
+a reduced-cost shortest path. Three more columns are *dynamic* (set by the decoder, see
 :mod:`gnncoord.policy.network`): an earlier teammate's support covers this move / an earlier
-teammate crosses an edge my node supports.
+teammate crosses an edge my node supports / an earlier teammate at my node takes this same move.
 
 An agent is *coupled* when its decision can depend on a teammate's: a teammate stands on a support
-node of one of its risky moves, or it stands on one of a teammate's. Uncoupled agents decide in
-parallel; coupled ones in team order (exactly the sequential decision, at a fraction of the rounds).
+node of one of its risky moves, it stands on one of a teammate's, or it shares its node. Uncoupled
+agents decide in parallel; coupled ones in team order (exactly the sequential decision, at a
+fraction of the rounds).
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ NODE_DIM = 8
 EDGE_DIM = 5
 AGENT_DIM = 8
 CAND_DIM = 12
-DYNAMIC_DIM = 2
+DYNAMIC_DIM = 3
 CLIP = 3.0
 MOVE, STAY, SUPPORT = 0, 1, 2
 
@@ -282,7 +283,8 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
     demand = np.bincount(pair_z[useful], minlength=P)[pos] - \
         np.bincount(mover[useful & (pair_z == pos[mover])], minlength=K)
     relevant = np.bincount(pair_z, minlength=P)[pos] - np.bincount(mover[pair_z == pos[mover]], minlength=K)
-    coupled = (np.bincount(move_agent, weights=mate_on_support > 0, minlength=K) > 0) | (relevant > 0)
+    coupled = (np.bincount(move_agent, weights=mate_on_support > 0, minlength=K) > 0) | (relevant > 0) | \
+        (here[pos] > 1)
 
     per_agent = deg + 2
     first = np.cumsum(per_agent) - per_agent

@@ -5,9 +5,10 @@ the team's graph (O(n + m) per state, not per agent); each agent is read out at 
 with its own goal-relative inputs; every option (move along an edge, stay, support) is scored from
 (agent, destination node, edge, option features). The value is a sum of per-agent terms.
 
-Agents decide in team order, and two *dynamic* inputs carry what coordination needs: whether an
-earlier teammate's support already covers a move, and whether an earlier teammate crosses an edge
-that my node supports; the team's last agent must move when nobody else did (a joint step in which
+Agents decide in team order, and three *dynamic* inputs carry what coordination needs: whether an
+earlier teammate's support already covers a move, whether an earlier teammate crosses an edge
+that my node supports, and whether an earlier teammate at my node takes the same move (so a team
+that starts together stays together); the team's last agent must move when nobody else did (a joint step in which
 nobody moves never helps). Identical agents stay distinguishable through their rank at a node, so
 two of them split into mover and supporter instead of deadlocking. Because the dynamic inputs only
 ever come from *coupled* agents (see :mod:`gnncoord.policy.features`), uncoupled agents decide in
@@ -131,7 +132,7 @@ class GNNPolicy(nn.Module):
 
 def dynamic_inputs(batch: StateBatch, chosen: torch.Tensor):
     """Per option: covered by an earlier teammate's support / my node supports an earlier teammate's
-    crossing; per agent: forced to move. ``chosen`` holds each agent's option row, -1 if undecided."""
+    crossing / an earlier teammate at my node takes this move; per agent: forced to move. ``chosen`` holds each agent's option row, -1 if undecided."""
     device = batch.rank.device
     decided = chosen >= 0
     kind = torch.where(decided, batch.cand_kind[chosen.clamp(min=0)], -1)
@@ -150,12 +151,19 @@ def dynamic_inputs(batch: StateBatch, chosen: torch.Tensor):
     min_cross = min_cross.scatter_reduce(0, batch.pair_node[crossing], mover_rank[crossing], "amin")
     needed_agent = min_cross[batch.agent_node] < batch.rank
     needed = ((batch.cand_kind == SUPPORT) & needed_agent[batch.cand_agent]).to(batch.x.dtype)
+    # an earlier teammate at my node takes this same move: agents at one node move along one directed
+    # edge row exactly when they take the same move
+    moving = decided & (kind == MOVE)
+    min_move = torch.full((batch.edge_attr.shape[0],), _NO_RANK, dtype=torch.long, device=device)
+    min_move = min_move.scatter_reduce(0, batch.cand_edge[chosen[moving]], batch.rank[moving], "amin")
+    is_move = batch.cand_kind == MOVE
+    follow = (is_move & (min_move[batch.cand_edge.clamp(min=0)] < batch.rank[batch.cand_agent])).to(batch.x.dtype)
     moved = (decided & (kind == MOVE) & ~batch.last).to(batch.x.dtype)
     team_moved = scatter(moved, batch.agent_graph, dim=0, dim_size=batch.num_graphs, reduce="max")
     has_move = scatter((batch.cand_kind == MOVE).to(batch.x.dtype), batch.cand_agent, dim=0,
                        dim_size=batch.rank.shape[0], reduce="max")
     forced = batch.last & (team_moved[batch.agent_graph] == 0) & (has_move > 0)
-    return torch.stack([covered, needed], dim=1), forced
+    return torch.stack([covered, needed, follow], dim=1), forced
 
 
 def _rounds(batch: StateBatch) -> list[torch.Tensor]:
