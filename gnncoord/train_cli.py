@@ -125,9 +125,18 @@ def resolve_args(ns: argparse.Namespace):
     if not ns.resume and (Path(args.run_dir) / "last.pt").exists():
         raise UsageError(f"--run-dir {args.run_dir}: holds a run already (continue it with --resume, "
                          "or pick a new folder)")
+    from .instance import MAX_AGENTS, MAX_NODES, InstanceError, load_instances
+
     for path in args.eval_sets:
         if not Path(path).exists():
             raise UsageError(f"eval_sets: no such file {path}")
+        try:
+            load_instances(path)
+        except InstanceError as exc:
+            raise UsageError(f"eval_sets: {exc}") from None
+    if args.max_nodes > MAX_NODES or args.max_agents > MAX_AGENTS:
+        raise UsageError(f"max_nodes / max_agents: at most {MAX_NODES:,} nodes and {MAX_AGENTS:,} agents "
+                         f"(got {args.max_nodes:,} and {args.max_agents:,})")
     if args.total_timesteps < 1 or args.num_envs < 1 or args.num_steps < 1:
         raise UsageError("total_timesteps, num_envs and num_steps must be >= 1")
     if not (2 <= args.min_nodes <= args.max_nodes and 1 <= args.min_agents <= args.max_agents):

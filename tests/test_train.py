@@ -59,7 +59,11 @@ def test_resume_continues_from_the_saved_step(smoke_run):
 
 
 def test_resume_and_preset_errors(tmp_path):
+    bad_set = tmp_path / "bad.jsonl"
+    bad_set.write_text('{"num_nodes": 3}\n')
     for args, words in [(["--resume", "--run-dir", tmp_path / "none"], "no checkpoint"),
+                        (["--preset", "smoke", "--eval-sets", bad_set], "bad.jsonl line 1"),
+                        (["--preset", "smoke", "--max-nodes", 10**9], "max_nodes"),
                         (["--preset", "nope"], "no preset"),
                         (["--preset", "smoke", "--conv", "mlp"], "--conv"),
                         (["--preset", "smoke", "--eval-sets", tmp_path / "x.jsonl"], "no such file")]:

@@ -9,7 +9,9 @@ so that large graphs look like small ones locally.
 
 Nodes (``NODE_DIM``): any agent here / log(1 + agents here) / log(1 + unfinished agents here) /
 log(1 + unfinished agents whose goal is here) / supports some risky edge / distance of the nearest
-unfinished agent (clipped) / team of more than one / ``c'``.
+unfinished agent (clipped) / team of more than one / ``c'`` / log(1 + distance to the nearest goal
+of an unfinished agent), nominal and reduced (a team with one goal sees its whole route; with
+several goals, the field towards the nearest).
 
 Edges (``EDGE_DIM``): both directions of every EG edge (row ``e`` is ``u -> v``, row ``e + m`` is
 ``v -> u``), then *support edges* between every support node ``z`` of a risky edge ``{u, v}`` and
@@ -43,7 +45,7 @@ from scipy.sparse.csgraph import dijkstra
 from ..instance import Instance
 from ..solvers.base import nominal_shortest_paths
 
-NODE_DIM = 8
+NODE_DIM = 10
 EDGE_DIM = 5
 AGENT_DIM = 8
 CAND_DIM = 12
@@ -225,9 +227,15 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
         nearest = np.minimum(nearest, CLIP)
     else:
         nearest = np.full(P, CLIP)
+    table_off = _offsets([sg.dist_nominal.size for sg in sgs])
+    flat_nom = _cat([sg.dist_nominal.ravel() for sg in sgs])
+    flat_red = _cat([sg.dist_reduced.ravel() for sg in sgs])
+    goal_row = _cat([sg.goal_row for sg in sgs])
+    to_goal_nom, to_goal_red = _goal_fields(unfinished, graph_of_agent, goal_row, n_b, node_off, table_off,
+                                            flat_nom, flat_red, P)
     x = np.stack([here > 0, _log1p(here), _log1p(here_unfinished), _log1p(goal_unfinished),
                   _cat([sg.is_support_node for sg in sgs]), nearest, (N_b > 1)[graph_of_node],
-                  support_cost[graph_of_node]], axis=1).astype(np.float32)
+                  support_cost[graph_of_node], _log1p(to_goal_nom), _log1p(to_goal_red)], axis=1).astype(np.float32)
 
     # edge rows
     src = _cat([sg.src + o for sg, o in zip(sgs, node_off)])
@@ -239,10 +247,6 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
     edge_attr = np.concatenate([base_attr, on_support[:, None]], axis=1).astype(np.float32)
 
     # agents: distances to one's own goal, read from each graph's flattened (goals x nodes) table
-    table_off = _offsets([sg.dist_nominal.size for sg in sgs])
-    flat_nom = _cat([sg.dist_nominal.ravel() for sg in sgs])
-    flat_red = _cat([sg.dist_reduced.ravel() for sg in sgs])
-    goal_row = _cat([sg.goal_row for sg in sgs])
     base = table_off[graph_of_agent] + goal_row * n_b[graph_of_agent] - node_off[graph_of_agent]
     my_nom, my_red = flat_nom[base + pos], flat_red[base + pos]
     order = np.lexsort((np.arange(K), goals, pos))  # same node and goal: lower index first
@@ -318,6 +322,20 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
         cand_edge=t(cand_edge), cand_kind=t(cand_kind), cand_x=t(cand_x), cand_action=t(cand_action), slots=t(slots),
         pair_cand=t(move_slot[pair_move]), pair_node=t(pair_z), num_graphs=B,
         counts={"nodes": P, "edges": E, "agents": K, "cands": C, "graphs": B})
+
+
+def _goal_fields(unfinished, graph_of_agent, goal_row, n_b, node_off, table_off, flat_nom, flat_red, P):
+    """Per node: distance (nominal, reduced) to the nearest goal of an unfinished agent of its team; 0 if none."""
+    nom, red = np.full(P, np.inf), np.full(P, np.inf)
+    if unfinished.any():
+        pairs = np.unique(np.stack([graph_of_agent[unfinished], goal_row[unfinished]], axis=1), axis=0)
+        g, row = pairs[:, 0], pairs[:, 1]
+        sizes = n_b[g]
+        cells = _ragged(table_off[g] + row * sizes, sizes)
+        nodes = _ragged(node_off[g], sizes)
+        np.minimum.at(nom, nodes, flat_nom[cells])
+        np.minimum.at(red, nodes, flat_red[cells])
+    return np.where(np.isfinite(nom), nom, 0.0), np.where(np.isfinite(red), red, 0.0)
 
 
 def _rank_in_runs(order: np.ndarray, sorted_keys: np.ndarray) -> np.ndarray:

@@ -132,7 +132,9 @@ class GNNPolicy(nn.Module):
 
 def dynamic_inputs(batch: StateBatch, chosen: torch.Tensor):
     """Per option: covered by an earlier teammate's support / my node supports an earlier teammate's
-    crossing / an earlier teammate at my node takes this move; per agent: forced to move. ``chosen`` holds each agent's option row, -1 if undecided."""
+    crossing / an earlier teammate at my node takes this move; per agent: forced to move.
+
+    ``chosen`` holds each agent's option row, -1 if undecided."""
     device = batch.rank.device
     decided = chosen >= 0
     kind = torch.where(decided, batch.cand_kind[chosen.clamp(min=0)], -1)

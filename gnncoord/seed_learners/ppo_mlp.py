@@ -26,7 +26,7 @@ from ..instance import Instance
 from ..reward import RewardConfig
 from ..solvers.base import SolveResult, failure, finish, nominal_shortest_paths
 from ..threads import single_thread
-from ..training.objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
+from ..training.objective import PPOHyperparameters, clipped_ppo_loss, explained_variance, gradient_step
 from .qlearning import solver_reward
 
 #: Logit given to an invalid action: exp() of it underflows to exactly 0 in float32, unlike a
@@ -253,10 +253,7 @@ def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict[str, 
             pg_loss, v_loss, entropy_loss = terms["pg"], terms["v"], terms["entropy"]
             approx_kl, old_approx_kl = terms["kl"], terms["old_kl"]
             clipfracs.append(terms["clipfrac"].item())
-            optimizer.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
-            optimizer.step()
+            gradient_step(optimizer, loss, agent.parameters(), args.max_grad_norm)
         if args.target_kl is not None and approx_kl > args.target_kl:
             break
 

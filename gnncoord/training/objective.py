@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch import nn
 
 
 @dataclass
@@ -68,3 +69,11 @@ def explained_variance(values: np.ndarray, returns: np.ndarray) -> float:
     """``1 - Var(returns - values) / Var(returns)``; NaN when the returns do not vary."""
     var_y = np.var(returns)
     return float("nan") if var_y == 0 else float(1 - np.var(returns - values) / var_y)
+
+
+def gradient_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, parameters, max_grad_norm: float) -> None:
+    """One optimiser step on ``loss`` with the gradient norm clipped to ``max_grad_norm``."""
+    optimizer.zero_grad()
+    loss.backward()
+    nn.utils.clip_grad_norm_(parameters, max_grad_norm)
+    optimizer.step()

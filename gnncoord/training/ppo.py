@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
 
 from ..envs import BatchedTeamCoordEnv, InstanceSampler
 from ..generator import DENSITIES
@@ -28,7 +27,7 @@ from ..policy.device import DeviceError, resolve_device
 from ..policy.features import build_batch, concat_batches
 from ..policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from ..reward import RewardConfig
-from .objective import PPOHyperparameters, clipped_ppo_loss, explained_variance
+from .objective import PPOHyperparameters, clipped_ppo_loss, explained_variance, gradient_step
 
 CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/2"
 #: Checkpoints of the per-agent-copy architecture (before the shared encoding), which cannot be loaded.
@@ -383,10 +382,7 @@ def train(args: Args, resume: bool = False) -> Path:
                     returns[mb].reshape(-1), values[mb].reshape(-1))
                 pg_loss, v_loss, entropy_loss, approx_kl = (stats[k] for k in ("pg", "v", "entropy", "kl"))
                 clipfracs.append(stats["clipfrac"].item())
-                optimizer.zero_grad()
-                loss.backward()
-                nn.utils.clip_grad_norm_(policy.parameters(), args.max_grad_norm)
-                optimizer.step()
+                gradient_step(optimizer, loss, policy.parameters(), args.max_grad_norm)
             if args.target_kl is not None and approx_kl > args.target_kl:
                 break
 
