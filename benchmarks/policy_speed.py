@@ -3,7 +3,9 @@
 Per cell (agents x nodes) it decodes ``--instances`` roadmap instances of the hard-regime family
 (``gnncoord.families``, seeded per cell) one at a time with greedy decoding and cycle breaking,
 each under a wall-clock cap (a decode still running at the cap counts as ">cap" and unfinished).
-It prints the median seconds per instance, the share that reached the goals, the median gap
+It prints the median seconds per instance (a decode that stopped at the step limit without
+reaching the goals counts its time; one cut at the cap counts as ">cap"), the median time per
+joint step (decoding speed whatever the plan's quality), the share that reached the goals, the median gap
 ``cost / lower bound`` of those that did, the naive plan's gap on the same instances, and the
 size of the first step's feature batch (the memory the policy's inputs take).
 
@@ -50,31 +52,43 @@ def batch_bytes(batch) -> int:
 
 
 def cell_rows(policy, agents: int, nodes: int, count: int, cap: float) -> dict:
+    import inspect
+
     from gnncoord.policy.decoding import run_policy
     from gnncoord.policy.features import build_batch
 
-    times, gaps, naive_gaps, reached = [], [], [], 0
+    has_deadline = "deadline" in inspect.signature(run_policy).parameters  # the code before issue 15 has none
+    times, gaps, naive_gaps, reached, step_ms = [], [], [], 0, []
     memory = 0
     for i in range(count):
         inst = generate_family("roadmap", nodes, agents, seed=10_000 * agents + nodes + i)
         naive = solve(inst, "naive")
         naive_gaps.append(naive.proved_gap)
         memory = max(memory, batch_bytes(build_batch([inst], [inst.starts])))
-        signal.signal(signal.SIGALRM, _alarm)
-        signal.setitimer(signal.ITIMER_REAL, cap)
         started = time.perf_counter()
-        try:
-            outcome = run_policy(policy, [inst])[0]
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            times.append(time.perf_counter() - started)
-            if outcome.reached:
-                reached += 1
-                gaps.append(outcome.cost / naive.lower_bound)
-        except Timeout:
-            times.append(float("inf"))
+        if has_deadline:
+            outcome = run_policy(policy, [inst], deadline=started + cap)[0]
+        else:
+            signal.signal(signal.SIGALRM, _alarm)
+            signal.setitimer(signal.ITIMER_REAL, cap)
+            try:
+                outcome = run_policy(policy, [inst])[0]
+                signal.setitimer(signal.ITIMER_REAL, 0)
+            except Timeout:
+                outcome = None
+        elapsed = time.perf_counter() - started
+        if outcome is not None and outcome.plan:
+            step_ms.append(1000 * elapsed / len(outcome.plan))
+        if outcome is not None and outcome.reached:
+            times.append(elapsed)
+            reached += 1
+            gaps.append(outcome.cost / naive.lower_bound)
+        else:
+            times.append(float("inf") if elapsed >= cap else elapsed)
     return {"agents": agents, "nodes": nodes, "median_s": statistics.median(times), "reached": reached / count,
             "gap": statistics.median(gaps) if gaps else None, "naive_gap": statistics.median(naive_gaps),
-            "batch_mb": memory / 2**20, "instances": count, "cap_s": cap}
+            "batch_mb": memory / 2**20, "instances": count, "cap_s": cap,
+            "ms_per_step": statistics.median(step_ms) if step_ms else None}
 
 
 def training_sps(iterations: int) -> float:
@@ -136,16 +150,18 @@ def main(argv: list[str] | None = None) -> int:
              f"{args.instances} per cell, cap {args.cap:g} s per decode, one torch thread; "
              f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}.",
              "",
-             "| agents x nodes | median s / instance | target | reached | median gap | naive gap | batch MB |",
-             "|---|---|---|---|---|---|---|"]
+             "| agents x nodes | median s / instance | target | ms / joint step | reached | median gap | naive gap | "
+             "batch MB |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         t = r["median_s"]
         shown = f">{args.cap:g}" if t == float("inf") else f"{t:.3f}"
         target = TARGETS.get((r["agents"], r["nodes"]))
         target_text = f"<= {target:g}" if target else "-"
         gap_text = "-" if r["gap"] is None else f"{r['gap']:.3f}"
-        lines.append(f"| {r['agents']} x {r['nodes']} | {shown} | {target_text} | {r['reached']:.0%} | {gap_text} | "
-                     f"{r['naive_gap']:.3f} | {r['batch_mb']:.2f} |")
+        step_text = "-" if r.get("ms_per_step") is None else f"{r['ms_per_step']:.1f}"
+        lines.append(f"| {r['agents']} x {r['nodes']} | {shown} | {target_text} | {step_text} | {r['reached']:.0%} | "
+                     f"{gap_text} | {r['naive_gap']:.3f} | {r['batch_mb']:.2f} |")
     if sps is not None:
         lines += ["", f"PPO training throughput on the quick preset's distribution: **{sps:,.0f} env steps/s** "
                       f"({args.sps_iterations} iterations of 2,048 steps)."]
