@@ -51,7 +51,7 @@ def batch_bytes(batch) -> int:
     return sum(v.element_size() * v.nelement() for v in vars(batch).values() if isinstance(v, torch.Tensor))
 
 
-def cell_rows(policy, agents: int, nodes: int, count: int, cap: float) -> dict:
+def cell_rows(policy, agents: int, nodes: int, count: int, cap: float, plain_steps: int = 20) -> dict:
     import inspect
 
     from gnncoord.policy.decoding import run_policy
@@ -85,10 +85,30 @@ def cell_rows(policy, agents: int, nodes: int, count: int, cap: float) -> dict:
             gaps.append(outcome.cost / naive.lower_bound)
         else:
             times.append(float("inf") if elapsed >= cap else elapsed)
-    return {"agents": agents, "nodes": nodes, "median_s": statistics.median(times), "reached": reached / count,
+    plain_ms = []
+    for i in range(count if plain_steps else 0):  # decoding speed alone: plain greedy, no cycle breaking
+        inst = generate_family("roadmap", nodes, agents, seed=10_000 * agents + nodes + i)
+        started = time.perf_counter()
+        outcome = run_policy(policy, [inst], break_cycles=False, max_steps=plain_steps)[0]
+        plain_ms.append(1000 * (time.perf_counter() - started) / max(len(outcome.plan), 1))
+    return {"agents": agents, "nodes": nodes, "median_s": statistics.median(times),
+            "plain_ms_per_step": statistics.median(plain_ms) if plain_ms else None, "reached": reached / count,
             "gap": statistics.median(gaps) if gaps else None, "naive_gap": statistics.median(naive_gaps),
             "batch_mb": memory / 2**20, "instances": count, "cap_s": cap,
             "ms_per_step": statistics.median(step_ms) if step_ms else None}
+
+
+def plain_only(policy, agents: int, nodes: int, count: int, plain_steps: int) -> dict:
+    """Only the plain greedy step timing (for code whose full decodes take minutes)."""
+    from gnncoord.policy.decoding import run_policy
+
+    plain_ms = []
+    for i in range(count):
+        inst = generate_family("roadmap", nodes, agents, seed=10_000 * agents + nodes + i)
+        started = time.perf_counter()
+        outcome = run_policy(policy, [inst], break_cycles=False, max_steps=plain_steps)[0]
+        plain_ms.append(1000 * (time.perf_counter() - started) / max(len(outcome.plan), 1))
+    return {"agents": agents, "nodes": nodes, "plain_ms_per_step": statistics.median(plain_ms)}
 
 
 def training_sps(iterations: int) -> float:
@@ -119,6 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--instances", type=int, default=3)
     parser.add_argument("--cap", type=float, default=60.0, help="seconds per decode before it counts as unfinished")
     parser.add_argument("--cells", default=",".join(f"{a}x{n}" for a, n in CELLS), help="AGENTSxNODES,...")
+    parser.add_argument("--plain-steps", type=int, default=20,
+                        help="joint steps of plain greedy decoding timed per instance (0: skip)")
+    parser.add_argument("--only-plain", action="store_true", help="time only the plain greedy steps (no full decodes)")
     parser.add_argument("--sps", action="store_true", help="also time PPO training throughput")
     parser.add_argument("--sps-iterations", type=int, default=4)
     parser.add_argument("--label", default="", help="name of this code version in the table (e.g. before, after)")
@@ -141,7 +164,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     rows = []
     for agents, nodes in cells:
-        row = cell_rows(policy, agents, nodes, args.instances, args.cap)
+        if args.only_plain:
+            row = plain_only(policy, agents, nodes, args.instances, args.plain_steps)
+        else:
+            row = cell_rows(policy, agents, nodes, args.instances, args.cap, args.plain_steps)
         rows.append(row)
         print(json.dumps(row), flush=True)
     sps = training_sps(args.sps_iterations) if args.sps else None
@@ -150,18 +176,22 @@ def main(argv: list[str] | None = None) -> int:
              f"{args.instances} per cell, cap {args.cap:g} s per decode, one torch thread; "
              f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}.",
              "",
-             "| agents x nodes | median s / instance | target | ms / joint step | reached | median gap | naive gap | "
-             "batch MB |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| agents x nodes | median s / instance | target | ms / joint step | ms / plain greedy step | reached | "
+             "median gap | naive gap | batch MB |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        if "median_s" not in r:
+            lines.append(f"| {r['agents']} x {r['nodes']} | - | - | - | {r['plain_ms_per_step']:.1f} | - | - | - | - |")
+            continue
         t = r["median_s"]
         shown = f">{args.cap:g}" if t == float("inf") else f"{t:.3f}"
         target = TARGETS.get((r["agents"], r["nodes"]))
         target_text = f"<= {target:g}" if target else "-"
         gap_text = "-" if r["gap"] is None else f"{r['gap']:.3f}"
         step_text = "-" if r.get("ms_per_step") is None else f"{r['ms_per_step']:.1f}"
-        lines.append(f"| {r['agents']} x {r['nodes']} | {shown} | {target_text} | {step_text} | {r['reached']:.0%} | "
-                     f"{gap_text} | {r['naive_gap']:.3f} | {r['batch_mb']:.2f} |")
+        plain_text = "-" if r.get("plain_ms_per_step") is None else f"{r['plain_ms_per_step']:.1f}"
+        lines.append(f"| {r['agents']} x {r['nodes']} | {shown} | {target_text} | {step_text} | {plain_text} | "
+                     f"{r['reached']:.0%} | {gap_text} | {r['naive_gap']:.3f} | {r['batch_mb']:.2f} |")
     if sps is not None:
         lines += ["", f"PPO training throughput on the quick preset's distribution: **{sps:,.0f} env steps/s** "
                       f"({args.sps_iterations} iterations of 2,048 steps)."]

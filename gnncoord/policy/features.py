@@ -28,9 +28,10 @@ a reduced-cost shortest path. Three more columns are *dynamic* (set by the decod
 teammate crosses an edge my node supports / an earlier teammate at my node takes this same move.
 
 An agent is *coupled* when its decision can depend on a teammate's: a teammate stands on a support
-node of one of its risky moves, it stands on one of a teammate's, or it shares its node. Uncoupled
-agents decide in parallel; coupled ones in team order (exactly the sequential decision, at a
-fraction of the rounds).
+node of one of its risky moves, it stands on one of a teammate's, or it shares its node. Agents
+decide in *layers*: an agent's layer is 1 + the latest layer of the lower-rank teammates it
+interacts with (0 without any), so uncoupled agents and independent chains decide in parallel,
+exactly as if all decided one by one in team order, in as many rounds as the longest chain.
 """
 
 from __future__ import annotations
@@ -131,7 +132,7 @@ def static_graph(inst: Instance) -> StaticGraph:
 #: values), so that :func:`concat_batches` can shift them like PyG's ``Batch``.
 INDEX_OF = {
     "x": "", "node_graph": "graphs", "edge_index": "nodes", "edge_attr": "", "agent_x": "", "agent_node": "nodes",
-    "agent_graph": "graphs", "rank": "", "last": "", "coupled": "", "cand_agent": "agents", "cand_node": "nodes",
+    "agent_graph": "graphs", "rank": "", "last": "", "coupled": "", "layer": "", "cand_agent": "agents", "cand_node": "nodes",
     "cand_edge": "edges", "cand_kind": "", "cand_x": "", "cand_action": "", "slots": "cands", "pair_cand": "cands",
     "pair_node": "nodes",
 }
@@ -151,6 +152,7 @@ class StateBatch:
     rank: torch.Tensor  # (K,) index in the team: the decision order
     last: torch.Tensor  # (K,) bool: the team's last agent
     coupled: torch.Tensor  # (K,) bool
+    layer: torch.Tensor  # (K,) decision round: 1 + the latest round of a lower-rank agent it interacts with
     cand_agent: torch.Tensor  # (C,)
     cand_node: torch.Tensor  # (C,) destination of a move; the agent's node for stay / support
     cand_edge: torch.Tensor  # (C,) edge row of a move, -1 for stay / support
@@ -318,7 +320,7 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
     return StateBatch(
         x=t(x), node_graph=t(graph_of_node), edge_index=t(np.stack([src, dst])), edge_attr=t(edge_attr),
         agent_x=t(agent_x), agent_node=t(pos), agent_graph=t(graph_of_agent), rank=t(rank),
-        last=t(rank == team - 1), coupled=t(coupled), cand_agent=t(cand_agent), cand_node=t(cand_node),
+        last=t(rank == team - 1), coupled=t(coupled), layer=t(_layers(K, pos, pair_z, mover, here)), cand_agent=t(cand_agent), cand_node=t(cand_node),
         cand_edge=t(cand_edge), cand_kind=t(cand_kind), cand_x=t(cand_x), cand_action=t(cand_action), slots=t(slots),
         pair_cand=t(move_slot[pair_move]), pair_node=t(pair_z), num_graphs=B,
         counts={"nodes": P, "edges": E, "agents": K, "cands": C, "graphs": B})
@@ -336,6 +338,34 @@ def _goal_fields(unfinished, graph_of_agent, goal_row, n_b, node_off, table_off,
         np.minimum.at(nom, nodes, flat_nom[cells])
         np.minimum.at(red, nodes, flat_red[cells])
     return np.where(np.isfinite(nom), nom, 0.0), np.where(np.isfinite(red), red, 0.0)
+
+
+def _layers(K: int, pos: np.ndarray, pair_z: np.ndarray, mover: np.ndarray, here: np.ndarray) -> np.ndarray:
+    """Decision round of every agent: 0 without a lower-rank partner, else 1 + its partners' latest round.
+
+    Partners are agents that can affect each other's dynamic inputs: one stands on a support node of
+    the other's risky move, or they share a node. Agents of a round do not interact, and everyone an
+    agent depends on has decided in an earlier round, so deciding round by round is exactly deciding
+    one by one in team order (agents of one team are consecutive, so index order is rank order).
+    """
+    layer = np.zeros(K, dtype=np.int64)
+    if K == 0:
+        return layer
+    order = np.argsort(pos, kind="stable")
+    first = np.searchsorted(pos[order], pos)  # where each agent's node starts in `order`
+    # (mover, every agent at a support node of its move) and (agent, every agent at its node)
+    a = np.concatenate([np.repeat(mover, here[pair_z]), np.repeat(np.arange(K), here[pos])])
+    starts = np.concatenate([np.searchsorted(pos[order], pair_z), first])
+    b = order[_ragged(starts, np.concatenate([here[pair_z], here[pos]]))]
+    keep = a != b
+    lo, hi = np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
+    for _ in range(K):
+        new = layer.copy()
+        np.maximum.at(new, hi, layer[lo] + 1)
+        if np.array_equal(new, layer):
+            break
+        layer = new
+    return layer
 
 
 def _rank_in_runs(order: np.ndarray, sorted_keys: np.ndarray) -> np.ndarray:

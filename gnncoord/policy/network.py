@@ -11,9 +11,9 @@ that my node supports, and whether an earlier teammate at my node takes the same
 that starts together stays together); the team's last agent must move when nobody else did (a joint step in which
 nobody moves never helps). Identical agents stay distinguishable through their rank at a node, so
 two of them split into mover and supporter instead of deadlocking. Because the dynamic inputs only
-ever come from *coupled* agents (see :mod:`gnncoord.policy.features`), uncoupled agents decide in
-one parallel round, then the coupled ones one rank at a time, then the last agent: the same
-distribution as deciding one by one, in ``2 + (coupled ranks)`` cheap rounds over cached encodings
+ever come from interacting agents (see :mod:`gnncoord.policy.features`), agents decide in layers
+(uncoupled ones and independent chains in parallel), then the last agent: the same distribution as
+deciding one by one, in ``1 + (longest chain)`` cheap rounds over cached encodings
 (the first layer of the option scorer is precomputed; a round adds only the dynamic term).
 """
 
@@ -169,13 +169,12 @@ def dynamic_inputs(batch: StateBatch, chosen: torch.Tensor):
 
 
 def _rounds(batch: StateBatch) -> list[torch.Tensor]:
-    """Agent masks of the decision rounds: uncoupled (not last) at once, coupled rank by rank, then the last."""
-    free = ~batch.coupled & ~batch.last
-    rounds = [free] if bool(free.any()) else []
-    coupled = batch.coupled & ~batch.last
-    if bool(coupled.any()):
-        for r in torch.unique(batch.rank[coupled]).tolist():
-            rounds.append(coupled & (batch.rank == r))
+    """Agent masks of the decision rounds: layer by layer (see :func:`features._layers`), then the last agents."""
+    rounds = []
+    others = ~batch.last
+    if bool(others.any()):
+        for r in torch.unique(batch.layer[others]).tolist():
+            rounds.append(others & (batch.layer == r))
     rounds.append(batch.last.clone())
     return rounds
 
