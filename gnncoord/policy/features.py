@@ -132,7 +132,8 @@ def static_graph(inst: Instance) -> StaticGraph:
 #: values), so that :func:`concat_batches` can shift them like PyG's ``Batch``.
 INDEX_OF = {
     "x": "", "node_graph": "graphs", "edge_index": "nodes", "edge_attr": "", "agent_x": "", "agent_node": "nodes",
-    "agent_graph": "graphs", "rank": "", "last": "", "coupled": "", "layer": "", "cand_agent": "agents", "cand_node": "nodes",
+    "agent_graph": "graphs", "rank": "", "last": "", "coupled": "", "layer": "", "cand_agent": "agents",
+    "cand_node": "nodes",
     "cand_edge": "edges", "cand_kind": "", "cand_x": "", "cand_action": "", "slots": "cands", "pair_cand": "cands",
     "pair_node": "nodes",
 }
@@ -320,7 +321,8 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
     return StateBatch(
         x=t(x), node_graph=t(graph_of_node), edge_index=t(np.stack([src, dst])), edge_attr=t(edge_attr),
         agent_x=t(agent_x), agent_node=t(pos), agent_graph=t(graph_of_agent), rank=t(rank),
-        last=t(rank == team - 1), coupled=t(coupled), layer=t(_layers(K, pos, pair_z, mover, here)), cand_agent=t(cand_agent), cand_node=t(cand_node),
+        last=t(rank == team - 1), coupled=t(coupled), layer=t(_layers(K, pos, pair_z, mover, here)),
+        cand_agent=t(cand_agent), cand_node=t(cand_node),
         cand_edge=t(cand_edge), cand_kind=t(cand_kind), cand_x=t(cand_x), cand_action=t(cand_action), slots=t(slots),
         pair_cand=t(move_slot[pair_move]), pair_node=t(pair_z), num_graphs=B,
         counts={"nodes": P, "edges": E, "agents": K, "cands": C, "graphs": B})
