@@ -44,7 +44,9 @@ def run_demo(out_dir: str | Path = "runs/demo", seed: int = 0, time_limit: float
         results, errors = {}, {}
         for method in methods:
             try:
-                results[method] = solve(inst, method, time_limit=time_limit, seed=seed)
+                # gnn would spend the whole limit sampling: the demo shows its greedy decode
+                limit = None if method == "gnn" else time_limit
+                results[method] = solve(inst, method, time_limit=limit, seed=seed)
             except SolverInputError as exc:  # e.g. cjsg is for two agents only
                 errors[method] = f"not applicable: {exc}"
             except BudgetExceeded as exc:
