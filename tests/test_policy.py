@@ -266,3 +266,20 @@ def test_feature_memory_grows_linearly_with_graph_and_team():
     sizes = [size(100 * 2**k, 8 * 2**k) for k in range(4)]  # up to 800 nodes x 64 agents
     for small, large in zip(sizes, sizes[1:]):
         assert large <= 2.3 * small
+
+
+def test_a_repeated_encoding_scores_like_re_encoding_the_repeated_batch():
+    """Escapes sample many joint actions from one encoding: it must equal encoding every copy."""
+    from gnncoord.policy.network import repeat_encoding
+
+    torch.manual_seed(0)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()
+    instances, positions = random_team_states(5, 6, (5, 12), "dense")
+    batch = build_batch(instances, positions)
+    big = concat_batches([batch] * 4)
+    with torch.no_grad():
+        actions, _, _, _ = evaluate_actions(policy, big, generator=torch.Generator().manual_seed(1))
+        _, fresh, _, value = evaluate_actions(policy, big, actions=actions)
+        _, reused, _, value2 = evaluate_actions(policy, big, actions=actions,
+                                                encoded=repeat_encoding(policy.encode(batch), 4))
+    assert torch.allclose(fresh, reused, atol=1e-5) and torch.allclose(value, value2, atol=1e-5)

@@ -13,8 +13,8 @@ from ..dynamics import joint_step, replay
 from ..envs.sampling import default_max_steps
 from ..instance import Instance
 from ..threads import single_thread
-from .features import build_batch
-from .network import GNNPolicy, evaluate_actions
+from .features import build_batch, concat_batches
+from .network import GNNPolicy, evaluate_actions, repeat_encoding
 
 
 @dataclass
@@ -114,9 +114,12 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadl
 
 def _escapes(policy, instances, positions, visited, looping, generator) -> dict[int, np.ndarray]:
     """For each looping team, the most probable sampled joint action leading to an unvisited state."""
-    copies = [i for i in looping for _ in range(ESCAPE_SAMPLES)]
-    batch = build_batch([instances[i] for i in copies], [positions[i] for i in copies]).to(_device(policy))
-    actions, logprob, _, _ = evaluate_actions(policy, batch, greedy=False, generator=generator)
+    # one featurisation and one encoding of the looping states, repeated for the samples
+    batch = build_batch([instances[i] for i in looping], [positions[i] for i in looping]).to(_device(policy))
+    encoded = repeat_encoding(policy.encode(batch), ESCAPE_SAMPLES)
+    copies = [i for _ in range(ESCAPE_SAMPLES) for i in looping]
+    actions, logprob, _, _ = evaluate_actions(policy, concat_batches([batch] * ESCAPE_SAMPLES), greedy=False,
+                                              generator=generator, encoded=encoded)
     actions, logprob = actions.cpu().numpy(), logprob.cpu().numpy()
     escapes, offset = {}, 0
     for copy, i in enumerate(copies):

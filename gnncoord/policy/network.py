@@ -180,13 +180,16 @@ def _rounds(batch: StateBatch) -> list[torch.Tensor]:
 
 
 def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor | None = None,
-                     greedy: bool = False, generator: torch.Generator | None = None):
+                     greedy: bool = False, generator: torch.Generator | None = None,
+                     encoded: Encoded | None = None):
     """Decode (greedy or sampled) or score given joint ``actions``: ``(actions, logprob, entropy, value)``.
 
     Actions are SPEC actions per agent (destination node, own node = stay, ``n`` = support);
-    log-probabilities and entropies are summed over each team.
+    log-probabilities and entropies are summed over each team. ``encoded`` reuses an encoding of
+    ``batch`` (e.g. one state's, repeated for several samples).
     """
-    encoded = policy.encode(batch)
+    if encoded is None:
+        encoded = policy.encode(batch)
     num_agents = batch.rank.shape[0]
     if actions is not None:
         chosen_slot = _slot_of(batch, actions)
@@ -218,6 +221,11 @@ def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor
     logprob = scatter(agent_logp, batch.agent_graph, dim=0, dim_size=batch.num_graphs, reduce="sum")
     entropy = scatter(agent_entropy, batch.agent_graph, dim=0, dim_size=batch.num_graphs, reduce="sum")
     return actions, logprob, entropy, encoded.value
+
+
+def repeat_encoding(encoded: Encoded, times: int) -> Encoded:
+    """The encoding of ``concat_batches([batch] * times)`` from that of ``batch``, without re-encoding."""
+    return Encoded(encoded.pre.repeat(times, 1), encoded.value.repeat(times))
 
 
 def _slot_of(batch: StateBatch, actions: torch.Tensor) -> torch.Tensor:
