@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import ragged_range
 from .instance import Instance
 
 
@@ -163,7 +164,7 @@ def neighbour_mask(lo: np.ndarray, hi: np.ndarray, neighbour: np.ndarray, width:
     mask = np.zeros((len(lo), width), dtype=bool)
     deg = hi - lo
     rows = np.repeat(np.arange(len(lo)), deg)
-    entry = np.arange(int(deg.sum()), dtype=np.int64) - np.repeat(np.cumsum(deg) - deg, deg) + np.repeat(lo, deg)
+    entry = ragged_range(lo, deg)
     mask[rows, neighbour[entry]] = True
     return mask
 

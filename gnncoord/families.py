@@ -57,6 +57,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .arrays import ragged_range
 from .generator import DENSITIES, _random_tree, target_num_edges
 from .instance import Instance
 
@@ -342,7 +343,7 @@ def _support_sets(n: int, edges: np.ndarray, risky: np.ndarray, support_size: in
         indptr, indices = adj.indptr.astype(np.int64), adj.indices.astype(np.int64)
         deg = np.diff(indptr)
         cand_owner = np.concatenate([np.repeat(np.arange(r), deg[ru]), np.repeat(np.arange(r), deg[rv])])
-        cand = indices[np.concatenate([_ragged_range(indptr[ru], deg[ru]), _ragged_range(indptr[rv], deg[rv])])]
+        cand = indices[np.concatenate([ragged_range(indptr[ru], deg[ru]), ragged_range(indptr[rv], deg[rv])])]
         ok = (cand != ru[cand_owner]) & (cand != rv[cand_owner])
         keys = _sorted_unique(cand_owner[ok] * n + cand[ok])  # the pool of each edge, without repeats
         cand_owner, cand = keys // n, keys % n
@@ -440,13 +441,6 @@ def _adjacency(n: int, edges: np.ndarray):
     rows = np.concatenate([edges[:, 0], edges[:, 1]])
     cols = np.concatenate([edges[:, 1], edges[:, 0]])
     return coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n)).tocsr()
-
-
-def _ragged_range(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """``concatenate([arange(s, s + l) for s, l in zip(starts, lengths)])`` without the loop."""
-    total = int(lengths.sum())
-    offsets = np.cumsum(lengths) - lengths
-    return np.arange(total, dtype=np.int64) - np.repeat(offsets, lengths) + np.repeat(starts, lengths)
 
 
 def _closest_outside(points: np.ndarray, tree: cKDTree, labels: np.ndarray, component: int,

@@ -43,6 +43,7 @@ import torch
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from ..arrays import ragged_range
 from ..instance import Instance
 from ..solvers.base import nominal_shortest_paths
 
@@ -170,15 +171,6 @@ class StateBatch:
         return StateBatch(**{k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in vars(self).items()})
 
 
-def _ragged(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """``concat(arange(s, s + l) for s, l)``, vectorised."""
-    total = int(lengths.sum())
-    if total == 0:
-        return np.zeros(0, dtype=np.int64)
-    offsets = np.repeat(np.cumsum(lengths) - lengths, lengths)
-    return np.repeat(starts, lengths) + np.arange(total) - offsets
-
-
 def _log1p(a) -> np.ndarray:
     return np.log1p(np.asarray(a, dtype=np.float32))
 
@@ -271,7 +263,7 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
     sup_ptr = _joined_csr([sg.sup_ptr for sg in sgs], pair_off, int(sum(len(sg.sup_node) for sg in sgs)))
     sup_node = _cat([sg.sup_node + o for sg, o in zip(sgs, node_off)])
     deg = indptr[pos + 1] - indptr[pos]
-    nb_idx = _ragged(indptr[pos], deg)
+    nb_idx = ragged_range(indptr[pos], deg)
     move_agent = np.repeat(np.arange(K), deg)
     move_dst, move_row, move_e = nbr[nb_idx], nbr_row[nb_idx], nbr_edge[nb_idx]
     cost, reduced, risky = base_attr[move_row, 0], base_attr[move_row, 1], base_attr[move_row, 2]
@@ -281,7 +273,7 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
     prog_red = np.clip(my_red[move_agent] - dst_red, -CLIP, CLIP)
     zlen = sup_ptr[move_e + 1] - sup_ptr[move_e]
     pair_move = np.repeat(np.arange(len(move_e)), zlen)
-    pair_z = sup_node[_ragged(sup_ptr[move_e], zlen)]
+    pair_z = sup_node[ragged_range(sup_ptr[move_e], zlen)]
     mover = move_agent[pair_move]
     others_at_z = here[pair_z] - (pos[mover] == pair_z)
     mate_on_support = np.bincount(pair_move, weights=others_at_z, minlength=len(move_e))
@@ -296,7 +288,7 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
     per_agent = deg + 2
     first = np.cumsum(per_agent) - per_agent
     C = int(per_agent.sum())
-    move_slot = first[move_agent] + (np.arange(len(move_agent)) - np.repeat(np.cumsum(deg) - deg, deg))
+    move_slot = ragged_range(first, deg)
     stay_slot, support_slot = first + deg, first + deg + 1
     cand_agent = np.repeat(np.arange(K), per_agent)
     cand_node = pos[cand_agent]
@@ -335,8 +327,8 @@ def _goal_fields(unfinished, graph_of_agent, goal_row, n_b, node_off, table_off,
         pairs = np.unique(np.stack([graph_of_agent[unfinished], goal_row[unfinished]], axis=1), axis=0)
         g, row = pairs[:, 0], pairs[:, 1]
         sizes = n_b[g]
-        cells = _ragged(table_off[g] + row * sizes, sizes)
-        nodes = _ragged(node_off[g], sizes)
+        cells = ragged_range(table_off[g] + row * sizes, sizes)
+        nodes = ragged_range(node_off[g], sizes)
         np.minimum.at(nom, nodes, flat_nom[cells])
         np.minimum.at(red, nodes, flat_red[cells])
     return np.where(np.isfinite(nom), nom, 0.0), np.where(np.isfinite(red), red, 0.0)
@@ -358,7 +350,7 @@ def _layers(K: int, pos: np.ndarray, pair_z: np.ndarray, mover: np.ndarray, here
     # (mover, every agent at a support node of its move) and (agent, every agent at its node)
     a = np.concatenate([np.repeat(mover, here[pair_z]), np.repeat(np.arange(K), here[pos])])
     starts = np.concatenate([np.searchsorted(pos[order], pair_z), first])
-    b = order[_ragged(starts, np.concatenate([here[pair_z], here[pos]]))]
+    b = order[ragged_range(starts, np.concatenate([here[pair_z], here[pos]]))]
     keep = a != b
     lo, hi = np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
     for _ in range(K):
