@@ -45,7 +45,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..arrays import ragged_range
 from ..instance import Instance
-from ..solvers.base import nominal_shortest_paths
+from ..solvers.base import cost_graph, nominal_shortest_paths
 
 NODE_DIM = 10
 EDGE_DIM = 5
@@ -111,9 +111,7 @@ def static_graph(inst: Instance) -> StaticGraph:
     indptr, nbr, nbr_edge = inst.csr
     sup_ptr = np.zeros(m + 1, dtype=np.int64)
     np.cumsum(np.bincount(e_sup, minlength=m), out=sup_ptr[1:])
-    w = inst.edge_cost / scale
-    graph = csr_matrix((np.concatenate([w, w]), (np.concatenate([inst.edge_u, inst.edge_v]),
-                                                  np.concatenate([inst.edge_v, inst.edge_u]))), shape=(n, n))
+    graph = cost_graph(inst, inst.edge_cost / scale)
     sg = StaticGraph(
         n=n, m=m, scale=scale, src=src.astype(np.int64), dst=dst.astype(np.int64),
         base_attr=np.concatenate([per_edge, per_edge, sup_rows]).astype(np.float32), row_support=row_support,

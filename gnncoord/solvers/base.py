@@ -116,6 +116,17 @@ class Deadline:
             raise BudgetExceeded(f"{self.what}: time budget of {self.seconds:g} s exceeded")
 
 
+def cost_graph(inst: Instance, costs: np.ndarray | None = None) -> csr_matrix:
+    """The EG as a scipy CSR matrix, both directions of every edge weighted by ``costs`` (default nominal).
+
+    scipy's csgraph keeps explicitly stored zeros as zero-cost edges (reduced costs may be 0).
+    """
+    w = np.asarray(inst.edge_cost if costs is None else costs, dtype=np.float64)
+    n = inst.num_nodes
+    return csr_matrix((np.concatenate([w, w]), (np.concatenate([inst.edge_u, inst.edge_v]),
+                                                 np.concatenate([inst.edge_v, inst.edge_u]))), shape=(n, n))
+
+
 def nominal_shortest_paths(inst: Instance, costs: np.ndarray | None = None, sources: list[int] | None = None):
     """Shortest paths over the EG with per-edge ``costs`` (default: nominal), from every node or
     only from ``sources``.
@@ -123,13 +134,7 @@ def nominal_shortest_paths(inst: Instance, costs: np.ndarray | None = None, sour
     Returns ``(dist, predecessors)`` as scipy's ``dijkstra`` gives them: ``(n, n)`` each, or one row
     per source in ``sources`` order.
     """
-    costs = inst.edge_cost if costs is None else costs
-    n = inst.num_nodes
-    # scipy's csgraph keeps explicitly stored zeros as zero-cost edges (reduced costs may be 0).
-    w = np.asarray(costs, dtype=np.float64)
-    graph = csr_matrix((np.concatenate([w, w]), (np.concatenate([inst.edge_u, inst.edge_v]),
-                                                  np.concatenate([inst.edge_v, inst.edge_u]))), shape=(n, n))
-    return dijkstra(graph, directed=True, indices=sources, return_predecessors=True)
+    return dijkstra(cost_graph(inst, costs), directed=True, indices=sources, return_predecessors=True)
 
 
 def path_nodes(pred: np.ndarray, source: int, target: int) -> list[int]:

@@ -42,15 +42,10 @@ def distances_to(inst: Instance, goal: int, weights: dict[tuple[int, int], float
     """
     n = inst.num_nodes
     if n > _SCIPY_FROM_NODES:
-        from scipy.sparse import csr_matrix
-        from scipy.sparse.csgraph import dijkstra
+        from .base import nominal_shortest_paths  # base imports this module
 
-        us = np.fromiter((u for u, _ in weights), dtype=np.int64, count=len(weights))
-        vs = np.fromiter((v for _, v in weights), dtype=np.int64, count=len(weights))
-        ws = np.fromiter(weights.values(), dtype=np.float64, count=len(weights))
-        graph = csr_matrix((np.concatenate([ws, ws]), (np.concatenate([us, vs]), np.concatenate([vs, us]))),
-                           shape=(n, n))
-        return dijkstra(graph, directed=True, indices=goal).tolist()
+        ws = np.array([weights[(u, v)] for u, v, _ in inst.edges], dtype=np.float64)
+        return nominal_shortest_paths(inst, ws, sources=[goal])[0][0].tolist()
     adjacency: list[list[tuple[int, float]]] = [[] for _ in range(n)]
     for (u, v), w in weights.items():
         adjacency[u].append((v, w))
@@ -127,18 +122,14 @@ def separation_bound(inst: Instance) -> tuple[float, float, list[list[int]]] | N
     N = inst.num_agents
     if N < 2 or N > SEPARATION_MAX_AGENTS:
         return None
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import dijkstra
+    from .base import nominal_shortest_paths  # base imports this module
 
-    n = inst.num_nodes
     weights = heuristic_weights(inst)
     w = np.array([weights[(u, v)] for u, v, _ in inst.edges], dtype=np.float64)
-    rows, cols = np.concatenate([inst.edge_u, inst.edge_v]), np.concatenate([inst.edge_v, inst.edge_u])
     sources = sorted(set(inst.starts) | set(inst.goals))
     index = {v: i for i, v in enumerate(sources)}
-    nominal, pred = dijkstra(csr_matrix((np.concatenate([inst.edge_cost] * 2), (rows, cols)), shape=(n, n)),
-                             directed=True, indices=sources, return_predecessors=True)
-    d_w = dijkstra(csr_matrix((np.concatenate([w, w]), (rows, cols)), shape=(n, n)), directed=True, indices=sources)
+    nominal, pred = nominal_shortest_paths(inst, sources=sources)
+    d_w, _ = nominal_shortest_paths(inst, w, sources=sources)
     naive = float(sum(nominal[index[s], g] for s, g in zip(inst.starts, inst.goals)))
     paths = []
     for s, g in zip(inst.starts, inst.goals):

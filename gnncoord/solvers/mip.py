@@ -111,8 +111,6 @@ import math
 import time
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from ..dynamics import replay
 from ..instance import Instance
@@ -201,10 +199,7 @@ class _Tables:
         goals = [inst.goals[cls[0]] for cls in self.classes]
         starts = sorted(set(inst.starts))
         sources = sorted(set(goals) | set(starts))
-        w = np.asarray(self.w_int, dtype=np.float64)
-        graph = csr_matrix((np.concatenate([w, w]), (np.concatenate([self.eu, self.ev]),
-                                                      np.concatenate([self.ev, self.eu]))), shape=(n, n))
-        dist, pred = dijkstra(graph, directed=True, indices=sources, return_predecessors=True)
+        dist, pred = nominal_shortest_paths(inst, np.asarray(self.w_int, dtype=np.float64), sources=sources)
         row = {s: i for i, s in enumerate(sources)}
         self.h = [dist[row[g]] for g in goals]  # integer-valued floats (inf: unreachable)
         self.lb0 = float(sum(self.h[ci][inst.starts[k]] for ci, cls in enumerate(self.classes) for k in cls))
