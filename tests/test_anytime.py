@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from bruteforce import brute_force_optimum
 from conftest import make
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from test_solvers import tiny_instances
 
@@ -49,6 +49,8 @@ def test_focal_without_weight_is_exact_and_its_bound_holds(inst):
 
 @SETTINGS
 @given(tiny_instances(), st.sampled_from([1.0, 1.2, 2.0, 5.0]))
+# found by hypothesis: the weighted search finds nothing below the naive plan, which is then the answer
+@example(make(2, [(0, 1, 2.0)], [(0, 1, 0.0, (1,))], starts=(0, 0), goals=(0, 1)), 1.2)
 def test_focal_with_a_weight_keeps_its_promise(inst, weight):
     best = brute_force_optimum(inst)
     result = solve(inst, "focal", time_limit=30, weight=weight)

@@ -51,8 +51,10 @@ def solve_focal(inst: Instance, *, time_limit: float | None = None, weight: floa
         runs.append({"weight": w, "outcome": "plan" if found.chain else "none cheaper",
                      "cost": found.cost, "expanded": found.stats["expanded"]})
         if found.chain is None:
-            if w == 1.0:  # A* found nothing below the incumbent: the incumbent is optimal
-                incumbent.raise_bound(incumbent.cost)
+            # Exhausted below the incumbent U: a plan cheaper than U / w would keep a state with
+            # g + h <= w (g* + h) < U open (states closed once have g <= w g*), so OPT >= U / w
+            # (w = 1: the incumbent is optimal).
+            incumbent.raise_bound(incumbent.cost / w)
             continue
         incumbent.offer(model.plan(found.chain), found.cost)
         incumbent.raise_bound(found.cost / w)
