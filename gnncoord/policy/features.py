@@ -109,15 +109,13 @@ def static_graph(inst: Instance) -> StaticGraph:
     dn, _ = nominal_shortest_paths(inst, sources=distinct.tolist())
     dr, _ = nominal_shortest_paths(inst, inst.edge_reduced_cost, sources=distinct.tolist())
     indptr, nbr, nbr_edge = inst.csr
-    sup_ptr = np.zeros(m + 1, dtype=np.int64)
-    np.cumsum(np.bincount(e_sup, minlength=m), out=sup_ptr[1:])
     graph = cost_graph(inst, inst.edge_cost / scale)
     sg = StaticGraph(
         n=n, m=m, scale=scale, src=src.astype(np.int64), dst=dst.astype(np.int64),
         base_attr=np.concatenate([per_edge, per_edge, sup_rows]).astype(np.float32), row_support=row_support,
         indptr=indptr, nbr=nbr, nbr_edge=nbr_edge,
         nbr_row=np.where(inst.edge_u[nbr_edge] == np.repeat(np.arange(n), np.diff(indptr)), nbr_edge, nbr_edge + m),
-        sup_ptr=sup_ptr, sup_node=z_sup,
+        sup_ptr=inst.support_indptr, sup_node=z_sup,
         is_support_node=inst.is_support_node.astype(np.float32), goals=goals, goal_row=goal_row.astype(np.int64),
         dist_nominal=dn / scale, dist_reduced=dr / scale, graph=graph,
         support_cost=inst.support_cost / scale)
@@ -279,9 +277,8 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
     useful = (np.abs(reduced[pair_move] - (my_red[mover] - dst_red[pair_move])) < 1e-6) & unfinished[mover]
     demand = np.bincount(pair_z[useful], minlength=P)[pos] - \
         np.bincount(mover[useful & (pair_z == pos[mover])], minlength=K)
-    relevant = np.bincount(pair_z, minlength=P)[pos] - np.bincount(mover[pair_z == pos[mover]], minlength=K)
-    coupled = (np.bincount(move_agent, weights=mate_on_support > 0, minlength=K) > 0) | (relevant > 0) | \
-        (here[pos] > 1)
+    lo, hi = _partners(K, pos, pair_z, mover, here)
+    coupled = np.bincount(np.concatenate([lo, hi]), minlength=K) > 0
 
     per_agent = deg + 2
     first = np.cumsum(per_agent) - per_agent
@@ -311,7 +308,7 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
     return StateBatch(
         x=t(x), node_graph=t(graph_of_node), edge_index=t(np.stack([src, dst])), edge_attr=t(edge_attr),
         agent_x=t(agent_x), agent_node=t(pos), agent_graph=t(graph_of_agent), rank=t(rank),
-        last=t(rank == team - 1), coupled=t(coupled), layer=t(_layers(K, pos, pair_z, mover, here)),
+        last=t(rank == team - 1), coupled=t(coupled), layer=t(_layers(K, lo, hi)),
         cand_agent=t(cand_agent), cand_node=t(cand_node),
         cand_edge=t(cand_edge), cand_kind=t(cand_kind), cand_x=t(cand_x), cand_action=t(cand_action), slots=t(slots),
         pair_cand=t(move_slot[pair_move]), pair_node=t(pair_z), num_graphs=B,
@@ -332,17 +329,11 @@ def _goal_fields(unfinished, graph_of_agent, goal_row, n_b, node_off, table_off,
     return np.where(np.isfinite(nom), nom, 0.0), np.where(np.isfinite(red), red, 0.0)
 
 
-def _layers(K: int, pos: np.ndarray, pair_z: np.ndarray, mover: np.ndarray, here: np.ndarray) -> np.ndarray:
-    """Decision round of every agent: 0 without a lower-rank partner, else 1 + its partners' latest round.
-
-    Partners are agents that can affect each other's dynamic inputs: one stands on a support node of
-    the other's risky move, or they share a node. Agents of a round do not interact, and everyone an
-    agent depends on has decided in an earlier round, so deciding round by round is exactly deciding
-    one by one in team order (agents of one team are consecutive, so index order is rank order).
-    """
-    layer = np.zeros(K, dtype=np.int64)
+def _partners(K: int, pos: np.ndarray, pair_z: np.ndarray, mover: np.ndarray, here: np.ndarray):
+    """Pairs ``(lo, hi)`` (``lo < hi``) of agents that can affect each other's dynamic inputs: one
+    stands on a support node of the other's risky move, or they share a node (repeats allowed)."""
     if K == 0:
-        return layer
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     order = np.argsort(pos, kind="stable")
     first = np.searchsorted(pos[order], pos)  # where each agent's node starts in `order`
     # (mover, every agent at a support node of its move) and (agent, every agent at its node)
@@ -350,7 +341,17 @@ def _layers(K: int, pos: np.ndarray, pair_z: np.ndarray, mover: np.ndarray, here
     starts = np.concatenate([np.searchsorted(pos[order], pair_z), first])
     b = order[ragged_range(starts, np.concatenate([here[pair_z], here[pos]]))]
     keep = a != b
-    lo, hi = np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
+    return np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
+
+
+def _layers(K: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Decision round of every agent: 0 without a lower-rank partner, else 1 + its partners' latest round.
+
+    Agents of a round do not interact, and everyone an agent depends on has decided in an earlier
+    round, so deciding round by round is exactly deciding one by one in team order (agents of one
+    team are consecutive, so index order is rank order).
+    """
+    layer = np.zeros(K, dtype=np.int64)
     for _ in range(K):
         new = layer.copy()
         np.maximum.at(new, hi, layer[lo] + 1)
