@@ -125,15 +125,11 @@ def resolve_args(ns: argparse.Namespace):
     if not ns.resume and (Path(args.run_dir) / "last.pt").exists():
         raise UsageError(f"--run-dir {args.run_dir}: holds a run already (continue it with --resume, "
                          "or pick a new folder)")
-    from .instance import MAX_AGENTS, MAX_NODES, InstanceError, load_instances
+    from .instance import MAX_AGENTS, MAX_NODES
 
     for path in args.eval_sets:
         if not Path(path).exists():
             raise UsageError(f"eval_sets: no such file {path}")
-        try:
-            load_instances(path)
-        except InstanceError as exc:
-            raise UsageError(f"eval_sets: {exc}") from None
     if args.max_nodes > MAX_NODES or args.max_agents > MAX_AGENTS:
         raise UsageError(f"max_nodes / max_agents: at most {MAX_NODES:,} nodes and {MAX_AGENTS:,} agents "
                          f"(got {args.max_nodes:,} and {args.max_agents:,})")
@@ -166,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
         if ns.print_args:
             print(json.dumps(dataclasses.asdict(args), indent=2))
             return 0
+        from .instance import InstanceError
         from .training.ppo import CheckpointError, train
 
         started = time.perf_counter()
@@ -173,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = train(args, resume=ns.resume)
         except CheckpointError as exc:
             raise UsageError(str(exc)) from None
+        except InstanceError as exc:  # an eval set, read before anything is written
+            raise UsageError(f"eval_sets: {exc}") from None
         print(f"trained in {time.perf_counter() - started:.1f} s; checkpoints in {run_dir}")
         return 0
     except UsageError as exc:

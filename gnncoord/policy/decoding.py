@@ -73,17 +73,13 @@ def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cy
     return outcomes
 
 
-def _device(policy) -> torch.device:
-    return next(policy.parameters()).device
-
-
 def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadline=None):
     positions = [np.array(inst.starts, dtype=np.int64) for inst in instances]
     visited = [{p.tobytes()} for p in positions]
     plans: list[list[list[int]]] = [[] for _ in instances]
     horizon = [max_steps or default_max_steps(inst) for inst in instances]
     active = [i for i, inst in enumerate(instances) if not np.array_equal(positions[i], inst.goals)]
-    device = _device(policy)
+    device = policy.device
     while active and (deadline is None or time.perf_counter() < deadline):
         batch = build_batch([instances[i] for i in active], [positions[i] for i in active]).to(device)
         actions, _, _, _ = evaluate_actions(policy, batch, greedy=greedy, generator=generator)
@@ -115,7 +111,7 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadl
 def _escapes(policy, instances, positions, visited, looping, generator) -> dict[int, np.ndarray]:
     """For each looping team, the most probable sampled joint action leading to an unvisited state."""
     # one featurisation and one encoding of the looping states, repeated for the samples
-    batch = build_batch([instances[i] for i in looping], [positions[i] for i in looping]).to(_device(policy))
+    batch = build_batch([instances[i] for i in looping], [positions[i] for i in looping]).to(policy.device)
     encoded = repeat_encoding(policy.encode(batch), ESCAPE_SAMPLES)
     copies = [i for _ in range(ESCAPE_SAMPLES) for i in looping]
     actions, logprob, _, _ = evaluate_actions(policy, concat_batches([batch] * ESCAPE_SAMPLES), greedy=False,

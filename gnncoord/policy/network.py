@@ -122,6 +122,11 @@ class GNNPolicy(nn.Module):
         allowed = valid & ~(forced[who][:, None] & idle)
         return torch.where(allowed, logits, torch.full_like(logits, MASKED_LOGIT))
 
+    @property
+    def device(self) -> torch.device:
+        """Where the parameters live: batches are moved there before the network runs."""
+        return next(self.parameters()).device
+
     def forward(self, batch: StateBatch) -> torch.Tensor:
         """The team values ``(B,)``."""
         return self.encode(batch).value

@@ -103,7 +103,7 @@ def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: RewardC
         if not active:
             break
         batch = build_batch([instances[i] for i in active], [positions[i] for i in active])
-        actions, _, _, _ = evaluate_actions(policy, batch.to(next(policy.parameters()).device), generator=generator)
+        actions, _, _, _ = evaluate_actions(policy, batch.to(policy.device), generator=generator)
         actions = actions.cpu().numpy()
         offset, still = 0, []
         for i in active:
@@ -122,7 +122,7 @@ def fit(policy: GNNPolicy, optimizer, samples: list[Sample], steps: int, batch_s
         rng: np.random.Generator, max_grad_norm: float, value_coef: float = 0.5, on_step=None) -> float:
     """Cross-entropy on expert actions plus value regression; returns the last loss."""
     loss_value = float("nan")
-    device = next(policy.parameters()).device
+    device = policy.device
     policy.train()
     for step in range(steps):
         pick = rng.choice(len(samples), size=min(batch_size, len(samples)), replace=False)

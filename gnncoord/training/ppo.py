@@ -23,7 +23,7 @@ from ..envs import BatchedTeamCoordEnv, InstanceSampler
 from ..generator import DENSITIES
 from ..instance import atomic_write_bytes, atomic_write_text, load_instances
 from ..policy.decoding import optimality, run_policy
-from ..policy.device import DeviceError, resolve_device
+from ..policy.device import resolve_device
 from ..policy.features import build_batch, concat_batches
 from ..policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from ..reward import RewardConfig
@@ -258,10 +258,7 @@ def train(args: Args, resume: bool = False) -> Path:
     from tqdm import tqdm
 
     run_dir = Path(args.run_dir or f"runs/TeamCoord-v0__{args.exp_name}__{args.seed}__{int(time.time())}")
-    try:
-        device = resolve_device(args.device)
-    except DeviceError as exc:
-        raise CheckpointError(str(exc)) from None
+    device = resolve_device(args.device)
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
