@@ -51,6 +51,23 @@ def batch_bytes(batch) -> int:
     return sum(v.element_size() * v.nelement() for v in vars(batch).values() if isinstance(v, torch.Tensor))
 
 
+def cell_instances(agents: int, nodes: int, count: int) -> list:
+    """The cell's seeded roadmap instances (the same for every code version)."""
+    return [generate_family("roadmap", nodes, agents, seed=10_000 * agents + nodes + i) for i in range(count)]
+
+
+def plain_ms_per_step(policy, instances: list, steps: int) -> float:
+    """Median time of one joint step of plain greedy decoding (no cycle breaking), over ``steps`` steps."""
+    from gnncoord.policy.decoding import run_policy
+
+    times = []
+    for inst in instances:
+        started = time.perf_counter()
+        outcome = run_policy(policy, [inst], break_cycles=False, max_steps=steps)[0]
+        times.append(1000 * (time.perf_counter() - started) / max(len(outcome.plan), 1))
+    return statistics.median(times)
+
+
 def cell_rows(policy, agents: int, nodes: int, count: int, cap: float, plain_steps: int = 20) -> dict:
     import inspect
 
@@ -58,10 +75,10 @@ def cell_rows(policy, agents: int, nodes: int, count: int, cap: float, plain_ste
     from gnncoord.policy.features import build_batch
 
     has_deadline = "deadline" in inspect.signature(run_policy).parameters  # the code before issue 15 has none
+    instances = cell_instances(agents, nodes, count)
     times, gaps, naive_gaps, reached, step_ms = [], [], [], 0, []
     memory = 0
-    for i in range(count):
-        inst = generate_family("roadmap", nodes, agents, seed=10_000 * agents + nodes + i)
+    for inst in instances:
         naive = solve(inst, "naive")
         naive_gaps.append(naive.proved_gap)
         memory = max(memory, batch_bytes(build_batch([inst], [inst.starts])))
@@ -85,52 +102,39 @@ def cell_rows(policy, agents: int, nodes: int, count: int, cap: float, plain_ste
             gaps.append(outcome.cost / naive.lower_bound)
         else:
             times.append(float("inf") if elapsed >= cap else elapsed)
-    plain_ms = []
-    for i in range(count if plain_steps else 0):  # decoding speed alone: plain greedy, no cycle breaking
-        inst = generate_family("roadmap", nodes, agents, seed=10_000 * agents + nodes + i)
-        started = time.perf_counter()
-        outcome = run_policy(policy, [inst], break_cycles=False, max_steps=plain_steps)[0]
-        plain_ms.append(1000 * (time.perf_counter() - started) / max(len(outcome.plan), 1))
     return {"agents": agents, "nodes": nodes, "median_s": statistics.median(times),
-            "plain_ms_per_step": statistics.median(plain_ms) if plain_ms else None, "reached": reached / count,
-            "gap": statistics.median(gaps) if gaps else None, "naive_gap": statistics.median(naive_gaps),
-            "batch_mb": memory / 2**20, "instances": count, "cap_s": cap,
+            "plain_ms_per_step": plain_ms_per_step(policy, instances, plain_steps) if plain_steps else None,
+            "reached": reached / count, "gap": statistics.median(gaps) if gaps else None,
+            "naive_gap": statistics.median(naive_gaps), "batch_mb": memory / 2**20, "instances": count, "cap_s": cap,
             "ms_per_step": statistics.median(step_ms) if step_ms else None}
 
 
 def plain_only(policy, agents: int, nodes: int, count: int, plain_steps: int) -> dict:
     """Only the plain greedy step timing (for code whose full decodes take minutes)."""
-    from gnncoord.policy.decoding import run_policy
-
-    plain_ms = []
-    for i in range(count):
-        inst = generate_family("roadmap", nodes, agents, seed=10_000 * agents + nodes + i)
-        started = time.perf_counter()
-        outcome = run_policy(policy, [inst], break_cycles=False, max_steps=plain_steps)[0]
-        plain_ms.append(1000 * (time.perf_counter() - started) / max(len(outcome.plan), 1))
-    return {"agents": agents, "nodes": nodes, "plain_ms_per_step": statistics.median(plain_ms)}
+    return {"agents": agents, "nodes": nodes,
+            "plain_ms_per_step": plain_ms_per_step(policy, cell_instances(agents, nodes, count), plain_steps)}
 
 
 def training_sps(iterations: int) -> float:
-    """Environment steps per second of PPO on the quick preset's distribution."""
+    """Environment steps per second of PPO on the quick preset's distribution (after one warm-up iteration)."""
     import tempfile
 
-    from gnncoord.training.ppo import Args
+    from gnncoord.training.ppo import Args, train
 
     preset = json.loads((ROOT / "configs" / "quick.json").read_text())
     preset.update(imitation_steps=0, dagger_rounds=0, eval_sets=[])
-    with tempfile.TemporaryDirectory() as tmp:
-        args = Args(**{**preset, "total_timesteps": 1, "run_dir": tmp})
-        from gnncoord.training import ppo
 
-        args.total_timesteps = args.batch_size  # warm-up: imports, first allocations
-        ppo.train(args)
-    with tempfile.TemporaryDirectory() as tmp:
-        args = Args(**{**preset, "run_dir": tmp})
-        args.total_timesteps = args.batch_size * iterations
-        started = time.perf_counter()
-        ppo.train(args)
-        return args.total_timesteps / (time.perf_counter() - started)
+    def seconds(iters: int) -> tuple[float, int]:
+        with tempfile.TemporaryDirectory() as tmp:
+            args = Args(**{**preset, "run_dir": tmp})
+            args.total_timesteps = args.batch_size * iters
+            started = time.perf_counter()
+            train(args)
+            return time.perf_counter() - started, args.total_timesteps
+
+    seconds(1)  # warm-up: imports, first allocations
+    elapsed, steps = seconds(iterations)
+    return steps / elapsed
 
 
 def main(argv: list[str] | None = None) -> int:

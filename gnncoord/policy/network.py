@@ -218,7 +218,6 @@ def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor
                 probs = logp.exp()
                 on = generator.device if generator is not None else probs.device
                 pick = torch.multinomial(probs.to(on), 1, generator=generator).squeeze(1).to(probs.device)
-            chosen = chosen.clone()
             chosen[who] = batch.slots[who].gather(1, pick[:, None]).squeeze(1)
             agent_logp[who] = logp.gather(1, pick[:, None]).squeeze(1)
             agent_entropy[who] = -(logp.exp() * logp).sum(dim=1)
