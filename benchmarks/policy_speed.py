@@ -6,7 +6,8 @@ each under a wall-clock cap (a decode still running at the cap counts as ">cap" 
 It prints the median seconds per instance (a decode that stopped at the step limit without
 reaching the goals counts its time; one cut at the cap counts as ">cap"), the median time per
 joint step (decoding speed whatever the plan's quality), the share that reached the goals, the median gap
-``cost / lower bound`` of those that did, the naive plan's gap on the same instances, and the
+``cost / lower bound`` of those that did, the gaps of the naive plan and of ``subteam`` at 1 s (the
+strongest classical method of the hard regime at that budget) on the same instances, and the
 size of the first step's feature batch (the memory the policy's inputs take).
 
 ``--sps`` also times PPO (no imitation, no evaluation) on the ``quick`` preset's distribution:
@@ -36,6 +37,7 @@ from gnncoord.instance import atomic_write_text  # noqa: E402
 from gnncoord.solvers import solve  # noqa: E402
 
 CELLS = ((8, 50), (16, 100), (32, 200), (64, 1000))
+RIVAL, RIVAL_SECONDS = "subteam", 1.0
 TARGETS = {(16, 100): 0.2, (32, 200): 1.0, (64, 1000): 5.0}
 
 
@@ -76,11 +78,13 @@ def cell_rows(policy, agents: int, nodes: int, count: int, cap: float, plain_ste
 
     has_deadline = "deadline" in inspect.signature(run_policy).parameters  # the code before issue 15 has none
     instances = cell_instances(agents, nodes, count)
-    times, gaps, naive_gaps, reached, step_ms = [], [], [], 0, []
+    times, gaps, naive_gaps, rival_gaps, reached, step_ms = [], [], [], [], 0, []
     memory = 0
     for inst in instances:
         naive = solve(inst, "naive")
         naive_gaps.append(naive.proved_gap)
+        # the strongest classical method of the hard regime at a 1 s budget, on the same instance
+        rival_gaps.append(solve(inst, RIVAL, time_limit=RIVAL_SECONDS).cost / naive.lower_bound)
         memory = max(memory, batch_bytes(build_batch([inst], [inst.starts])))
         started = time.perf_counter()
         if has_deadline:
@@ -105,7 +109,8 @@ def cell_rows(policy, agents: int, nodes: int, count: int, cap: float, plain_ste
     return {"agents": agents, "nodes": nodes, "median_s": statistics.median(times),
             "plain_ms_per_step": plain_ms_per_step(policy, instances, plain_steps) if plain_steps else None,
             "reached": reached / count, "gap": statistics.median(gaps) if gaps else None,
-            "naive_gap": statistics.median(naive_gaps), "batch_mb": memory / 2**20, "instances": count, "cap_s": cap,
+            "naive_gap": statistics.median(naive_gaps), "rival_gap": statistics.median(rival_gaps),
+            "batch_mb": memory / 2**20, "instances": count, "cap_s": cap,
             "ms_per_step": statistics.median(step_ms) if step_ms else None}
 
 
@@ -181,11 +186,12 @@ def main(argv: list[str] | None = None) -> int:
              f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}.",
              "",
              "| agents x nodes | median s / instance | target | ms / joint step | ms / plain greedy step | reached | "
-             "median gap | naive gap | batch MB |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             f"median gap | naive gap | {RIVAL} {RIVAL_SECONDS:g} s gap | batch MB |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "median_s" not in r:
-            lines.append(f"| {r['agents']} x {r['nodes']} | - | - | - | {r['plain_ms_per_step']:.1f} | - | - | - | - |")
+            lines.append(f"| {r['agents']} x {r['nodes']} | - | - | - | {r['plain_ms_per_step']:.1f} |"
+                         + " - |" * 5)
             continue
         t = r["median_s"]
         shown = f">{args.cap:g}" if t == float("inf") else f"{t:.3f}"
@@ -195,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         step_text = "-" if r.get("ms_per_step") is None else f"{r['ms_per_step']:.1f}"
         plain_text = "-" if r.get("plain_ms_per_step") is None else f"{r['plain_ms_per_step']:.1f}"
         lines.append(f"| {r['agents']} x {r['nodes']} | {shown} | {target_text} | {step_text} | {plain_text} | "
-                     f"{r['reached']:.0%} | {gap_text} | {r['naive_gap']:.3f} | {r['batch_mb']:.2f} |")
+                     f"{r['reached']:.0%} | {gap_text} | {r['naive_gap']:.3f} | {r['rival_gap']:.3f} | "
+                     f"{r['batch_mb']:.2f} |")
     if sps is not None:
         lines += ["", f"PPO training throughput on the quick preset's distribution: **{sps:,.0f} env steps/s** "
                       f"({args.sps_iterations} iterations of 2,048 steps)."]
