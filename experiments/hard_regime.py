@@ -1,6 +1,9 @@
 """Every method at fixed wall-clock budgets on data/hard: gaps to the best proved bound, a table and a figure.
 
-A run is one (instance, method, budget). Its gap is ``cost / LB``, where ``LB`` is the instance's
+A run is one (instance, method, budget). Besides the classical solvers, the learned policy runs as
+``gnn`` (its greedy decode alone), ``gnn-sample``, ``gnn-beam`` and ``gnn-lns`` (``solve --method gnn
+--search ...``), each stopped at the budget and never worse than naive, from ``--checkpoint``
+(default ``models/default``; recorded in every gnn row). Its gap is ``cost / LB``, where ``LB`` is the instance's
 strongest proof: the larger of the bound stored in its data/hard line and every bound any run of
 this experiment proved on it. A method without a plan (``astar`` out of budget) counts as a
 failure: it is not in the mean gap, and it is never "no worse than naive". Rows are appended to a
@@ -29,9 +32,13 @@ from gnncoord.solvers import SOLVERS, BudgetExceeded, solve
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data" / "hard"
 OUT = ROOT / "docs" / "results"
-METHODS = ("naive", "astar", "focal", "subteam", "mip")
+#: The learned policy's methods: ``solve --method gnn`` with this ``search`` (``greedy``: the greedy decode alone).
+GNN_METHODS = {"gnn": "greedy", "gnn-sample": "sample", "gnn-beam": "beam", "gnn-lns": "lns"}
+METHODS = ("naive", "astar", "focal", "subteam", "mip", *GNN_METHODS)
+DEFAULT_CHECKPOINT = "models/default"
+#: ``checkpoint`` came last, so a CSV written before it still resumes (rows follow the file's own header).
 FIELDS = ("cell", "nodes", "agents", "family", "index", "method", "budget_s", "cost", "lower_bound", "optimal",
-          "time_s", "time_to_best_s", "trace", "error", "commit")
+          "time_s", "time_to_best_s", "trace", "error", "commit", "checkpoint")
 
 
 def parse_cell(text: str) -> tuple[int, int]:
@@ -51,18 +58,22 @@ def parse_only(text: str) -> tuple[float, list[tuple[int, int]]]:
     return value, [parse_cell(c) for c in cells.split(",") if c]
 
 
-def run_one(job: tuple[dict, str, float, str]) -> dict:
-    """One (instance, method, budget) run, as a CSV row that names the commit it measured."""
+def run_one(job: tuple[dict, str, float, str, str]) -> dict:
+    """One (instance, method, budget) run, as a CSV row that names the commit (and checkpoint) it measured."""
     from gnncoord.instance import Instance
 
-    line, method, budget, commit = job
+    line, method, budget, commit, checkpoint = job
     inst = Instance.from_dict(line)
     row = {"cell": f"{inst.num_nodes}x{inst.num_agents}", "nodes": inst.num_nodes, "agents": inst.num_agents,
            "family": line.get("family", ""), "index": line.get("index", ""), "method": method, "budget_s": budget,
-           "commit": commit}
+           "commit": commit, "checkpoint": checkpoint if method in GNN_METHODS else ""}
     started = time.perf_counter()
     try:
-        result = solve(inst, method, time_limit=budget)
+        if method in GNN_METHODS:
+            result = solve(inst, "gnn", time_limit=budget, search=GNN_METHODS[method],
+                           checkpoint=checkpoint_path(checkpoint))
+        else:
+            result = solve(inst, method, time_limit=budget)
     except BudgetExceeded as exc:
         return {**row, "cost": "", "lower_bound": "" if exc.lower_bound is None else exc.lower_bound,
                 "optimal": False, "time_s": round(time.perf_counter() - started, 3), "time_to_best_s": "",
@@ -73,13 +84,19 @@ def run_one(job: tuple[dict, str, float, str]) -> dict:
             "trace": json.dumps(trace), "error": ""}
 
 
+def checkpoint_path(text: str) -> Path:
+    """``--checkpoint`` as a path: relative ones from the current folder, else from the repository root."""
+    path = Path(text)
+    return path if path.is_absolute() or path.exists() else ROOT / path
+
+
 def key(row: dict) -> tuple:
     return (row["cell"], str(row["index"]), row["method"], float(row["budget_s"]))
 
 
 def job_key(job: tuple) -> tuple:
     """:func:`key` of the row a job will write."""
-    line, method, budget, _ = job
+    line, method, budget = job[:3]
     return key({"cell": f"{line['num_nodes']}x{len(line['starts'])}", "index": line.get("index", ""),
                 "method": method, "budget_s": budget})
 
@@ -92,9 +109,14 @@ def load_rows(path: Path) -> list[dict]:
 
 
 def append_row(path: Path, row: dict) -> None:
+    """Append ``row``; an existing file keeps its own columns (one from before a column was added resumes)."""
     new = not path.exists()
+    fields = FIELDS
+    if not new:
+        with path.open() as f:
+            fields = next(csv.reader(f), None) or FIELDS
     with path.open("a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore", lineterminator="\n")
+        writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
         if new:
             writer.writeheader()
         writer.writerow(row)
@@ -164,6 +186,11 @@ def markdown(rows, summary, cells, methods, budgets, args, elapsed, commit) -> s
              "and never counted as no worse than naive.",
              "- Each entry: **mean gap / worst gap / share of instances no worse than naive / median time to best "
              "(s)**.", ""]
+    if any(m in GNN_METHODS for m in methods):
+        lines[-1:-1] = [f"- GNN methods (`gnn` = the greedy decode, `gnn-sample` / `gnn-beam` / `gnn-lns` = `solve "
+                        f"--method gnn --search ...`): checkpoint `{args.checkpoint}`, CPU inference (the policy's "
+                        "loading is not timed); each starts from the naive plan, and a decode the budget stops is "
+                        "completed naively."]
     for budget in budgets:
         shown = [c for c in cells if any((c, m, budget) in summary for m in methods)]
         if not shown:
@@ -289,12 +316,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--name", default="hard_regime", help="output name under docs/results/")
     parser.add_argument("--out", default=str(OUT))
     parser.add_argument("--resume", action="store_true", help="keep the rows of an earlier run of this --name")
+    parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT),
+                        help="GNN checkpoint of the gnn methods (default models/default)")
     args = parser.parse_args(argv)
 
     methods = [m for m in args.methods.split(",") if m]
-    unknown = [m for m in methods if m not in SOLVERS]
+    known = [*SOLVERS, *(m for m in GNN_METHODS if m not in SOLVERS)]
+    unknown = [m for m in methods if m not in known]
     if unknown:
-        print(f"error: --methods: unknown method {unknown[0]!r}; choose from {', '.join(SOLVERS)}", file=sys.stderr)
+        print(f"error: --methods: unknown method {unknown[0]!r}; choose from {', '.join(known)}", file=sys.stderr)
+        return 2
+    if any(m in GNN_METHODS for m in methods) and not checkpoint_path(args.checkpoint).exists():
+        print(f"error: --checkpoint {args.checkpoint}: no such checkpoint", file=sys.stderr)
         return 2
     if any(not (b > 0 and math.isfinite(b)) for b in args.budgets) or args.workers < 1:
         print("error: --budgets must be finite numbers > 0 and --workers >= 1", file=sys.stderr)
@@ -324,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
             for budget in ([0.0] if method == "naive" else args.budgets):
                 if budget in only and (nodes, agents) not in only[budget]:
                     continue
-                jobs.append((line, method, budget, commit))
+                jobs.append((line, method, budget, commit, args.checkpoint))
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -157,7 +157,7 @@ def cmd_solve(args) -> int:
         raise UsageError(f"--method: unknown method {args.method!r}; choose from {', '.join(SOLVERS)}")
     if args.weight is not None and args.method != "focal":
         raise UsageError(f"--weight: only --method focal takes a weight (got --method {args.method})")
-    for flag, value in (("--checkpoint", args.checkpoint), ("--device", args.device)):
+    for flag, value in (("--checkpoint", args.checkpoint), ("--device", args.device), ("--search", args.search)):
         if value is not None and args.method != "gnn":
             raise UsageError(f"{flag}: only --method gnn takes it (got --method {args.method})")
     instances = _load(args.file)
@@ -167,7 +167,7 @@ def cmd_solve(args) -> int:
     if args.memory_limit is not None:
         options["memory_budget"] = int(args.memory_limit * 2**20)
     if args.method == "gnn":
-        options.update(checkpoint=args.checkpoint, device=args.device or "cpu")
+        options.update(checkpoint=args.checkpoint, device=args.device or "cpu", search=args.search or "sample")
         try:  # decoded in batches; a failure names the file
             results = solve_many(instances, "gnn", **options)
         except SolverInputError as exc:
@@ -273,6 +273,31 @@ def cmd_demo(args) -> int:
 
 # ---------------------------------------------------------------------- make-eval-set
 def cmd_make_eval_set(args) -> int:
+    if args.shifted:
+        from .datasets import SHIFTED_COUNT, SHIFTED_SEED_BASE, make_shifted_sets
+
+        given = [flag for flag, value in [("--hard", args.hard), ("--nodes", args.nodes), ("--agents", args.agents),
+                                          ("--densities", args.densities), ("--resume", args.resume),
+                                          ("--label-budget", args.label_budget)] if value]
+        if given:
+            raise UsageError(f"make-eval-set --shifted: {given[0]} does not apply (sizes and options come from "
+                             "gnncoord.datasets.SHIFTED_FAMILIES)")
+        out = Path(args.out_dir or "data/shifted")
+        try:  # before labelling: a bad folder fails at once
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+        try:
+            paths = make_shifted_sets(out, count=args.count or SHIFTED_COUNT, workers=args.workers,
+                                      families=args.families,
+                                      seed_base=SHIFTED_SEED_BASE if args.seed is None else args.seed)
+        except OSError as exc:
+            raise UsageError(f"--out {out}: cannot write ({exc.strerror})") from None
+        for path in paths:
+            print(f"wrote {path}")
+        return 0
+    if args.families:
+        raise UsageError("make-eval-set: --families needs --shifted")
     if args.hard:
         from .families import MIN_NODES
         from .hard_datasets import HARD_AGENTS, HARD_NODES, PER_FAMILY, make_hard_suite
@@ -281,19 +306,20 @@ def cmd_make_eval_set(args) -> int:
         if min(nodes) < MIN_NODES:
             raise UsageError(f"make-eval-set --hard: --nodes must be >= {MIN_NODES}, got {min(nodes)}")
         paths = make_hard_suite(args.out_dir or "data/hard", nodes=nodes, agents=args.agents or HARD_AGENTS,
-                                per_family=args.count or PER_FAMILY, budget=args.label_budget, workers=args.workers,
-                                resume=args.resume)
+                                per_family=args.count or PER_FAMILY, budget=args.label_budget or 5.0,
+                                workers=args.workers, resume=args.resume)
         for path in paths:
             print(f"wrote {path}")
         return 0
-    from .datasets import cell_seed, make_eval_set
+    from .datasets import EVAL_SEED_BASE, cell_seed, make_eval_set
+    from .generator import DENSITIES
 
     if args.nodes is None or args.agents is None:
-        raise UsageError("make-eval-set: --nodes and --agents are required (or give --hard)")
+        raise UsageError("make-eval-set: --nodes and --agents are required (or give --hard or --shifted)")
     for n in args.nodes:
         for k in args.agents:
-            for density in args.densities:
-                seed = cell_seed(args.seed, n, k, density)
+            for density in args.densities or DENSITIES:
+                seed = cell_seed(EVAL_SEED_BASE if args.seed is None else args.seed, n, k, density)
                 path = make_eval_set(n, k, density, args.count or 50, seed, args.out_dir or "data",
                                      workers=args.workers)
                 print(f"wrote {path}")
@@ -302,6 +328,7 @@ def cmd_make_eval_set(args) -> int:
 
 # ---------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
+    from .datasets import SHIFTED_FAMILIES
     from .families import FAMILIES
     from .generator import DENSITIES, SUPPORT_POLICIES
     from .instance import MAX_AGENTS, MAX_NODES
@@ -353,6 +380,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--checkpoint", default=None,
                    help="--method gnn: a checkpoint file or folder (default: models/default)")
     s.add_argument("--device", default=None, help="--method gnn: torch device, cpu (default), cuda[:N] or auto")
+    s.add_argument("--search", choices=("sample", "beam", "lns"), default=None,
+                   help="--method gnn: what runs after the greedy decode until --time-limit: sampled decodes (default), "
+                        "critic-scored beam search, or policy-guided sub-team LNS (beam and lns: 10 s without a limit)")
     s.add_argument("--json", action="store_true", help="one JSON object per instance")
     s.set_defaults(func=cmd_solve)
 
@@ -364,23 +394,33 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--title", default=None)
     r.set_defaults(func=cmd_render)
 
-    e = sub.add_parser("make-eval-set", help="generate instances and label them (exactly, or --hard with bounds)",
-                       description="Exact sets: every line labelled by astar. --hard: the hard-regime suites of "
+    e = sub.add_parser("make-eval-set",
+                       help="generate instances and label them (exactly, --shifted families, or --hard with bounds)",
+                       description="Exact sets: every line labelled by astar. --shifted: the shifted small families "
+                                   "of gnncoord.datasets.SHIFTED_FAMILIES (data/shifted), 5-30 nodes and 1-4 agents, "
+                                   "labelled by astar plus the naive cost. --hard: the hard-regime suites of "
                                    "gnncoord.hard_datasets (data/hard), labelled with lower bounds and the best "
                                    "plans of naive, astar, focal, subteam and mip within --label-budget each.")
     e.add_argument("--hard", action="store_true", help="build the hard-regime suites (defaults: data/hard's cells)")
+    e.add_argument("--shifted", action="store_true",
+                   help="build the shifted small-family sets, one file per family (default folder data/shifted)")
+    e.add_argument("--families", nargs="+", choices=list(SHIFTED_FAMILIES), default=None,
+                   help="--shifted: only these families (default: all)")
     e.add_argument("--nodes", type=node_count, nargs="+", default=None,
                    help="node counts (with --hard default 50 100 200 500)")
     e.add_argument("--agents", type=team_size, nargs="+", default=None,
                    help="team sizes (with --hard default 8 16 32 64)")
-    e.add_argument("--densities", choices=DENSITIES, nargs="+", default=list(DENSITIES))
+    e.add_argument("--densities", choices=DENSITIES, nargs="+", default=None, help="densities (default: all three)")
     e.add_argument("--count", type=_int_at_least(1), default=None,
-                   help="instances per file (default 50), with --hard per family and cell (default 1)")
-    e.add_argument("--seed", type=_int_at_least(0), default=10_000, help="base seed (each file's seed is derived)")
+                   help="instances per file (default 50; --shifted: per family, default 40), with --hard per "
+                        "family and cell (default 1)")
+    e.add_argument("--seed", type=_int_at_least(0), default=None,
+                   help="base seed, each file's seed is derived (default 10000; --shifted 30000)")
     e.add_argument("--resume", action="store_true", help="--hard: keep the cells whose files are complete")
-    e.add_argument("--label-budget", type=_positive_float, default=5.0,
-                   help="--hard: seconds each labelling method gets per instance")
-    e.add_argument("--out-dir", default=None, help="output folder (default data, with --hard data/hard)")
+    e.add_argument("--label-budget", type=_positive_float, default=None,
+                   help="--hard: seconds each labelling method gets per instance (default 5)")
+    e.add_argument("--out-dir", "--out", dest="out_dir", default=None,
+                   help="output folder (default data, with --hard data/hard, with --shifted data/shifted)")
     e.add_argument("--workers", type=_int_at_least(1), default=2, help="labelling processes")
     e.set_defaults(func=cmd_make_eval_set)
 

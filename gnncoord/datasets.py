@@ -3,6 +3,11 @@
 A cell is (nodes, agents, density); its file is ``n{nodes}_a{agents}_{density}_s{seed}.jsonl``, with
 the seed that reproduces it in the name. Each line is an instance plus ``optimal_cost``,
 ``optimal_plan``, ``solver`` and ``solve_time_s`` (SPEC section 4).
+
+The shifted small-family sets (``data/shifted``, :func:`make_shifted_sets`) are one file per
+:data:`SHIFTED_FAMILIES` entry, 5-30 nodes and 1-4 agents drawn per instance, labelled the same way
+plus ``naive_cost``. ``astar`` labels all of them in seconds (slowest line about 2 s), so no family
+bounds its sizes or redraws instances.
 """
 
 from __future__ import annotations
@@ -67,3 +72,129 @@ def make_eval_set(nodes: int, agents: int, density: str, count: int, seed: int, 
     path = cell_path(out_dir, nodes, agents, density, seed)
     atomic_write_text(path, "".join(json.dumps(inst.to_dict()) + "\n" for inst in labelled))
     return path
+
+
+# ---------------------------------------------------------------------- shifted small-family sets
+#: Seeds of the shifted sets: ``SHIFTED_SEED_BASE + family offset``, away from the exact cells
+#: (10_000-12_999), ``data/generalization`` (20_000, 20_001) and the hard suites (40_000 and up).
+SHIFTED_SEED_BASE = 30_000
+SHIFTED_NODES = (5, 30)
+SHIFTED_AGENTS = (1, 4)
+SHIFTED_COUNT = 40
+#: Grid shapes ``rows x cols`` with ``2 <= rows <= cols`` and 5-30 cells (starts on the left column,
+#: goals on the right one, so ``cols >= rows`` keeps them far apart).
+GRID_SHAPES = tuple((r, c) for r in range(2, 6) for c in range(r, 16) if 5 <= r * c <= 30)
+
+#: The shifted families. Every instance draws its size (``nodes`` in :data:`SHIFTED_NODES`, or a
+#: :data:`GRID_SHAPES` shape for grids; ``agents`` in :data:`SHIFTED_AGENTS`) and its options from
+#: the family's seeded stream. An option's value is fixed, or drawn: a list is a uniform choice, an
+#: ``(int, int)`` pair a uniform integer in the closed range, a ``(float, float)`` pair a uniform
+#: float rounded to 2 decimals. ``kind`` is ``random`` (:func:`gnncoord.generator.generate`) or
+#: ``grid`` (:func:`gnncoord.generator.generate_grid`); ``offset`` gives the family's seed.
+SHIFTED_FAMILIES: dict[str, dict] = {
+    # random trees (the generator's "sparse"), per-agent starts and goals, irregular costs,
+    # support from the edge's ends and their neighbours
+    "tree": {"offset": 0, "kind": "random", "density": "sparse", "common_endpoints": False,
+             "cost_jitter": 0.3, "support": "neighbors"},
+    # moderate graphs whose risky edges are supported from 1-3 nodes anywhere in the graph
+    "any_support": {"offset": 10, "kind": "random", "density": "moderate", "support": "any",
+                    "support_size": (1, 3)},
+    # dense graphs where supporting costs c' in [0.1, 0.5] per step
+    "dense_paid": {"offset": 20, "kind": "random", "density": "dense", "support_cost": (0.1, 0.5)},
+    # 4-neighbour grids, jittered costs, per-agent starts (left column) and goals (right column)
+    "grid": {"offset": 30, "kind": "grid", "cost_jitter": 0.5, "support": "neighbors", "common_endpoints": False},
+    # moderate graphs, costs jittered by +-50%, per-agent starts and goals
+    "jitter_own_goals": {"offset": 40, "kind": "random", "density": "moderate", "cost_jitter": 0.5,
+                         "common_endpoints": False},
+    # everything drawn at random per instance
+    "mixed": {"offset": 50, "kind": ["random", "random", "random", "grid"], "density": list(DENSITIES),
+              "support": ["endpoints", "neighbors", "any"], "support_size": (1, 3), "risky_ratio": (0.2, 0.5),
+              "cost_jitter": [0.0, (0.1, 0.6)], "support_cost": [0.0, (0.05, 0.5)],
+              "common_endpoints": [True, False]},
+}
+#: Options :func:`gnncoord.generator.generate_grid` takes (``common_endpoints`` becomes ``per_agent_goals``).
+_GRID_OPTIONS = ("risky_ratio", "cost_jitter", "support", "support_cost")
+
+
+def shifted_seed(family: str, base: int = SHIFTED_SEED_BASE) -> int:
+    return base + SHIFTED_FAMILIES[family]["offset"]
+
+
+def shifted_path(out_dir: str | Path, family: str, count: int, seed: int) -> Path:
+    (n_lo, n_hi), (a_lo, a_hi) = SHIFTED_NODES, SHIFTED_AGENTS
+    return Path(out_dir) / f"shifted_{family}_n{n_lo}-{n_hi}_a{a_lo}-{a_hi}_x{count}_s{seed}.jsonl"
+
+
+def _draw(value, rng: np.random.Generator):
+    """A family option's value for one instance (see :data:`SHIFTED_FAMILIES`)."""
+    if isinstance(value, list):
+        return _draw(value[int(rng.integers(len(value)))], rng)
+    if isinstance(value, tuple):
+        lo, hi = value
+        if isinstance(lo, int) and isinstance(hi, int):
+            return int(rng.integers(lo, hi + 1))
+        return round(float(rng.uniform(lo, hi)), 2)
+    return value
+
+
+def shifted_instance(family: str, seed: int, index: int) -> Instance:
+    """Instance ``index`` of a family: drawn from ``default_rng([seed, index])`` alone, so each line is
+    reproducible on its own. ``meta`` carries ``family``, ``seed``, ``index``, ``density`` (``grid``
+    for grids) and ``family_options``, the options it was drawn with."""
+    from .generator import generate_grid
+
+    spec = SHIFTED_FAMILIES[family]
+    rng = np.random.default_rng([seed, index])
+    options = {key: _draw(value, rng) for key, value in spec.items() if key != "offset"}
+    kind = options.pop("kind")
+    agents = int(rng.integers(SHIFTED_AGENTS[0], SHIFTED_AGENTS[1] + 1))
+    if kind == "grid":
+        rows, cols = GRID_SHAPES[int(rng.integers(len(GRID_SHAPES)))]
+        grid_options = {k: v for k, v in options.items() if k in _GRID_OPTIONS}
+        per_agent = not options.get("common_endpoints", True)
+        inst = generate_grid(rows, cols, agents, rng, per_agent_goals=per_agent, **grid_options)
+        drawn = {"rows": rows, "cols": cols, **grid_options, "common_endpoints": not per_agent}
+        density = "grid"
+    else:
+        nodes = int(rng.integers(SHIFTED_NODES[0], SHIFTED_NODES[1] + 1))
+        inst = generate(None, rng, num_nodes=nodes, num_agents=agents, **options)
+        drawn, density = options, options["density"]
+    return inst.with_meta(family=family, seed=seed, index=index, density=density,
+                          family_options={"kind": kind, **drawn})
+
+
+def shifted_instances(family: str, count: int = SHIFTED_COUNT, seed: int | None = None) -> list[Instance]:
+    """The family's first ``count`` unlabelled instances."""
+    if family not in SHIFTED_FAMILIES:
+        raise ValueError(f"unknown shifted family {family!r} (one of {', '.join(SHIFTED_FAMILIES)})")
+    seed = shifted_seed(family) if seed is None else seed
+    return [shifted_instance(family, seed, i) for i in range(count)]
+
+
+def with_naive(inst: Instance) -> Instance:
+    """``inst`` with ``naive_cost`` and ``naive_time_s`` (SPEC section 3's naive baseline) in its ``meta``."""
+    from .solvers import solve
+
+    result = solve(inst, "naive")
+    return inst.with_meta(naive_cost=result.cost, naive_time_s=result.time_s)
+
+
+def make_shifted_sets(out_dir: str | Path = "data/shifted", count: int = SHIFTED_COUNT, workers: int = 2,
+                      families=None, seed_base: int = SHIFTED_SEED_BASE) -> list[Path]:
+    """Generate, label with ``astar`` (plus the naive cost) and atomically write one file per family.
+
+    Files are :func:`shifted_path`; each line is a SPEC section 4 instance whose ``meta`` holds
+    ``optimal_cost``, ``optimal_plan``, ``solver``, ``solve_time_s``, ``naive_cost``,
+    ``naive_time_s`` and the tags of :func:`shifted_instance`. Everything but the two measured
+    times depends on the seed alone.
+    """
+    families = list(SHIFTED_FAMILIES) if families is None else list(families)
+    paths = []
+    for family in families:
+        seed = shifted_seed(family, seed_base)
+        instances = shifted_instances(family, count, seed)
+        labelled = [with_naive(inst) for inst in label_all(instances, workers, desc=f"shifted {family}")]
+        path = shifted_path(out_dir, family, count, seed)
+        atomic_write_text(path, "".join(json.dumps(inst.to_dict()) + "\n" for inst in labelled))
+        paths.append(path)
+    return paths

@@ -17,8 +17,9 @@ def build_parser():
     parser = _Parser(prog="evaluate.py", description="Evaluate a GNN policy against JSG-optimal labels.")
     parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT),
                         help="a .pt file or a folder with best.pt/last.pt and args.json (default: models/default)")
-    parser.add_argument("--instances", nargs="+", default=None,
-                        help="JSON / JSON Lines files (default: every data/*.jsonl); unlabelled ones are solved first")
+    parser.add_argument("--instances", "--data", dest="instances", nargs="+", default=None,
+                        help="JSON / JSON Lines files, folders (their *.jsonl) or quoted glob patterns such as "
+                             "'data/shifted/*.jsonl' (default: every data/*.jsonl); unlabelled ones are solved first")
     parser.add_argument("--decode", default="greedy", help="greedy, or sample (best of --samples)")
     parser.add_argument("--samples", type=_int_at_least(1), default=8, help="decodes per instance with --decode sample")
     parser.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of sampled decoding")
@@ -31,20 +32,43 @@ def build_parser():
     return parser
 
 
+def expand_instance_args(items: list[str]) -> list[str]:
+    """Files as given; a folder becomes its ``*.jsonl`` files and a pattern with ``*?[`` that names no
+    file its matches (both sorted). A folder or pattern that yields nothing is a usage error."""
+    import glob
+
+    files = []
+    for item in items:
+        if Path(item).is_dir():
+            found = sorted(str(p) for p in Path(item).glob("*.jsonl"))
+            if not found:
+                raise UsageError(f"--instances {item}: a folder without *.jsonl files")
+        elif not Path(item).exists() and any(c in item for c in "*?["):
+            found = sorted(glob.glob(item))
+            if not found:
+                raise UsageError(f"--instances {item}: no file matches")
+        else:
+            found = [item]
+        files += found
+    return files
+
+
 def run(args) -> dict:
     if args.decode not in ("greedy", "sample"):
         raise UsageError(f"--decode: unknown mode {args.decode!r} (greedy or sample)")
     from .instance import InstanceError, load_instances
 
-    files = args.instances or sorted(str(p) for p in DEFAULT_DATA.glob("*.jsonl"))
+    files = expand_instance_args(args.instances) if args.instances else sorted(str(p) for p in DEFAULT_DATA.glob("*.jsonl"))
     if not files:
         raise UsageError(f"--instances: none given and no {DEFAULT_DATA}/*.jsonl")
-    instances = []
+    instances, sets = [], []
     for path in files:
         try:
-            instances += load_instances(path)
+            loaded = load_instances(path)
         except InstanceError as exc:
             raise UsageError(str(exc)) from None
+        instances += loaded
+        sets += [Path(path).stem] * len(loaded)
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise UsageError(f"--out {args.out}: exists and is not a folder")
 
@@ -57,7 +81,8 @@ def run(args) -> dict:
     except (CheckpointError, DeviceError) as exc:
         raise UsageError(str(exc)) from None
     instances = ensure_labels(instances, workers=args.workers)
-    summary, rows = evaluate_policy(policy, instances, decode=args.decode, samples=args.samples, seed=args.seed)
+    summary, rows = evaluate_policy(policy, instances, decode=args.decode, samples=args.samples, seed=args.seed,
+                                    sets=sets)
     summary["checkpoint"] = str(args.checkpoint)
     summary["instance_files"] = files
     if args.out:

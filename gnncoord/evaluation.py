@@ -28,15 +28,38 @@ def ensure_labels(instances: list[Instance], workers: int = 2) -> list[Instance]
     return out
 
 
+#: A policy plan counts as worse than naive when its cost exceeds the naive cost by more than this.
+WORSE_TOL = 1e-9
+
+
 def naive_result(inst: Instance):
     from .solvers import solve
 
     return solve(inst, "naive")
 
 
+def naive_cost_and_time(inst: Instance) -> tuple[float, float | None]:
+    """The naive baseline's cost (and time): from the line's ``naive_cost`` label when it has one
+    (``naive_time_s`` then too, or None), else from running the naive solver (instant)."""
+    if inst.meta.get("naive_cost") is not None:
+        return float(inst.meta["naive_cost"]), inst.meta.get("naive_time_s")
+    run = naive_result(inst)
+    return run.cost, run.time_s
+
+
+def worse_than_naive(policy_cost: float | None, naive_cost: float) -> bool:
+    """A failure (no cost) or a cost above the naive one (beyond :data:`WORSE_TOL`) is worse than naive."""
+    return policy_cost is None or not np.isfinite(policy_cost) or policy_cost > naive_cost + WORSE_TOL
+
+
 def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy", samples: int = 1,
-                    seed: int = 0) -> tuple[dict, list[dict]]:
-    """``(summary, rows)``: SPEC section 6's summary keys plus per-group detail, one row per instance."""
+                    seed: int = 0, sets: list[str] | None = None) -> tuple[dict, list[dict]]:
+    """``(summary, rows)``: SPEC section 6's summary keys plus per-group detail, one row per instance.
+
+    ``sets`` names the set (file) of every instance; with it, the summary also has ``sets``, one
+    summary per set in order of first appearance."""
+    if sets is not None and len(sets) != len(instances):
+        raise ValueError(f"sets: {len(sets)} names for {len(instances)} instances")
     if decode == "greedy":
         outcomes = run_policy(policy, instances)
     else:
@@ -44,18 +67,20 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
     rows = []
     for i, (inst, out) in enumerate(zip(instances, outcomes)):
         opt = float(inst.meta["optimal_cost"])
-        naive_run = naive_result(inst)
-        naive = naive_run.cost
+        naive, naive_time = naive_cost_and_time(inst)
+        cost = out.cost if out.reached else None
         rows.append({
             "index": i, "name": inst.name, "nodes": inst.num_nodes, "agents": inst.num_agents,
             "density": inst.meta.get("density", ""), "optimal_cost": opt, "policy_cost": out.cost,
             "reached": out.reached, "optimality": optimality(opt, out.cost), "steps": len(out.plan),
             "naive_cost": naive, "naive_optimality": optimality(opt, naive),
+            "worse_than_naive": worse_than_naive(cost, naive),
+            "set": "" if sets is None else sets[i], "family": inst.meta.get("family", ""),
             "policy_time_s": out.time_s, "exact_time_s": inst.meta.get("solve_time_s"),
-            "naive_time_s": naive_run.time_s,
+            "naive_time_s": naive_time,
             "plan": out.plan,
         })
-    return summarise(rows, decode=decode, samples=samples), rows
+    return summarise(rows, by_set=sets is not None, decode=decode, samples=samples), rows
 
 
 def _group(rows: list[dict]) -> dict:
@@ -66,6 +91,7 @@ def _group(rows: list[dict]) -> dict:
         "n_instances": len(rows),
         "mean_optimality": float(np.mean(ratios)),
         "success_rate": float(np.mean([r["reached"] for r in rows])),
+        "worse_than_naive_rate": float(np.mean([r["worse_than_naive"] for r in rows])),
         "median_optimality": float(median(ratios)),
         "worst": {"index": worst["index"], "name": worst["name"], "optimality": worst["optimality"]},
         "naive_optimality": float(np.mean([r["naive_optimality"] for r in rows])),
@@ -74,25 +100,48 @@ def _group(rows: list[dict]) -> dict:
     }
 
 
-def summarise(rows: list[dict], **extra) -> dict:
+def summarise(rows: list[dict], by_set: bool = False, **extra) -> dict:
+    """The overall summary, ``groups`` per (nodes, agents) and, with ``by_set``, ``sets`` per row ``set``."""
     summary = {**_group(rows), **extra, "groups": []}
     for key in sorted({(r["nodes"], r["agents"]) for r in rows}):
         members = [r for r in rows if (r["nodes"], r["agents"]) == key]
         summary["groups"].append({"nodes": key[0], "agents": key[1], **_group(members)})
+    if by_set:
+        names = list(dict.fromkeys(r["set"] for r in rows))
+        summary["sets"] = [{"set": name, **_group([r for r in rows if r["set"] == name])} for name in names]
     return summary
 
 
+def _pct(x: float) -> str:
+    return f"{100 * x:.1f}%"
+
+
 def markdown_table(summary: dict) -> str:
+    """One row per (nodes, agents) group and the total; then, where the summary has ``sets``, one
+    row per set. "worse than naive": share of instances whose plan costs more than the naive one
+    (failures included)."""
     lines = ["| nodes | agents | instances | mean optimality | median | success | naive | worst | "
-             "policy time (ms) | astar time (ms) |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "policy time (ms) | astar time (ms) | worse than naive |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for g in summary["groups"]:
         exact = "--" if g["median_exact_time_s"] is None else f"{1e3 * g['median_exact_time_s']:.2f}"
         lines.append(f"| {g['nodes']} | {g['agents']} | {g['n_instances']} | {g['mean_optimality']:.3f} | "
-                     f"{g['median_optimality']:.3f} | {100 * g['success_rate']:.1f}% | {g['naive_optimality']:.3f} | "
-                     f"{g['worst']['optimality']:.3f} | {1e3 * g['median_policy_time_s']:.2f} | {exact} |")
+                     f"{g['median_optimality']:.3f} | {_pct(g['success_rate'])} | {g['naive_optimality']:.3f} | "
+                     f"{g['worst']['optimality']:.3f} | {1e3 * g['median_policy_time_s']:.2f} | {exact} | "
+                     f"{_pct(g['worse_than_naive_rate'])} |")
     lines.append(f"| **all** | | {summary['n_instances']} | **{summary['mean_optimality']:.3f}** | "
-                 f"{summary['median_optimality']:.3f} | {100 * summary['success_rate']:.1f}% | "
-                 f"{summary['naive_optimality']:.3f} | {summary['worst']['optimality']:.3f} | | |")
+                 f"{summary['median_optimality']:.3f} | {_pct(summary['success_rate'])} | "
+                 f"{summary['naive_optimality']:.3f} | {summary['worst']['optimality']:.3f} | | | "
+                 f"{_pct(summary['worse_than_naive_rate'])} |")
+    if summary.get("sets"):
+        lines += ["", "| set | instances | mean optimality | success | worse than naive | naive | worst |",
+                  "|---|---|---|---|---|---|---|"]
+        for g in summary["sets"]:
+            lines.append(f"| {g['set']} | {g['n_instances']} | {g['mean_optimality']:.3f} | {_pct(g['success_rate'])} | "
+                         f"{_pct(g['worse_than_naive_rate'])} | {g['naive_optimality']:.3f} | "
+                         f"{g['worst']['optimality']:.3f} |")
+        lines.append(f"| **all** | {summary['n_instances']} | **{summary['mean_optimality']:.3f}** | "
+                     f"{_pct(summary['success_rate'])} | {_pct(summary['worse_than_naive_rate'])} | "
+                     f"{summary['naive_optimality']:.3f} | {summary['worst']['optimality']:.3f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -144,6 +144,10 @@ def resolve_args(ns: argparse.Namespace):
         InstanceSampler(**generator_options(args))
     except (TypeError, ValueError) as exc:
         raise UsageError(f"generator_options: {exc}") from None
+    try:
+        args.validate()
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if args.conv not in ("gine", "gatv2", "transformer"):
         raise UsageError(f"--conv: unknown layer {args.conv!r} (gine, gatv2, transformer)")
     from .policy.device import DeviceError, resolve_device

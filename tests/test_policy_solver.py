@@ -50,7 +50,11 @@ def test_batched_decoding_gives_the_same_plans_as_one_at_a_time():
 
 
 def test_a_time_limit_samples_and_never_returns_worse_than_greedy():
-    inst = load_instances(ROOT / "data" / "n20_a3_moderate_s11203.jsonl")[3]
+    from gnncoord.solvers.bounds import baseline_lower_bound
+
+    # an instance whose greedy plan is not proved optimal by the bound (the search stops at a proof)
+    candidates = load_instances(ROOT / "data" / "n30_a4_sparse_s10304.jsonl")
+    inst = next(i for i in candidates if solve(i, "gnn").cost > baseline_lower_bound(i) + 1e-6)
     result = solve(inst, "gnn", time_limit=0.5, seed=1)
     assert result.stats["samples"] > 0
     assert result.cost <= result.stats["greedy_cost"] + 1e-9

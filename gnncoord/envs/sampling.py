@@ -23,9 +23,14 @@ def default_max_steps(inst: Instance) -> int:
     return STEPS_PER_NODE * inst.num_nodes
 
 
+#: ``family`` values: ``generator`` (:func:`gnncoord.generator.generate`) or one of the hard-regime
+#: families of :mod:`gnncoord.families` (per-agent goals with hubs, neighbourhood support).
+SAMPLER_FAMILIES = ("generator", "random", "roadmap", "grid")
+
+
 def is_generator_option(name: str) -> bool:
-    """Whether ``name`` is a :class:`GeneratorConfig` field (a valid env keyword for multi-EG)."""
-    return name in _GENERATOR_FIELDS
+    """Whether ``name`` is a :class:`GeneratorConfig` field or ``family`` (a valid env keyword for multi-EG)."""
+    return name in _GENERATOR_FIELDS or name == "family"
 
 
 class InstanceSampler:
@@ -33,6 +38,9 @@ class InstanceSampler:
 
     Generator options take a plain value, a ``(low, high)`` tuple (uniform, inclusive for
     integers) or a list (uniform choice), e.g. ``num_nodes=(5, 10), density=["sparse", "dense"]``.
+    ``family`` (a name or a list of :data:`SAMPLER_FAMILIES`) picks the graph model per episode; the
+    hard-regime families take the drawn ``num_nodes`` (at least 4), ``num_agents``, ``support_cost``
+    and, where they have it, ``density`` and ``cost_jitter``; their other options keep their defaults.
     """
 
     def __init__(self, instance: Instance | None = None, instances: Sequence[Instance] | None = None,
@@ -52,6 +60,11 @@ class InstanceSampler:
             if not self.instances:
                 raise ValueError("instances: empty list")
         base = generator or GeneratorConfig()
+        family = options.pop("family", "generator")
+        self.families = list(family) if isinstance(family, (list, tuple)) else [family]
+        bad = [f for f in self.families if f not in SAMPLER_FAMILIES]
+        if bad or not self.families:
+            raise ValueError(f"family must be among {', '.join(SAMPLER_FAMILIES)}, got {family!r}")
         self.fixed = {f: getattr(base, f) for f in _GENERATOR_FIELDS}
         self.ranged: dict[str, Any] = {}
         for key, value in options.items():
@@ -83,7 +96,17 @@ class InstanceSampler:
                 drawn[key] = int(rng.integers(value[0], value[1] + 1))
             else:
                 drawn[key] = float(rng.uniform(value[0], value[1]))
-        return generate(None, rng, **drawn)
+        family = self.families[int(rng.integers(len(self.families)))] if len(self.families) > 1 else self.families[0]
+        if family == "generator":
+            return generate(None, rng, **drawn)
+        from ..families import MIN_NODES, generate_family
+
+        options = {"support_cost": drawn["support_cost"]}
+        if family in ("random", "grid"):
+            options["cost_jitter"] = drawn["cost_jitter"]
+        if family == "random":
+            options["density"] = drawn["density"]
+        return generate_family(family, max(MIN_NODES, drawn["num_nodes"]), drawn["num_agents"], rng, **options)
 
     def _bound(self, key: str) -> Any:
         """The largest value field ``key`` can take."""

@@ -1,22 +1,45 @@
-"""The trained GNN policy as an anytime solver (``solve --method gnn``): greedy first, then sampled improvements."""
+"""The trained GNN policy as an anytime solver (``solve --method gnn``): naive and greedy first, then a search.
+
+The searches (``--search``: ``sample``, ``beam``, ``lns``) live in :mod:`gnncoord.policy.search`.
+"""
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
 import torch
 
+from ..envs.sampling import default_max_steps
 from ..instance import Instance
-from ..solvers.base import BudgetExceeded, SolveResult, SolverInputError, finish
+from ..solvers.anytime import DEFAULT_TIME_LIMIT, validate_time_limit
+from ..solvers.base import SolveResult, SolverInputError
 from ..threads import single_thread
-from .decoding import PolicyOutcome, run_policy
+from .decoding import run_policy
+from .search import (
+    BEAM_MAX_WIDTH,
+    SAMPLES_PER_ROUND,  # noqa: F401  (re-exported: the sampling batch size)
+    SEARCHES,
+    PolicyIncumbent,
+    SearchTables,
+    beam_search,
+    completed_cost,
+    lns_search,
+    offer_naive,
+    sample_search,
+)
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "models" / "default"
-#: Sampled decodes per round of improvement (one batch of copies of the instance).
-SAMPLES_PER_ROUND = 8
+#: Share of the time limit the first greedy decode may take before the search starts (it is completed
+#: naively where the clock stops it, and run again if the search leaves time). Sampling and greedy let it
+#: run to the end; beam and LNS keep time back. On data/hard the team's greedy decode rarely finishes in
+#: time and LNS's exact sub-team solves matter more (1 s on 100x16 and 200x32: mean gap 1.141 with 0.1,
+#: 1.167 with 0.3).
+GREEDY_SHARE = {"greedy": 1.0, "sample": 1.0, "beam": 0.5, "lns": 0.1}
 
 _LOADED: dict[tuple[str, str], object] = {}
+_OBJECTIVE: dict[str, str] = {}
 
 
 def load_policy(checkpoint: str | Path | None = None, device: str = "cpu"):
@@ -32,10 +55,32 @@ def load_policy(checkpoint: str | Path | None = None, device: str = "cpu"):
     key = (str(Path(path).resolve()), where)
     if key not in _LOADED:
         try:
-            _LOADED[key] = load_checkpoint(path, where)[0].eval()
+            policy, data = load_checkpoint(path, where)
         except CheckpointError as exc:
             raise SolverInputError(f"--checkpoint {exc}") from None
+        _LOADED[key] = policy.eval()
+        _OBJECTIVE[key[0]] = _objective(Path(path), data)
     return _LOADED[key]
+
+
+def _objective(path: Path, data: dict) -> str:
+    """The training signal of a checkpoint (``cost`` or ``spec``), from ``args.json`` beside it or its own args.
+
+    Checkpoints from before the ``objective`` option were trained on SPEC's reward: ``spec``.
+    """
+    side = (path if path.is_dir() else path.parent) / "args.json"
+    args = data.get("args") if isinstance(data.get("args"), dict) else {}
+    if side.exists():
+        try:
+            args = json.loads(side.read_text())
+        except json.JSONDecodeError:
+            pass
+    return str(args.get("objective", "spec"))
+
+
+def critic_in_cost_units(checkpoint: str | Path | None = None) -> bool:
+    """Whether the checkpoint's critic estimates ``-(cost to go - LB) / scale`` (trained with the cost signal)."""
+    return _OBJECTIVE.get(str(Path(checkpoint or DEFAULT_CHECKPOINT).resolve())) == "cost"
 
 
 def solve_gnn(inst: Instance, **options) -> SolveResult:
@@ -44,41 +89,77 @@ def solve_gnn(inst: Instance, **options) -> SolveResult:
 
 
 def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None = None, device: str = "cpu",
-                   time_limit: float | None = None, seed: int = 0, **_ignored) -> list[SolveResult]:
-    """Greedy decoding of every instance in batches; with ``time_limit`` (seconds per instance), sampled
-    decodes of each instance until its time is up, keeping the cheapest plan that reached the goals.
+                   time_limit: float | None = None, seed: int = 0, search: str | None = None,
+                   beam_max_width: int = BEAM_MAX_WIDTH, **_ignored) -> list[SolveResult]:
+    """Every instance's best plan: the naive plan, the greedy decode (completed naively if it stops short of
+    the goals) and what ``search`` finds within ``time_limit`` seconds per instance.
 
-    Without a time limit the answer is the greedy plan (deterministic, with cycle breaking). An
-    instance with no plan that reaches the goals raises :class:`BudgetExceeded` (exit 3).
-    Learned plans never claim optimality; the bound is the baseline lower bound.
+    ``search``: ``sample`` (default; sampled decodes), ``beam`` (critic-scored beam search), ``lns``
+    (policy-guided sub-team LNS), or ``greedy`` (the greedy decode alone, stopped at ``time_limit``);
+    see :mod:`gnncoord.policy.search`. The greedy decode first gets :data:`GREEDY_SHARE` of the time.
+    Time a search leaves (beam past its widest round, LNS out of proposals) goes to the greedy decode
+    again if the clock had stopped it, then (LNS) to sampling; beam ends there, so a seed gives one
+    answer whenever the widest round finishes in time. Without a time limit ``sample`` and ``greedy``
+    return the greedy plan (decoded in batches, deterministic) and ``beam`` / ``lns`` get the anytime
+    default of :data:`~gnncoord.solvers.anytime.DEFAULT_TIME_LIMIT` seconds. There is always a plan
+    (never worse than naive); ``stats["source"]`` says which step found it, ``greedy_cost`` /
+    ``greedy_reached`` / ``greedy_completed_cost`` what the greedy decode did alone. Learned plans never
+    claim optimality; the bound is the baseline lower bound.
     """
+    search = search or "sample"
+    if search not in SEARCHES:
+        raise SolverInputError(f"--search: unknown search {search!r}; choose from {', '.join(SEARCHES)}")
+    try:
+        validate_time_limit(time_limit)
+    except ValueError as exc:
+        raise SolverInputError(str(exc)) from None
     policy = load_policy(checkpoint, device)
-    generator = torch.Generator().manual_seed(seed)
-    started = time.perf_counter()
+    critic = critic_in_cost_units(checkpoint)
     with single_thread():
-        greedy = run_policy(policy, instances, greedy=True)
-        share = (time.perf_counter() - started) / max(len(instances), 1)
-        results = []
-        for inst, first in zip(instances, greedy):
-            inst_started = time.perf_counter() - share
-            best, best_at, samples = first, share, 0
-            if time_limit is not None:
-                deadline = inst_started + time_limit
-                while time.perf_counter() < deadline:
-                    trials = run_policy(policy, [inst] * SAMPLES_PER_ROUND, greedy=False, generator=generator,
-                                        deadline=deadline)
-                    samples += len(trials)
-                    for t in trials:
-                        if t.reached and (not best.reached or t.cost < best.cost - 1e-12):
-                            best, best_at = t, time.perf_counter() - inst_started
-            results.append(_result(inst, best, best_at, inst_started, samples, first))
-    return results
+        if time_limit is None and search in ("sample", "greedy"):
+            started = time.perf_counter()
+            greedy = run_policy(policy, instances, greedy=True)
+            share = (time.perf_counter() - started) / max(len(instances), 1)
+            results = []
+            for inst, first in zip(instances, greedy):
+                best, tables = PolicyIncumbent(inst, float("inf"), time.perf_counter() - share), SearchTables(inst)
+                offer_naive(inst, best)
+                best.offer_prefix(first.plan, tables, "greedy")
+                results.append(best.result_of_policy({"search": search, **_greedy_stats(inst, first, tables),
+                                                      "samples": 0}))
+            return results
+        limit = DEFAULT_TIME_LIMIT if time_limit is None else float(time_limit)
+        return [_solve_one(policy, inst, search, limit, seed, critic, beam_max_width) for inst in instances]
 
 
-def _result(inst: Instance, best: PolicyOutcome, best_at: float, started: float, samples: int,
-            greedy: PolicyOutcome) -> SolveResult:
-    if not best.reached:
-        raise BudgetExceeded(f"gnn: no decode reached the goals ({samples} sampled after greedy)")
-    return finish(inst, "gnn", best.plan, optimal=False, started=started, claimed_cost=best.cost, proves=False,
-                  time_to_best=best_at, stats={"samples": samples, "greedy_cost": greedy.cost,
-                                               "greedy_reached": greedy.reached})
+def _greedy_stats(inst: Instance, first, tables: SearchTables) -> dict:
+    """What the greedy decode did alone: its cost (None unless it reached the goals) and its naive completion's."""
+    return {"greedy_cost": first.cost, "greedy_reached": first.reached, "greedy_steps": len(first.plan),
+            "greedy_completed_cost": completed_cost(inst, first.plan, tables)[0]}
+
+
+def _solve_one(policy, inst: Instance, search: str, limit: float, seed: int, critic: bool,
+               beam_max_width: int) -> SolveResult:
+    started = time.perf_counter()
+    best = PolicyIncumbent(inst, limit, started)
+    offer_naive(inst, best)
+    tables = SearchTables(inst)
+    greedy_deadline = started + GREEDY_SHARE[search] * (best.deadline - started)
+    first = run_policy(policy, [inst], greedy=True, deadline=greedy_deadline)[0]
+    best.offer_prefix(first.plan, tables, "greedy")
+    stats = {"search": search, **_greedy_stats(inst, first, tables), "greedy_s": round(time.perf_counter() - started, 4)}
+    generator = torch.Generator().manual_seed(seed)
+    if search == "beam":
+        stats.update(beam_search(policy, inst, best, tables, seed=seed, score="critic" if critic else "naive",
+                                 max_width=beam_max_width))
+    elif search == "lns":
+        stats.update(lns_search(policy, inst, best, tables, seed=seed, policy_plans=[first.plan], generator=generator))
+    if search in ("beam", "lns") and not first.reached and len(first.plan) < default_max_steps(inst) \
+            and not best.expired() and not best.solved():
+        # the search left time and the clock had stopped the greedy decode: it runs again with the rest
+        again = run_policy(policy, [inst], greedy=True, deadline=best.deadline)[0]
+        best.offer_prefix(again.plan, tables, "greedy")
+        stats.update({**_greedy_stats(inst, again, tables), "greedy_rerun": True})
+    if search in ("sample", "lns"):  # sampling, or the time LNS left once out of proposals
+        stats.update(sample_search(policy, inst, best, tables, generator))
+    return best.result_of_policy(stats)

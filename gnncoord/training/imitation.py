@@ -1,7 +1,8 @@
 """Imitation warm start from the exact solver: behaviour cloning on astar plans, then DAgger rounds.
 
 Behaviour cloning fits the policy's masked logits to astar's joint actions along optimal plans and the
-value head to the discounted return those plans earn in the environment's reward. DAgger rounds then
+value head to the return those plans earn under the training signal (the cost signal of
+:mod:`gnncoord.training.cost_signal`, or SPEC's discounted reward). DAgger rounds then
 roll the policy out on fresh training EGs, label every state it visits with astar's first action from
 that joint state (the instance with ``starts`` replaced by the current positions), and refit on the
 growing data set: the policy learns to recover from its own mistakes, which cloning alone never shows.
@@ -20,6 +21,9 @@ from ..instance import Instance
 from ..policy.features import build_batch
 from ..policy.network import GNNPolicy, evaluate_actions
 from ..reward import RewardConfig
+from .cost_signal import CostSignal
+
+Signal = RewardConfig | CostSignal
 
 
 @dataclasses.dataclass
@@ -30,32 +34,43 @@ class Sample:
     value: float  # discounted return of the expert from this state
 
 
-def expert_plan(inst: Instance, positions: np.ndarray) -> list[list[int]]:
+#: Teachers: exact where it is fast, then issue 8's anytime methods (their best plan in the time limit).
+TEACHERS = ("astar", "focal", "subteam")
+
+
+def expert_plan(inst: Instance, positions: np.ndarray, teacher: str = "astar",
+                time_limit: float = 30.0) -> list[list[int]]:
+    """The teacher's plan from ``positions``; ``astar`` is exact (it fails past ``time_limit``)."""
     from ..solvers import solve
 
     start = dataclasses.replace(inst, starts=tuple(int(p) for p in positions), meta={})
-    return solve(start, "astar", time_limit=30).plan
+    return solve(start, teacher, time_limit=time_limit).plan
 
 
-def plan_samples(inst: Instance, positions: np.ndarray, plan: list[list[int]], reward: RewardConfig,
+def plan_samples(inst: Instance, positions: np.ndarray, plan: list[list[int]], reward: Signal,
                  first_only: bool = False) -> list[Sample]:
-    """Samples along ``plan`` from ``positions``, with discounted returns-to-go under ``reward``."""
+    """Samples along ``plan`` from ``positions``, with returns-to-go under ``reward``."""
     if not plan:  # already home: no decision to learn
         return []
     pos = np.asarray(positions)
-    states, rewards = [], []
+    states, rewards, costs = [], [], []
     plan = canonical_plan(inst, pos, plan)
     for actions in plan:
         out = joint_step(inst, pos, np.asarray(actions))
         at_goal = bool(np.array_equal(out.next_positions, inst.goals))
-        rewards.append(float(reward.reward(out.team_cost, out.cc, out.rc, at_goal)))
+        if isinstance(reward, RewardConfig):
+            rewards.append(float(reward.reward(out.team_cost, out.cc, out.rc, at_goal)))
+        costs.append(float(out.team_cost))
         states.append(pos)
         pos = out.next_positions
-    returns, acc = [], 0.0
-    for r in reversed(rewards):
-        acc = r + reward.gamma * acc
-        returns.append(acc)
-    returns.reverse()
+    if isinstance(reward, CostSignal):
+        returns = reward.plan_values(inst, states, costs)
+    else:
+        returns, acc = [], 0.0
+        for r in reversed(rewards):
+            acc = r + reward.gamma * acc
+            returns.append(acc)
+        returns.reverse()
     samples = [Sample(inst, s, np.asarray(a), g) for s, a, g in zip(states, plan, returns)]
     return samples[:1] if first_only else samples
 
@@ -83,17 +98,19 @@ def canonical_plan(inst: Instance, positions: np.ndarray, plan: list[list[int]])
     return out
 
 
-def expert_samples(instances: list[Instance], reward: RewardConfig) -> list[Sample]:
+def expert_samples(instances: list[Instance], reward: Signal, teacher: str = "astar",
+                   time_limit: float = 30.0) -> list[Sample]:
     samples = []
     for inst in instances:
         start = np.asarray(inst.starts)
-        samples += plan_samples(inst, start, expert_plan(inst, start), reward)
+        samples += plan_samples(inst, start, expert_plan(inst, start, teacher, time_limit), reward)
     return samples
 
 
 @torch.no_grad()
-def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: RewardConfig,
-                   generator: torch.Generator, max_steps_per_node: int = 3) -> list[Sample]:
+def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: Signal,
+                   generator: torch.Generator, max_steps_per_node: int = 3, teacher: str = "astar",
+                   time_limit: float = 30.0) -> list[Sample]:
     """States the (sampling) policy visits, each labelled with astar's first action from there."""
     policy.eval()
     positions = [np.asarray(i.starts) for i in instances]
@@ -110,7 +127,8 @@ def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: RewardC
             inst = instances[i]
             act = actions[offset: offset + inst.num_agents]
             offset += inst.num_agents
-            samples += plan_samples(inst, positions[i], expert_plan(inst, positions[i]), reward, first_only=True)
+            plan = expert_plan(inst, positions[i], teacher, time_limit)
+            samples += plan_samples(inst, positions[i], plan, reward, first_only=True)
             positions[i] = joint_step(inst, positions[i], act).next_positions
             if not np.array_equal(positions[i], inst.goals):
                 still.append(i)

@@ -5,10 +5,16 @@ every step's state batch (its option lists are the action masks), actions, log-p
 are kept, GAE runs per environment, and the update re-scores stored actions (minibatches are groups of
 rollout steps, each a batch of whole teams). An optional imitation warm start fits the policy to
 exact (``astar``) plans first; every run records whether it was used.
+
+Two training signals (``objective``): ``cost``, the objective-aligned one of
+:mod:`gnncoord.training.cost_signal` (minus team cost, potential-shaped by the lower bound,
+undiscounted, so the RL optimum is the minimum-cost plan), and ``spec``, SPEC section 2's shaped,
+discounted reward (the seed's, kept for comparison).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import os
@@ -27,9 +33,12 @@ from ..policy.device import resolve_device
 from ..policy.features import build_batch, concat_batches
 from ..policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from ..reward import RewardConfig
+from .cost_signal import TRUNCATION_MODES, CostSignal
 from .objective import PPOHyperparameters, clipped_ppo_loss, explained_variance, gradient_step
 
 CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/2"
+#: What a curriculum stage may change: the training distribution, nothing else.
+CURRICULUM_KEYS = ("min_nodes", "max_nodes", "min_agents", "max_agents", "densities", "generator_options")
 #: Checkpoints of the per-agent-copy architecture (before the shared encoding), which cannot be loaded.
 OLD_FORMATS = ("gnncoord-gnn-ppo/1",)
 
@@ -70,8 +79,14 @@ class Args(PPOHyperparameters):
     generator_options: dict = field(default_factory=dict)
     """More generator options for training EGs, each a value or a list of choices (JSON), e.g.
     {"common_endpoints": [true, false], "support": ["endpoints", "neighbors", "any"]}."""
+    objective: str = "cost"
+    """cost: minus team cost, shaped by phi = -LB, undiscounted (gamma is ignored), see
+    gnncoord.training.cost_signal; spec: SPEC section 2's reward with goal_bonus and gamma."""
+    truncation: str = "complete"
+    """With objective cost, what the step limit means: complete (the plan is finished naively and
+    that cost is charged) or bootstrap (the critic's value of the last state is added)."""
     goal_bonus: float = 20.0
-    """r_g on arrival (SPEC default 10; raised so that arriving beats waiting on every training graph)."""
+    """r_g on arrival under objective spec (SPEC default 10; raised so that arriving beats waiting)."""
     hidden: int = 64
     """Policy width."""
     layers: int = 4
@@ -90,6 +105,15 @@ class Args(PPOHyperparameters):
     """DAgger rounds after cloning: roll out, label visited states with astar, refit."""
     dagger_instances: int = 300
     """Fresh instances rolled out per DAgger round."""
+    teacher: str = "astar"
+    """Who labels imitation states: astar (exact), or an anytime method (focal, subteam) where astar is too slow."""
+    teacher_time_limit: float = 30.0
+    """Seconds the teacher gets per labelled state."""
+    curriculum: list[dict] = field(default_factory=list)
+    """PPO stages, in order: each a JSON object with "timesteps" and any of min_nodes, max_nodes, min_agents,
+    max_agents, densities, generator_options (overriding the run's). Empty: one stage of total_timesteps on
+    the run's own distribution (which the imitation warm start always uses). With stages, total_timesteps
+    is their sum."""
     eval_sets: list[str] = field(default_factory=list)
     """Labelled JSON Lines files evaluated greedily during training (tags from their names)."""
     eval_instances: int = 30
@@ -105,10 +129,55 @@ class Args(PPOHyperparameters):
 
     @property
     def num_iterations(self) -> int:
+        if self.curriculum:
+            return sum(self.stage_iterations())
         return max(1, self.total_timesteps // self.batch_size)
+
+    def stage_iterations(self) -> list[int]:
+        return [max(1, int(stage["timesteps"]) // self.batch_size) for stage in self.curriculum]
+
+    def stage(self, iteration: int) -> tuple[int, Args]:
+        """The curriculum stage of PPO iteration ``iteration`` (1-based) and the options it trains on."""
+        if not self.curriculum:
+            return 0, self
+        ends = np.cumsum(self.stage_iterations())
+        index = int(min(np.searchsorted(ends, iteration), len(ends) - 1))
+        overrides = {k: v for k, v in self.curriculum[index].items() if k != "timesteps"}
+        return index, dataclasses.replace(self, **overrides)
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(hidden=self.hidden, layers=self.layers, conv=self.conv)
+
+    @property
+    def discount(self) -> float:
+        """The GAE discount: 1 for the cost objective (episodic, undiscounted), else ``gamma``."""
+        return 1.0 if self.objective == "cost" else self.gamma
+
+    def validate(self) -> None:
+        if self.objective not in ("cost", "spec"):
+            raise ValueError(f"objective must be cost or spec, got {self.objective!r}")
+        if self.truncation not in TRUNCATION_MODES:
+            raise ValueError(f"truncation must be one of {', '.join(TRUNCATION_MODES)}, got {self.truncation!r}")
+        from .imitation import TEACHERS
+
+        if self.teacher not in TEACHERS:
+            raise ValueError(f"teacher must be one of {', '.join(TEACHERS)}, got {self.teacher!r}")
+        allowed = set(CURRICULUM_KEYS) | {"timesteps"}
+        for i, stage in enumerate(self.curriculum):
+            if not isinstance(stage, dict) or "timesteps" not in stage:
+                raise ValueError(f"curriculum stage {i + 1}: a JSON object with \"timesteps\" is needed, got {stage!r}")
+            unknown = sorted(set(stage) - allowed)
+            if unknown:
+                raise ValueError(f"curriculum stage {i + 1}: unknown key(s) {', '.join(unknown)} "
+                                 f"(allowed: timesteps, {', '.join(CURRICULUM_KEYS)})")
+            if not isinstance(stage["timesteps"], int) or stage["timesteps"] < 1:
+                raise ValueError(f"curriculum stage {i + 1}: timesteps must be an integer >= 1")
+
+    def value_signal(self):
+        """What the imitation warm start fits the value head to: the training signal's returns."""
+        if self.objective == "cost":
+            return CostSignal(self.truncation)
+        return RewardConfig(goal_bonus=self.goal_bonus, gamma=self.gamma)
 
 
 class CheckpointError(ValueError):
@@ -199,12 +268,21 @@ def eval_tag(path: str) -> str:
     return stem.rsplit("_s", 1)[0] if "_s" in stem else stem
 
 
+def reference_cost(inst) -> float:
+    """The optimum of an exactly labelled line, else the best known cost of a data/hard line."""
+    if "optimal_cost" in inst.meta:
+        return inst.meta["optimal_cost"]
+    if "best_cost" in inst.meta:
+        return inst.meta["best_cost"]
+    raise ValueError(f"{inst.name}: an eval set line needs optimal_cost or best_cost")
+
+
 def evaluate_sets(policy: GNNPolicy, sets: dict[str, list]) -> dict[str, tuple[float, float]]:
-    """Greedy optimality and success per labelled set."""
+    """Greedy optimality and success per labelled set (against ``best_cost`` where no optimum is known)."""
     results = {}
     for tag, instances in sets.items():
         outcomes = run_policy(policy, instances)
-        ratios = [optimality(inst.meta["optimal_cost"], o.cost) for inst, o in zip(instances, outcomes)]
+        ratios = [optimality(reference_cost(inst), o.cost) for inst, o in zip(instances, outcomes)]
         results[tag] = (float(np.mean(ratios)), float(np.mean([o.reached for o in outcomes])))
     return results
 
@@ -214,12 +292,12 @@ def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.
     """Behaviour cloning on astar plans, then ``dagger_rounds`` rounds of DAgger (see gnncoord.imitation)."""
     from . import imitation
 
-    reward = RewardConfig(goal_bonus=args.goal_bonus, gamma=args.gamma)
+    reward = args.value_signal()
     for group in optimizer.param_groups:
         group["lr"] = args.imitation_learning_rate
     sampler = InstanceSampler(**generator_options(args))
     draw = lambda count: [sampler.sample(rng) for _ in range(count)]
-    samples = imitation.expert_samples(draw(args.imitation_instances), reward)
+    samples = imitation.expert_samples(draw(args.imitation_instances), reward, args.teacher, args.teacher_time_limit)
     step_offset = 0
 
     def log(step, loss, phase):
@@ -232,11 +310,24 @@ def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.
     step_offset += args.imitation_steps
     for round_ in range(args.dagger_rounds):
         fresh = draw(args.dagger_instances)
-        samples += imitation.dagger_samples(policy, fresh, reward, generator)
+        samples += imitation.dagger_samples(policy, fresh, reward, generator, teacher=args.teacher,
+                                            time_limit=args.teacher_time_limit)
         imitation.fit(policy, optimizer, samples, args.imitation_steps, args.imitation_batch, rng,
                       args.max_grad_norm, on_step=lambda s, loss, r=round_: log(s, loss, f"dagger {r + 1}"))
         step_offset += args.imitation_steps
     writer.add_scalar("charts/imitation_states", len(samples), 0)
+
+
+@torch.no_grad()
+def final_values(policy: GNNPolicy, instances: list, final_positions: np.ndarray, truncated: np.ndarray,
+                 device) -> np.ndarray:
+    """The critic's value of each truncated slot's last state (0 elsewhere): the bootstrap at a time limit."""
+    rows = np.flatnonzero(truncated)
+    batch = build_batch([instances[b] for b in rows],
+                        [final_positions[b, : instances[b].num_agents] for b in rows])
+    out = np.zeros(len(instances))
+    out[rows] = policy(batch.to(device)).cpu().numpy()
+    return out
 
 
 # ---------------------------------------------------------------------- the PPO objective
@@ -257,6 +348,7 @@ def train(args: Args, resume: bool = False) -> Path:
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
+    args.validate()
     run_dir = Path(args.run_dir or f"runs/TeamCoord-v0__{args.exp_name}__{args.seed}__{int(time.time())}")
     device = resolve_device(args.device)
     torch.set_num_threads(args.torch_threads)
@@ -318,11 +410,17 @@ def train(args: Args, resume: bool = False) -> Path:
         checkpoint("last.pt")
 
     # The env is re-seeded per iteration block on resume: only the interrupted iteration is lost.
-    env = make_env(args, seed=int(rng.integers(2**31)))
+    stage_index, stage_args = args.stage(state["iteration"] + 1)
+    env = make_env(stage_args, seed=int(rng.integers(2**31)))
+    signal = CostSignal(args.truncation) if args.objective == "cost" else None
+    episode_return = np.zeros(args.num_envs)  # the training signal's return (the env's is SPEC's reward)
     started = time.perf_counter()
     iter_started_step = state["global_step"]
     while state["iteration"] < args.num_iterations:
         iteration = state["iteration"] + 1
+        if args.stage(iteration)[0] != stage_index:
+            stage_index, stage_args = args.stage(iteration)
+            env = make_env(stage_args, seed=int(rng.integers(2**31)))
         if args.anneal_lr:
             optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (iteration - 1) / args.num_iterations)
 
@@ -341,14 +439,23 @@ def train(args: Args, resume: bool = False) -> Path:
             batches.append(batch)
             actions_buf.append(action.cpu())
             logprobs[t], values[t] = logprob.cpu(), value.cpu()
+            instances, before = list(env.instances), env.positions.copy()
             _, reward, terminated, truncated, info = env.step(to_env_actions(env, action.cpu()))
+            completion = np.zeros(args.num_envs)
+            if signal is not None:
+                reward, completion = signal.step_rewards(instances, before, info["final_positions"],
+                                                         info["team_cost"], terminated, truncated)
+                if args.truncation == "bootstrap" and truncated.any():
+                    reward = reward + final_values(policy, instances, info["final_positions"], truncated, device)
             rewards[t] = torch.from_numpy(reward.astype(np.float32))
             done = terminated | truncated
             dones[t] = torch.from_numpy(done.astype(np.float32))
+            episode_return += reward
             for b in np.flatnonzero(done):
-                episode_returns.append(info["episode_return"][b])
-                episode_costs.append(info["episode_team_cost"][b])
+                episode_returns.append(episode_return[b])
+                episode_costs.append(info["episode_team_cost"][b] + completion[b])
                 episode_success.append(bool(terminated[b]))
+                episode_return[b] = 0.0
         state["global_step"] += args.batch_size
         with torch.no_grad():
             batch = build_batch(env.instances, team_positions(env))
@@ -361,8 +468,8 @@ def train(args: Args, resume: bool = False) -> Path:
         for t in reversed(range(args.num_steps)):
             following = next_value if t == args.num_steps - 1 else values[t + 1]
             not_done = 1.0 - dones[t]
-            delta = rewards[t] + args.gamma * following * not_done - values[t]
-            last_gae = delta + args.gamma * args.gae_lambda * not_done * last_gae
+            delta = rewards[t] + args.discount * following * not_done - values[t]
+            last_gae = delta + args.discount * args.gae_lambda * not_done * last_gae
             advantages[t] = last_gae
         returns = advantages + values
 
@@ -388,6 +495,7 @@ def train(args: Args, resume: bool = False) -> Path:
         sps = int((state["global_step"] - iter_started_step) / max(elapsed, 1e-9))
         step = state["global_step"]
         writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], step)
+        writer.add_scalar("charts/curriculum_stage", stage_index, step)
         if episode_returns:
             writer.add_scalar("charts/episodic_return", float(np.mean(episode_returns)), step)
             writer.add_scalar("charts/episodic_team_cost", float(np.mean(episode_costs)), step)

@@ -1,0 +1,529 @@
+"""Searches with the GNN policy for ``solve --method gnn``, each holding a valid plan at every moment."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+import torch
+
+from ..dynamics import joint_step, replay
+from ..envs.sampling import default_max_steps
+from ..instance import Instance
+from ..solvers.anytime import Incumbent
+from ..solvers.base import PROOF_TOLERANCE, SolveResult, finish, nominal_shortest_paths, path_from_row, walk_plan
+from ..training.cost_signal import cost_tables
+from .decoding import run_policy
+from .features import build_batch, concat_batches
+from .network import GNNPolicy, evaluate_actions, repeat_encoding
+
+#: ``--search`` values of ``solve --method gnn``; ``greedy`` (one time-boxed greedy decode) serves experiments.
+SEARCHES = ("sample", "beam", "lns", "greedy")
+#: Sampled decodes per round of ``sample`` (one batch of copies of the instance).
+SAMPLES_PER_ROUND = 8
+#: Beam search: first width, children per beam state (the greedy action and ``K - 1`` samples), widest round.
+BEAM_WIDTH = 2
+BEAM_CHILDREN = 4
+BEAM_MAX_WIDTH = 256
+#: LNS: sampled decodes per policy re-plan of a sub-team, share of improvement steps that ask the policy,
+#: weight of one observed policy interaction against the proximity score (in cost units per interaction).
+LNS_POLICY_SAMPLES = 3
+LNS_POLICY_TRIES = 0.2
+LNS_AFFINITY_WEIGHT = 1.0
+#: LNS: a policy re-plan of a sub-team may take this share of the time limit (at least an A* group's share).
+LNS_POLICY_SHARE = 0.05
+
+
+def _tol(x: float) -> float:
+    return PROOF_TOLERANCE * max(1.0, abs(x) if math.isfinite(x) else 1.0)
+
+
+# ---------------------------------------------------------------------- completion
+class SearchTables:
+    """Per-instance distance tables: the bound and nominal distances to each agent's goal, and paths home."""
+
+    def __init__(self, inst: Instance):
+        self.inst = inst
+        t = cost_tables(inst)
+        self.scale = t.scale
+        self.bound = t.bound * t.scale  # (N, n) d_w(v, g_k), cost units
+        self.naive = t.naive * t.scale  # (N, n) d_c(v, g_k), cost units
+        self.agents = np.arange(inst.num_agents)
+        goals = sorted(set(inst.goals))
+        self._goal_row = {g: i for i, g in enumerate(goals)}
+        self._pred = nominal_shortest_paths(inst, sources=goals)[1]
+
+    def lower_bound(self, positions: np.ndarray) -> np.ndarray:
+        """``(...)`` baseline bound of the joint positions ``(..., N)``: sum of ``d_w`` to the goals."""
+        return self.bound[self.agents, positions].sum(axis=-1)
+
+    def naive_to_go(self, positions: np.ndarray) -> np.ndarray:
+        """``(...)`` cost of finishing naively from ``(..., N)``: sum of nominal distances to the goals."""
+        return self.naive[self.agents, positions].sum(axis=-1)
+
+    def path_home(self, k: int, v: int) -> list[int]:
+        """Agent ``k``'s nominal shortest path ``v .. g_k`` (graphs are undirected: the goal's tree reversed)."""
+        g = self.inst.goals[k]
+        return path_from_row(self._pred[self._goal_row[g]], g, int(v))[::-1]
+
+
+def complete_naively(inst: Instance, plan, tables: SearchTables | None = None) -> list[list[int]]:
+    """``plan`` followed by every agent not on its goal walking its nominal shortest path home (all at
+    once, nobody supporting): its replayed cost is the plan's plus the sum of those nominal distances."""
+    tables = tables or SearchTables(inst)
+    plan = [[int(a) for a in step] for step in plan]
+    final = replay(inst, plan).positions[-1]
+    paths = [tables.path_home(k, v) for k, v in enumerate(final)]
+    return plan + (walk_plan(paths) if any(len(p) > 1 for p in paths) else [])
+
+
+def completed_cost(inst: Instance, plan, tables: SearchTables) -> tuple[float, bool]:
+    """The replayed cost of ``plan`` once completed naively, and whether it reached the goals by itself."""
+    rep = replay(inst, plan)
+    if rep.reached:
+        return rep.cost, True
+    return rep.cost + float(tables.naive_to_go(rep.positions[-1])), False
+
+
+# ---------------------------------------------------------------------- the incumbent
+class PolicyIncumbent(Incumbent):
+    """:class:`~gnncoord.solvers.anytime.Incumbent` that remembers which source gave the kept plan.
+
+    The learned method never claims optimality (``proves=False``); its bound is the baseline bound.
+    """
+
+    def __init__(self, inst: Instance, time_limit: float, started: float):
+        super().__init__(inst, "gnn", time_limit, started)
+        self.source: str | None = None
+
+    def offer(self, plan, claimed_cost: float | None = None, source: str = "") -> bool:
+        kept = super().offer(plan, claimed_cost)
+        if kept:
+            self.source = source
+        return kept
+
+    def offer_prefix(self, plan, tables: SearchTables, source: str) -> bool:
+        """Offer a policy plan, completed naively when it stops short of the goals; skipped unless cheaper."""
+        cost, reached = completed_cost(self.inst, plan, tables)
+        if cost >= self.cost - _tol(self.cost):
+            return False
+        if not reached:
+            plan, source = complete_naively(self.inst, plan, tables), f"{source}+naive-completion"
+        return self.offer(plan, cost, source)
+
+    def result_of_policy(self, stats: dict) -> SolveResult:
+        limit = self.time_limit if math.isfinite(self.time_limit) else None  # None: greedy only, no limit
+        stats = {**stats, "source": self.source, "trace": self.trace, "time_limit_s": limit}
+        return finish(self.inst, "gnn", self.plan, optimal=False, started=self.started, claimed_cost=self.cost,
+                      proves=False, stats=stats, time_to_best=self.found_at)
+
+
+def offer_naive(inst: Instance, best: PolicyIncumbent) -> None:
+    """The first incumbent, before any decoding: the naive plan."""
+    from ..solvers.naive import solve_naive
+
+    naive = solve_naive(inst)
+    best.offer(naive.plan, naive.cost, source="naive")
+
+
+# ---------------------------------------------------------------------- sample
+def sample_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: SearchTables,
+                  generator: torch.Generator) -> dict:
+    """Batches of :data:`SAMPLES_PER_ROUND` sampled decodes until the incumbent's deadline."""
+    samples = 0
+    while not best.expired() and not best.solved():
+        trials = run_policy(policy, [inst] * SAMPLES_PER_ROUND, greedy=False, generator=generator,
+                            deadline=best.deadline)
+        samples += len(trials)
+        for t in trials:
+            if t.reached and t.cost >= best.cost - _tol(best.cost):
+                continue
+            best.offer_prefix(t.plan, tables, "sample")
+    return {"samples": samples}
+
+
+# ---------------------------------------------------------------------- beam
+def beam_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: SearchTables, *, seed: int = 0,
+                score: str = "critic", width: int = BEAM_WIDTH, children: int = BEAM_CHILDREN,
+                max_width: int = BEAM_MAX_WIDTH) -> dict:
+    """Beam search over joint states, rounds of widths ``width, 2 width, ...`` up to ``max_width`` while time remains.
+
+    Each of the ``B`` kept partial plans is expanded by the policy's greedy joint action and
+    ``children - 1`` sampled ones (one featurisation and encoding for all beams). Children are
+    deduplicated by state (a state that a kept node of the round already reached as cheaply is dropped:
+    its future does not depend on the past), pruned by the admissible bound ``g + LB`` against the
+    incumbent, and the best ``B`` by estimated total cost are kept. ``score`` (the estimate):
+
+    ``critic``
+        ``g + s * (LB(s) / s - V(s))``, for a checkpoint trained on :mod:`gnncoord.training.cost_signal`
+        (its ``V(s)`` estimates ``-(cost to go - LB(s)) / s``, ``s`` the mean edge cost);
+    ``naive``
+        ``g + naive-to-go(s)``, the cost of the partial plan completed naively (an achievable cost; for
+        critics in other units, e.g. SPEC's reward);
+    ``bound``
+        ``g + LB(s)``, optimistic: it ranks deferring a costly crossing above making it (worst of the
+        three with ``models/default`` on eight instances of data/ and data/hard where greedy is not optimal).
+
+    Finished children are offered to the incumbent; so is, at the end of a round, the cheapest naive
+    completion ``g + naive-to-go`` of any node (every node is a valid plan once completed). Round ``r``
+    samples from a generator seeded by ``(seed, r)``: a seed gives one result for a given number of
+    finished rounds.
+    """
+    rounds = []
+    round_index = 0
+    while width <= max_width and not best.expired() and not best.solved():
+        generator = torch.Generator().manual_seed(seed * 1_000_003 + round_index)
+        rounds.append(_beam_round(policy, inst, best, tables, width, children, generator, score))
+        round_index += 1
+        width *= 2
+    return {"beam_rounds": rounds, "beam_score": score}
+
+
+@torch.no_grad()
+def _beam_round(policy, inst, best, tables, width, children, generator, score_by) -> dict:
+    N, device = inst.num_agents, policy.device
+    goals = np.asarray(inst.goals, dtype=np.int64)
+    start = np.asarray(inst.starts, dtype=np.int64)
+    parent, action, g, pos = [-1], [None], [0.0], [start]  # search nodes
+    seen = {start.tobytes(): 0.0}
+    frontier = [0]
+    upper, upper_node = float(tables.naive_to_go(start)), 0  # cheapest naive completion of a node
+    levels = finished = 0
+
+    def prefix(node: int) -> list[list[int]]:
+        steps = []
+        while parent[node] >= 0:
+            steps.append(action[node])
+            node = parent[node]
+        return steps[::-1]
+
+    for _ in range(default_max_steps(inst)):
+        if not frontier or best.expired():
+            break
+        levels += 1
+        P = len(frontier)
+        batch = build_batch([inst] * P, [pos[i] for i in frontier]).to(device)
+        encoded = policy.encode(batch)
+        acts = [evaluate_actions(policy, batch, greedy=True, encoded=encoded)[0]]
+        if children > 1:
+            acts.append(evaluate_actions(policy, concat_batches([batch] * (children - 1)), greedy=False,
+                                         generator=generator, encoded=repeat_encoding(encoded, children - 1))[0])
+        acts = torch.cat(acts).cpu().numpy().reshape(-1, N)  # row c * P + p: copy c of frontier[p]
+        par = np.tile(np.asarray(frontier), children)
+        before = np.stack([pos[i] for i in par])
+        out = joint_step(inst, before, acts)
+        child_g = np.asarray([g[i] for i in par]) + out.team_cost
+        after = out.next_positions
+        bound = child_g + tables.lower_bound(after)
+        # deduplicate: one child per state, the cheapest, and only if no kept node reached it as cheaply
+        pick: dict[bytes, int] = {}
+        for r in range(len(par)):
+            key = after[r].tobytes()
+            if child_g[r] >= seen.get(key, math.inf) - _tol(child_g[r]):
+                continue
+            if bound[r] >= best.cost - _tol(best.cost):
+                continue  # admissible: cannot lead below the incumbent
+            if key not in pick or child_g[r] < child_g[pick[key]]:
+                pick[key] = r
+        rows = sorted(pick.values())
+        live = []
+        for r in rows:
+            node = len(parent)
+            parent.append(int(par[r]))
+            action.append(acts[r].tolist())
+            g.append(float(child_g[r]))
+            pos.append(after[r])
+            if np.array_equal(after[r], goals):
+                finished += 1
+                if child_g[r] < best.cost - _tol(best.cost):
+                    best.offer(prefix(node), float(child_g[r]), source="beam")
+                continue
+            live.append(node)
+            home = g[node] + float(tables.naive_to_go(after[r]))
+            if home < upper - _tol(upper):
+                upper, upper_node = home, node
+        if not live:
+            break
+        if len(live) > width:
+            states = [pos[i] for i in live]
+            so_far = np.asarray([g[i] for i in live])
+            if score_by == "naive":
+                score = so_far + tables.naive_to_go(np.stack(states))
+            else:
+                score = so_far + tables.lower_bound(np.stack(states))
+            if score_by == "critic":
+                value = policy(build_batch([inst] * len(live), states).to(device)).cpu().numpy()
+                score = score - tables.scale * value
+            keep = np.argsort(score, kind="stable")[:width]
+            live = [live[i] for i in sorted(keep)]
+        for node in live:
+            seen[pos[node].tobytes()] = g[node]
+        frontier = live
+    if upper < best.cost - _tol(best.cost):
+        best.offer(complete_naively(inst, prefix(upper_node), tables), upper, source="beam+naive-completion")
+    return {"width": width, "levels": levels, "nodes": len(parent), "finished": finished}
+
+
+# ---------------------------------------------------------------------- lns
+def interactions(inst: Instance, plan) -> list[tuple[int, int]]:
+    """``(mover, supporter)`` for every supported risky crossing of ``plan`` (with ``c~_e < c_e``)."""
+    if not plan:
+        return []
+    n = inst.num_nodes
+    cost_of = {(u, v): c for u, v, c in inst.edges}
+    risky = {(r.u, r.v): frozenset(r.support_nodes) for r in inst.risky_edges if r.reduced_cost < cost_of[(r.u, r.v)]}
+    trajectory = replay(inst, plan).positions
+    pairs = []
+    for t, joint in enumerate(plan):
+        supporters = [k for k, a in enumerate(joint) if a == n]
+        if not supporters:
+            continue
+        here = trajectory[t]
+        for k, a in enumerate(joint):
+            v = int(here[k])
+            if a == n or a == v:
+                continue
+            nodes = risky.get((min(v, a), max(v, a)))
+            if nodes is not None:
+                pairs += [(k, s) for s in supporters if s != k and int(here[s]) in nodes]
+    return pairs
+
+
+def union_find_groups(num_agents: int, pairs) -> list[tuple[int, ...]]:
+    """Connected components (of two or more agents) of the graph whose edges are ``pairs``."""
+    root = list(range(num_agents))
+
+    def find(a: int) -> int:
+        while root[a] != a:
+            root[a] = root[root[a]]
+            a = root[a]
+        return a
+
+    for a, b in pairs:
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            root[max(ra, rb)] = min(ra, rb)
+    comps: dict[int, list[int]] = {}
+    for a in range(num_agents):
+        comps.setdefault(find(a), []).append(a)
+    return sorted(tuple(c) for c in comps.values() if len(c) > 1)
+
+
+class _PolicyLNS:
+    """The state of one LNS run: groups, the policy's interaction counts, and the re-planners."""
+
+    def __init__(self, policy, inst, best, tables, seed, generator):
+        from ..solvers.subteam import _Decomposition, _Group  # reuses subteam's tables, exact group solves, composition
+
+        self.policy, self.inst, self.best, self.tables, self.generator = policy, inst, best, tables, generator
+        self.work = _Decomposition(inst, best, seed)
+        self.Group = _Group
+        N = inst.num_agents
+        self.groups = {k: self.work.singleton(k) for k in range(N)}  # keyed by the group's first agent
+        self.affinity = np.zeros((N, N))  # policy interactions observed between agents
+        self.tried: set[tuple] = set()
+        self.counts = {"proposals": 0, "kept": 0, "astar": 0, "policy": 0, "policy_kept": 0, "skipped": 0}
+
+    def current(self):
+        return sorted(self.groups.values(), key=lambda grp: grp.agents[0])
+
+    def observe(self, plan, agents: tuple[int, ...] | None = None, inst: Instance | None = None) -> None:
+        """Add the interactions of a policy plan (of the sub-team ``agents``, in sub-instance ``inst``)."""
+        for a, b in interactions(inst or self.inst, plan):
+            i, j = (a, b) if agents is None else (agents[a], agents[b])
+            self.affinity[i, j] += 1
+            self.affinity[j, i] += 1
+
+    def offer(self, order=None) -> bool:
+        """Offer the groups' plans run one after another (in ``order``, default by first agent)."""
+        order = order or self.current()
+        return self.best.offer(self.work.compose(order), sum(grp.cost for grp in order), source="lns")
+
+    def group_score(self, a: tuple[int, ...], b: tuple[int, ...]) -> float:
+        """Estimated worth of planning groups ``a`` and ``b`` together: proximity plus policy interactions."""
+        rows = np.ix_(a, b)
+        return float(self.work.scores[rows].sum() + LNS_AFFINITY_WEIGHT * self.tables.scale * self.affinity[rows].sum())
+
+    def pair_score(self, pair: tuple[int, int]) -> float:
+        return self.group_score((pair[0],), (pair[1],))
+
+    def owners(self, agents) -> list[int]:
+        return sorted({k for k, grp in self.groups.items() if set(grp.agents) & set(agents)})
+
+    def propose(self, agents, use_policy: bool = False) -> bool:
+        """Re-plan the union of the groups holding ``agents``; keep it when cheaper. Returns whether kept."""
+        from ..solvers.subteam import MAX_GROUP_SIZE
+
+        keys = self.owners(agents)
+        union = tuple(sorted(a for k in keys for a in self.groups[k].agents))
+        apart = sum(self.groups[k].cost for k in keys)
+        if len(keys) < 2 or len(union) > MAX_GROUP_SIZE or (union, round(apart, 9), use_policy) in self.tried:
+            self.counts["skipped"] += 1
+            return False
+        self.tried.add((union, round(apart, 9), use_policy))
+        found = self.replan(union, apart, use_policy)
+        if found is None:
+            return False
+        self.replace(keys, found)
+        self.offer()
+        return True
+
+    def replace(self, keys, group) -> None:
+        for k in keys:
+            del self.groups[k]
+        self.groups[group.agents[0]] = group
+        self.counts["kept"] += 1
+
+    def replan(self, union: tuple[int, ...], apart: float, use_policy: bool = False):
+        """A plan of the sub-team ``union`` cheaper than ``apart``, or None (see :func:`lns_search`)."""
+        self.counts["proposals"] += 1
+        found, settled = None, False
+        if not use_policy:
+            # A* within its share (exact up to EXACT_GROUP_SIZE agents, weighted A* above or once it runs out)
+            self.counts["astar"] += 1
+            outs = self.work.budget_outs
+            found = self.work.solve(union, apart)
+            settled = found is not None or self.work.budget_outs == outs  # a plan, or none cheaper than apart
+        if not settled:  # the policy's turn, or a search that ran out of its share
+            found = self.policy_plan(union, apart)
+        return found if found is not None and found.cost < apart - _tol(apart) else None
+
+    def policy_plan(self, agents: tuple[int, ...], apart: float):
+        """The cheapest of the policy's greedy and sampled decodes of the sub-team (completed naively),
+        if it is below ``apart``."""
+        inst = self.inst
+        sub = dataclasses.replace(inst, starts=tuple(inst.starts[a] for a in agents),
+                                  goals=tuple(inst.goals[a] for a in agents), name="", meta={})
+        share = max(self.work.budget, LNS_POLICY_SHARE * self.best.time_limit)
+        deadline = time.perf_counter() + min(self.best.remaining(), share)
+        self.counts["policy"] += 1
+        outcomes = run_policy(self.policy, [sub], greedy=True, deadline=deadline)
+        if time.perf_counter() < deadline:
+            outcomes += run_policy(self.policy, [sub] * LNS_POLICY_SAMPLES, greedy=False, generator=self.generator,
+                                   deadline=deadline)
+        sub_tables = SearchTables(sub)
+        found = None
+        for o in outcomes:
+            self.observe(o.plan, agents, sub)
+            cost, reached = completed_cost(sub, o.plan, sub_tables)
+            if cost < apart - _tol(apart) and (found is None or cost < found[0]):
+                found = (cost, o.plan if reached else complete_naively(sub, o.plan, sub_tables))
+        if found is None:
+            return None
+        self.counts["policy_kept"] += 1
+        return self.Group(agents, found[0], found[1])
+
+
+def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: SearchTables, *, seed: int = 0,
+               policy_plans=(), generator: torch.Generator | None = None) -> dict:
+    """Policy-guided large-neighbourhood search over sub-teams until the incumbent's deadline.
+
+    SPEC section 7's composition rule: the plans of disjoint groups run one after another form a
+    valid plan whose cost is the sum of theirs. The incumbent is a partition of the team into groups,
+    each with its plan (first: singletons, i.e. the naive plan). Proposals, in order:
+
+    1. pairs by proximity: each agent's best partners (a partner's path passes the support nodes of
+       the risky edges on the agent's path: :mod:`gnncoord.solvers.subteam`'s scores), each re-planned
+       alone; a maximum-weight matching on the measured savings picks disjoint pairs;
+    2. the policy's proposals, merging the groups that hold them: the components (union-find) of the
+       agents that interact in ``policy_plans`` (one supports a risky crossing of the other), then those
+       interacting pairs; then pairs of groups whose members score together (proximity plus policy
+       interactions), while merges pay (the policy's pairs did worse as candidates of the matching of
+       step 1 on data/hard: its interactions there are many and incidental);
+    3. until the time is up: a random group and one or two partners drawn by that score (which also
+       counts the interactions seen in the policy's sub-team decodes), or another order of the groups.
+
+    A proposal's groups are re-planned together by
+    A* within a time share (exact up to ``subteam.EXACT_GROUP_SIZE`` agents, weighted above), or, on a
+    share :data:`LNS_POLICY_TRIES` of the steps and whenever the search runs out of its share, by the
+    policy's greedy and sampled decodes of the sub-team's sub-instance, completed naively; the result
+    is kept when cheaper than the groups apart. Every composition is replayed (with the idle-support
+    pass) before it becomes the incumbent. It returns early when the groups run out of proposals
+    (e.g. one group is left).
+    """
+    import networkx as nx
+
+    from ..solvers.subteam import EXACT_GROUP_SIZE, MAX_GROUP_SIZE, ORDER_TRIES, PARTNERS_PER_AGENT
+
+    generator = generator or torch.Generator().manual_seed(seed)
+    lns = _PolicyLNS(policy, inst, best, tables, seed, generator)
+    work, N = lns.work, inst.num_agents
+    for plan in policy_plans:
+        lns.observe(plan)
+    lns.offer()
+    # 1. pairs by proximity: each agent's best partners (whose paths pass the support nodes of its risky edges),
+    #    each solved alone; a maximum-weight matching on the measured savings picks disjoint ones
+    pairs = {(i, j) for i in range(N) for j in range(i + 1, N) if lns.affinity[i, j] > 0}
+    close = set()
+    for i in range(N):
+        for j in np.argsort(-work.scores[i], kind="stable")[:PARTNERS_PER_AGENT]:
+            if work.scores[i, j] > 0:
+                close.add((min(i, int(j)), max(i, int(j))))
+    ranked = sorted(close, key=lambda p: (-lns.pair_score(p), p))
+    matching, pair_plans = nx.Graph(), {}
+    for i, j in ranked:
+        if best.expired() or best.solved():
+            break
+        apart = lns.groups[i].cost + lns.groups[j].cost
+        found = lns.replan((i, j), apart)
+        if found is not None:
+            matching.add_edge(i, j, weight=apart - found.cost)
+            pair_plans[(i, j)] = found
+    for i, j in sorted(tuple(sorted(e)) for e in nx.max_weight_matching(matching)):
+        lns.replace([i, j], pair_plans[(i, j)])
+    lns.offer()
+    # 2. merges: the policy's proposals, i.e. the components (union-find) of the agents it made interact and
+    #    those pairs (most interactions first), then groups whose members score together while merges pay
+    components = [c for c in union_find_groups(N, sorted(pairs)) if len(c) > 2]
+    queue = sorted(components, key=lambda c: (-lns.affinity[np.ix_(c, c)].sum(), c))
+    queue += sorted(pairs, key=lambda p: (-lns.affinity[p], p))
+    for agents in queue:
+        if best.expired() or best.solved():
+            break
+        lns.propose(agents)
+    merged = True
+    while merged and not best.expired() and not best.solved():
+        merged = False
+        keys = sorted(lns.groups)
+        options = []
+        for x, a in enumerate(keys):
+            for b in keys[x + 1:]:
+                score = lns.group_score(lns.groups[a].agents, lns.groups[b].agents)
+                if score > 0 and len(lns.groups[a].agents) + len(lns.groups[b].agents) <= EXACT_GROUP_SIZE:
+                    options.append((-score, a, b))
+        for _, a, b in sorted(options)[: 2 * N]:
+            if best.expired() or best.solved():
+                break
+            if a in lns.groups and b in lns.groups:
+                merged |= lns.propose(lns.groups[a].agents + lns.groups[b].agents)
+    # 3. improvement: a random group and one or two partners (by proximity and policy affinity) re-planned jointly
+    steps = idle = 0
+    rng = work.rng
+    while not best.expired() and not best.solved() and len(lns.groups) > 1:
+        steps += 1
+        keys = sorted(lns.groups)
+        slack = np.array([lns.groups[k].cost for k in keys]) + 1e-9
+        first = keys[int(rng.choice(len(keys), p=slack / slack.sum()))]
+        others = [k for k in keys if k != first]
+        a = lns.groups[first].agents
+        score = np.array([lns.group_score(a, lns.groups[k].agents) for k in others]) + 1e-3
+        picks = rng.choice(len(others), size=min(len(others), int(rng.integers(1, 3))), replace=False,
+                           p=score / score.sum())
+        chosen = [first, *(others[int(p)] for p in picks)]
+        agents = tuple(sorted(x for k in chosen for x in lns.groups[k].agents))
+        kept = False
+        if len(agents) <= MAX_GROUP_SIZE:
+            if rng.random() < ORDER_TRIES:  # another order of the groups: who waits where (and supports) differs
+                order = lns.current()
+                rng.shuffle(order)
+                kept = lns.offer(order)
+            else:
+                kept = lns.propose(agents, use_policy=rng.random() < LNS_POLICY_TRIES)
+        idle = 0 if kept else idle + 1
+        if idle > 50 * N:
+            break  # nothing left to find in these neighbourhoods
+    return {"lns_groups": [list(grp.agents) for grp in lns.current()], "lns_steps": steps,
+            "lns_interactions": int(lns.affinity.sum() // 2), **{f"lns_{k}": v for k, v in lns.counts.items()},
+            "lns_group_budget_s": work.budget}

@@ -1,0 +1,129 @@
+"""``solve --method gnn --search``: naive completion, the anytime rule, sampling, beam search and sub-team LNS."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gnncoord.dynamics import action_mask, joint_step, replay
+from gnncoord.families import generate_family
+from gnncoord.instance import load_instances
+from gnncoord.policy import solver as policy_solver
+from gnncoord.policy.search import SearchTables, complete_naively, interactions, union_find_groups
+from gnncoord.solvers import solve
+from gnncoord.solvers.base import nominal_shortest_paths
+
+ROOT = Path(__file__).resolve().parents[1]
+# instances 6, 8 and 17 of this file: the greedy decode of models/default is 6-9% above the optimum
+SPARSE = load_instances(ROOT / "data" / "n30_a4_sparse_s10304.jsonl")
+
+
+def hard_small():
+    """A small hard-regime instance: per-agent goals, paid support."""
+    return generate_family("random", 20, 6, seed=4, support_cost=0.2)
+
+
+def random_prefix(inst, steps, seed):
+    """A valid plan prefix of random actions (moves, stays and supports)."""
+    rng = np.random.default_rng(seed)
+    positions, plan = np.array(inst.starts), []
+    for _ in range(steps):
+        mask = action_mask(inst, positions)
+        act = np.array([rng.choice(np.flatnonzero(row)) for row in mask])
+        plan.append(act.tolist())
+        positions = joint_step(inst, positions, act).next_positions
+    return plan
+
+
+@pytest.mark.parametrize("inst", [SPARSE[6], hard_small()], ids=["sparse", "hard"])
+@pytest.mark.parametrize("steps", [0, 1, 5])
+def test_complete_naively_costs_the_prefix_plus_nominal_distances(inst, steps):
+    prefix = random_prefix(inst, steps, seed=steps)
+    full = complete_naively(inst, prefix)
+    assert full[: len(prefix)] == prefix
+    before, after = replay(inst, prefix), replay(inst, full)
+    dist = nominal_shortest_paths(inst)[0]
+    home = sum(dist[v, g] for v, g in zip(before.positions[-1], inst.goals))
+    assert after.reached and after.cost == pytest.approx(before.cost + home)
+    assert SearchTables(inst).naive_to_go(before.positions[-1]) == pytest.approx(home)
+    if steps == 0:
+        assert after.cost == pytest.approx(solve(inst, "naive").cost)
+
+
+def test_a_greedy_decode_that_stops_short_is_completed_naively(monkeypatch):
+    real = policy_solver.run_policy
+    monkeypatch.setattr(policy_solver, "run_policy", lambda *a, **k: real(*a, **{**k, "max_steps": 2}))
+    inst = SPARSE[8]
+    result = solve(inst, "gnn")
+    naive = solve(inst, "naive").cost
+    assert result.reached and replay(inst, result.plan).cost == pytest.approx(result.cost)
+    assert result.stats["greedy_reached"] is False and result.stats["greedy_cost"] is None
+    assert result.stats["source"] in ("naive", "greedy+naive-completion")
+    assert result.cost <= min(naive, result.stats["greedy_completed_cost"]) + 1e-9
+
+
+def test_greedy_search_is_stopped_by_the_clock_and_still_returns_a_plan():
+    inst = generate_family("grid", 60, 8, seed=1)
+    result = solve(inst, "gnn", search="greedy", time_limit=0.05)
+    assert result.reached and replay(inst, result.plan).cost == pytest.approx(result.cost)
+    assert result.cost <= min(solve(inst, "naive").cost, result.stats["greedy_completed_cost"]) + 1e-9
+    assert result.time_s < 0.5 and "samples" not in result.stats
+
+
+CASES = [SPARSE[6], SPARSE[17], hard_small()]
+
+
+# sampling is the unchanged baseline: one instance is enough
+@pytest.mark.parametrize(("search", "index"), [("sample", 0), *((s, i) for s in ("beam", "lns") for i in range(3))])
+def test_every_search_returns_a_replayed_plan_no_worse_than_naive_or_greedy(search, index):
+    inst = CASES[index]
+    result = solve(inst, "gnn", search=search, time_limit=2.0 if search != "sample" else 1.0, seed=0)
+    rep = replay(inst, result.plan)
+    assert rep.reached and rep.cost == pytest.approx(result.cost)
+    assert result.method == "gnn" and result.optimal is False and result.lower_bound <= result.cost + 1e-9
+    assert result.cost <= solve(inst, "naive").cost + 1e-9
+    assert result.cost <= result.stats["greedy_completed_cost"] + 1e-9
+    assert result.stats["search"] == search and result.stats["source"]
+    assert result.time_s < 3.0
+    if search != "sample":  # no worse than the greedy decode run alone, completed naively
+        greedy = solve(inst, "gnn")
+        assert result.cost <= greedy.stats["greedy_completed_cost"] + 1e-9
+
+
+def test_beam_search_is_deterministic_with_a_seed():
+    inst = SPARSE[8]
+    runs = [solve(inst, "gnn", search="beam", time_limit=20.0, seed=5, beam_max_width=4) for _ in range(2)]
+    assert all(r.time_s < 10 for r in runs)  # the search ended by itself, not by the clock
+    assert runs[0].plan == runs[1].plan and runs[0].cost == runs[1].cost
+    assert runs[0].stats["beam_rounds"] == runs[1].stats["beam_rounds"]
+
+
+def test_lns_groups_come_from_supported_crossings(path4):
+    # agent 1 supports from node 1 while agent 0 crosses the risky edge 1-2
+    plan = [[1, 1], [2, 4], [3, 2], [3, 3]]
+    assert interactions(path4, plan) == [(0, 1)]
+    assert union_find_groups(4, [(0, 1), (2, 3), (1, 2)]) == [(0, 1, 2, 3)]
+    assert union_find_groups(5, [(0, 3)]) == [(0, 3)]
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "gnncoord", *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT)
+
+
+def test_cli_search_flag(tmp_path):
+    path = tmp_path / "one.json"
+    path.write_text(json.dumps(hard_small().to_dict()))
+    bad = run_cli("solve", path, "--method", "gnn", "--search", "bogus")
+    assert bad.returncode == 2 and bad.stderr.startswith("error: ") and "--search" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and "Traceback" not in bad.stderr
+    other = run_cli("solve", path, "--method", "naive", "--search", "lns")
+    assert other.returncode == 2 and other.stderr.startswith("error: --search")
+    good = run_cli("solve", path, "--method", "gnn", "--search", "lns", "--time-limit", "1", "--json")
+    assert good.returncode == 0, good.stderr
+    record = json.loads(good.stdout)
+    assert record["stats"]["search"] == "lns" and record["reached"]
+    assert replay(hard_small(), record["plan"]).cost == pytest.approx(record["cost"])
