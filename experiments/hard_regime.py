@@ -228,6 +228,50 @@ def target_report(summary: dict, methods: list[str]) -> list[str]:
     return out + [""]
 
 
+def _best(summary: dict, cell: str, budget: float, methods) -> tuple[float, str] | None:
+    """The lowest mean gap among ``methods`` that planned every instance of the cell at the budget."""
+    ranked = sorted((s["mean_gap"], m) for m in methods for s in [summary.get((cell, m, budget))]
+                    if s and s["mean_gap"] is not None and s["solved"] == s["instances"])
+    return ranked[0] if ranked else None
+
+
+def policy_report(summary: dict, methods: list[str], cells: list[str], budgets: list[float]) -> list[str]:
+    """The learned methods against the classical ones per cell and budget, and issue 16's targets."""
+    learned = [m for m in methods if m in GNN_METHODS]
+    classical = [m for m in methods if m not in GNN_METHODS and m != "naive"]
+    if not learned or not classical:
+        return []
+    out = ["## The policy against the classical methods", "",
+           "Per cell and budget: the best learned method (`gnn*`) and the best classical one (`naive` aside), by mean gap.",
+           "", "| cell | budget | best learned | its gap | best classical | its gap | learned / classical |",
+           "|---|---|---|---|---|---|---|"]
+    for cell in cells:
+        for budget in budgets:
+            a, b = _best(summary, cell, budget, learned), _best(summary, cell, budget, classical)
+            if a and b:
+                out.append(f"| {cell} | {budget:g} s | {a[1]} | {a[0]:.3f} | {b[1]} | {b[0]:.3f} | {a[0] / b[0]:.3f} |")
+    out += ["", "## Targets (issue 16)", "", "| target | measured | met |", "|---|---|---|"]
+    greedy = summary.get(("100x16", "gnn", 0.5))
+    if greedy and greedy["mean_gap"] is not None:
+        out.append(f"| 100x16: greedy policy mean gap <= 1.15 within 0.5 s | {greedy['mean_gap']:.3f} (median time to best "
+                   f"{greedy['time_to_best']:.2f} s) | {'yes' if greedy['mean_gap'] <= 1.15 else 'no'} |")
+    for budget, strict in ((10.0, False), (1.0, True)):
+        a, b = _best(summary, "100x16", budget, learned), _best(summary, "100x16", budget, classical)
+        if a and b:
+            met = a[0] < b[0] - 1e-9 if strict else a[0] <= b[0] + 1e-9
+            want = "strictly better than" if strict else "at least as good as"
+            out.append(f"| 100x16 at {budget:g} s: policy with search {want} every classical method | {a[1]} {a[0]:.3f} "
+                       f"against {b[1]} {b[0]:.3f} | {'yes' if met else 'no'} |")
+    for budget in budgets:
+        team = summary.get(("500x64", "gnn", budget))
+        if team and team["mean_gap"] is not None:
+            met = team["mean_gap"] <= 1.20 and team["no_worse"] == 1.0
+            out.append(f"| 500x64 (trained on <= 16 agents) at {budget:g} s: greedy mean gap <= 1.20, never worse than "
+                       f"naive | {team['mean_gap']:.3f}, no worse than naive on {100 * team['no_worse']:.0f}% | "
+                       f"{'yes' if met else 'no'} |")
+    return out + [""]
+
+
 def bound_report(rows: list[dict], lines: dict, baseline: dict) -> list[str]:
     """Which proofs beat the baseline bound, and whether the exact answers agree."""
     out = ["## Lower bounds and proofs", "",
@@ -389,7 +433,8 @@ def main(argv: list[str] | None = None) -> int:
 
     baseline = {k: baseline_lower_bound(Instance.from_dict(line)) for k, line in lines.items()}
     text = markdown(rows, summary, cells, methods, args.budgets, args, elapsed, commit)
-    text += "\n".join(target_report(summary, methods) + bound_report(rows, lines, baseline)) + "\n"
+    text += "\n".join(policy_report(summary, methods, cells, sorted(float(b) for b in args.budgets))
+                      + target_report(summary, methods) + bound_report(rows, lines, baseline)) + "\n"
     atomic_write_text(out / f"{args.name}.md", text)
     atomic_write_text(out / f"{args.name}.json", json.dumps(
         {f"{c}|{m}|{b:g}": s for (c, m, b), s in summary.items()}, indent=1) + "\n")

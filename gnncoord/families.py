@@ -58,6 +58,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .arrays import ragged_range
+from .disjoint_sets import DisjointSets
 from .generator import DENSITIES, _random_tree, target_num_edges
 from .instance import Instance
 
@@ -234,19 +235,10 @@ def _kruskal_joins(points: np.ndarray, labels: np.ndarray, count: int) -> np.nda
     cand = cand[labels[cand[:, 0]] != labels[cand[:, 1]]]
     length = np.linalg.norm(points[cand[:, 0]] - points[cand[:, 1]], axis=1)
     cand = cand[np.argsort(length, kind="stable")]
-    parent = list(range(count))
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
+    sets = DisjointSets(count)
     joins = []
     for i, (a, b) in enumerate(zip(labels[cand[:, 0]].tolist(), labels[cand[:, 1]].tolist())):
-        ra, rb = find(a), find(b)
-        if ra != rb:
-            parent[ra] = rb
+        if sets.union(a, b):
             joins.append(i)
             if len(joins) == count - 1:
                 break

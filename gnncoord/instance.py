@@ -447,17 +447,12 @@ def _components(n: int, us: np.ndarray, vs: np.ndarray) -> np.ndarray | list[int
 
         graph = csr_matrix((np.ones(len(us), dtype=np.int8), (us, vs)), shape=(n, n))
         return connected_components(graph, directed=False)[1]
-    parent = list(range(n))
+    from .disjoint_sets import DisjointSets
 
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
+    sets = DisjointSets(n)
     for u, v in zip(us.tolist(), vs.tolist()):
-        parent[find(u)] = find(v)
-    return [find(x) for x in range(n)]
+        sets.union(u, v)
+    return [sets.find(x) for x in range(n)]
 
 
 _SCIPY_COMPONENTS_FROM = 20_000

@@ -127,6 +127,8 @@ def resolve_args(ns: argparse.Namespace):
                          "or pick a new folder)")
     from .instance import MAX_AGENTS, MAX_NODES
 
+    if args.init_from and not Path(args.init_from).exists():
+        raise UsageError(f"--init-from: no such checkpoint {args.init_from}")
     for path in args.eval_sets:
         if not Path(path).exists():
             raise UsageError(f"eval_sets: no such file {path}")

@@ -30,6 +30,17 @@ def make(num_nodes, edges, risky=(), support_cost=0.0, starts=(0, 0), goals=None
     })
 
 
+def scaled(inst, factor):
+    """``inst`` with every cost (nominal, reduced, support) multiplied by ``factor``."""
+    d = inst.to_dict()
+    for e in d["edges"]:
+        e["cost"] *= factor
+    for r in d["risky_edges"]:
+        r["reduced_cost"] *= factor
+    d["support_cost"] *= factor
+    return Instance.from_dict(d)
+
+
 @pytest.fixture
 def path4():
     """0 - 1 = 2 - 3 with {1, 2} risky (2.0, 0.5 supported), support from 1 and 0."""

@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import scaled
 
 from gnncoord.dynamics import joint_step
 from gnncoord.envs import BatchedTeamCoordEnv, InstanceSampler
@@ -12,16 +13,6 @@ from gnncoord.solvers import solve
 from gnncoord.solvers.bounds import baseline_lower_bound, joint_heuristic
 from gnncoord.training.cost_signal import CostSignal, cost_tables
 from gnncoord.training.ppo import Args, train
-
-
-def scaled(inst, factor):
-    d = inst.to_dict()
-    for e in d["edges"]:
-        e["cost"] *= factor
-    for r in d["risky_edges"]:
-        r["reduced_cost"] *= factor
-    d["support_cost"] *= factor
-    return type(inst).from_dict(d)
 
 
 def episode_return(signal, inst, plan, truncate_after=None):

@@ -4,6 +4,7 @@ parallel decoding = one-by-one decoding, coordination inputs, and a PPO update t
 import numpy as np
 import pytest
 import torch
+from conftest import scaled
 
 from gnncoord import Instance
 from gnncoord.dynamics import action_mask as env_mask
@@ -22,15 +23,6 @@ def relabel(inst: Instance, perm: np.ndarray) -> Instance:
     d["goals"] = [int(perm[g]) for g in d["goals"]]
     return Instance.from_dict(d)
 
-
-def scaled(inst: Instance, factor: float) -> Instance:
-    d = inst.to_dict()
-    for e in d["edges"]:
-        e["cost"] *= factor
-    for r in d["risky_edges"]:
-        r["reduced_cost"] *= factor
-    d["support_cost"] *= factor
-    return Instance.from_dict(d)
 
 
 def random_team_states(seed: int, count: int, nodes: tuple[int, int], density: str):

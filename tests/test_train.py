@@ -99,3 +99,18 @@ def test_every_preset_resolves_to_valid_options(preset, tmp_path):
     args = resolve_args(build_parser().parse_args(["--preset", preset, "--run-dir", str(tmp_path / "run")]))
     preset_values = json.loads((REPO / "configs" / f"{preset}.json").read_text())
     assert all(getattr(args, key) == value for key, value in preset_values.items())
+
+
+def test_init_from_starts_a_run_from_another_runs_weights(smoke_run, tmp_path):
+    run_dir = tmp_path / "continued"
+    result = train("--preset", "smoke", "--run-dir", run_dir, "--init-from", smoke_run / "last.pt", "--hidden", 8,
+                   "--total-timesteps", 256, "--imitation-steps", 0, "--learning-rate", 0.0)
+    assert result.returncode == 0, result.stderr
+    source, _ = load_checkpoint(smoke_run / "last.pt")
+    continued, data = load_checkpoint(run_dir / "last.pt")
+    assert data["args"]["hidden"] == source.config.hidden  # the source's architecture, not --hidden 8
+    for (name, a), (_, b) in zip(source.state_dict().items(), continued.state_dict().items()):
+        assert torch.equal(a, b), name  # learning rate 0: the weights are the source's
+    missing = train("--preset", "smoke", "--run-dir", tmp_path / "x", "--init-from", tmp_path / "nope.pt")
+    assert missing.returncode == 2
+    assert missing.stderr.strip() == f"error: --init-from: no such checkpoint {tmp_path / 'nope.pt'}"

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import torch
 
+from ..disjoint_sets import DisjointSets
 from ..dynamics import joint_step, replay
 from ..envs.sampling import default_max_steps
 from ..instance import Instance
@@ -293,21 +294,12 @@ def interactions(inst: Instance, plan) -> list[tuple[int, int]]:
 
 def union_find_groups(num_agents: int, pairs) -> list[tuple[int, ...]]:
     """Connected components (of two or more agents) of the graph whose edges are ``pairs``."""
-    root = list(range(num_agents))
-
-    def find(a: int) -> int:
-        while root[a] != a:
-            root[a] = root[root[a]]
-            a = root[a]
-        return a
-
+    sets = DisjointSets(num_agents)
     for a, b in pairs:
-        ra, rb = find(a), find(b)
-        if ra != rb:
-            root[max(ra, rb)] = min(ra, rb)
+        sets.union(a, b)
     comps: dict[int, list[int]] = {}
     for a in range(num_agents):
-        comps.setdefault(find(a), []).append(a)
+        comps.setdefault(sets.find(a), []).append(a)
     return sorted(tuple(c) for c in comps.values() if len(c) > 1)
 
 

@@ -120,6 +120,9 @@ class Args(PPOHyperparameters):
     """Instances per eval set used during training."""
     eval_every: int = 10
     """Iterations between evaluations (and best-checkpoint checks)."""
+    init_from: str = ""
+    """A checkpoint (file or run folder) whose weights start the run, e.g. to continue a shipped model on a new
+    distribution; its architecture options (hidden, layers, conv) are used, the optimizer starts fresh."""
     run_dir: str = ""
     """Where events and checkpoints go (default runs/{env}__{exp}__{seed}__{time})."""
 
@@ -357,6 +360,9 @@ def train(args: Args, resume: bool = False) -> Path:
     sample_gen = torch.Generator().manual_seed(args.seed)
 
     policy = GNNPolicy(args.policy_config()).to(device)
+    if args.init_from and not resume:
+        policy, _ = load_checkpoint(args.init_from, str(device))
+        args.hidden, args.layers, args.conv = policy.config.hidden, policy.config.layers, policy.config.conv
     optimizer = torch.optim.Adam(policy.parameters(), lr=args.learning_rate, eps=1e-5)
     state = {"iteration": 0, "global_step": 0, "best_optimality": -1.0, "best_step": -1, "imitation_done": False,
              "train_seconds": 0.0}
@@ -408,6 +414,8 @@ def train(args: Args, resume: bool = False) -> Path:
         if eval_sets:  # step 0 = the warm-started policy, before any PPO update
             progress.set_postfix_str(f"after imitation: eval-opt {evaluate_and_keep_best(0):.3f}")
         checkpoint("last.pt")
+    elif args.init_from and eval_sets and state["iteration"] == 0:  # step 0 = the starting weights
+        progress.set_postfix_str(f"initial weights: eval-opt {evaluate_and_keep_best(0):.3f}")
 
     # The env is re-seeded per iteration block on resume: only the interrupted iteration is lost.
     stage_index, stage_args = args.stage(state["iteration"] + 1)
