@@ -10,6 +10,7 @@ from .cli import UsageError, _int_at_least, _Parser
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_CHECKPOINT = REPO / "models" / "default"
+DECODES = ("greedy", "sample", "beam", "lns")
 DEFAULT_DATA = REPO / "data"
 
 
@@ -20,7 +21,10 @@ def build_parser():
     parser.add_argument("--instances", "--data", dest="instances", nargs="+", default=None,
                         help="JSON / JSON Lines files, folders (their *.jsonl) or quoted glob patterns such as "
                              "'data/shifted/*.jsonl' (default: every data/*.jsonl); unlabelled ones are solved first")
-    parser.add_argument("--decode", default="greedy", help="greedy, or sample (best of --samples)")
+    parser.add_argument("--decode", default="greedy",
+                        help="greedy (the policy alone), sample (best of --samples), or beam / lns: solve --method gnn "
+                             "--search beam|lns with --time-limit per instance (starts from the naive plan)")
+    parser.add_argument("--time-limit", type=float, default=1.0, help="seconds per instance with --decode beam or lns")
     parser.add_argument("--samples", type=_int_at_least(1), default=8, help="decodes per instance with --decode sample")
     parser.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of sampled decoding")
     parser.add_argument("--out", default=None, help="folder for summary.json, table.md, results.csv and figures")
@@ -54,8 +58,10 @@ def expand_instance_args(items: list[str]) -> list[str]:
 
 
 def run(args) -> dict:
-    if args.decode not in ("greedy", "sample"):
-        raise UsageError(f"--decode: unknown mode {args.decode!r} (greedy or sample)")
+    if args.decode not in DECODES:
+        raise UsageError(f"--decode: unknown mode {args.decode!r} ({', '.join(DECODES)})")
+    if not (args.time_limit > 0 and args.time_limit < float("inf")):
+        raise UsageError(f"--time-limit: must be a finite number of seconds > 0, got {args.time_limit}")
     from .instance import InstanceError, load_instances
 
     files = expand_instance_args(args.instances) if args.instances else sorted(str(p) for p in DEFAULT_DATA.glob("*.jsonl"))
@@ -82,7 +88,7 @@ def run(args) -> dict:
         raise UsageError(str(exc)) from None
     instances = ensure_labels(instances, workers=args.workers)
     summary, rows = evaluate_policy(policy, instances, decode=args.decode, samples=args.samples, seed=args.seed,
-                                    sets=sets)
+                                    sets=sets, checkpoint=args.checkpoint, time_limit=args.time_limit)
     summary["checkpoint"] = str(args.checkpoint)
     summary["instance_files"] = files
     if args.out:

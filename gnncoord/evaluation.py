@@ -11,7 +11,7 @@ from statistics import median
 import numpy as np
 
 from .instance import Instance, atomic_write_bytes, atomic_write_text
-from .policy.decoding import best_of, optimality, run_policy
+from .policy.decoding import PolicyOutcome, best_of, optimality, run_policy
 
 
 def ensure_labels(instances: list[Instance], workers: int = 2) -> list[Instance]:
@@ -53,15 +53,21 @@ def worse_than_naive(policy_cost: float | None, naive_cost: float) -> bool:
 
 
 def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy", samples: int = 1,
-                    seed: int = 0, sets: list[str] | None = None) -> tuple[dict, list[dict]]:
+                    seed: int = 0, sets: list[str] | None = None, checkpoint=None,
+                    time_limit: float = 1.0) -> tuple[dict, list[dict]]:
     """``(summary, rows)``: SPEC section 6's summary keys plus per-group detail, one row per instance.
 
+    ``decode``: ``greedy`` (the policy alone), ``sample`` (best of ``samples``), or ``beam`` / ``lns``:
+    ``solve --method gnn --search ...`` with ``checkpoint`` and ``time_limit`` seconds per instance
+    (the search starts from the naive plan, so it is never worse than naive by construction).
     ``sets`` names the set (file) of every instance; with it, the summary also has ``sets``, one
     summary per set in order of first appearance."""
     if sets is not None and len(sets) != len(instances):
         raise ValueError(f"sets: {len(sets)} names for {len(instances)} instances")
     if decode == "greedy":
         outcomes = run_policy(policy, instances)
+    elif decode in ("beam", "lns"):
+        outcomes = searched(instances, decode, checkpoint, time_limit, seed)
     else:
         outcomes = best_of(policy, instances, samples=max(1, samples), seed=seed)
     rows = []
@@ -80,7 +86,17 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
             "naive_time_s": naive_time,
             "plan": out.plan,
         })
-    return summarise(rows, by_set=sets is not None, decode=decode, samples=samples), rows
+    summary = summarise(rows, by_set=sets is not None, decode=decode, samples=samples)
+    summary["time_limit_s"] = time_limit if decode in ("beam", "lns") else None
+    return summary, rows
+
+
+def searched(instances: list[Instance], search: str, checkpoint, time_limit: float, seed: int) -> list[PolicyOutcome]:
+    """``solve --method gnn --search`` on every instance, as decode outcomes (always a plan that arrives)."""
+    from .policy.solver import solve_gnn_many
+
+    results = solve_gnn_many(instances, checkpoint=checkpoint, time_limit=time_limit, seed=seed, search=search)
+    return [PolicyOutcome(r.plan, r.cost, True, r.time_s) for r in results]
 
 
 def _group(rows: list[dict]) -> dict:

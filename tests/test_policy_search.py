@@ -17,7 +17,6 @@ from gnncoord.solvers import solve
 from gnncoord.solvers.base import nominal_shortest_paths
 
 ROOT = Path(__file__).resolve().parents[1]
-# instances 6, 8 and 17 of this file: the greedy decode of models/default is 6-9% above the optimum
 SPARSE = load_instances(ROOT / "data" / "n30_a4_sparse_s10304.jsonl")
 
 
@@ -127,3 +126,17 @@ def test_cli_search_flag(tmp_path):
     record = json.loads(good.stdout)
     assert record["stats"]["search"] == "lns" and record["reached"]
     assert replay(hard_small(), record["plan"]).cost == pytest.approx(record["cost"])
+
+
+def test_evaluate_scores_the_search_and_it_is_never_worse_than_naive_or_greedy():
+    from gnncoord.evaluation import evaluate_policy
+    from gnncoord.policy.solver import load_policy
+
+    instances = load_instances(ROOT / "data" / "shifted" / "shifted_any_support_n5-30_a1-4_x40_s30010.jsonl")[:4]
+    policy = load_policy()
+    greedy, _ = evaluate_policy(policy, instances)
+    searched, rows = evaluate_policy(policy, instances, decode="lns", time_limit=0.3)
+    assert searched["time_limit_s"] == 0.3 and greedy["time_limit_s"] is None
+    assert searched["worse_than_naive_rate"] == 0.0 and searched["success_rate"] == 1.0
+    assert searched["mean_optimality"] >= greedy["mean_optimality"] - 1e-9
+    assert all(r["optimality"] <= 1.0 + 1e-9 for r in rows)
