@@ -102,7 +102,8 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, checkpoint, instances):
         (["--checkpoint", other, "--instances", good], "architecture"),
         (["--checkpoint", checkpoint, "--instances", tmp_path / "nope.jsonl"], "nope.jsonl"),
         (["--checkpoint", checkpoint, "--instances", bad_json], "bad.jsonl line 1"),
-        (["--checkpoint", checkpoint, "--instances", good, "--decode", "beam"], "--decode"),
+        (["--checkpoint", checkpoint, "--instances", good, "--decode", "bogus"], "--decode"),
+        (["--checkpoint", checkpoint, "--instances", good, "--decode", "lns", "--time-limit", "0"], "--time-limit"),
         (["--checkpoint", checkpoint, "--instances", good, "--samples", "0"], "--samples"),
     ]
     for args, words in cases:
