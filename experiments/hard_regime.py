@@ -33,7 +33,10 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data" / "hard"
 OUT = ROOT / "docs" / "results"
 #: The learned policy's methods: ``solve --method gnn`` with this ``search`` (``greedy``: the greedy decode alone).
-GNN_METHODS = {"gnn": "greedy", "gnn-sample": "sample", "gnn-beam": "beam", "gnn-lns": "lns"}
+GNN_METHODS = {"gnn": "greedy", "gnn-sample": "sample", "gnn-beam": "beam", "gnn-lns": "lns",
+               # gnn-lns's code with the policy switched off (no greedy seed, proposals or re-plans): a classical
+               # method, the ablation that says what the policy adds to gnn-lns
+               "lns-without-policy": "lns-without-policy"}
 METHODS = ("naive", "astar", "focal", "subteam", "mip", *GNN_METHODS)
 DEFAULT_CHECKPOINT = "models/default"
 #: ``checkpoint`` came last, so a CSV written before it still resumes (rows follow the file's own header).
@@ -237,8 +240,8 @@ def _best(summary: dict, cell: str, budget: float, methods) -> tuple[float, str]
 
 def policy_report(summary: dict, methods: list[str], cells: list[str], budgets: list[float]) -> list[str]:
     """The learned methods against the classical ones per cell and budget, and issue 16's targets."""
-    learned = [m for m in methods if m in GNN_METHODS]
-    classical = [m for m in methods if m not in GNN_METHODS and m != "naive"]
+    learned = [m for m in methods if m.startswith("gnn")]
+    classical = [m for m in methods if not m.startswith("gnn") and m != "naive"]
     if not learned or not classical:
         return []
     out = ["## The policy against the classical methods", "",

@@ -140,3 +140,12 @@ def test_evaluate_scores_the_search_and_it_is_never_worse_than_naive_or_greedy()
     assert searched["worse_than_naive_rate"] == 0.0 and searched["success_rate"] == 1.0
     assert searched["mean_optimality"] >= greedy["mean_optimality"] - 1e-9
     assert all(r["optimality"] <= 1.0 + 1e-9 for r in rows)
+
+
+def test_the_lns_ablation_never_asks_the_policy():
+    inst = hard_small()
+    result = policy_solver.solve_gnn(inst, time_limit=0.5, search="lns-without-policy", seed=0)
+    assert result.stats["lns_policy"] == 0 and result.stats["lns_interactions"] == 0
+    assert result.stats["source"] in ("naive", "lns")
+    assert replay(inst, result.plan).cost == pytest.approx(result.cost)
+    assert result.cost <= solve(inst, "naive").cost + 1e-9

@@ -20,8 +20,10 @@ from .decoding import run_policy
 from .features import build_batch, concat_batches
 from .network import GNNPolicy, evaluate_actions, repeat_encoding
 
-#: ``--search`` values of ``solve --method gnn``; ``greedy`` (one time-boxed greedy decode) serves experiments.
-SEARCHES = ("sample", "beam", "lns", "greedy")
+#: ``--search`` values of ``solve --method gnn``; ``greedy`` (one time-boxed greedy decode) and
+#: ``lns-without-policy`` (the same LNS with no greedy seed, no policy proposals or re-plans: the ablation
+#: that measures what the policy adds) serve experiments.
+SEARCHES = ("sample", "beam", "lns", "greedy", "lns-without-policy")
 #: Sampled decodes per round of ``sample`` (one batch of copies of the instance).
 SAMPLES_PER_ROUND = 8
 #: Beam search: first width, children per beam state (the greedy action and ``K - 1`` samples), widest round.
@@ -306,10 +308,11 @@ def union_find_groups(num_agents: int, pairs) -> list[tuple[int, ...]]:
 class _PolicyLNS:
     """The state of one LNS run: groups, the policy's interaction counts, and the re-planners."""
 
-    def __init__(self, policy, inst, best, tables, seed, generator):
+    def __init__(self, policy, inst, best, tables, seed, generator, use_policy=True):
         from ..solvers.subteam import _Decomposition, _Group  # reuses subteam's tables, exact group solves, composition
 
         self.policy, self.inst, self.best, self.tables, self.generator = policy, inst, best, tables, generator
+        self.use_policy = use_policy
         self.work = _Decomposition(inst, best, seed)
         self.Group = _Group
         N = inst.num_agents
@@ -378,7 +381,7 @@ class _PolicyLNS:
             outs = self.work.budget_outs
             found = self.work.solve(union, apart)
             settled = found is not None or self.work.budget_outs == outs  # a plan, or none cheaper than apart
-        if not settled:  # the policy's turn, or a search that ran out of its share
+        if not settled and self.use_policy:  # the policy's turn, or a search that ran out of its share
             found = self.policy_plan(union, apart)
         return found if found is not None and found.cost < apart - _tol(apart) else None
 
@@ -409,8 +412,10 @@ class _PolicyLNS:
 
 
 def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: SearchTables, *, seed: int = 0,
-               policy_plans=(), generator: torch.Generator | None = None) -> dict:
+               policy_plans=(), generator: torch.Generator | None = None, use_policy: bool = True) -> dict:
     """Policy-guided large-neighbourhood search over sub-teams until the incumbent's deadline.
+
+    ``use_policy=False`` is the ablation: no policy interactions, proposals or re-plans, A* only.
 
     SPEC section 7's composition rule: the plans of disjoint groups run one after another form a
     valid plan whose cost is the sum of theirs. The incumbent is a partition of the team into groups,
@@ -440,9 +445,9 @@ def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables:
     from ..solvers.subteam import EXACT_GROUP_SIZE, MAX_GROUP_SIZE, ORDER_TRIES, PARTNERS_PER_AGENT
 
     generator = generator or torch.Generator().manual_seed(seed)
-    lns = _PolicyLNS(policy, inst, best, tables, seed, generator)
+    lns = _PolicyLNS(policy, inst, best, tables, seed, generator, use_policy)
     work, N = lns.work, inst.num_agents
-    for plan in policy_plans:
+    for plan in policy_plans if use_policy else ():
         lns.observe(plan)
     lns.offer()
     # 1. pairs by proximity: each agent's best partners (whose paths pass the support nodes of its risky edges),
@@ -512,7 +517,7 @@ def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables:
                 rng.shuffle(order)
                 kept = lns.offer(order)
             else:
-                kept = lns.propose(agents, use_policy=rng.random() < LNS_POLICY_TRIES)
+                kept = lns.propose(agents, use_policy=use_policy and rng.random() < LNS_POLICY_TRIES)
         idle = 0 if kept else idle + 1
         if idle > 50 * N:
             break  # nothing left to find in these neighbourhoods

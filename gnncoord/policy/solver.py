@@ -36,7 +36,7 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "models" / "default"
 #: run to the end; beam and LNS keep time back. On data/hard the team's greedy decode rarely finishes in
 #: time and LNS's exact sub-team solves matter more (1 s on 100x16 and 200x32: mean gap 1.141 with 0.1,
 #: 1.167 with 0.3).
-GREEDY_SHARE = {"greedy": 1.0, "sample": 1.0, "beam": 0.5, "lns": 0.1}
+GREEDY_SHARE = {"greedy": 1.0, "sample": 1.0, "beam": 0.5, "lns": 0.1, "lns-without-policy": 0.0}
 
 _LOADED: dict[tuple[str, str], object] = {}
 _OBJECTIVE: dict[str, str] = {}
@@ -145,15 +145,17 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, seed: int, cri
     offer_naive(inst, best)
     tables = SearchTables(inst)
     greedy_deadline = started + GREEDY_SHARE[search] * (best.deadline - started)
-    first = run_policy(policy, [inst], greedy=True, deadline=greedy_deadline)[0]
-    best.offer_prefix(first.plan, tables, "greedy")
+    first = run_policy(policy, [inst], greedy=True, deadline=greedy_deadline)[0]  # no step when the share is 0
+    if search != "lns-without-policy":
+        best.offer_prefix(first.plan, tables, "greedy")
     stats = {"search": search, **_greedy_stats(inst, first, tables), "greedy_s": round(time.perf_counter() - started, 4)}
     generator = torch.Generator().manual_seed(seed)
     if search == "beam":
         stats.update(beam_search(policy, inst, best, tables, seed=seed, score="critic" if critic else "naive",
                                  max_width=beam_max_width))
-    elif search == "lns":
-        stats.update(lns_search(policy, inst, best, tables, seed=seed, policy_plans=[first.plan], generator=generator))
+    elif search in ("lns", "lns-without-policy"):
+        stats.update(lns_search(policy, inst, best, tables, seed=seed, policy_plans=[first.plan], generator=generator,
+                                use_policy=search == "lns"))
     if search in ("beam", "lns") and not first.reached and len(first.plan) < default_max_steps(inst) \
             and not best.expired() and not best.solved():
         # the search left time and the clock had stopped the greedy decode: it runs again with the rest
