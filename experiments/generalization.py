@@ -23,7 +23,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from gnncoord import load_instances  # noqa: E402
+from gnncoord import load_instances, save_instances  # noqa: E402
 from gnncoord.datasets import label_all  # noqa: E402
 from gnncoord.evaluation import evaluate_policy, markdown_table  # noqa: E402
 from gnncoord.generator import DENSITIES, generate, generate_grid  # noqa: E402
@@ -64,7 +64,7 @@ def cached(name: str, build, workers: int) -> list:
     if path.exists():
         return load_instances(path)
     labelled = label_all(build(), workers=workers, desc=f"labelling {name}")
-    atomic_write_text(path, "".join(json.dumps(i.to_dict()) + "\n" for i in labelled))
+    save_instances(path, labelled)
     return labelled
 
 

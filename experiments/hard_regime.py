@@ -214,28 +214,27 @@ def markdown(rows, summary, cells, methods, budgets, args, elapsed, commit) -> s
 TARGETS = (("100x16", 10.0, 1.10), ("200x32", 10.0, 1.15), ("100x16", 1.0, 1.20))
 
 
-def target_report(summary: dict, methods: list[str]) -> list[str]:
-    """Each target against the best single method of its cell and budget."""
-    out = ["## Targets (issue 14)", "", "| cell | budget | target mean gap | best method | its mean gap | met | "
-           "no worse than naive |", "|---|---|---|---|---|---|---|"]
-    for cell, budget, target in TARGETS:
-        ranked = sorted((s["mean_gap"], m, s) for m in methods if m != "naive"
-                        for s in [summary.get((cell, m, budget))]
-                        if s and s["mean_gap"] is not None and s["solved"] == s["instances"])
-        if not ranked:
-            out.append(f"| {cell} | {budget:g} s | {target:.2f} | not run | | | |")
-            continue
-        gap, method, stats = ranked[0]
-        out.append(f"| {cell} | {budget:g} s | {target:.2f} | {method} | {gap:.3f} | {'yes' if gap <= target else 'no'} "
-                   f"| {100 * stats['no_worse']:.0f}% |")
-    return out + [""]
-
-
 def _best(summary: dict, cell: str, budget: float, methods) -> tuple[float, str] | None:
     """The lowest mean gap among ``methods`` that planned every instance of the cell at the budget."""
     ranked = sorted((s["mean_gap"], m) for m in methods for s in [summary.get((cell, m, budget))]
                     if s and s["mean_gap"] is not None and s["solved"] == s["instances"])
     return ranked[0] if ranked else None
+
+
+def target_report(summary: dict, methods: list[str]) -> list[str]:
+    """Each target against the best single method of its cell and budget."""
+    out = ["## Targets (issue 14)", "", "| cell | budget | target mean gap | best method | its mean gap | met | "
+           "no worse than naive |", "|---|---|---|---|---|---|---|"]
+    for cell, budget, target in TARGETS:
+        best = _best(summary, cell, budget, [m for m in methods if m != "naive"])
+        if best is None:
+            out.append(f"| {cell} | {budget:g} s | {target:.2f} | not run | | | |")
+            continue
+        gap, method = best
+        stats = summary[(cell, method, budget)]
+        out.append(f"| {cell} | {budget:g} s | {target:.2f} | {method} | {gap:.3f} | {'yes' if gap <= target else 'no'} "
+                   f"| {100 * stats['no_worse']:.0f}% |")
+    return out + [""]
 
 
 def policy_report(summary: dict, methods: list[str], cells: list[str], budgets: list[float]) -> list[str]:

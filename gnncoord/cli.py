@@ -300,13 +300,13 @@ def cmd_make_eval_set(args) -> int:
         raise UsageError("make-eval-set: --families needs --shifted")
     if args.hard:
         from .families import MIN_NODES
-        from .hard_datasets import HARD_AGENTS, HARD_NODES, PER_FAMILY, make_hard_suite
+        from .hard_datasets import DEFAULT_LABEL_BUDGET, HARD_AGENTS, HARD_NODES, PER_FAMILY, make_hard_suite
 
         nodes = args.nodes or HARD_NODES
         if min(nodes) < MIN_NODES:
             raise UsageError(f"make-eval-set --hard: --nodes must be >= {MIN_NODES}, got {min(nodes)}")
         paths = make_hard_suite(args.out_dir or "data/hard", nodes=nodes, agents=args.agents or HARD_AGENTS,
-                                per_family=args.count or PER_FAMILY, budget=args.label_budget or 5.0,
+                                per_family=args.count or PER_FAMILY, budget=args.label_budget or DEFAULT_LABEL_BUDGET,
                                 workers=args.workers, resume=args.resume)
         for path in paths:
             print(f"wrote {path}")

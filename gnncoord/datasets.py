@@ -12,14 +12,13 @@ bounds its sizes or redraws instances.
 
 from __future__ import annotations
 
-import json
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from .generator import DENSITIES, generate
-from .instance import Instance, atomic_write_text
+from .instance import Instance, save_instances
 
 #: Eval seeds start here; training streams are drawn from ``default_rng(train seed)`` and never use them.
 EVAL_SEED_BASE = 10_000
@@ -70,7 +69,7 @@ def make_eval_set(nodes: int, agents: int, density: str, count: int, seed: int, 
     instances = [inst.with_meta(seed=seed, index=i, density=density) for i, inst in enumerate(instances)]
     labelled = label_all(instances, workers, desc=f"n{nodes} a{agents} {density}")
     path = cell_path(out_dir, nodes, agents, density, seed)
-    atomic_write_text(path, "".join(json.dumps(inst.to_dict()) + "\n" for inst in labelled))
+    save_instances(path, labelled)
     return path
 
 
@@ -195,6 +194,6 @@ def make_shifted_sets(out_dir: str | Path = "data/shifted", count: int = SHIFTED
         instances = shifted_instances(family, count, seed)
         labelled = [with_naive(inst) for inst in label_all(instances, workers, desc=f"shifted {family}")]
         path = shifted_path(out_dir, family, count, seed)
-        atomic_write_text(path, "".join(json.dumps(inst.to_dict()) + "\n" for inst in labelled))
+        save_instances(path, labelled)
         paths.append(path)
     return paths

@@ -67,7 +67,7 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
     if decode == "greedy":
         outcomes = run_policy(policy, instances)
     elif decode in ("beam", "lns"):
-        outcomes = searched(instances, decode, checkpoint, time_limit, seed)
+        outcomes = searched(instances, decode, checkpoint, time_limit, seed, str(policy.device))
     else:
         outcomes = best_of(policy, instances, samples=max(1, samples), seed=seed)
     rows = []
@@ -91,11 +91,13 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
     return summary, rows
 
 
-def searched(instances: list[Instance], search: str, checkpoint, time_limit: float, seed: int) -> list[PolicyOutcome]:
+def searched(instances: list[Instance], search: str, checkpoint, time_limit: float, seed: int,
+             device: str = "cpu") -> list[PolicyOutcome]:
     """``solve --method gnn --search`` on every instance, as decode outcomes (always a plan that arrives)."""
     from .policy.solver import solve_gnn_many
 
-    results = solve_gnn_many(instances, checkpoint=checkpoint, time_limit=time_limit, seed=seed, search=search)
+    results = solve_gnn_many(instances, checkpoint=checkpoint, device=device, time_limit=time_limit, seed=seed,
+                             search=search)
     return [PolicyOutcome(r.plan, r.cost, True, r.time_s) for r in results]
 
 

@@ -4,14 +4,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import scaled
+from conftest import make, scaled
 
 from gnncoord.dynamics import joint_step
 from gnncoord.envs import BatchedTeamCoordEnv, InstanceSampler
 from gnncoord.generator import generate
 from gnncoord.solvers import solve
 from gnncoord.solvers.bounds import baseline_lower_bound, joint_heuristic
-from gnncoord.training.cost_signal import CostSignal, cost_tables
+from gnncoord.training.cost_signal import CostSignal, CostTables
 from gnncoord.training.ppo import Args, train
 
 
@@ -43,11 +43,14 @@ def test_the_return_of_a_finished_plan_is_minus_its_excess_over_the_bound(seed):
 
 def test_the_bound_tables_agree_with_the_solvers_bound():
     inst = generate(None, 3, num_nodes=12, num_agents=4, common_endpoints=False, support_cost=0.2)
-    tables = cost_tables(inst)
+    tables = CostTables(inst)
     rng = np.random.default_rng(0)
     for _ in range(10):
         pos = rng.integers(inst.num_nodes, size=inst.num_agents)
-        assert tables.lower_bound(pos) * tables.scale == pytest.approx(joint_heuristic(inst, pos))
+        assert tables.lower_bound(pos) == pytest.approx(joint_heuristic(inst, pos))
+    # a free supported crossing (c~ = 0, c' = 0) is a zero-weight edge, which the sparse graph must keep
+    free = make(4, [(0, 1, 1.0), (1, 2, 2.0), (2, 3, 1.0)], [(1, 2, 0.0, (1, 0))], starts=(0, 1), goals=(3, 3))
+    assert CostTables(free).lower_bound(np.array([0, 1])) == pytest.approx(joint_heuristic(free, [0, 1])) == 3.0
 
 
 def test_scaling_every_cost_changes_no_reward():

@@ -12,9 +12,10 @@ from gnncoord.dynamics import action_mask, joint_step, replay
 from gnncoord.families import generate_family
 from gnncoord.instance import load_instances
 from gnncoord.policy import solver as policy_solver
-from gnncoord.policy.search import SearchTables, complete_naively, interactions, union_find_groups
+from gnncoord.policy.search import complete_naively, interactions, union_find_groups
 from gnncoord.solvers import solve
 from gnncoord.solvers.base import nominal_shortest_paths
+from gnncoord.training.cost_signal import CostTables
 
 ROOT = Path(__file__).resolve().parents[1]
 SPARSE = load_instances(ROOT / "data" / "n30_a4_sparse_s10304.jsonl")
@@ -47,7 +48,7 @@ def test_complete_naively_costs_the_prefix_plus_nominal_distances(inst, steps):
     dist = nominal_shortest_paths(inst)[0]
     home = sum(dist[v, g] for v, g in zip(before.positions[-1], inst.goals))
     assert after.reached and after.cost == pytest.approx(before.cost + home)
-    assert SearchTables(inst).naive_to_go(before.positions[-1]) == pytest.approx(home)
+    assert CostTables(inst).naive_to_go(before.positions[-1]) == pytest.approx(home)
     if steps == 0:
         assert after.cost == pytest.approx(solve(inst, "naive").cost)
 

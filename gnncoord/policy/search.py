@@ -14,8 +14,8 @@ from ..dynamics import joint_step, replay
 from ..envs.sampling import default_max_steps
 from ..instance import Instance
 from ..solvers.anytime import Incumbent
-from ..solvers.base import PROOF_TOLERANCE, SolveResult, finish, nominal_shortest_paths, path_from_row, walk_plan
-from ..training.cost_signal import cost_tables
+from ..solvers.base import PROOF_TOLERANCE, SolveResult, finish, walk_plan
+from ..training.cost_signal import CostTables
 from .decoding import run_policy
 from .features import build_batch, concat_batches
 from .network import GNNPolicy, evaluate_actions, repeat_encoding
@@ -44,45 +44,17 @@ def _tol(x: float) -> float:
 
 
 # ---------------------------------------------------------------------- completion
-class SearchTables:
-    """Per-instance distance tables: the bound and nominal distances to each agent's goal, and paths home."""
-
-    def __init__(self, inst: Instance):
-        self.inst = inst
-        t = cost_tables(inst)
-        self.scale = t.scale
-        self.bound = t.bound * t.scale  # (N, n) d_w(v, g_k), cost units
-        self.naive = t.naive * t.scale  # (N, n) d_c(v, g_k), cost units
-        self.agents = np.arange(inst.num_agents)
-        goals = sorted(set(inst.goals))
-        self._goal_row = {g: i for i, g in enumerate(goals)}
-        self._pred = nominal_shortest_paths(inst, sources=goals)[1]
-
-    def lower_bound(self, positions: np.ndarray) -> np.ndarray:
-        """``(...)`` baseline bound of the joint positions ``(..., N)``: sum of ``d_w`` to the goals."""
-        return self.bound[self.agents, positions].sum(axis=-1)
-
-    def naive_to_go(self, positions: np.ndarray) -> np.ndarray:
-        """``(...)`` cost of finishing naively from ``(..., N)``: sum of nominal distances to the goals."""
-        return self.naive[self.agents, positions].sum(axis=-1)
-
-    def path_home(self, k: int, v: int) -> list[int]:
-        """Agent ``k``'s nominal shortest path ``v .. g_k`` (graphs are undirected: the goal's tree reversed)."""
-        g = self.inst.goals[k]
-        return path_from_row(self._pred[self._goal_row[g]], g, int(v))[::-1]
-
-
-def complete_naively(inst: Instance, plan, tables: SearchTables | None = None) -> list[list[int]]:
+def complete_naively(inst: Instance, plan, tables: CostTables | None = None) -> list[list[int]]:
     """``plan`` followed by every agent not on its goal walking its nominal shortest path home (all at
     once, nobody supporting): its replayed cost is the plan's plus the sum of those nominal distances."""
-    tables = tables or SearchTables(inst)
+    tables = tables or CostTables(inst)
     plan = [[int(a) for a in step] for step in plan]
     final = replay(inst, plan).positions[-1]
     paths = [tables.path_home(k, v) for k, v in enumerate(final)]
     return plan + (walk_plan(paths) if any(len(p) > 1 for p in paths) else [])
 
 
-def completed_cost(inst: Instance, plan, tables: SearchTables) -> tuple[float, bool]:
+def completed_cost(inst: Instance, plan, tables: CostTables) -> tuple[float, bool]:
     """The replayed cost of ``plan`` once completed naively, and whether it reached the goals by itself."""
     rep = replay(inst, plan)
     if rep.reached:
@@ -107,7 +79,7 @@ class PolicyIncumbent(Incumbent):
             self.source = source
         return kept
 
-    def offer_prefix(self, plan, tables: SearchTables, source: str) -> bool:
+    def offer_prefix(self, plan, tables: CostTables, source: str) -> bool:
         """Offer a policy plan, completed naively when it stops short of the goals; skipped unless cheaper."""
         cost, reached = completed_cost(self.inst, plan, tables)
         if cost >= self.cost - _tol(self.cost):
@@ -132,7 +104,7 @@ def offer_naive(inst: Instance, best: PolicyIncumbent) -> None:
 
 
 # ---------------------------------------------------------------------- sample
-def sample_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: SearchTables,
+def sample_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: CostTables,
                   generator: torch.Generator) -> dict:
     """Batches of :data:`SAMPLES_PER_ROUND` sampled decodes until the incumbent's deadline."""
     samples = 0
@@ -148,7 +120,7 @@ def sample_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tabl
 
 
 # ---------------------------------------------------------------------- beam
-def beam_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: SearchTables, *, seed: int = 0,
+def beam_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: CostTables, *, seed: int = 0,
                 score: str = "critic", width: int = BEAM_WIDTH, children: int = BEAM_CHILDREN,
                 max_width: int = BEAM_MAX_WIDTH) -> dict:
     """Beam search over joint states, rounds of widths ``width, 2 width, ...`` up to ``max_width`` while time remains.
@@ -398,7 +370,7 @@ class _PolicyLNS:
         if time.perf_counter() < deadline:
             outcomes += run_policy(self.policy, [sub] * LNS_POLICY_SAMPLES, greedy=False, generator=self.generator,
                                    deadline=deadline)
-        sub_tables = SearchTables(sub)
+        sub_tables = CostTables(sub)
         found = None
         for o in outcomes:
             self.observe(o.plan, agents, sub)
@@ -411,7 +383,7 @@ class _PolicyLNS:
         return self.Group(agents, found[0], found[1])
 
 
-def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: SearchTables, *, seed: int = 0,
+def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: CostTables, *, seed: int = 0,
                policy_plans=(), generator: torch.Generator | None = None, use_policy: bool = True) -> dict:
     """Policy-guided large-neighbourhood search over sub-teams until the incumbent's deadline.
 

@@ -16,13 +16,13 @@ from ..instance import Instance
 from ..solvers.anytime import DEFAULT_TIME_LIMIT, validate_time_limit
 from ..solvers.base import SolveResult, SolverInputError
 from ..threads import single_thread
+from ..training.cost_signal import CostTables
 from .decoding import run_policy
 from .search import (
     BEAM_MAX_WIDTH,
     SAMPLES_PER_ROUND,  # noqa: F401  (re-exported: the sampling batch size)
     SEARCHES,
     PolicyIncumbent,
-    SearchTables,
     beam_search,
     completed_cost,
     lns_search,
@@ -122,7 +122,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
             share = (time.perf_counter() - started) / max(len(instances), 1)
             results = []
             for inst, first in zip(instances, greedy):
-                best, tables = PolicyIncumbent(inst, float("inf"), time.perf_counter() - share), SearchTables(inst)
+                best, tables = PolicyIncumbent(inst, float("inf"), time.perf_counter() - share), CostTables(inst)
                 offer_naive(inst, best)
                 best.offer_prefix(first.plan, tables, "greedy")
                 results.append(best.result_of_policy({"search": search, **_greedy_stats(inst, first, tables),
@@ -132,7 +132,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
         return [_solve_one(policy, inst, search, limit, seed, critic, beam_max_width) for inst in instances]
 
 
-def _greedy_stats(inst: Instance, first, tables: SearchTables) -> dict:
+def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
     """What the greedy decode did alone: its cost (None unless it reached the goals) and its naive completion's."""
     return {"greedy_cost": first.cost, "greedy_reached": first.reached, "greedy_steps": len(first.plan),
             "greedy_completed_cost": completed_cost(inst, first.plan, tables)[0]}
@@ -143,11 +143,11 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, seed: int, cri
     started = time.perf_counter()
     best = PolicyIncumbent(inst, limit, started)
     offer_naive(inst, best)
-    tables = SearchTables(inst)
+    tables = CostTables(inst)
     greedy_deadline = started + GREEDY_SHARE[search] * (best.deadline - started)
-    first = run_policy(policy, [inst], greedy=True, deadline=greedy_deadline)[0]  # no step when the share is 0
-    if search != "lns-without-policy":
-        best.offer_prefix(first.plan, tables, "greedy")
+    # a share of 0 (the ablation) decodes no step: the empty prefix's naive completion never beats naive
+    first = run_policy(policy, [inst], greedy=True, deadline=greedy_deadline)[0]
+    best.offer_prefix(first.plan, tables, "greedy")
     stats = {"search": search, **_greedy_stats(inst, first, tables), "greedy_s": round(time.perf_counter() - started, 4)}
     generator = torch.Generator().manual_seed(seed)
     if search == "beam":

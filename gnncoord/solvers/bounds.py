@@ -34,6 +34,12 @@ def heuristic_weights(inst: Instance) -> dict[tuple[int, int], float]:
     return weights
 
 
+def heuristic_weight_array(inst: Instance, weights: dict[tuple[int, int], float] | None = None) -> np.ndarray:
+    """:func:`heuristic_weights` as an array per edge id (``inst.edges`` order), for scipy's graph routines."""
+    weights = heuristic_weights(inst) if weights is None else weights
+    return np.array([weights[(u, v)] for u, v, _ in inst.edges], dtype=np.float64)
+
+
 def distances_to(inst: Instance, goal: int, weights: dict[tuple[int, int], float]) -> list[float]:
     """Single-source Dijkstra on the (undirected) EG with per-edge ``weights``.
 
@@ -44,8 +50,7 @@ def distances_to(inst: Instance, goal: int, weights: dict[tuple[int, int], float
     if n > _SCIPY_FROM_NODES:
         from .base import nominal_shortest_paths  # base imports this module
 
-        ws = np.array([weights[(u, v)] for u, v, _ in inst.edges], dtype=np.float64)
-        return nominal_shortest_paths(inst, ws, sources=[goal])[0][0].tolist()
+        return nominal_shortest_paths(inst, heuristic_weight_array(inst, weights), sources=[goal])[0][0].tolist()
     adjacency: list[list[tuple[int, float]]] = [[] for _ in range(n)]
     for (u, v), w in weights.items():
         adjacency[u].append((v, w))

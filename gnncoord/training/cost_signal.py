@@ -28,51 +28,45 @@ path assumption that improper policies cost infinity fails when waits cost nothi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
 
 from ..instance import Instance
-from ..solvers.base import cost_graph
+from ..solvers.base import nominal_shortest_paths, path_from_row
+from ..solvers.bounds import heuristic_weight_array
 
 TRUNCATION_MODES = ("complete", "bootstrap")
 
 
-@dataclass(frozen=True)
 class CostTables:
-    """Per-agent distance tables of one instance, in units of its mean edge cost."""
+    """Per-agent distances to the goals of one instance, in cost units: the baseline bound's and the
+    nominal ones, with each goal's nominal shortest-path tree (two Dijkstra runs per distinct goal).
 
-    scale: float  # mean nominal edge cost
-    bound: np.ndarray  # (N, n): d_w(v, g_k) / scale, the baseline bound's per-agent distances
-    naive: np.ndarray  # (N, n): d_c(v, g_k) / scale, nominal (unsupported) distances
+    ``lower_bound`` / ``naive_to_go`` take joint positions ``(..., N)`` and return ``(...)``.
+    """
 
-    def lower_bound(self, positions: np.ndarray) -> float:
-        return float(self.bound[np.arange(len(positions)), positions].sum())
+    def __init__(self, inst: Instance):
+        self.inst = inst
+        self.scale = float(inst.edge_cost.mean()) if inst.num_edges else 1.0  # mean nominal edge cost
+        distinct, row = np.unique(np.asarray(inst.goals, dtype=np.int64), return_inverse=True)
+        self._agents = np.arange(inst.num_agents)
+        self._tree_of_agent = row
+        bound, _ = nominal_shortest_paths(inst, heuristic_weight_array(inst), sources=distinct.tolist())
+        naive, self._pred = nominal_shortest_paths(inst, sources=distinct.tolist())
+        self.bound = bound[row]  # (N, n) d_w(v, g_k)
+        self.naive = naive[row]  # (N, n) d_c(v, g_k)
 
-    def naive_to_go(self, positions: np.ndarray) -> float:
-        return float(self.naive[np.arange(len(positions)), positions].sum())
+    def lower_bound(self, positions: np.ndarray):
+        """Baseline bound of joint positions: the sum of ``d_w`` to the goals."""
+        return self.bound[self._agents, positions].sum(axis=-1)
 
+    def naive_to_go(self, positions: np.ndarray):
+        """Cost of finishing naively from joint positions: the sum of nominal distances to the goals."""
+        return self.naive[self._agents, positions].sum(axis=-1)
 
-def bound_edge_weights(inst: Instance) -> np.ndarray:
-    """``w_e = min(c_e, c~_e + c' / (N - 1))`` per edge id (``c_e`` for one agent): the baseline bound's weights."""
-    cost = inst.edge_cost.astype(np.float64)
-    if inst.num_agents < 2:
-        return cost
-    shared = inst.edge_reduced_cost + inst.support_cost / (inst.num_agents - 1)
-    return np.where(inst.edge_risky, np.minimum(cost, shared), cost)
-
-
-def cost_tables(inst: Instance) -> CostTables:
-    """Both distance tables of ``inst`` (two Dijkstra runs per distinct goal)."""
-    scale = float(inst.edge_cost.mean()) if inst.num_edges else 1.0
-    goals = np.asarray(inst.goals, dtype=np.int64)
-    distinct, row = np.unique(goals, return_inverse=True)
-    weights = bound_edge_weights(inst)
-    # Zero-weight edges would vanish from a sparse matrix; the bound stays valid with a tiny floor.
-    bound = dijkstra(cost_graph(inst, np.maximum(weights, 1e-12)), directed=True, indices=distinct)
-    naive = dijkstra(cost_graph(inst, inst.edge_cost), directed=True, indices=distinct)
-    return CostTables(scale, bound[row] / scale, naive[row] / scale)
+    def path_home(self, k: int, v: int) -> list[int]:
+        """Agent ``k``'s nominal shortest path ``v .. g_k`` (graphs are undirected: the goal's tree reversed)."""
+        g = self.inst.goals[k]
+        return path_from_row(self._pred[self._tree_of_agent[k]], g, int(v))[::-1]
 
 
 class CostSignal:
@@ -89,7 +83,7 @@ class CostSignal:
         if hit is None or hit[0] is not inst:
             if len(self._cache) > 4096:
                 self._cache.clear()
-            hit = (inst, cost_tables(inst))
+            hit = (inst, CostTables(inst))
             self._cache[id(inst)] = hit
         return hit[1]
 
@@ -107,13 +101,12 @@ class CostSignal:
             t = self.tables(inst)
             N = inst.num_agents
             p0, p1 = before[b, :N], after[b, :N]
-            lb_after = 0.0 if terminated[b] else t.lower_bound(p1)
-            r = -team_cost[b] / t.scale + t.lower_bound(p0) - lb_after
+            lb_after = 0.0 if terminated[b] else float(t.lower_bound(p1))
+            r = -team_cost[b] + float(t.lower_bound(p0)) - lb_after
             if truncated[b] and self.truncation == "complete":
-                to_go = t.naive_to_go(p1)
-                r -= to_go - lb_after
-                completion[b] = to_go * t.scale
-            rewards[b] = r
+                completion[b] = float(t.naive_to_go(p1))
+                r -= completion[b] - lb_after
+            rewards[b] = r / t.scale
         return rewards, completion
 
     def plan_values(self, inst: Instance, states: list[np.ndarray], team_costs: list[float]) -> list[float]:
@@ -122,5 +115,5 @@ class CostSignal:
         values, to_go = [], 0.0
         for state, cost in zip(reversed(states), reversed(team_costs)):
             to_go += cost
-            values.append(-(to_go / t.scale - t.lower_bound(np.asarray(state))))
+            values.append(-(to_go - float(t.lower_bound(np.asarray(state)))) / t.scale)
         return values[::-1]
