@@ -1,6 +1,7 @@
 """The generalisation study: the shipped GNN policy against exact solutions, far beyond its training sizes.
 
     python experiments/generalization.py [--checkpoint models/default] [--per-cell 20] [--out docs/results]
+                                          [--workers K | --ray ADDRESS]
 
 Evaluates on (all instances generated here with fixed seeds and labelled with astar, cached in
 ``data/generalization/``): random EGs of 5-50 nodes x 1-6 agents (densities cycled), 4-neighbour grids
@@ -26,6 +27,7 @@ sys.path.insert(0, str(REPO))
 from gnncoord import load_instances, save_instances  # noqa: E402
 from gnncoord.datasets import label_all  # noqa: E402
 from gnncoord.evaluation import evaluate_policy, markdown_table  # noqa: E402
+from gnncoord.executor import ExecutorError, add_engine_arguments, executor_from_args  # noqa: E402
 from gnncoord.generator import DENSITIES, generate, generate_grid  # noqa: E402
 from gnncoord.instance import atomic_write_bytes, atomic_write_text  # noqa: E402
 from gnncoord.plots import examples_figure, generalization_figure, optimality_time_figure  # noqa: E402
@@ -58,12 +60,12 @@ def grid_family(per_cell: int) -> list:
     return out
 
 
-def cached(name: str, build, workers: int) -> list:
+def cached(name: str, build, engine) -> list:
     """Labelled instances from ``data/generalization/<name>.jsonl``, built and labelled once."""
     path = REPO / "data" / "generalization" / f"{name}.jsonl"
     if path.exists():
         return load_instances(path)
-    labelled = label_all(build(), workers=workers, desc=f"labelling {name}")
+    labelled = label_all(build(), engine, desc=f"labelling {name}")
     save_instances(path, labelled)
     return labelled
 
@@ -96,26 +98,32 @@ def section(title: str, summary: dict, command_note: str = "") -> str:
             f"{markdown_table(summary)}\n")
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", default=str(REPO / "models" / "default"))
     parser.add_argument("--per-cell", type=int, default=20)
     parser.add_argument("--out", default=str(REPO / "docs" / "results"))
-    parser.add_argument("--workers", type=int, default=2)
-    args = parser.parse_args()
+    add_engine_arguments(parser, default_workers=2, what="labelling")
+    args = parser.parse_args(argv)
     started = time.perf_counter()
     policy, data = load_checkpoint(args.checkpoint)
     train_args = data["args"]
     train_range = (train_args["min_nodes"], train_args["max_nodes"])
 
-    families = {
-        "random": cached(f"random_n5-50_a1-6_x{args.per_cell}_s{SEED}", lambda: random_family(args.per_cell),
-                         args.workers),
-        "grid": cached(f"grid_3x4-7x7_a2-4_x{args.per_cell}_s{SEED + 1}", lambda: grid_family(args.per_cell),
-                       args.workers),
-        "paper": cached("paper_graphs", lambda: load_instances(REPO.parent / "shared" / "benchmarks" /
-                                                               "paper_graphs.jsonl"), args.workers),
-    }
+    try:
+        engine = executor_from_args(args)
+    except ExecutorError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    with engine:
+        families = {
+            "random": cached(f"random_n5-50_a1-6_x{args.per_cell}_s{SEED}", lambda: random_family(args.per_cell),
+                             engine),
+            "grid": cached(f"grid_3x4-7x7_a2-4_x{args.per_cell}_s{SEED + 1}", lambda: grid_family(args.per_cell),
+                           engine),
+            "paper": cached("paper_graphs", lambda: load_instances(REPO.parent / "shared" / "benchmarks" /
+                                                                   "paper_graphs.jsonl"), engine),
+        }
     out = Path(args.out)
     results = {}
     for name, instances in families.items():

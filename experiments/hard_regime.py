@@ -20,12 +20,12 @@ import statistics
 import sys
 import time
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 # experiments/ is on sys.path when a script here runs
 from table1 import current_commit, machine
 
+from gnncoord.executor import ExecutorError, add_engine_arguments, executor_from_args
 from gnncoord.instance import InstanceError, atomic_write_text, load_instances
 from gnncoord.solvers import SOLVERS, BudgetExceeded, solve
 
@@ -181,7 +181,7 @@ def markdown(rows, summary, cells, methods, budgets, args, elapsed, commit) -> s
              f"({elapsed / 60:.1f} min of wall time for the runs it made). Rows by the commit that measured them: "
              + ", ".join(f"{c}: {k}" for c, k in sorted(Counter(r.get("commit") or "unknown" for r in rows).items()))
              + " (`--resume` keeps earlier rows).",
-             f"- Machine: {machine()}; {args.workers} run(s) at a time, each method single-threaded.",
+             f"- Machine: {machine()}; runs on {args.engine}, each method single-threaded.",
              "- Instances: `data/hard/` (`gnncoord make-eval-set --hard`): per cell one roadmap, one obstacle grid "
              "and one random graph with paid support (c' = 0.2); per-agent starts and goals with shared hubs.",
              "- Gap = cost / LB, LB the instance's strongest proved lower bound (its data/hard label or any bound "
@@ -356,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", type=parse_only, action="append", default=[],
                         help="BUDGET=CELL,CELL: run that budget on these cells only (e.g. 60=100x8,100x16)")
     parser.add_argument("--cells", type=parse_cell, nargs="+", default=None, help="cells to run (default all)")
-    parser.add_argument("--workers", type=int, default=2, help="runs at a time")
+    add_engine_arguments(parser, default_workers=2, what="runs (each single-threaded)")
     parser.add_argument("--figure-budget", type=float, default=10.0,
                         help="the figure plots the anytime traces of the runs with this budget")
     parser.add_argument("--name", default="hard_regime", help="output name under docs/results/")
@@ -375,8 +375,8 @@ def main(argv: list[str] | None = None) -> int:
     if any(m in GNN_METHODS for m in methods) and not checkpoint_path(args.checkpoint).exists():
         print(f"error: --checkpoint {args.checkpoint}: no such checkpoint", file=sys.stderr)
         return 2
-    if any(not (b > 0 and math.isfinite(b)) for b in args.budgets) or args.workers < 1:
-        print("error: --budgets must be finite numbers > 0 and --workers >= 1", file=sys.stderr)
+    if any(not (b > 0 and math.isfinite(b)) for b in args.budgets):
+        print("error: --budgets must be finite numbers > 0", file=sys.stderr)
         return 2
     files = sorted(Path(args.data).glob("hard_*.jsonl"))
     if not files:
@@ -413,16 +413,18 @@ def main(argv: list[str] | None = None) -> int:
     done = {key(r) for r in load_rows(csv_path)}
     todo = [j for j in jobs if job_key(j) not in done]
     todo.sort(key=lambda j: -j[2])  # longest first: the pool ends with short runs
-    from tqdm import tqdm
-
+    try:
+        engine = executor_from_args(args)
+    except ExecutorError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     started = time.perf_counter()
-    print(f"{len(todo)} runs to make ({len(jobs) - len(todo)} kept), about "
-          f"{sum(j[2] for j in todo) / args.workers / 60:.0f} min at most", file=sys.stderr)
-    with ProcessPoolExecutor(max_workers=args.workers) as pool, tqdm(total=len(todo), desc="hard regime") as bar:
-        futures = [pool.submit(run_one, j) for j in todo]
-        for future in as_completed(futures):
-            append_row(csv_path, future.result())
-            bar.update()
+    print(f"{len(todo)} runs to make ({len(jobs) - len(todo)} kept) on {engine.description}, about "
+          f"{sum(j[2] for j in todo) / engine.slots / 60:.0f} min at most", file=sys.stderr)
+    with engine:
+        for row in engine.imap(run_one, todo, desc="hard regime"):
+            append_row(csv_path, row)  # one row per finished run: an interrupted run keeps them (--resume)
+    args.engine = engine.description
     elapsed = time.perf_counter() - started
 
     rows = load_rows(csv_path)

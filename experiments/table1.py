@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from gnncoord import load_instances
+from gnncoord.executor import ExecutorError, add_engine_arguments, executor_from_args
 from gnncoord.instance import atomic_write_bytes, atomic_write_text
 from gnncoord.solvers import BudgetExceeded, solve
 
@@ -111,6 +112,14 @@ def run_cell(inst, method: str, cap: float, seed: int, overrides: dict | None = 
     if not result.reached:
         return {"status": "failed", "time_s": result.time_s, "cost": None}
     return {"status": "ok", "time_s": result.time_s, "cost": result.cost}
+
+
+def run_cell_job(job: tuple) -> dict:
+    """:func:`run_cell` on one (instance line, method, cap, seed, overrides) job, on any engine."""
+    from gnncoord.instance import Instance
+
+    line, method, cap, seed, overrides = job
+    return run_cell(Instance.from_dict(line), method, cap, seed, overrides)
 
 
 def load_done(path: Path) -> dict:
@@ -274,6 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--resume", action="store_true", help="keep cells already in the CSV")
     parser.add_argument("--redo", default="", help="with --resume: comma-separated methods measured again anyway")
     add_override_flags(parser)
+    add_engine_arguments(parser, default_workers=1, what="cells (default 1: the table is of times, measured one "
+                         "at a time)")
     parser.add_argument("--note", default="", help="a sentence added to table1.md (e.g. how a resumed table was measured)")
     args = parser.parse_args(argv)
     overrides = read_override_flags(args)
@@ -287,37 +298,49 @@ def main(argv: list[str] | None = None) -> int:
     methods = [m for m in args.methods.split(",") if m]
     started, commit = time.perf_counter(), current_commit()
     rows: list[dict] = []
-    for inst in load_instances(args.graphs):
-        density, nodes, agents = inst.meta.get("density"), inst.num_nodes, inst.num_agents
-        if args.max_nodes is not None and nodes > args.max_nodes:
-            continue
-        cell_rows = {}
-        for method in ("astar", *[m for m in methods if m != "astar"]):
-            key = (density, nodes, agents, method)
-            if key in done:
-                cell_rows[method] = done[key]
-                continue
-            cap = {"astar": args.astar_cap, "ppo-mlp": args.ppo_cap or args.cap}.get(method, args.cap)
-            res = run_cell(inst, method, cap, args.seed, overrides.get(method))
-            cell_rows[method] = {"density": density, "nodes": nodes, "agents": agents, "method": method,
-                                 "published_time_s": published(density, nodes, agents, method), **res}
-            print(f"{density:8s} n={nodes:2d} N={agents} {method:9s} {res['status']:6s} "
-                  f"t={fmt_time(res['time_s'])} cost={res['cost']}", flush=True)
-        optimal = next((cell_rows[m]["cost"] for m in ("astar", "jsg") if m in cell_rows
-                        and cell_rows[m]["status"] == "ok"), None)
-        for method in methods:
-            row = cell_rows[method]
-            row["optimal_cost"] = "" if optimal in (None, "") else optimal
-            if optimal in (None, ""):
-                row["optimality"] = ""
-            elif row["status"] != "ok":
-                row["optimality"] = 0.0
-            else:
-                row["optimality"] = optimality(float(row["cost"]), float(optimal))
-            rows.append(row)
-        # After every graph, with the earlier run's cells not yet revisited: an interrupted run loses nothing.
-        measured = {(r["density"], int(r["nodes"]), int(r["agents"]), r["method"]) for r in rows}
-        write_csv(csv_path, rows + [r for k, r in existing.items() if k not in measured])
+    graphs = [inst for inst in load_instances(args.graphs)
+              if args.max_nodes is None or inst.num_nodes <= args.max_nodes]
+    keys = [(inst.meta.get("density"), inst.num_nodes, inst.num_agents) for inst in graphs]
+    todo = [(g, method) for g, key in enumerate(keys) for method in ("astar", *[m for m in methods if m != "astar"])
+            if (*key, method) not in done]
+    jobs = [(graphs[g].to_dict(), method, {"astar": args.astar_cap, "ppo-mlp": args.ppo_cap or args.cap}.get(
+        method, args.cap), args.seed, overrides.get(method)) for g, method in todo]
+    try:
+        engine = executor_from_args(args)
+    except ExecutorError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    measured_cells = iter(zip(todo, engine.imap(run_cell_job, jobs, desc="table1", progress=False)))
+    with engine:
+        for g, (density, nodes, agents) in enumerate(keys):
+            cell_rows = {}
+            for method in ("astar", *[m for m in methods if m != "astar"]):
+                key = (density, nodes, agents, method)
+                if key in done:
+                    cell_rows[method] = done[key]
+                    continue
+                (job_graph, job_method), res = next(measured_cells)  # results arrive in job order
+                assert (job_graph, job_method) == (g, method)
+                cell_rows[method] = {"density": density, "nodes": nodes, "agents": agents, "method": method,
+                                     "published_time_s": published(density, nodes, agents, method), **res}
+                print(f"{density:8s} n={nodes:2d} N={agents} {method:9s} {res['status']:6s} "
+                      f"t={fmt_time(res['time_s'])} cost={res['cost']}", flush=True)
+            optimal = next((cell_rows[m]["cost"] for m in ("astar", "jsg") if m in cell_rows
+                            and cell_rows[m]["status"] == "ok"), None)
+            for method in methods:
+                row = cell_rows[method]
+                row["optimal_cost"] = "" if optimal in (None, "") else optimal
+                if optimal in (None, ""):
+                    row["optimality"] = ""
+                elif row["status"] != "ok":
+                    row["optimality"] = 0.0
+                else:
+                    row["optimality"] = optimality(float(row["cost"]), float(optimal))
+                rows.append(row)
+            # After every graph, with the earlier run's cells not yet revisited: an interrupted run loses nothing.
+            measured = {(r["density"], int(r["nodes"]), int(r["agents"]), r["method"]) for r in rows}
+            write_csv(csv_path, rows + [r for k, r in existing.items() if k not in measured])
+    args.engine = engine.description
     elapsed = time.perf_counter() - started
     reused = sum(1 for r in rows if (r["density"], int(r["nodes"]), int(r["agents"]), r["method"]) in done)
     given = sys.argv[1:] if argv is None else argv
@@ -331,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
         f"- Command: `{command.strip()}` (commit {commit}, wall time of the run {elapsed / 60:.1f} min).",
         *([f"- {reused} of {len(rows)} cells reused from an earlier run's table1.csv (`--resume`). {args.note}"]
           if reused else ([f"- {args.note}"] if args.note else [])),
-        f"- Machine: {machine()}.",
+        f"- Machine: {machine()}; cells measured on {args.engine}.",
         f"- Time cap per cell: {args.cap:g} s for jsg and qlearning, {args.ppo_cap or args.cap:g} s for ppo-mlp, "
         f"{args.astar_cap:g} s for astar; "
         "\"--\" = no solution within the cap or the memory budget (as the seed's \"--\"), or a greedy "

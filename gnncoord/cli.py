@@ -66,6 +66,16 @@ def _int_at_least(lowest: int, highest: int | None = None, why: str = ""):
     return parse
 
 
+def open_engine(args):
+    """The executor that ``--workers`` / ``--ray`` name (:mod:`gnncoord.executor`); bad ones are usage errors."""
+    from .executor import ExecutorError, executor_from_args
+
+    try:
+        return executor_from_args(args)
+    except ExecutorError as exc:
+        raise UsageError(str(exc)) from None
+
+
 # ---------------------------------------------------------------------- generate
 def cmd_generate(args) -> int:
     import numpy as np
@@ -150,8 +160,21 @@ def _load(path: str):
         raise UsageError(str(exc)) from None
 
 
+def _solve_task(job: tuple):
+    """One ``solve`` line's work, run on any engine: the result, or the input / budget error as a value
+    (so the command reports the first failing instance by its position, as the serial loop does)."""
+    from .instance import Instance
+    from .solvers import BudgetExceeded, SolverInputError, solve
+
+    inst, method, options = job
+    try:
+        return solve(inst if isinstance(inst, Instance) else Instance.from_dict(inst), method, **options)
+    except (SolverInputError, BudgetExceeded) as exc:
+        return exc
+
+
 def cmd_solve(args) -> int:
-    from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolverInputError, solve, solve_many
+    from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolverInputError, solve_many
 
     if args.method not in SOLVERS:
         raise UsageError(f"--method: unknown method {args.method!r}; choose from {', '.join(SOLVERS)}")
@@ -168,24 +191,29 @@ def cmd_solve(args) -> int:
         options["memory_budget"] = int(args.memory_limit * 2**20)
     if args.method == "gnn":
         options.update(checkpoint=args.checkpoint, device=args.device or "cpu", search=args.search or "sample")
-        try:  # decoded in batches; a failure names the file
-            results = solve_many(instances, "gnn", **options)
+    if args.ray is not None or (args.workers or 1) > 1:
+        if args.method == "gnn" and args.checkpoint:  # the tasks may run in another folder
+            options["checkpoint"] = str(Path(args.checkpoint).resolve())
+        with open_engine(args) as engine:
+            outcomes = engine.map(_solve_task, [(inst.to_dict(), args.method, options) for inst in instances],
+                                  desc=f"solving with {args.method}")
+    elif args.method == "gnn":  # decoded in batches; a failure names the file
+        try:
+            outcomes = solve_many(instances, "gnn", **options)
         except SolverInputError as exc:
             raise UsageError(str(exc)) from None
         except BudgetExceeded as exc:
             raise BudgetError(f"{args.file}: {exc}") from None
+    else:
+        outcomes = None
     lines = []
     for i, inst in enumerate(instances):
         where = args.file if len(instances) == 1 else f"{args.file} instance {i + 1}"
-        if args.method == "gnn":
-            result = results[i]
-        else:
-            try:
-                result = solve(inst, args.method, **options)
-            except SolverInputError as exc:
-                raise UsageError(f"{where}: {exc}") from None
-            except BudgetExceeded as exc:
-                raise BudgetError(f"{where}: {exc}") from None
+        result = _solve_task((inst, args.method, options)) if outcomes is None else outcomes[i]
+        if isinstance(result, SolverInputError):
+            raise UsageError(f"{where}: {result}")
+        if isinstance(result, BudgetExceeded):
+            raise BudgetError(f"{where}: {result}")
         record = {"name": inst.name, **result.to_dict()}
         if args.json:
             lines.append(json.dumps(record))
@@ -288,9 +316,10 @@ def cmd_make_eval_set(args) -> int:
         except OSError as exc:
             raise UsageError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
         try:
-            paths = make_shifted_sets(out, count=args.count or SHIFTED_COUNT, workers=args.workers,
-                                      families=args.families,
-                                      seed_base=SHIFTED_SEED_BASE if args.seed is None else args.seed)
+            with open_engine(args) as engine:
+                paths = make_shifted_sets(out, count=args.count or SHIFTED_COUNT, engine=engine,
+                                          families=args.families,
+                                          seed_base=SHIFTED_SEED_BASE if args.seed is None else args.seed)
         except OSError as exc:
             raise UsageError(f"--out {out}: cannot write ({exc.strerror})") from None
         for path in paths:
@@ -305,9 +334,11 @@ def cmd_make_eval_set(args) -> int:
         nodes = args.nodes or HARD_NODES
         if min(nodes) < MIN_NODES:
             raise UsageError(f"make-eval-set --hard: --nodes must be >= {MIN_NODES}, got {min(nodes)}")
-        paths = make_hard_suite(args.out_dir or "data/hard", nodes=nodes, agents=args.agents or HARD_AGENTS,
-                                per_family=args.count or PER_FAMILY, budget=args.label_budget or DEFAULT_LABEL_BUDGET,
-                                workers=args.workers, resume=args.resume)
+        with open_engine(args) as engine:
+            paths = make_hard_suite(args.out_dir or "data/hard", nodes=nodes, agents=args.agents or HARD_AGENTS,
+                                    per_family=args.count or PER_FAMILY,
+                                    budget=args.label_budget or DEFAULT_LABEL_BUDGET, engine=engine,
+                                    resume=args.resume)
         for path in paths:
             print(f"wrote {path}")
         return 0
@@ -316,19 +347,20 @@ def cmd_make_eval_set(args) -> int:
 
     if args.nodes is None or args.agents is None:
         raise UsageError("make-eval-set: --nodes and --agents are required (or give --hard or --shifted)")
-    for n in args.nodes:
-        for k in args.agents:
-            for density in args.densities or DENSITIES:
-                seed = cell_seed(EVAL_SEED_BASE if args.seed is None else args.seed, n, k, density)
-                path = make_eval_set(n, k, density, args.count or 50, seed, args.out_dir or "data",
-                                     workers=args.workers)
-                print(f"wrote {path}")
+    with open_engine(args) as engine:
+        for n in args.nodes:
+            for k in args.agents:
+                for density in args.densities or DENSITIES:
+                    seed = cell_seed(EVAL_SEED_BASE if args.seed is None else args.seed, n, k, density)
+                    path = make_eval_set(n, k, density, args.count or 50, seed, args.out_dir or "data", engine=engine)
+                    print(f"wrote {path}")
     return 0
 
 
 # ---------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     from .datasets import SHIFTED_FAMILIES
+    from .executor import add_engine_arguments
     from .families import FAMILIES
     from .generator import DENSITIES, SUPPORT_POLICIES
     from .instance import MAX_AGENTS, MAX_NODES
@@ -384,6 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--method gnn: what runs after the greedy decode until --time-limit: sampled decodes (default), "
                         "critic-scored beam search, or policy-guided sub-team LNS (beam and lns: 10 s without a limit)")
     s.add_argument("--json", action="store_true", help="one JSON object per instance")
+    add_engine_arguments(s, default_workers=1, what="instances of a .jsonl file")
     s.set_defaults(func=cmd_solve)
 
     r = sub.add_parser("render", help="draw an instance and optionally a plan to PNG")
@@ -421,7 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--hard: seconds each labelling method gets per instance (default 5)")
     e.add_argument("--out-dir", "--out", dest="out_dir", default=None,
                    help="output folder (default data, with --hard data/hard, with --shifted data/shifted)")
-    e.add_argument("--workers", type=_int_at_least(1), default=2, help="labelling processes")
+    add_engine_arguments(e, default_workers=2, what="labelling")
     e.set_defaults(func=cmd_make_eval_set)
 
     d = sub.add_parser("demo", help="generate, solve with every method, print a table, draw a picture")

@@ -12,11 +12,11 @@ bounds its sizes or redraws instances.
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from .executor import Executor, as_executor
 from .generator import DENSITIES, generate
 from .instance import Instance, save_instances
 
@@ -46,28 +46,24 @@ def _label_line(args: tuple[dict, float | None]) -> dict:
     return label(inst, args[1]).to_dict()
 
 
-def label_all(instances: list[Instance], workers: int = 2, time_limit: float | None = None,
+def label_all(instances: list[Instance], engine: Executor | int = 2, time_limit: float | None = None,
               desc: str = "labelling") -> list[Instance]:
-    """Label instances in a process pool, in order, with a progress bar."""
-    from tqdm import tqdm
-
+    """Label instances on ``engine`` (an executor, or a number of local processes), in order, with a
+    progress bar."""
     jobs = [(inst.to_dict(), time_limit) for inst in instances]
-    if workers <= 1 or len(jobs) < 4:
-        lines = [_label_line(j) for j in tqdm(jobs, desc=desc, leave=False)]
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            lines = list(tqdm(pool.map(_label_line, jobs, chunksize=4), total=len(jobs), desc=desc, leave=False))
+    with as_executor(engine, tasks=len(jobs)) as executor:
+        lines = executor.map(_label_line, jobs, desc=desc)
     return [Instance.from_dict(d) for d in lines]
 
 
 def make_eval_set(nodes: int, agents: int, density: str, count: int, seed: int, out_dir: str | Path,
-                  workers: int = 2, **generator_options) -> Path:
+                  engine: Executor | int = 2, **generator_options) -> Path:
     """Generate, label and atomically write one cell; returns its path."""
     rng = np.random.default_rng(seed)
     instances = [generate(None, rng, num_nodes=nodes, num_agents=agents, density=density, **generator_options)
                  for _ in range(count)]
     instances = [inst.with_meta(seed=seed, index=i, density=density) for i, inst in enumerate(instances)]
-    labelled = label_all(instances, workers, desc=f"n{nodes} a{agents} {density}")
+    labelled = label_all(instances, engine, desc=f"n{nodes} a{agents} {density}")
     path = cell_path(out_dir, nodes, agents, density, seed)
     save_instances(path, labelled)
     return path
@@ -178,7 +174,7 @@ def with_naive(inst: Instance) -> Instance:
     return inst.with_meta(naive_cost=result.cost, naive_time_s=result.time_s)
 
 
-def make_shifted_sets(out_dir: str | Path = "data/shifted", count: int = SHIFTED_COUNT, workers: int = 2,
+def make_shifted_sets(out_dir: str | Path = "data/shifted", count: int = SHIFTED_COUNT, engine: Executor | int = 2,
                       families=None, seed_base: int = SHIFTED_SEED_BASE) -> list[Path]:
     """Generate, label with ``astar`` (plus the naive cost) and atomically write one file per family.
 
@@ -192,7 +188,7 @@ def make_shifted_sets(out_dir: str | Path = "data/shifted", count: int = SHIFTED
     for family in families:
         seed = shifted_seed(family, seed_base)
         instances = shifted_instances(family, count, seed)
-        labelled = [with_naive(inst) for inst in label_all(instances, workers, desc=f"shifted {family}")]
+        labelled = [with_naive(inst) for inst in label_all(instances, engine, desc=f"shifted {family}")]
         path = shifted_path(out_dir, family, count, seed)
         save_instances(path, labelled)
         paths.append(path)

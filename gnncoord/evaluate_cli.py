@@ -6,7 +6,8 @@ import json
 import sys
 from pathlib import Path
 
-from .cli import UsageError, _int_at_least, _Parser
+from .cli import UsageError, _int_at_least, _Parser, open_engine
+from .executor import add_engine_arguments
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_CHECKPOINT = REPO / "models" / "default"
@@ -29,7 +30,7 @@ def build_parser():
     parser.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of sampled decoding")
     parser.add_argument("--out", default=None, help="folder for summary.json, table.md, results.csv and figures")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
-    parser.add_argument("--workers", type=_int_at_least(1), default=2, help="processes for labelling")
+    add_engine_arguments(parser, default_workers=2, what="labelling and --decode beam|lns searches")
     parser.add_argument("--device", default="cpu", help="torch device of the policy: cpu, cuda[:N] or auto")
     parser.add_argument("--train-nodes", type=_int_at_least(2), nargs=2, default=None, metavar=("MIN", "MAX"),
                         help="training size range to shade in the figures (default: from the checkpoint)")
@@ -86,9 +87,11 @@ def run(args) -> dict:
         policy, data = load_checkpoint(args.checkpoint, str(resolve_device(args.device)))
     except (CheckpointError, DeviceError) as exc:
         raise UsageError(str(exc)) from None
-    instances = ensure_labels(instances, workers=args.workers)
-    summary, rows = evaluate_policy(policy, instances, decode=args.decode, samples=args.samples, seed=args.seed,
-                                    sets=sets, checkpoint=args.checkpoint, time_limit=args.time_limit)
+    with open_engine(args) as engine:
+        instances = ensure_labels(instances, engine)
+        summary, rows = evaluate_policy(policy, instances, decode=args.decode, samples=args.samples, seed=args.seed,
+                                        sets=sets, checkpoint=args.checkpoint, time_limit=args.time_limit,
+                                        engine=engine)
     summary["checkpoint"] = str(args.checkpoint)
     summary["instance_files"] = files
     if args.out:

@@ -14,14 +14,15 @@ from .instance import Instance, atomic_write_bytes, atomic_write_text
 from .policy.decoding import PolicyOutcome, best_of, optimality, run_policy
 
 
-def ensure_labels(instances: list[Instance], workers: int = 2) -> list[Instance]:
-    """Instances without ``optimal_cost`` are solved with ``astar`` first (in parallel)."""
+def ensure_labels(instances: list[Instance], engine=2) -> list[Instance]:
+    """Instances without ``optimal_cost`` are solved with ``astar`` first, on ``engine`` (an executor
+    or a number of local processes)."""
     missing = [i for i, inst in enumerate(instances) if "optimal_cost" not in inst.meta]
     if not missing:
         return instances
     from .datasets import label_all
 
-    labelled = label_all([instances[i] for i in missing], workers=workers, desc="labelling with astar")
+    labelled = label_all([instances[i] for i in missing], engine, desc="labelling with astar")
     out = list(instances)
     for i, inst in zip(missing, labelled):
         out[i] = inst
@@ -54,12 +55,13 @@ def worse_than_naive(policy_cost: float | None, naive_cost: float) -> bool:
 
 def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy", samples: int = 1,
                     seed: int = 0, sets: list[str] | None = None, checkpoint=None,
-                    time_limit: float = 1.0) -> tuple[dict, list[dict]]:
+                    time_limit: float = 1.0, engine=None) -> tuple[dict, list[dict]]:
     """``(summary, rows)``: SPEC section 6's summary keys plus per-group detail, one row per instance.
 
     ``decode``: ``greedy`` (the policy alone), ``sample`` (best of ``samples``), or ``beam`` / ``lns``:
     ``solve --method gnn --search ...`` with ``checkpoint`` and ``time_limit`` seconds per instance
-    (the search starts from the naive plan, so it is never worse than naive by construction).
+    (the search starts from the naive plan, so it is never worse than naive by construction), one
+    task per instance on ``engine`` (an executor; None: this process) when the policy is on the CPU.
     ``sets`` names the set (file) of every instance; with it, the summary also has ``sets``, one
     summary per set in order of first appearance."""
     if sets is not None and len(sets) != len(instances):
@@ -67,7 +69,7 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
     if decode == "greedy":
         outcomes = run_policy(policy, instances)
     elif decode in ("beam", "lns"):
-        outcomes = searched(instances, decode, checkpoint, time_limit, seed, str(policy.device))
+        outcomes = searched(instances, decode, checkpoint, time_limit, seed, str(policy.device), engine)
     else:
         outcomes = best_of(policy, instances, samples=max(1, samples), seed=seed)
     rows = []
@@ -92,13 +94,25 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
 
 
 def searched(instances: list[Instance], search: str, checkpoint, time_limit: float, seed: int,
-             device: str = "cpu") -> list[PolicyOutcome]:
-    """``solve --method gnn --search`` on every instance, as decode outcomes (always a plan that arrives)."""
+             device: str = "cpu", engine=None) -> list[PolicyOutcome]:
+    """``solve --method gnn --search`` on every instance, as decode outcomes (always a plan that arrives);
+    on ``engine``'s workers if given and the device is the CPU (a GPU stays with this process)."""
     from .policy.solver import solve_gnn_many
 
-    results = solve_gnn_many(instances, checkpoint=checkpoint, device=device, time_limit=time_limit, seed=seed,
-                             search=search)
+    options = {"checkpoint": None if checkpoint is None else str(Path(checkpoint).resolve()), "device": device,
+               "time_limit": time_limit, "seed": seed, "search": search}
+    if engine is None or engine.slots == 1 or device != "cpu":
+        results = solve_gnn_many(instances, **options)
+    else:
+        results = engine.map(_search_task, [(inst.to_dict(), options) for inst in instances],
+                             desc=f"--decode {search}")
     return [PolicyOutcome(r.plan, r.cost, True, r.time_s) for r in results]
+
+
+def _search_task(job: tuple[dict, dict]):
+    from .policy.solver import solve_gnn
+
+    return solve_gnn(Instance.from_dict(job[0]), **job[1])
 
 
 def _group(rows: list[dict]) -> dict:

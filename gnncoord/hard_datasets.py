@@ -17,11 +17,11 @@ the instance plus its labels, all found within ``label_budget_s`` seconds per me
 from __future__ import annotations
 
 import json
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from .executor import Executor, as_executor
 from .instance import Instance, atomic_write_text
 
 HARD_NODES = (50, 100, 200, 500)
@@ -98,14 +98,11 @@ def _label_line(job: tuple[dict, float]) -> dict:
 
 
 def make_hard_suite(out_dir: str | Path = "data/hard", nodes=HARD_NODES, agents=HARD_AGENTS,
-                    per_family: int = PER_FAMILY, budget: float = DEFAULT_LABEL_BUDGET, workers: int = 2,
+                    per_family: int = PER_FAMILY, budget: float = DEFAULT_LABEL_BUDGET, engine: Executor | int = 2,
                     seed_base: int = HARD_SEED_BASE, resume: bool = False) -> list[Path]:
-    """Generate and label every cell (one process per instance), writing each cell's file atomically
-    as soon as its last line is labelled; with ``resume``, cells whose files are complete are kept."""
-    from concurrent.futures import as_completed
-
-    from tqdm import tqdm
-
+    """Generate and label every cell (one task per instance, on ``engine``: an executor or a number of
+    local processes), writing each cell's file atomically as soon as its last line is labelled; with
+    ``resume``, cells whose files are complete are kept."""
     from .instance import load_instances
 
     cells = [(n, k, hard_cell_seed(n, k, seed_base)) for n in nodes for k in agents]
@@ -129,15 +126,8 @@ def make_hard_suite(out_dir: str | Path = "data/hard", nodes=HARD_NODES, agents=
             text = "".join(json.dumps(x) + "\n" for x, owner in zip(lines, owners) if owner == cell)
             atomic_write_text(paths[cell], text)
 
-    with tqdm(total=len(jobs), desc=f"labelling data/hard ({budget:g} s per method)") as bar:
-        if workers <= 1:
-            for i, job in enumerate(jobs):
-                done(i, _label_line(job))
-                bar.update()
-        else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = {pool.submit(_label_line, job): i for i, job in enumerate(jobs)}
-                for future in as_completed(futures):
-                    done(futures[future], future.result())
-                    bar.update()
+    with as_executor(engine) as executor:
+        for i, line in enumerate(executor.imap(_label_line, jobs,
+                                               desc=f"labelling data/hard ({budget:g} s per method)")):
+            done(i, line)
     return list(paths.values())

@@ -105,9 +105,9 @@ def test_family_properties(drawn):
 
 def test_same_seed_same_file(tmp_path):
     families = ["tree", "grid"]
-    first = make_shifted_sets(tmp_path / "a", count=3, workers=1, families=families)
-    again = make_shifted_sets(tmp_path / "b", count=3, workers=1, families=families)
-    other = make_shifted_sets(tmp_path / "c", count=3, workers=1, families=families, seed_base=SHIFTED_SEED_BASE + 1)
+    first = make_shifted_sets(tmp_path / "a", count=3, engine=1, families=families)
+    again = make_shifted_sets(tmp_path / "b", count=3, engine=1, families=families)
+    other = make_shifted_sets(tmp_path / "c", count=3, engine=1, families=families, seed_base=SHIFTED_SEED_BASE + 1)
     assert [p.name for p in first] == [p.name for p in again]
     assert first[0].name == f"shifted_tree_n5-30_a1-4_x3_s{SHIFTED_SEED_BASE}.jsonl"
     assert other[0].name == f"shifted_tree_n5-30_a1-4_x3_s{SHIFTED_SEED_BASE + 1}.jsonl"

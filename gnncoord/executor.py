@@ -1,0 +1,389 @@
+"""One engine for jobs made of independent tasks: in this process, local processes or a Ray cluster.
+
+Every job of many independent instances (labelling, evaluation searches, experiment grids; SPEC
+section 8) maps a module-level function over picklable items through an :class:`Executor`:
+
+- :class:`SerialExecutor`: in this process (``--workers 1``);
+- :class:`ProcessExecutor`: ``--workers K`` local processes (the default);
+- :class:`RayExecutor`: ``--ray ADDRESS`` (a running cluster) or ``--ray local`` (a Ray instance
+  started here, ``--workers`` CPUs).
+
+``imap`` yields results **in input order**, whichever task finishes first, so a job writes the same
+files with the same lines whichever engine ran it; a progress bar counts finished tasks. A task
+whose worker process dies (killed, out of memory, a crashed node) is re-run, up to ``max_retries``
+times; an exception raised by the task itself is a bug or bad input and is raised at once, never
+retried. On Ctrl-C, queued tasks are cancelled and the engine is shut down before the interrupt
+propagates, so callers (whose writes are atomic) leave no partial output.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
+
+#: Re-runs of a task whose worker died, before the job fails.
+MAX_RETRIES = 3
+#: Seconds to wait for a TCP connection to a ``--ray host:port`` address before calling it unreachable.
+CONNECT_TIMEOUT_S = 5.0
+
+
+class ExecutorError(Exception):
+    """The engine cannot run: bad flags, an unreachable or incompatible cluster. One line, exit 2."""
+
+
+class WorkerLost(RuntimeError):
+    """A task's worker died more than ``max_retries`` times."""
+
+
+class Executor:
+    """Maps a function over items; subclasses decide where the calls run."""
+
+    #: ``serial``, ``processes`` or ``ray``.
+    kind = "serial"
+
+    def __init__(self, slots: int = 1, max_retries: int = MAX_RETRIES):
+        self.slots = max(1, int(slots))
+        self.max_retries = max_retries
+
+    @property
+    def description(self) -> str:
+        """A short text for reports: what ran the job."""
+        return "this process" if self.slots == 1 else f"{self.slots} local processes"
+
+    def imap(self, fn: Callable[[Any], Any], items: Iterable, *, desc: str | None = None,
+             progress: bool = True) -> Iterator:
+        """``fn(item)`` for every item, yielded in input order as soon as each is available."""
+        items = list(items)
+        with _progress(len(items), desc, progress) as bar:
+            for result in self._ordered(fn, items):
+                bar.update()
+                yield result
+
+    def map(self, fn: Callable[[Any], Any], items: Iterable, **kwargs) -> list:
+        """``list(imap(...))``."""
+        return list(self.imap(fn, items, **kwargs))
+
+    def _ordered(self, fn, items: list) -> Iterator:
+        for item in items:
+            yield fn(item)
+
+    def close(self) -> None:
+        """Release the engine's processes (or its connection); the executor cannot be used after."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+SerialExecutor = Executor
+
+
+class _progress:
+    """A tqdm bar over finished tasks (stderr), or nothing when ``enabled`` is False or no tqdm."""
+
+    def __init__(self, total: int, desc: str | None, enabled: bool):
+        self.bar = None
+        if enabled and total:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=desc, leave=False, file=sys.stderr)
+
+    def update(self) -> None:
+        if self.bar is not None:
+            self.bar.update()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+        return False
+
+
+def _drain_in_order(results: dict, next_index: int) -> tuple[list, int]:
+    out = []
+    while next_index in results:
+        out.append(results.pop(next_index))
+        next_index += 1
+    return out, next_index
+
+
+# ---------------------------------------------------------------------- local processes
+class ProcessExecutor(Executor):
+    """``workers`` local processes (a :class:`concurrent.futures.ProcessPoolExecutor`, started on first
+    use and kept for the executor's life). A dead worker breaks the whole pool, so the pool is rebuilt
+    and every unfinished task re-queued, each counting one retry."""
+
+    kind = "processes"
+
+    def __init__(self, workers: int = 2, max_retries: int = MAX_RETRIES):
+        super().__init__(workers, max_retries)
+        self._pool = None
+
+    def _start(self):
+        if self._pool is None:
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(max_workers=self.slots)
+        return self._pool
+
+    def _ordered(self, fn, items: list) -> Iterator:
+        import heapq
+        from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
+
+        attempts = [0] * len(items)
+        results: dict[int, Any] = {}
+        todo = list(range(len(items)))  # a heap: re-queued tasks go first
+        next_index = 0
+        window = 4 * self.slots  # bounded queue: a 10^5-task job does not pickle everything up front
+        running: dict = {}
+        try:
+            while todo or running:
+                pool = self._start()
+                while todo and len(running) < window:
+                    i = heapq.heappop(todo)
+                    running[pool.submit(fn, items[i])] = i
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                lost = []
+                for future in finished:
+                    i = running.pop(future)
+                    try:
+                        results[i] = future.result()
+                    except BrokenProcessPool:
+                        lost.append(i)
+                if lost:  # every task in flight died with the pool: rebuild it and re-queue them all
+                    lost += running.values()
+                    running.clear()
+                    self._abort()
+                    for i in lost:
+                        attempts[i] += 1
+                        if attempts[i] > self.max_retries:
+                            raise WorkerLost(f"task {i}: its worker process died {attempts[i]} times")
+                    for i in lost:
+                        heapq.heappush(todo, i)
+                ready, next_index = _drain_in_order(results, next_index)
+                yield from ready
+        except BaseException:
+            self._abort()
+            raise
+
+    def _abort(self) -> None:
+        """Drop the pool now: queued tasks cancelled, workers still running a task terminated (after a
+        Ctrl-C they would otherwise run the tasks already handed to them to the end)."""
+        if self._pool is not None:
+            processes = list((getattr(self._pool, "_processes", None) or {}).values())
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            for process in processes:
+                if process.is_alive():
+                    process.terminate()
+            self._pool = None
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+
+# ---------------------------------------------------------------------- Ray
+def _versions() -> dict:
+    """What a process runs: compared between the driver and every node of a cluster."""
+    import platform
+
+    import ray
+
+    from . import __version__
+
+    return {"gnncoord": __version__, "ray": ray.__version__, "python": ".".join(platform.python_version_tuple()[:2])}
+
+
+def _call(fn, item):
+    return fn(item)
+
+
+def check_address(address: str) -> None:
+    """Raise :class:`ExecutorError` unless ``address`` is ``local``, ``auto`` or a reachable
+    ``[ray://]host:port`` (Ray itself would wait minutes on an unreachable one)."""
+    if address in ("local", "auto"):
+        return
+    text = address.removeprefix("ray://")
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ExecutorError(f"--ray {address}: expected local, auto or HOST:PORT (e.g. 10.0.0.1:6379, the address "
+                            "`ray start --head` prints)")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise ExecutorError(f"--ray {address}: cannot reach the cluster ({why}); is `ray start --head` running "
+                            "there?") from None
+
+
+class RayExecutor(Executor):
+    """Tasks as Ray remote functions (one CPU each) on the cluster at ``address``, or on a Ray
+    instance started here with ``address="local"`` and ``cpus`` CPUs. The connection is checked at
+    once: every alive node must run the same gnncoord, Ray and Python versions as this process."""
+
+    kind = "ray"
+
+    def __init__(self, address: str = "local", cpus: int | None = None, max_retries: int = MAX_RETRIES):
+        check_address(address)
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+        try:
+            import ray
+        except ImportError:
+            raise ExecutorError(f"--ray {address}: Ray is not installed (pip install 'gnncoord[ray]')") from None
+        self.address = address
+        self._ray = ray
+        self._owns_cluster = False
+        options = {"include_dashboard": False, "log_to_driver": False, "logging_level": "ERROR",
+                   "ignore_reinit_error": False}
+        if ray.is_initialized():
+            raise ExecutorError(f"--ray {address}: this process is already connected to a Ray cluster")
+        try:
+            if address == "local":
+                ray.init(num_cpus=cpus or os.cpu_count() or 1, **options)
+                self._owns_cluster = True
+            else:
+                ray.init(address=address, **options)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            ray.shutdown()
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ExecutorError(f"--ray {address}: cannot connect ({first})") from None
+        try:
+            self._check_versions()
+            slots = int(ray.cluster_resources().get("CPU", 1))
+        except BaseException:
+            self.close()
+            raise
+        super().__init__(slots, max_retries)
+        self._remote = ray.remote(max_retries=max_retries, retry_exceptions=False)(_call)
+
+    @property
+    def description(self) -> str:
+        where = "a local Ray instance" if self._owns_cluster else f"the Ray cluster at {self.address}"
+        return f"{where} ({self.slots} CPUs)"
+
+    def _check_versions(self) -> None:
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        ray = self._ray
+        mine = driver_versions()
+        probe = ray.remote(num_cpus=0)(_versions)
+        nodes = [n for n in ray.nodes() if n.get("Alive")]
+        refs = [probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False)).remote()
+                for n in nodes]
+        for node, theirs in zip(nodes, ray.get(refs, timeout=120)):
+            if theirs != mine:
+                diff = ", ".join(f"{k} {theirs[k]} there, {mine[k]} here" for k in mine if theirs.get(k) != mine[k])
+                raise ExecutorError(f"--ray {self.address}: version mismatch on node "
+                                    f"{node.get('NodeManagerAddress', '?')}: {diff}")
+
+    def _ordered(self, fn, items: list) -> Iterator:
+        ray = self._ray
+        fn_ref = ray.put(fn)
+        results: dict[int, Any] = {}
+        next_index, submitted = 0, 0
+        window = 2 * self.slots + 8  # tasks queued on the cluster at a time: enough to keep every CPU busy
+        running: dict = {}
+        try:
+            while submitted < len(items) or running:
+                while submitted < len(items) and len(running) < window:
+                    running[self._remote.remote(fn_ref, items[submitted])] = submitted
+                    submitted += 1
+                finished, _ = ray.wait(list(running), num_returns=1)
+                for ref in finished:
+                    i = running.pop(ref)
+                    try:
+                        results[i] = ray.get(ref)
+                    except ray.exceptions.RayTaskError as exc:
+                        raise exc.as_instanceof_cause() from None
+                    except ray.exceptions.RayError as exc:  # the worker or its node died on every try
+                        raise WorkerLost(f"task {i}: its worker died {self.max_retries + 1} times ({exc})") from None
+                ready, next_index = _drain_in_order(results, next_index)
+                yield from ready
+        except BaseException:
+            for ref in running:
+                ray.cancel(ref, force=True)
+            raise
+
+    def close(self) -> None:
+        if self._ray.is_initialized():
+            self._ray.shutdown()
+
+
+def driver_versions() -> dict:
+    """This process's :func:`_versions` (a function of its own so tests can fake a mismatch)."""
+    return _versions()
+
+
+# ---------------------------------------------------------------------- construction and flags
+def open_executor(workers: int | None = None, ray: str | None = None, default_workers: int = 2) -> Executor:
+    """The engine that ``--workers`` and ``--ray`` name. ``ray=None``: local processes (``workers``,
+    else ``default_workers``; 1 runs in this process). ``ray="local"``: a local Ray instance with
+    ``workers`` CPUs (all cores if not given). ``ray=ADDRESS``: that cluster; ``workers`` then has no
+    meaning (the cluster's CPUs decide) and giving it is an error."""
+    if workers is not None and workers < 1:
+        raise ExecutorError(f"--workers: expected an integer >= 1, got {workers}")
+    if ray is None:
+        workers = default_workers if workers is None else workers
+        return SerialExecutor() if workers <= 1 else ProcessExecutor(workers)
+    if ray != "local" and workers is not None:
+        raise ExecutorError(f"--ray {ray}: conflicts with --workers {workers}: --workers counts local processes "
+                            "(or a --ray local instance's CPUs), and the cluster's CPUs decide how many tasks run "
+                            "at once; drop --workers")
+    return RayExecutor(ray, cpus=workers)
+
+
+def as_executor(engine: Executor | int | None, tasks: int | None = None, default_workers: int = 2):
+    """A context manager giving an executor: ``engine`` itself (the caller keeps ownership), or a new
+    local one for a worker count (closed on exit; in this process for fewer than 4 ``tasks``, where
+    starting processes costs more than it saves). Library functions take either."""
+    import contextlib
+
+    if isinstance(engine, Executor):
+        return contextlib.nullcontext(engine)
+    if tasks is not None and tasks < 4:
+        return SerialExecutor()
+    return open_executor(engine, None, default_workers)
+
+
+def _positive_int(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text[:40]!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value
+
+
+def add_engine_arguments(parser, default_workers: int = 2, what: str = "tasks") -> None:
+    """``--workers`` and ``--ray`` on an argparse parser (read back with :func:`executor_from_args`)."""
+    parser.add_argument("--workers", type=_positive_int, default=None,
+                        help=f"local processes for the {what} (default {default_workers}; 1 = in this process); "
+                             "with --ray local, the local Ray instance's CPUs")
+    parser.add_argument("--ray", default=None, metavar="ADDRESS",
+                        help="run the tasks on Ray: HOST:PORT (or auto) of a running cluster, or local to start one "
+                             "here (docs/scale_out.md)")
+    parser.set_defaults(_default_workers=default_workers)
+
+
+def executor_from_args(args) -> Executor:
+    """The engine of parsed :func:`add_engine_arguments` flags; :class:`ExecutorError` on bad ones."""
+    return open_executor(args.workers, args.ray, getattr(args, "_default_workers", 2))
+
+
+def engine_workers(args) -> int:
+    """The number of tasks at a time the flags ask for without connecting (for time estimates)."""
+    return args.workers or getattr(args, "_default_workers", 2)
