@@ -17,9 +17,9 @@ import platform
 import statistics
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from gnncoord.executor import open_executor
 from gnncoord.hard_datasets import hard_cell_seed, hard_instances
 from gnncoord.instance import Instance, atomic_write_text
 from gnncoord.solvers import BudgetExceeded, solve
@@ -60,8 +60,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     lines = [i.to_dict() for i in hard_instances(nodes, agents, hard_cell_seed(nodes, agents), args.per_family)]
     jobs = [(line, v, args.time_limit) for v in variants for line in lines]
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        rows = list(pool.map(run, jobs))
+    with open_executor(args.workers) as engine:
+        rows = engine.map(run, jobs, desc="astar frontier")
     out = [f"# astar's exact frontier on {nodes} nodes x {agents} agents", "",
            f"`python benchmarks/astar_frontier.py {' '.join(sys.argv[1:])}` on "
            f"{platform.processor() or platform.machine()}, "

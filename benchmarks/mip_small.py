@@ -10,9 +10,9 @@ import argparse
 import os
 import platform
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from gnncoord.executor import open_executor
 from gnncoord.generator import generate
 from gnncoord.instance import atomic_write_text
 from gnncoord.solvers import solve
@@ -50,8 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.count < 1 or not args.time_limit > 0 or args.workers < 1:
         print("error: --count and --workers must be >= 1 and --time-limit > 0", file=sys.stderr)
         return 2
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        rows = list(pool.map(run, [(i, args.time_limit) for i in range(args.count)]))
+    with open_executor(args.workers) as engine:
+        rows = engine.map(run, [(i, args.time_limit) for i in range(args.count)], desc="mip")
     proved = [r for r in rows if r["mip_optimal"]]
     agree = [r for r in proved if abs(r["mip_cost"] - r["optimum"]) <= 1e-6 * max(1.0, r["optimum"])]
     above = [r for r in rows if r["mip_bound"] > r["baseline"] * (1 + 1e-9)]

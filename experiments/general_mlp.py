@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import statistics
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 # experiments/ is on sys.path when a script here runs
@@ -15,6 +13,7 @@ from table1 import add_override_flags, current_commit, machine, optimality, read
 
 from gnncoord import load_instances
 from gnncoord.dynamics import replay
+from gnncoord.executor import open_executor
 from gnncoord.instance import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -110,8 +109,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     started, commit, rows = time.perf_counter(), current_commit(), []
     # One job runs in this process: no fork of a process that may already have run torch's thread pools.
-    with ProcessPoolExecutor(args.jobs) if args.jobs > 1 else contextlib.nullcontext() as pool:
-        for row in (pool.map if pool else map)(run_one, [(*cell, args) for cell in cells]):
+    with open_executor(args.jobs) as engine:
+        for row in engine.imap(run_one, [(*cell, args) for cell in cells], progress=False):
             rows.append(row)
             print(f"[{len(rows)}/{len(cells)}] n={row['nodes']} N={row['agents']} {row['density']}: optimality "
                   f"{row['optimality']:.3f}, success {row['success']:.1%} after {row['train_s']:.0f} s", flush=True)

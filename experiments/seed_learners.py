@@ -6,12 +6,12 @@ import argparse
 import statistics
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 # experiments/ is on sys.path when a script here runs
 from table1 import add_override_flags, current_commit, optimality, read_override_flags, write_csv
 
+from gnncoord.executor import open_executor
 from gnncoord.generator import generate
 from gnncoord.instance import atomic_write_text
 from gnncoord.solvers import solve
@@ -96,8 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     started, commit = time.perf_counter(), current_commit()
     jobs = [(i, inst, m, args.seed, overrides) for i, inst in instances(args.count, args.first_seed) for m in methods]
     rows = []
-    with ProcessPoolExecutor(args.jobs) as pool:
-        for row in pool.map(run_one, jobs):
+    with open_executor(args.jobs) as engine:
+        for row in engine.imap(run_one, jobs, progress=False):
             rows.append(row)
             print(f"[{len(rows)}/{len(jobs)}] {row['instance']} #{row['index']} {row['method']}: "
                   f"optimality {row['optimality']:.3f} in {row['time_s']:.1f} s", flush=True)

@@ -28,6 +28,8 @@ from typing import Any
 MAX_RETRIES = 3
 #: Seconds to wait for a TCP connection to a ``--ray host:port`` address before calling it unreachable.
 CONNECT_TIMEOUT_S = 5.0
+#: Seconds every node of a cluster gets to answer the version probe (a cold node starts a worker first).
+PROBE_TIMEOUT_S = 120.0
 
 
 class ExecutorError(Exception):
@@ -281,7 +283,12 @@ class RayExecutor(Executor):
         nodes = [n for n in ray.nodes() if n.get("Alive")]
         refs = [probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False)).remote()
                 for n in nodes]
-        for node, theirs in zip(nodes, ray.get(refs, timeout=120)):
+        try:
+            answers = ray.get(refs, timeout=PROBE_TIMEOUT_S)
+        except (ray.exceptions.RayError, TimeoutError) as exc:
+            raise ExecutorError(f"--ray {self.address}: a node did not answer the version check within "
+                                f"{PROBE_TIMEOUT_S:g} s ({type(exc).__name__})") from None
+        for node, theirs in zip(nodes, answers):
             if theirs != mine:
                 diff = ", ".join(f"{k} {theirs[k]} there, {mine[k]} here" for k in mine if theirs.get(k) != mine[k])
                 raise ExecutorError(f"--ray {self.address}: version mismatch on node "

@@ -254,6 +254,23 @@ def test_solve_on_ray_prints_what_local_processes_print(tmp_path):
 
 
 @pytest.mark.slow
+def test_evaluate_on_ray_labels_and_summarises_as_local_processes(tmp_path):
+    pytest.importorskip("ray")
+    from gnncoord import save_instances
+
+    unlabelled = tmp_path / "set.jsonl"
+    save_instances(unlabelled, instances(6, nodes=8, agents=3, seed=21))
+    summaries = []
+    for flags in (["--workers", "2"], ["--ray", "local", "--workers", "2"]):
+        out = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), "--data", str(unlabelled), "--json", *flags],
+                             capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        assert out.returncode == 0, out.stderr[-2000:]
+        summary = json.loads(out.stdout)
+        summaries.append(without_times({k: v for k, v in summary.items() if k != "instance_files"}))
+    assert summaries[0] == summaries[1] and summaries[0]["n_instances"] == 6
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", [["--workers", "2"], ["--ray", "local", "--workers", "2"]], ids=["processes", "ray"])
 def test_ctrl_c_leaves_no_partial_output(tmp_path, engine):
     out_dir = tmp_path / "out"
