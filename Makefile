@@ -22,11 +22,14 @@ run: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m gnncoord demo
 
+# Two passes: the tests marked ray load both cores (a local Ray instance, subprocesses), so they run
+# alone after the parallel pass, where they would skew the wall-clock limits other tests check.
 test: $(STAMP)
-	$(PY) -m pytest -n 2 -q
+	$(PY) -m pytest -n 2 -q -m "not ray"
+	$(PY) -m pytest -q -m ray
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -n 2 -q -m "not slow"
+	$(PY) -m pytest -n 2 -q -m "not slow and not ray"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check gnncoord tests benchmarks experiments train.py evaluate.py

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from gnncoord import load_instances
 from gnncoord.executor import ExecutorError, add_engine_arguments, executor_from_args
-from gnncoord.instance import atomic_write_bytes, atomic_write_text
+from gnncoord.instance import InstanceError, atomic_write_bytes, atomic_write_text
 from gnncoord.solvers import BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -298,8 +298,12 @@ def main(argv: list[str] | None = None) -> int:
     methods = [m for m in args.methods.split(",") if m]
     started, commit = time.perf_counter(), current_commit()
     rows: list[dict] = []
-    graphs = [inst for inst in load_instances(args.graphs)
-              if args.max_nodes is None or inst.num_nodes <= args.max_nodes]
+    try:
+        graphs = [inst for inst in load_instances(args.graphs)
+                  if args.max_nodes is None or inst.num_nodes <= args.max_nodes]
+    except InstanceError as exc:
+        print(f"error: --graphs {exc}", file=sys.stderr)
+        return 2
     keys = [(inst.meta.get("density"), inst.num_nodes, inst.num_agents) for inst in graphs]
     todo = [(g, method) for g, key in enumerate(keys) for method in ("astar", *[m for m in methods if m != "astar"])
             if (*key, method) not in done]

@@ -27,6 +27,10 @@ from gnncoord.executor import (
 )
 from gnncoord.generator import generate
 
+# Run apart from the parallel suite (`make test`'s second pass): a local Ray instance and the
+# subprocesses here load both cores, which would skew the wall-clock limits other tests check.
+pytestmark = pytest.mark.ray
+
 ROOT = Path(__file__).resolve().parents[1]
 GNNCOORD = [sys.executable, "-m", "gnncoord"]
 
@@ -70,6 +74,16 @@ def raise_value_error(x):
     if x == 1:
         raise ValueError(f"bad item {x}")
     return x
+
+
+def seed_graph_stand_ins(folder: Path) -> Path:
+    """5-node graphs tagged like the seed's file (``../shared`` is not part of a clone)."""
+    from gnncoord import save_instances
+
+    path = folder / "graphs.jsonl"
+    save_instances(path, [generate(num_nodes=5, num_agents=a, density=d, seed=10 * a).with_meta(density=d)
+                          for d in ("sparse", "dense") for a in (2, 3)])
+    return path
 
 
 # ---------------------------------------------------------------------- local engines
@@ -165,8 +179,11 @@ def test_conflicting_flags_exit_2_in_every_job(tmp_path, capsys):
          "--out-dir", hard)
     assert hard_regime.main(["--data", str(hard), "--methods", "naive", "--out", str(tmp_path), *flags]) == 2
     assert_one_error_line(2, capsys.readouterr().err, 2, "--ray 10.0.0.1:6379")
-    assert table1.main(["--max-nodes", "5", "--methods", "naive", "--out", str(tmp_path), *flags]) == 2
+    assert table1.main(["--graphs", str(seed_graph_stand_ins(tmp_path)), "--methods", "naive", "--out", str(tmp_path),
+                        *flags]) == 2
     assert_one_error_line(2, capsys.readouterr().err, 2, "--ray 10.0.0.1:6379")
+    assert table1.main(["--graphs", str(tmp_path / "missing.jsonl"), "--out", str(tmp_path)]) == 2
+    assert_one_error_line(2, capsys.readouterr().err, 2, "missing.jsonl", "no such file")
 
 
 # ---------------------------------------------------------------------- Ray
@@ -310,7 +327,7 @@ def test_the_experiment_grids_run_on_ray_with_the_local_answers(tmp_path, capsys
         "hard_regime": (["--data", str(hard), "--methods", "naive,astar", "--budgets", "5", "--figure-budget", "5"],
                         lambda out: [(r["cell"], r["index"], r["method"], r["cost"])
                                      for r in hard_regime.load_rows(out / "hard_regime.csv")]),
-        "table1": (["--max-nodes", "5", "--methods", "naive,astar"],
+        "table1": (["--graphs", str(seed_graph_stand_ins(tmp_path)), "--methods", "naive,astar"],
                    lambda out: [{k: r[k] for k in ("density", "nodes", "agents", "method", "status", "cost")}
                                 for r in table1.load_done(out / "table1.csv").values()]),
     }
