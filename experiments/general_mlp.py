@@ -1,4 +1,14 @@
-"""The seed's general policy: multi-EG PPO with an MLP on random EGs of one size, scored greedily on data/."""
+"""The seed's general policy: multi-EG PPO with an MLP on random EGs of one size, scored greedily on data/.
+
+    python experiments/general_mlp.py [--nodes 5 10] [--time-limit S]        # ppo_mlp per data/ cell
+    python experiments/general_mlp.py --compare --train-seconds 600 --name general_mlp_seed
+
+``--compare`` (issue 18) trains the sb3-contrib ``MaskablePPO`` baseline and ``ppo_mlp`` on the
+seed's own distribution (``gnncoord.seed_distribution``) for ``--train-seconds`` each, per node
+count, and scores them beside naive, JSG and the shipped GNN on the seed-distribution eval sets
+(``data/seeddist``) and on data/'s 2-agent sets of the same size: greedy mean optimality, success and
+time per instance, with the seed's Fig. 3 view (optimality against 1 / time).
+"""
 
 from __future__ import annotations
 
@@ -55,6 +65,196 @@ def run_one(job) -> dict:
             "global_step": stats["global_step"], "iterations": stats["iterations"]}
 
 
+# ---------------------------------------------------------------------- --compare (issue 18)
+LEARNERS = ("sb3", "ppo-mlp")
+
+
+def compare_sets(seeddist: Path, data: Path, nodes: int, agents: int) -> dict[str, list[Path]]:
+    """Eval set name -> files: the seed's distribution at ``nodes``, then data/'s cells of that size."""
+    sets = {f"seeddist n{nodes}": sorted(seeddist.glob(f"seeddist_n{nodes}_a{agents}_*.jsonl"))}
+    for density in DENSITIES:
+        sets[f"data n{nodes} {density}"] = eval_sets(data, nodes, agents, density)
+    return {name: files for name, files in sets.items() if files}
+
+
+def score(costs: list, times: list, instances: list) -> dict:
+    """Mean optimality (0 for a failure), success and median seconds per instance."""
+    from gnncoord.policy.decoding import optimality as ratio
+
+    opts = [ratio(float(i.meta["optimal_cost"]), c) for c, i in zip(costs, instances)]
+    return {"optimality": statistics.fmean(opts), "success": statistics.fmean(c is not None for c in costs),
+            "time_s": statistics.median(times), "instances": len(instances)}
+
+
+def train_and_score(job) -> list[dict]:
+    """One learner trained on the seed's distribution at ``nodes``, then scored greedily on every set."""
+    from gnncoord.envs import TeamCoordEnv
+    from gnncoord.seed_learners import ppo_mlp, sb3_maskable
+    from gnncoord.threads import single_thread
+
+    learner, nodes, agents, seconds, seed, sets, log_dir = job
+    with single_thread():
+        if learner == "sb3":
+            model, stats = sb3_maskable.train(sb3_maskable.Args(num_nodes=nodes, num_agents=agents, seed=seed,
+                                                                total_timesteps=10**9, time_limit=seconds,
+                                                                log_dir=log_dir))
+            def solve_one(inst):
+                return sb3_maskable.greedy_cost(model, inst)
+        else:
+            agent, stats = ppo_mlp.train(ppo_mlp.Args(num_nodes=nodes, num_agents=agents, seed=seed,
+                                                      distribution="seed", total_timesteps=10**9,
+                                                      time_limit=seconds, log_dir=log_dir))
+
+            def solve_one(inst):
+                plan, _, ok = ppo_mlp.greedy_rollout(agent, TeamCoordEnv(inst, "full"))
+                return replay(inst, plan).cost if ok else None
+        rows = []
+        for name, files in sets.items():
+            instances = [inst for f in files for inst in load_instances(f)]
+            costs, times = [], []
+            for inst in instances:
+                started = time.perf_counter()
+                costs.append(solve_one(inst))
+                times.append(time.perf_counter() - started)
+            rows.append({"set": name, "nodes": nodes, "method": learner, **score(costs, times, instances),
+                         "train_s": round(stats["train_time_s"], 1), "train_steps": stats["global_step"]})
+    return rows
+
+
+def classical_and_gnn_rows(nodes: int, sets: dict, checkpoint: str) -> list[dict]:
+    """naive, JSG (exact; its time) and the shipped GNN (greedy, no training on this distribution)."""
+    from gnncoord.policy.solver import load_policy
+    from gnncoord.solvers import BudgetExceeded, solve
+    from gnncoord.threads import single_thread
+
+    policy = load_policy(checkpoint)
+    rows = []
+    for name, files in sets.items():
+        instances = [inst for f in files for inst in load_instances(f)]
+        per_method = {"naive": ([], []), "jsg": ([], []), "gnn": ([], [])}
+        with single_thread():
+            for inst in instances:
+                for method in per_method:
+                    started = time.perf_counter()
+                    try:
+                        if method == "gnn":
+                            from gnncoord.policy.decoding import run_policy
+
+                            out = run_policy(policy, [inst])[0]
+                            cost = out.cost if out.reached else None
+                        else:
+                            cost = solve(inst, method, time_limit=30).cost
+                    except BudgetExceeded:
+                        cost = None
+                    per_method[method][0].append(cost)
+                    per_method[method][1].append(time.perf_counter() - started)
+        for method, (costs, times) in per_method.items():
+            rows.append({"set": name, "nodes": nodes, "method": method, **score(costs, times, instances),
+                         "train_s": "", "train_steps": ""})
+    return rows
+
+
+COMPARE_FIELDS = ("set", "nodes", "method", "instances", "optimality", "success", "time_s", "train_s", "train_steps")
+
+
+def compare_report(rows: list[dict], args, argv: list[str], elapsed: float, commit: str) -> str:
+    methods = ["naive", "jsg", *args.learners, "gnn"]
+    sets = list(dict.fromkeys(r["set"] for r in rows))
+    cell = {(r["set"], r["method"]): r for r in rows}
+    lines = ["# The seed's second paradigm: one MLP policy for any N-node EG (2 agents)", "",
+             "Generated by `experiments/general_mlp.py --compare`; numbers from one run, nothing edited by hand.", "",
+             f"- Command: `python experiments/general_mlp.py {' '.join(argv)}` (commit {commit}, "
+             f"{elapsed / 60:.1f} min of wall time).",
+             f"- Machine: {machine()}; {args.jobs} training(s) at a time, one torch thread each.",
+             f"- Learners, each trained for {args.train_seconds:g} s per node count on the seed's distribution "
+             "(every connected graph with its goal >= 2 hops from its start, half the edges risky, endpoints as "
+             "support; all of it at 5 nodes, 20,000 draws at 10), seed "
+             f"{args.seed}: `sb3` = sb3-contrib MaskablePPO, 128x128 MLP, sb3 defaults, plain masked argmax; "
+             "`ppo-mlp` = the project's CleanRL-style learner (its multi-EG defaults, greedy with cycle breaking). "
+             "Both see `full` observations (one-hot positions and goals, ADJ, SUP).",
+             "- `gnn` = `models/default`, greedy, never trained on this distribution. `jsg` is exact "
+             "(optimality 1 where it finishes in 30 s). Optimality = optimal / achieved cost, 0 for a team that "
+             "never reaches its goals; time = median seconds per instance (inference only for the learners).",
+             "- Eval sets: `data/seeddist` (200 instances per size, astar labels, seeds 50,005 and 50,010; at 5 "
+             "nodes they are members of the enumeration the learners train on, as in the seed) and data/'s "
+             "2-agent sets of the same size.",
+             "- The seed reports about 0.70 at 5 nodes and 0.80 at 10 nodes for its general policy.", "",
+             "| set | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    for name in sets:
+        entries = []
+        for m in methods:
+            r = cell.get((name, m))
+            entries.append("" if r is None else f"{r['optimality']:.3f} ({100 * r['success']:.0f}%, "
+                                                f"{1e3 * r['time_s']:.2f} ms)")
+        lines.append(f"| {name} | " + " | ".join(entries) + " |")
+    lines += ["", "Each entry: mean optimality (success, median time per instance).", "",
+              "| learner | nodes | training (s) | training steps |", "|---|---|---|---|"]
+    for r in rows:
+        if r["method"] in LEARNERS and r["set"].startswith("seeddist"):
+            lines.append(f"| {r['method']} | {r['nodes']} | {r['train_s']} | {r['train_steps']:,} |")
+    lines.append("")
+    for n in args.nodes:
+        target = {5: 0.70, 10: 0.80}.get(n)
+        for m in args.learners:
+            r = cell.get((f"seeddist n{n}", m))
+            if r is not None and target is not None:
+                verdict = "met" if r["optimality"] >= target else "missed"
+                lines.append(f"- Target at {n} nodes (>= {target:.2f}): {m} {r['optimality']:.3f}, **{verdict}**.")
+    lines += ["", f"![optimality against 1 / time]({args.name}.png)", ""]
+    return "\n".join(lines)
+
+
+def compare_figure(rows: list[dict], path: Path) -> None:
+    from gnncoord.plots import _png, _pyplot
+
+    plt = _pyplot()
+    sets = [s for s in dict.fromkeys(r["set"] for r in rows) if s.startswith("seeddist")]
+    fig, axes = plt.subplots(1, len(sets), figsize=(5.5 * len(sets), 4), squeeze=False)
+    for ax, name in zip(axes[0], sets):
+        for r in rows:
+            if r["set"] == name:
+                ax.scatter(1.0 / max(r["time_s"], 1e-6), r["optimality"], label=r["method"], s=40)
+        ax.set_xscale("log")
+        ax.set_ylim(0, 1.05)
+        ax.set_title(name)
+        ax.set_xlabel("1 / time per instance (1/s)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel("mean optimality")
+    axes[0][-1].legend(fontsize=8)
+    from gnncoord.instance import atomic_write_bytes
+
+    atomic_write_bytes(path, _png(fig))
+
+
+def run_compare(args, given: list[str]) -> int:
+    unknown = [m for m in args.learners if m not in LEARNERS]
+    if unknown or not args.train_seconds > 0:
+        print(f"error: --learners from {', '.join(LEARNERS)} and --train-seconds > 0", file=sys.stderr)
+        return 2
+    sets = {n: compare_sets(Path(args.seeddist), Path(args.data), n, 2) for n in args.nodes}
+    missing = [n for n, s in sets.items() if not any(k.startswith("seeddist") for k in s)]
+    if missing:
+        print(f"error: --seeddist {args.seeddist}: no seed-distribution set for {missing[0]} nodes (build them with "
+              "gnncoord make-eval-set --seed-distribution)", file=sys.stderr)
+        return 2
+    started, commit, rows = time.perf_counter(), current_commit(), []
+    jobs = [(m, n, 2, args.train_seconds, args.seed, sets[n], args.log_dir) for n in args.nodes for m in args.learners]
+    with open_executor(args.jobs) as engine:
+        for learned in engine.imap(train_and_score, jobs, desc="training"):
+            rows += learned
+            print(f"{learned[0]['method']} n={learned[0]['nodes']}: " + ", ".join(
+                f"{r['set']} {r['optimality']:.3f}" for r in learned), flush=True)
+    for n in args.nodes:
+        rows += classical_and_gnn_rows(n, sets[n], args.checkpoint)
+    out = Path(args.out)
+    write_csv(out / f"{args.name}.csv", rows, COMPARE_FIELDS)
+    compare_figure(rows, out / f"{args.name}.png")
+    atomic_write_text(out / f"{args.name}.md", compare_report(rows, args, given, time.perf_counter() - started,
+                                                              commit))
+    print(f"wrote {out / (args.name + '.md')}")
+    return 0
+
+
 def report(rows: list[dict], argv: list[str], elapsed: float, commit: str, args) -> str:
     lines = ["# The seed's general (multi-EG) MLP PPO policy on data/'s labelled sets", "",
              "Generated by `experiments/general_mlp.py`; numbers from one run, nothing edited by hand.", "",
@@ -93,8 +293,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log-dir", default=None, help="TensorBoard root for the trainings (default: none)")
     parser.add_argument("--out", default=str(OUT), help="directory for NAME.md and NAME.csv")
     parser.add_argument("--name", default="general_mlp", help="file stem of the report")
+    parser.add_argument("--compare", action="store_true",
+                        help="issue 18: sb3 and ppo_mlp on the seed's distribution beside naive, JSG and the GNN")
+    parser.add_argument("--train-seconds", type=float, default=600.0, help="--compare: training per learner and size")
+    parser.add_argument("--learners", nargs="+", default=list(LEARNERS), help="--compare: sb3, ppo-mlp")
+    parser.add_argument("--seeddist", default=str(ROOT / "data" / "seeddist"), help="--compare: seed-distribution sets")
+    parser.add_argument("--checkpoint", default=str(ROOT / "models" / "default"), help="--compare: the GNN")
     args = parser.parse_args(argv)
     given = sys.argv[1:] if argv is None else argv
+    if args.compare:
+        return run_compare(args, given)
     overrides = read_override_flags(args)
     if overrides is None:
         return 2

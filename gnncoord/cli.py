@@ -304,7 +304,8 @@ def cmd_make_eval_set(args) -> int:
     if args.shifted:
         from .datasets import SHIFTED_COUNT, SHIFTED_SEED_BASE, make_shifted_sets
 
-        given = [flag for flag, value in [("--hard", args.hard), ("--nodes", args.nodes), ("--agents", args.agents),
+        given = [flag for flag, value in [("--hard", args.hard), ("--seed-distribution", args.seed_distribution),
+                                          ("--nodes", args.nodes), ("--agents", args.agents),
                                           ("--densities", args.densities), ("--resume", args.resume),
                                           ("--label-budget", args.label_budget)] if value]
         if given:
@@ -322,6 +323,27 @@ def cmd_make_eval_set(args) -> int:
                                           seed_base=SHIFTED_SEED_BASE if args.seed is None else args.seed)
         except OSError as exc:
             raise UsageError(f"--out {out}: cannot write ({exc.strerror})") from None
+        for path in paths:
+            print(f"wrote {path}")
+        return 0
+    if args.seed_distribution:
+        from .datasets import SEED_DIST_COUNT, SEED_DIST_NODES, SEED_DIST_SEED_BASE, make_seed_dist_sets
+        from .seed_distribution import SEED_MIN_DISTANCE
+
+        given = [flag for flag, value in [("--hard", args.hard), ("--densities", args.densities),
+                                          ("--resume", args.resume), ("--label-budget", args.label_budget),
+                                          ("--families", args.families)] if value]
+        if given:
+            raise UsageError(f"make-eval-set --seed-distribution: {given[0]} does not apply")
+        nodes = args.nodes or SEED_DIST_NODES
+        if min(nodes) <= SEED_MIN_DISTANCE:
+            raise UsageError(f"make-eval-set --seed-distribution: --nodes must be > {SEED_MIN_DISTANCE} (the goal "
+                             f"lies {SEED_MIN_DISTANCE}+ hops from the start), got {min(nodes)}")
+        agents = args.agents or [2]
+        with open_engine(args) as engine:
+            paths = [p for k in agents for p in make_seed_dist_sets(
+                args.out_dir or "data/seeddist", nodes=nodes, count=args.count or SEED_DIST_COUNT, agents=k,
+                engine=engine, seed_base=SEED_DIST_SEED_BASE if args.seed is None else args.seed)]
         for path in paths:
             print(f"wrote {path}")
         return 0
@@ -435,6 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "gnncoord.hard_datasets (data/hard), labelled with lower bounds and the best "
                                    "plans of naive, astar, focal, subteam and mip within --label-budget each.")
     e.add_argument("--hard", action="store_true", help="build the hard-regime suites (defaults: data/hard's cells)")
+    e.add_argument("--seed-distribution", action="store_true",
+                   help="the seed paper's multi-EG distribution (gnncoord.seed_distribution; data/seeddist): "
+                        "--nodes (default 5 10), --agents (default 2), --count (default 200)")
     e.add_argument("--shifted", action="store_true",
                    help="build the shifted small-family sets, one file per family (default folder data/shifted)")
     e.add_argument("--families", nargs="+", choices=list(SHIFTED_FAMILIES), default=None,

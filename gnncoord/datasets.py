@@ -193,3 +193,44 @@ def make_shifted_sets(out_dir: str | Path = "data/shifted", count: int = SHIFTED
         save_instances(path, labelled)
         paths.append(path)
     return paths
+
+
+# ---------------------------------------------------------------------- the seed's distribution
+#: Seeds of the seed-distribution eval sets: ``SEED_DIST_SEED_BASE + nodes``. Training draws from
+#: ``default_rng(train seed)`` streams (small integers), never from these.
+SEED_DIST_SEED_BASE = 50_000
+SEED_DIST_NODES = (5, 10)
+SEED_DIST_COUNT = 200
+
+
+def seed_dist_path(out_dir: str | Path, nodes: int, agents: int, count: int, seed: int) -> Path:
+    return Path(out_dir) / f"seeddist_n{nodes}_a{agents}_x{count}_s{seed}.jsonl"
+
+
+def seed_dist_instances(nodes: int, count: int, seed: int, agents: int = 2) -> list[Instance]:
+    """``count`` draws of :mod:`gnncoord.seed_distribution` at ``nodes`` nodes: distinct members of the
+    enumeration where it is enumerable (all of it if ``count`` exceeds its size), else samples."""
+    from .seed_distribution import ENUMERATE_MAX_NODES, sample_seed_instance, seed_instances
+
+    rng = np.random.default_rng(seed)
+    if nodes <= ENUMERATE_MAX_NODES:
+        pool = seed_instances(nodes, agents)
+        picked = [pool[i] for i in sorted(rng.choice(len(pool), size=min(count, len(pool)), replace=False))]
+    else:
+        picked = [sample_seed_instance(nodes, rng, agents) for _ in range(count)]
+    return [inst.with_meta(seed=seed, index=i, density="seeddist", family="seeddist")
+            for i, inst in enumerate(picked)]
+
+
+def make_seed_dist_sets(out_dir: str | Path = "data/seeddist", nodes=SEED_DIST_NODES, count: int = SEED_DIST_COUNT,
+                        agents: int = 2, engine: Executor | int = 2, seed_base: int = SEED_DIST_SEED_BASE) -> list[Path]:
+    """One astar-labelled file (with ``naive_cost``) per node count of the seed's distribution."""
+    paths = []
+    for n in nodes:
+        seed = seed_base + n
+        labelled = [with_naive(inst) for inst in label_all(seed_dist_instances(n, count, seed, agents), engine,
+                                                             desc=f"seed distribution n{n}")]
+        path = seed_dist_path(out_dir, n, agents, len(labelled), seed)
+        save_instances(path, labelled)
+        paths.append(path)
+    return paths

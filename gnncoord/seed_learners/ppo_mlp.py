@@ -50,6 +50,9 @@ class Args(PPOHyperparameters):
     """Multi-EG: team size of every random EG."""
     density: str = "moderate"
     """Multi-EG: generator density class (sparse, moderate, dense)."""
+    distribution: str = "generator"
+    """Multi-EG: ``generator`` (random EGs of ``density``) or ``seed`` (the seed paper's distribution,
+    :mod:`gnncoord.seed_distribution`: all of it at <= 6 nodes, else 20,000 draws from ``seed``)."""
     total_timesteps: int = 1_000_000
     """Most environment steps (summed over the parallel copies) before training stops."""
     time_limit: float | None = None
@@ -329,8 +332,17 @@ def make_envs(args: Args, instance: Instance | None, rng: np.random.Generator) -
                 for _ in range(args.num_envs)]
     bonus = 10.0 + 4.0 * args.num_nodes if args.goal_bonus is None else args.goal_bonus
     reward = RewardConfig(goal_bonus=bonus, gamma=args.gamma)
-    envs = [TeamCoordEnv(None, "full", max_steps=args.max_steps, reward=reward, num_nodes=args.num_nodes,
-                         num_agents=args.num_agents, density=args.density) for _ in range(args.num_envs)]
+    if args.distribution not in ("generator", "seed"):
+        raise ValueError(f"distribution must be generator or seed, got {args.distribution!r}")
+    if args.distribution == "seed":
+        from ..seed_distribution import training_pool
+
+        pool = training_pool(args.num_nodes, args.num_agents, args.seed)
+        envs = [TeamCoordEnv(None, "full", max_steps=args.max_steps, reward=reward, instances=pool)
+                for _ in range(args.num_envs)]
+    else:
+        envs = [TeamCoordEnv(None, "full", max_steps=args.max_steps, reward=reward, num_nodes=args.num_nodes,
+                             num_agents=args.num_agents, density=args.density) for _ in range(args.num_envs)]
     for env in envs:  # each copy draws its own sequence of random EGs
         env.reset(seed=int(rng.integers(2**31)))
     return envs
