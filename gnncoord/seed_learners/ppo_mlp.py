@@ -455,7 +455,8 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     if args.log_dir is not None:
         from torch.utils.tensorboard import SummaryWriter
 
-        env_name = f"single-{instance.name or f'n{n}'}" if instance is not None else f"multi-n{n}-N{N}-{args.density}"
+        family = "seeddist" if args.distribution == "seed" else args.density
+        env_name = f"single-{instance.name or f'n{n}'}" if instance is not None else f"multi-n{n}-N{N}-{family}"
         env_name = "".join(c if c.isalnum() or c in "-_." else "_" for c in env_name)
         writer = SummaryWriter(f"{args.log_dir}/{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
         writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(

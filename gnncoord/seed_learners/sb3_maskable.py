@@ -71,10 +71,12 @@ def train(args: Args, instances: list[Instance] | None = None):
     """``(model, stats)``: a ``MaskablePPO`` trained on ``instances`` (default :func:`training_instances`)."""
     import torch
     from sb3_contrib import MaskablePPO
+    from stable_baselines3.common.monitor import Monitor
 
     torch.manual_seed(args.seed)
     pool = instances if instances is not None else training_instances(args)
-    env = TeamCoordEnv(observation="full", instances=pool)
+    # Monitor: sb3 logs episode returns, lengths and rollout/success_rate (the env's is_success) from it
+    env = Monitor(TeamCoordEnv(observation="full", instances=pool), info_keywords=("is_success",))
     env.reset(seed=args.seed)
     model = MaskablePPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
                         learning_rate=args.learning_rate, ent_coef=args.ent_coef, seed=args.seed, verbose=0,
