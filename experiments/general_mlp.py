@@ -92,18 +92,18 @@ def train_and_score(job) -> list[dict]:
     from gnncoord.seed_learners import ppo_mlp, sb3_maskable
     from gnncoord.threads import single_thread
 
-    learner, nodes, agents, seconds, seed, sets, log_dir = job
+    learner, nodes, agents, seconds, seed, sets, log_dir, overrides = job
     with single_thread():
         if learner == "sb3":
-            model, stats = sb3_maskable.train(sb3_maskable.Args(num_nodes=nodes, num_agents=agents, seed=seed,
-                                                                total_timesteps=10**9, time_limit=seconds,
-                                                                log_dir=log_dir))
+            model, stats = sb3_maskable.train(sb3_maskable.Args(**{
+                "num_nodes": nodes, "num_agents": agents, "seed": seed, "total_timesteps": 10**9,
+                "time_limit": seconds, "log_dir": log_dir, **overrides.get("sb3", {})}))
             def solve_one(inst):
                 return sb3_maskable.greedy_cost(model, inst)
         else:
-            agent, stats = ppo_mlp.train(ppo_mlp.Args(num_nodes=nodes, num_agents=agents, seed=seed,
-                                                      distribution="seed", total_timesteps=10**9,
-                                                      time_limit=seconds, log_dir=log_dir))
+            agent, stats = ppo_mlp.train(ppo_mlp.Args(**{
+                "num_nodes": nodes, "num_agents": agents, "seed": seed, "distribution": "seed",
+                "total_timesteps": 10**9, "time_limit": seconds, "log_dir": log_dir, **overrides.get("ppo-mlp", {})}))
 
             def solve_one(inst):
                 plan, _, ok = ppo_mlp.greedy_rollout(agent, TeamCoordEnv(inst, "full"))
@@ -171,7 +171,8 @@ def compare_report(rows: list[dict], args, argv: list[str], elapsed: float, comm
              "support; all of it at 5 nodes, 20,000 draws at 10), seed "
              f"{args.seed}: `sb3` = sb3-contrib MaskablePPO, 128x128 MLP, sb3 defaults, plain masked argmax; "
              "`ppo-mlp` = the project's CleanRL-style learner (its multi-EG defaults, greedy with cycle breaking). "
-             "Both see `full` observations (one-hot positions and goals, ADJ, SUP).",
+             "Both see `full` observations (one-hot positions and goals, ADJ, SUP)."
+             + "".join(f" Overrides for {m}: `{o}`." for m, o in args.all_overrides.items() if o),
              "- `gnn` = `models/default`, greedy, never trained on this distribution. `jsg` is exact "
              "(optimality 1 where it finishes in 30 s). Optimality = optimal / achieved cost, 0 for a team that "
              "never reaches its goals; time = median seconds per instance (inference only for the learners).",
@@ -238,7 +239,8 @@ def run_compare(args, given: list[str]) -> int:
               "gnncoord make-eval-set --seed-distribution)", file=sys.stderr)
         return 2
     started, commit, rows = time.perf_counter(), current_commit(), []
-    jobs = [(m, n, 2, args.train_seconds, args.seed, sets[n], args.log_dir) for n in args.nodes for m in args.learners]
+    jobs = [(m, n, 2, args.train_seconds, args.seed, sets[n], args.log_dir, args.all_overrides)
+            for n in args.nodes for m in args.learners]
     with open_executor(args.jobs) as engine:
         for learned in engine.imap(train_and_score, jobs, desc="training"):
             rows += learned
@@ -287,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--total-timesteps", type=int, default=1_000_000)
     parser.add_argument("--time-limit", type=float, default=None, help="training seconds per policy")
     parser.add_argument("--seed", type=int, default=0)
-    add_override_flags(parser, ("ppo-mlp",))
+    add_override_flags(parser, ("ppo-mlp", "sb3"))
     parser.add_argument("--data", default=str(ROOT / "data"), help="directory of the labelled sets")
     parser.add_argument("--jobs", type=int, default=2, help="policies trained at once")
     parser.add_argument("--log-dir", default=None, help="TensorBoard root for the trainings (default: none)")
@@ -301,12 +303,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", default=str(ROOT / "models" / "default"), help="--compare: the GNN")
     args = parser.parse_args(argv)
     given = sys.argv[1:] if argv is None else argv
-    if args.compare:
-        return run_compare(args, given)
     overrides = read_override_flags(args)
     if overrides is None:
         return 2
     args.overrides = overrides["ppo-mlp"]
+    args.all_overrides = overrides
+    if args.compare:
+        return run_compare(args, given)
     if args.jobs < 1 or args.total_timesteps < 1 or (args.time_limit is not None and args.time_limit <= 0):
         print("error: --jobs and --total-timesteps must be >= 1 and --time-limit > 0", file=sys.stderr)
         return 2

@@ -67,6 +67,8 @@ def parse_overrides(text: str, method: str) -> dict:
         raise ValueError(f"expected a JSON object of {method} config fields, got {text!r}")
     if method == "ppo-mlp":
         from gnncoord.seed_learners.ppo_mlp import Args as config_class  # torch: imported only when asked for
+    elif method == "sb3":
+        from gnncoord.seed_learners.sb3_maskable import Args as config_class
     else:
         from gnncoord.seed_learners.qlearning import QLearningConfig as config_class
     try:
@@ -78,7 +80,8 @@ def parse_overrides(text: str, method: str) -> dict:
 
 #: The learners' ablation flags: (flag, method, an example value).
 OVERRIDE_FLAGS = (("--qlearning-overrides", "qlearning", '{"initial_values": "flat"}'),
-                  ("--ppo-overrides", "ppo-mlp", '{"exploring_starts": 0}'))
+                  ("--ppo-overrides", "ppo-mlp", '{"exploring_starts": 0}'),
+                  ("--sb3-overrides", "sb3", '{"ent_coef": 0.01}'))
 
 
 def add_override_flags(parser: argparse.ArgumentParser, methods=("qlearning", "ppo-mlp")) -> None:

@@ -128,3 +128,11 @@ def test_general_mlp_compare_writes_its_table_and_figure(tmp_path):
     assert (tmp_path / "cmp.png").stat().st_size > 1000
     assert general_mlp.main(["--compare", "--nodes", "7", "--seeddist", str(seeddist), "--out", str(tmp_path)]) == 2
 
+
+
+def test_general_mlp_compare_rejects_unknown_learner_fields(capsys):
+    sys.path.insert(0, str(ROOT / "experiments"))
+    import general_mlp
+
+    assert general_mlp.main(["--compare", "--sb3-overrides", '{"bogus": 1}']) == 2
+    assert_one_error_line(2, capsys.readouterr().err, 2, "--sb3-overrides", "bogus")
