@@ -90,7 +90,7 @@ def _proof(line: dict) -> dict:
             "lower_bound_method": line.get("lower_bound_method"), "labels": line.get("labels")}
 
 
-def sizing(task_s: float, per_worker_rate: float, counts=(10_000, 100_000), hours: float = 1.0) -> list[str]:
+def sizing(per_worker_rate: float, counts=(10_000, 100_000), hours: float = 1.0) -> list[str]:
     rows = []
     for n in counts:
         cpus = math.ceil(n / (per_worker_rate * 3600 * hours))
@@ -187,14 +187,14 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "| instances | workers | 16-CPU nodes | 64-CPU nodes |",
         "|---|---|---|---|",
-        *sizing(task_s, rate),
+        *sizing(rate),
         "",
         f"At issue 8's 60 s per method, scaling the measured CPU-seconds linearly ({task_s * 60 / args.label_budget:.0f} "
         "CPU-seconds per instance; an upper bound, since a proof ends a line early):",
         "",
         "| instances | workers | 16-CPU nodes | 64-CPU nodes |",
         "|---|---|---|---|",
-        *sizing(task_s * 60 / args.label_budget, args.label_budget / (60 * task_s)),
+        *sizing(args.label_budget / (60 * task_s)),
         "",
         "Ray adds its start-up once per job (seconds, above) and schedules tasks of seconds to minutes at "
         "no measurable cost per task here, so the sizing holds for a cluster of these CPUs; nodes of another "

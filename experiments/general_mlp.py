@@ -123,6 +123,7 @@ def train_and_score(job) -> list[dict]:
 
 def classical_and_gnn_rows(nodes: int, sets: dict, checkpoint: str) -> list[dict]:
     """naive, JSG (exact; its time) and the shipped GNN (greedy, no training on this distribution)."""
+    from gnncoord.policy.decoding import run_policy
     from gnncoord.policy.solver import load_policy
     from gnncoord.solvers import BudgetExceeded, solve
     from gnncoord.threads import single_thread
@@ -138,8 +139,6 @@ def classical_and_gnn_rows(nodes: int, sets: dict, checkpoint: str) -> list[dict
                     started = time.perf_counter()
                     try:
                         if method == "gnn":
-                            from gnncoord.policy.decoding import run_policy
-
                             out = run_policy(policy, [inst])[0]
                             cost = out.cost if out.reached else None
                         else:

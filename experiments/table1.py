@@ -308,8 +308,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --graphs {exc}", file=sys.stderr)
         return 2
     keys = [(inst.meta.get("density"), inst.num_nodes, inst.num_agents) for inst in graphs]
-    todo = [(g, method) for g, key in enumerate(keys) for method in ("astar", *[m for m in methods if m != "astar"])
-            if (*key, method) not in done]
+    measured_methods = ("astar", *[m for m in methods if m != "astar"])  # astar first: its cost is the optimum
+    todo = [(g, method) for g, key in enumerate(keys) for method in measured_methods if (*key, method) not in done]
     jobs = [(graphs[g].to_dict(), method, {"astar": args.astar_cap, "ppo-mlp": args.ppo_cap or args.cap}.get(
         method, args.cap), args.seed, overrides.get(method)) for g, method in todo]
     try:
@@ -321,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     with engine:
         for g, (density, nodes, agents) in enumerate(keys):
             cell_rows = {}
-            for method in ("astar", *[m for m in methods if m != "astar"]):
+            for method in measured_methods:
                 key = (density, nodes, agents, method)
                 if key in done:
                     cell_rows[method] = done[key]

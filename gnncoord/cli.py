@@ -160,21 +160,8 @@ def _load(path: str):
         raise UsageError(str(exc)) from None
 
 
-def _solve_task(job: tuple):
-    """One ``solve`` line's work, run on any engine: the result, or the input / budget error as a value
-    (so the command reports the first failing instance by its position, as the serial loop does)."""
-    from .instance import Instance
-    from .solvers import BudgetExceeded, SolverInputError, solve
-
-    inst, method, options = job
-    try:
-        return solve(inst if isinstance(inst, Instance) else Instance.from_dict(inst), method, **options)
-    except (SolverInputError, BudgetExceeded) as exc:
-        return exc
-
-
 def cmd_solve(args) -> int:
-    from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolverInputError, solve_many
+    from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolverInputError, solve_job, solve_many
 
     if args.method not in SOLVERS:
         raise UsageError(f"--method: unknown method {args.method!r}; choose from {', '.join(SOLVERS)}")
@@ -195,7 +182,7 @@ def cmd_solve(args) -> int:
         if args.method == "gnn" and args.checkpoint:  # the tasks may run in another folder
             options["checkpoint"] = str(Path(args.checkpoint).resolve())
         with open_engine(args) as engine:
-            outcomes = engine.map(_solve_task, [(inst.to_dict(), args.method, options) for inst in instances],
+            outcomes = engine.map(solve_job, [(inst.to_dict(), args.method, options) for inst in instances],
                                   desc=f"solving with {args.method}")
     elif args.method == "gnn":  # decoded in batches; a failure names the file
         try:
@@ -209,7 +196,8 @@ def cmd_solve(args) -> int:
     lines = []
     for i, inst in enumerate(instances):
         where = args.file if len(instances) == 1 else f"{args.file} instance {i + 1}"
-        result = _solve_task((inst, args.method, options)) if outcomes is None else outcomes[i]
+        # errors come back as values, so the first failing instance is named as in the serial loop
+        result = solve_job((inst, args.method, options)) if outcomes is None else outcomes[i]
         if isinstance(result, SolverInputError):
             raise UsageError(f"{where}: {result}")
         if isinstance(result, BudgetExceeded):

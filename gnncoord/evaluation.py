@@ -104,15 +104,14 @@ def searched(instances: list[Instance], search: str, checkpoint, time_limit: flo
     if engine is None or engine.slots == 1 or device != "cpu":
         results = solve_gnn_many(instances, **options)
     else:
-        results = engine.map(_search_task, [(inst.to_dict(), options) for inst in instances],
+        from .solvers import solve_job
+
+        results = engine.map(solve_job, [(inst.to_dict(), "gnn", options) for inst in instances],
                              desc=f"--decode {search}")
+        error = next((r for r in results if isinstance(r, Exception)), None)
+        if error is not None:
+            raise error
     return [PolicyOutcome(r.plan, r.cost, True, r.time_s) for r in results]
-
-
-def _search_task(job: tuple[dict, dict]):
-    from .policy.solver import solve_gnn
-
-    return solve_gnn(Instance.from_dict(job[0]), **job[1])
 
 
 def _group(rows: list[dict]) -> dict:

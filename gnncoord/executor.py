@@ -58,8 +58,10 @@ class Executor:
     def imap(self, fn: Callable[[Any], Any], items: Iterable, *, desc: str | None = None,
              progress: bool = True) -> Iterator:
         """``fn(item)`` for every item, yielded in input order as soon as each is available."""
+        from tqdm import tqdm
+
         items = list(items)
-        with _progress(len(items), desc, progress) as bar:
+        with tqdm(total=len(items), desc=desc, leave=False, file=sys.stderr, disable=not (progress and items)) as bar:
             for result in self._ordered(fn, items):
                 bar.update()
                 yield result
@@ -84,29 +86,6 @@ class Executor:
 
 
 SerialExecutor = Executor
-
-
-class _progress:
-    """A tqdm bar over finished tasks (stderr), or nothing when ``enabled`` is False or no tqdm."""
-
-    def __init__(self, total: int, desc: str | None, enabled: bool):
-        self.bar = None
-        if enabled and total:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, desc=desc, leave=False, file=sys.stderr)
-
-    def update(self) -> None:
-        if self.bar is not None:
-            self.bar.update()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        if self.bar is not None:
-            self.bar.close()
-        return False
 
 
 def _drain_in_order(results: dict, next_index: int) -> tuple[list, int]:
@@ -363,21 +342,11 @@ def as_executor(engine: Executor | int | None, tasks: int | None = None, default
     return open_executor(engine, None, default_workers)
 
 
-def _positive_int(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text[:40]!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
-    return value
-
-
 def add_engine_arguments(parser, default_workers: int = 2, what: str = "tasks") -> None:
     """``--workers`` and ``--ray`` on an argparse parser (read back with :func:`executor_from_args`)."""
-    parser.add_argument("--workers", type=_positive_int, default=None,
+    from .cli import _int_at_least
+
+    parser.add_argument("--workers", type=_int_at_least(1), default=None,
                         help=f"local processes for the {what} (default {default_workers}; 1 = in this process); "
                              "with --ray local, the local Ray instance's CPUs")
     parser.add_argument("--ray", default=None, metavar="ADDRESS",
@@ -389,8 +358,3 @@ def add_engine_arguments(parser, default_workers: int = 2, what: str = "tasks") 
 def executor_from_args(args) -> Executor:
     """The engine of parsed :func:`add_engine_arguments` flags; :class:`ExecutorError` on bad ones."""
     return open_executor(args.workers, args.ray, getattr(args, "_default_workers", 2))
-
-
-def engine_workers(args) -> int:
-    """The number of tasks at a time the flags ask for without connecting (for time estimates)."""
-    return args.workers or getattr(args, "_default_workers", 2)

@@ -54,17 +54,15 @@ def training_instances(args: Args) -> list[Instance]:
     return training_pool(args.num_nodes, args.num_agents, args.seed, args.train_pool)
 
 
-class _StopAtTimeLimit:
-    """An sb3 callback that ends training at a wall-clock deadline."""
+def stop_at(deadline: float):
+    """An sb3 callback that ends training at a wall-clock deadline (``time.perf_counter`` seconds)."""
+    from stable_baselines3.common.callbacks import BaseCallback
 
-    def __new__(cls, deadline: float):
-        from stable_baselines3.common.callbacks import BaseCallback
+    class StopAtDeadline(BaseCallback):
+        def _on_step(self) -> bool:
+            return time.perf_counter() < deadline
 
-        class Stop(BaseCallback):
-            def _on_step(self) -> bool:
-                return time.perf_counter() < deadline
-
-        return Stop()
+    return StopAtDeadline()
 
 
 def train(args: Args, instances: list[Instance] | None = None):
@@ -83,7 +81,7 @@ def train(args: Args, instances: list[Instance] | None = None):
                         policy_kwargs={"net_arch": {"pi": [args.hidden] * 2, "vf": [args.hidden] * 2}},
                         tensorboard_log=args.log_dir, device="cpu")
     started = time.perf_counter()
-    callback = _StopAtTimeLimit(started + args.time_limit) if args.time_limit else None
+    callback = stop_at(started + args.time_limit) if args.time_limit else None
     model.learn(total_timesteps=args.total_timesteps, callback=callback, progress_bar=False)
     return model, {"train_time_s": time.perf_counter() - started, "global_step": int(model.num_timesteps),
                    "train_instances": len(pool), "args": asdict(args)}

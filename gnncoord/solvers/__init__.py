@@ -77,4 +77,14 @@ def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     return solver(inst, **options)
 
 
-__all__ = ["SOLVERS", "ANYTIME", "solve", "solve_many", "SolveResult", "BudgetExceeded", "SolverInputError"]
+def solve_job(job: tuple) -> SolveResult | SolverInputError | BudgetExceeded:
+    """One ``(instance or its dict, method, options)`` solve as an executor task: the result, or its
+    input or budget error as a value (the caller decides how to report which instance failed)."""
+    inst, method, options = job
+    try:
+        return solve(inst if isinstance(inst, Instance) else Instance.from_dict(inst), method, **options)
+    except (SolverInputError, BudgetExceeded) as exc:
+        return exc
+
+
+__all__ = ["SOLVERS", "ANYTIME", "solve", "solve_job", "solve_many", "SolveResult", "BudgetExceeded", "SolverInputError"]
