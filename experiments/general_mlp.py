@@ -71,7 +71,8 @@ LEARNERS = ("sb3", "ppo-mlp")
 
 def compare_sets(seeddist: Path, data: Path, nodes: int, agents: int) -> dict[str, list[Path]]:
     """Eval set name -> files: the seed's distribution at ``nodes``, then data/'s cells of that size."""
-    sets = {f"seeddist n{nodes}": sorted(seeddist.glob(f"seeddist_n{nodes}_a{agents}_*.jsonl"))}
+    sets = {f"seeddist n{nodes}": sorted(seeddist.glob(f"seeddist_n{nodes}_a{agents}_*.jsonl")),
+            f"ladder n{nodes}": sorted(seeddist.glob(f"ladder_n{nodes}_a{agents}_*.jsonl"))}
     for density in DENSITIES:
         sets[f"data n{nodes} {density}"] = eval_sets(data, nodes, agents, density)
     return {name: files for name, files in sets.items() if files}
@@ -101,12 +102,13 @@ def train_and_score(job) -> list[dict]:
             def solve_one(inst):
                 return sb3_maskable.greedy_cost(model, inst)
         else:
-            agent, stats = ppo_mlp.train(ppo_mlp.Args(**{
+            config = ppo_mlp.Args(**{
                 "num_nodes": nodes, "num_agents": agents, "seed": seed, "distribution": "seed",
-                "total_timesteps": 10**9, "time_limit": seconds, "log_dir": log_dir, **overrides.get("ppo-mlp", {})}))
+                "total_timesteps": 10**9, "time_limit": seconds, "log_dir": log_dir, **overrides.get("ppo-mlp", {})})
+            agent, stats = ppo_mlp.train(config)
 
             def solve_one(inst):
-                plan, _, ok = ppo_mlp.greedy_rollout(agent, TeamCoordEnv(inst, "full"))
+                plan, _, ok = ppo_mlp.greedy_rollout(agent, TeamCoordEnv(inst, config.observation))
                 return replay(inst, plan).cost if ok else None
         rows = []
         for name, files in sets.items():
@@ -176,8 +178,9 @@ def compare_report(rows: list[dict], args, argv: list[str], elapsed: float, comm
              "(optimality 1 where it finishes in 30 s). Optimality = optimal / achieved cost, 0 for a team that "
              "never reaches its goals; time = median seconds per instance (inference only for the learners).",
              "- Eval sets: `data/seeddist` (200 instances per size, astar labels, seeds 50,005 and 50,010; at 5 "
-             "nodes they are members of the enumeration the learners train on, as in the seed) and data/'s "
-             "2-agent sets of the same size.",
+             "nodes they are members of the enumeration the learners train on, as in the seed), where present "
+             "`ladder n10` (the seed's public 10-node script's set: one 2 x 5 ladder graph, every choice of 4 "
+             "risky edges, 715 instances) and data/'s 2-agent sets of the same size.",
              "- The seed reports about 0.70 at 5 nodes and 0.80 at 10 nodes for its general policy.", "",
              "| set | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
     for name in sets:
@@ -200,6 +203,10 @@ def compare_report(rows: list[dict], args, argv: list[str], elapsed: float, comm
             if r is not None and target is not None:
                 verdict = "met" if r["optimality"] >= target else "missed"
                 lines.append(f"- Target at {n} nodes (>= {target:.2f}): {m} {r['optimality']:.3f}, **{verdict}**.")
+            r = cell.get((f"ladder n{n}", m))
+            if r is not None and target is not None:  # the seed's public code's set: context, not the target
+                lines.append(f"- On the seed's public {n}-node ladder set (not the target's distribution): {m} "
+                             f"{r['optimality']:.3f}.")
     lines += ["", f"![optimality against 1 / time]({args.name}.png)", ""]
     return "\n".join(lines)
 
@@ -208,7 +215,7 @@ def compare_figure(rows: list[dict], path: Path) -> None:
     from gnncoord.plots import _png, _pyplot
 
     plt = _pyplot()
-    sets = [s for s in dict.fromkeys(r["set"] for r in rows) if s.startswith("seeddist")]
+    sets = [s for s in dict.fromkeys(r["set"] for r in rows) if s.startswith(("seeddist", "ladder"))]
     fig, axes = plt.subplots(1, len(sets), figsize=(5.5 * len(sets), 4), squeeze=False)
     for ax, name in zip(axes[0], sets):
         for r in rows:

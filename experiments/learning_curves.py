@@ -1,6 +1,11 @@
 """Learning curves from TensorBoard event files: eval optimality per set and training success.
 
     python experiments/learning_curves.py runs/full runs/ppo_only --out docs/results/learning_curves.png
+    python experiments/learning_curves.py runs/general_mlp_seed_hours runs/general_mlp_seed_h_edges \
+        --tags charts/success_rate charts/episodic_team_cost losses/entropy --out docs/results/curves.png
+
+A run folder's events are read recursively (a ``--log-dir`` root with one run below it works).
+``--tags``: one panel per scalar tag instead of the default two (GNN eval optimality, success).
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ def scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     out: dict[str, list[tuple[int, float]]] = {}
-    for events in sorted(run_dir.glob("events.out.tfevents.*")):
+    for events in sorted(run_dir.rglob("events.out.tfevents.*")):
         acc = EventAccumulator(str(events))
         acc.Reload()
         for tag in acc.Tags()["scalars"]:
@@ -28,11 +33,23 @@ def scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
     return {k: sorted(v) for k, v in out.items()}
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+")
     parser.add_argument("--out", default=str(REPO / "docs" / "results" / "learning_curves.png"))
-    args = parser.parse_args()
+    parser.add_argument("--tags", nargs="+", default=None, help="scalar tags, one panel each")
+    parser.add_argument("--smooth", type=int, default=1, help="--tags: running mean over this many points")
+    parser.add_argument("--labels", nargs="+", default=None, help="--tags: legend names, one per run")
+    args = parser.parse_args(argv)
+    if args.labels is not None and len(args.labels) != len(args.runs):
+        print(f"error: --labels: {len(args.labels)} names for {len(args.runs)} runs", file=sys.stderr)
+        return 2
+    missing = [run for run in args.runs if not any(Path(run).rglob("events.out.tfevents.*"))]
+    if missing:
+        print(f"error: {missing[0]}: no TensorBoard event files below it", file=sys.stderr)
+        return 2
+    if args.tags:
+        return tag_panels(args)
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for run in args.runs:
@@ -55,6 +72,32 @@ def main() -> int:
         ax.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+    atomic_write_bytes(args.out, _png(fig))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def tag_panels(args) -> int:
+    """One panel per tag, one line per run (a running mean over ``--smooth`` points)."""
+    import numpy as np
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(args.tags), figsize=(4.6 * len(args.tags), 3.8), squeeze=False)
+    for run, label in zip(args.runs, args.labels or [Path(run).name for run in args.runs]):
+        data = scalars(Path(run))
+        for ax, tag in zip(axes[0], args.tags):
+            if tag not in data:
+                continue
+            steps, values = map(np.asarray, zip(*data[tag]))
+            k = max(1, min(args.smooth, len(values)))
+            smoothed = np.convolve(values, np.ones(k) / k, mode="valid")
+            ax.plot(steps[k - 1:], smoothed, label=label, lw=1)
+            print(f"{label} {tag}: first {values[0]:.3f}, last {smoothed[-1]:.3f} at step {steps[-1]:,}")
+    for ax, tag in zip(axes[0], args.tags):
+        ax.set(xlabel="environment steps", title=tag)
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
     atomic_write_bytes(args.out, _png(fig))
     print(f"wrote {args.out}")
     return 0

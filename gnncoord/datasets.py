@@ -222,10 +222,26 @@ def seed_dist_instances(nodes: int, count: int, seed: int, agents: int = 2) -> l
             for i, inst in enumerate(picked)]
 
 
+def make_ladder_set(out_dir: str | Path = "data/seeddist", agents: int = 2, engine: Executor | int = 2) -> Path:
+    """The seed's public 10-node training set (:func:`gnncoord.seed_distribution.ladder_instances`, all
+    715), astar-labelled with ``naive_cost``: ``ladder_n10_a{agents}_x715.jsonl``."""
+    from .seed_distribution import ladder_instances
+
+    instances = [inst.with_meta(index=i, density="ladder", family="ladder")
+                 for i, inst in enumerate(ladder_instances(agents))]
+    labelled = [with_naive(inst) for inst in label_all(instances, engine, desc="seed ladder n10")]
+    path = Path(out_dir) / f"ladder_n10_a{agents}_x{len(labelled)}.jsonl"
+    save_instances(path, labelled)
+    return path
+
+
 def make_seed_dist_sets(out_dir: str | Path = "data/seeddist", nodes=SEED_DIST_NODES, count: int = SEED_DIST_COUNT,
                         agents: int = 2, engine: Executor | int = 2, seed_base: int = SEED_DIST_SEED_BASE) -> list[Path]:
-    """One astar-labelled file (with ``naive_cost``) per node count of the seed's distribution."""
+    """One astar-labelled file (with ``naive_cost``) per node count of the seed's distribution, plus, where
+    10 is among ``nodes``, the seed's public 10-node ladder set (:func:`make_ladder_set`)."""
     paths = []
+    if 10 in nodes:
+        paths.append(make_ladder_set(out_dir, agents, engine))
     for n in nodes:
         seed = seed_base + n
         labelled = [with_naive(inst) for inst in label_all(seed_dist_instances(n, count, seed, agents), engine,

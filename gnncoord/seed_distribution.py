@@ -15,6 +15,10 @@ with probability 1/2) kept if it passes the two tests, then a uniform choice of 
 graph and risky choice of the enumeration is equally likely under the sampler too (rejection keeps
 uniformity).
 
+The seed's public 10-node script trains on something narrower (:func:`ladder_instances`): one fixed
+2 x 5 ladder graph (nodes 0-4 and 5-9 in two rows, rungs between them, start 0 and goal 9), with
+every choice of a third of its 13 edges (4) as the risky ones: C(13, 4) = 715 instances.
+
 The seed's environment charges no edge costs; ours needs them, so the costs are the generator's
 defaults: 1 for a normal edge, 2 for a risky one, 0.5 when supported, and support is free.
 """
@@ -110,6 +114,19 @@ def training_pool(num_nodes: int, num_agents: int = 2, seed: int = 0, size: int 
         return seed_instances(num_nodes, num_agents)
     rng = np.random.default_rng(seed)
     return [sample_seed_instance(num_nodes, rng, num_agents) for _ in range(size)]
+
+
+#: The seed's public 10-node graph: two rows of five nodes (0-4, 5-9) joined by five rungs.
+LADDER_EDGES = ((0, 1), (1, 2), (2, 3), (3, 4), (5, 6), (6, 7), (7, 8), (8, 9),
+                (0, 5), (1, 6), (2, 7), (3, 8), (4, 9))
+
+
+def ladder_instances(num_agents: int = 2) -> list[Instance]:
+    """The seed's public 10-node training set: :data:`LADDER_EDGES` with every choice of 13 // 3 = 4
+    risky edges (715 instances), supported from their endpoints, start 0 and goal 9."""
+    edges = tuple(sorted(LADDER_EDGES))
+    return [make_instance(10, edges, risky, num_agents, name=f"seed-ladder-{i}")
+            for i, risky in enumerate(itertools.combinations(edges, len(edges) // 3))]
 
 
 def sample_seed_instance(num_nodes: int, rng: np.random.Generator, num_agents: int = 2,

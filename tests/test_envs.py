@@ -48,7 +48,7 @@ def masked_random_actions(mask: np.ndarray, rng: np.random.Generator, invalid_ra
 
 
 # ---------------------------------------------------------------------- API and registration
-@pytest.mark.parametrize("observation", ["positions", "full", "graph"])
+@pytest.mark.parametrize("observation", ["positions", "full", "edges", "graph"])
 def test_check_env_passes_for_every_observation_mode(observation):
     inst = generate(None, 3, num_nodes=6, num_agents=3)
     envs = [gym.make("gnncoord/TeamCoord-v0", instance=inst, observation=observation),
@@ -95,6 +95,27 @@ def test_spaces_and_observation_layouts():
     assert sorted(map(tuple, g["support_index"].T.tolist())) == [(1, 1), (1, 4), (2, 1), (2, 4)]
     assert g["x"].tolist() == [[1, 0, 0], [0, 0, 1], [0, 0, 1], [0, 1, 0]]
     assert g["agent_node"].tolist() == [0, 0] and g["goal_node"].tolist() == [3, 3]
+
+
+def test_edges_observation_lists_each_pair_once_with_its_support_nodes():
+    inst = line_instance()
+    n, N, pairs = 4, 2, 6
+    env = TeamCoordEnv(inst, "edges")
+    obs, _ = env.reset()
+    assert obs.shape == env.observation_space.shape == (2 * N * n + pairs * (3 + n) + 1,)
+    assert env.observation_space.contains(obs)
+    np.testing.assert_array_equal(obs[: 2 * N * n], TeamCoordEnv(inst, "full").reset()[0][: 2 * N * n])
+    costs = obs[2 * N * n: 2 * N * n + 3 * pairs].reshape(pairs, 3)
+    support = obs[2 * N * n + 3 * pairs: -1].reshape(pairs, n)
+    # pairs in row-major order: (0,1) (0,2) (0,3) (1,2) (1,3) (2,3); the risky 1-2 is supported from 1 and 2
+    assert costs.tolist() == [[1, 1, 1], [0, 0, 0], [0, 0, 0], [1, 2, 0.5], [0, 0, 0], [1, 1, 1]]
+    assert support.tolist() == [[0] * 4, [0] * 4, [0] * 4, [0, 1, 1, 0], [0] * 4, [0] * 4]
+    assert obs[-1] == np.float32(0.1)
+    obs, *_ = env.step([1, 0])
+    assert obs[:N * n].tolist() == [0, 1, 0, 0, 1, 0, 0, 0]
+    static = obs[2 * N * n:].copy()
+    env.reset(options={"instance": generate(None, 1, num_nodes=4, num_agents=2, density="dense")})
+    assert env._observation()[2 * N * n:].tolist() != static.tolist()  # the graph part follows the instance
 
 
 def test_graph_mode_with_size_ranges_resizes_the_action_space_at_reset():

@@ -12,7 +12,9 @@ from gnncoord import load_instances
 from gnncoord.datasets import make_seed_dist_sets, seed_dist_instances
 from gnncoord.dynamics import replay
 from gnncoord.seed_distribution import (
+    LADDER_EDGES,
     hops,
+    ladder_instances,
     sample_seed_instance,
     seed_distribution_size,
     seed_graphs,
@@ -69,9 +71,24 @@ def test_the_sampler_draws_from_the_same_distribution():
     assert hops(10, [(e["u"], e["v"]) for e in inst.to_dict()["edges"]])[9] >= 2
 
 
+def test_the_seeds_public_ladder_set_has_the_count_its_construction_implies():
+    instances = ladder_instances()
+    assert len(instances) == comb(13, 4) == 715
+    assert len({key(i) for i in instances}) == 715
+    assert hops(10, LADDER_EDGES) == [0, 1, 2, 3, 4, 1, 2, 3, 4, 5]  # two rows of five joined by rungs
+    for inst in instances[::50]:
+        d = inst.to_dict()
+        assert {(e["u"], e["v"]) for e in d["edges"]} == set(LADDER_EDGES)
+        assert len(d["risky_edges"]) == 4 and all(r["support_nodes"] == [r["u"], r["v"]] for r in d["risky_edges"])
+        assert d["starts"] == [0, 0] and d["goals"] == [9, 9]
+
+
 def test_eval_sets_are_labelled_and_apart_from_training(tmp_path):
     paths = make_seed_dist_sets(tmp_path, nodes=(5, 10), count=12, engine=1)
-    assert [p.name for p in paths] == ["seeddist_n5_a2_x12_s50005.jsonl", "seeddist_n10_a2_x12_s50010.jsonl"]
+    assert [p.name for p in paths] == ["ladder_n10_a2_x715.jsonl", "seeddist_n5_a2_x12_s50005.jsonl",
+                                       "seeddist_n10_a2_x12_s50010.jsonl"]
+    assert [key(i) for i in load_instances(paths[0])] == [key(i) for i in ladder_instances()]
+    paths = paths[1:]
     for path in paths:
         for inst in load_instances(path):
             assert replay(inst, inst.meta["optimal_plan"]).cost == pytest.approx(inst.meta["optimal_cost"])
@@ -110,6 +127,33 @@ def test_ppo_mlp_trains_on_the_seed_distribution():
     assert stats["global_step"] >= 512
     with pytest.raises(ValueError, match="distribution"):
         ppo_mlp.train(ppo_mlp.Args(distribution="nope", total_timesteps=64))
+    with pytest.raises(ValueError, match="10 nodes"):
+        ppo_mlp.train(ppo_mlp.Args(distribution="ladder", total_timesteps=64, num_nodes=5))
+    with pytest.raises(ValueError, match="observation"):
+        ppo_mlp.train(ppo_mlp.Args(distribution="seed", observation="positions", total_timesteps=64))
+
+
+def test_ppo_mlp_hypothesis_switches_train_and_change_what_is_learnt():
+    from gnncoord.envs import TeamCoordEnv
+    from gnncoord.seed_learners import ppo_mlp
+
+    base = dict(distribution="seed", total_timesteps=512, num_nodes=5, log_dir=None)
+    agent, _ = ppo_mlp.train(ppo_mlp.Args(**base, observation="edges"))
+    inst = seed_instances(5)[7]
+    plan, _, _ = ppo_mlp.greedy_rollout(agent, TeamCoordEnv(inst, "edges"))
+    replay(inst, plan)  # the edges-trained policy plays legal plans on the edges view
+    plain, _ = ppo_mlp.train(ppo_mlp.Args(**base))
+    exploring, _ = ppo_mlp.train(ppo_mlp.Args(**base, multi_exploring_starts=1.0))
+    # same seed, same instances: only the exploring starts differ, so the learnt weights do
+    assert not all(torch_equal(a, b) for a, b in zip(plain.parameters(), exploring.parameters()))
+    again, _ = ppo_mlp.train(ppo_mlp.Args(**base))
+    assert all(torch_equal(a, b) for a, b in zip(plain.parameters(), again.parameters()))
+
+
+def torch_equal(a, b) -> bool:
+    import torch
+
+    return bool(torch.equal(a, b))
 
 
 @pytest.mark.slow
@@ -136,3 +180,23 @@ def test_general_mlp_compare_rejects_unknown_learner_fields(capsys):
 
     assert general_mlp.main(["--compare", "--sb3-overrides", '{"bogus": 1}']) == 2
     assert_one_error_line(2, capsys.readouterr().err, 2, "--sb3-overrides", "bogus")
+
+
+def test_learning_curves_plot_tensorboard_tags(tmp_path, capsys):
+    from torch.utils.tensorboard import SummaryWriter
+
+    sys.path.insert(0, str(ROOT / "experiments"))
+    import learning_curves
+
+    for name, slope in (("a", 1.0), ("b", -1.0)):
+        with SummaryWriter(str(tmp_path / name / "run0")) as writer:
+            for step in range(10):
+                writer.add_scalar("charts/success_rate", 0.5 + slope * step / 20, step * 100)
+    out = tmp_path / "curves.png"
+    assert learning_curves.main([str(tmp_path / "a"), str(tmp_path / "b"), "--tags", "charts/success_rate",
+                                 "--smooth", "3", "--labels", "up", "down", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "up charts/success_rate: first 0.500, last 0.900 at step 900" in printed
+    assert "down charts/success_rate: first 0.500, last 0.100" in printed and out.stat().st_size > 1000
+    assert learning_curves.main([str(tmp_path / "missing"), "--tags", "x"]) == 2
+    assert "error: " in capsys.readouterr().err

@@ -10,6 +10,13 @@ Observation modes (``observation=``):
   at ``i n^2 + j n + k``, -1 where no edge) and ``support_cost``. SPEC lists positions, ADJ and
   SUP; goals and ``c'`` are added because a multi-EG policy cannot know them otherwise. Needs a
   fixed ``n`` and ``N``; flat rather than a Dict so that off-the-shelf MLP policies take it.
+- ``"edges"``: the same information as ``full`` with per-edge support lists instead of the dense
+  SUP tensor (issue 18's encoding hypothesis): ``2 N n + P (3 + n) + 1`` entries, ``P = n (n - 1) / 2``
+  node pairs ``i < j`` in row-major order. Positions and goals one-hot as in ``full``; per pair,
+  ``[edge present (0/1), nominal cost, supported cost]`` (the costs 0 where no edge, the supported
+  cost the nominal one on a safe edge), then per pair an ``n``-entry multi-hot of its support nodes;
+  last ``support_cost``. An undirected edge appears once, not twice as in ADJ, and each support node
+  once, not as a copy of the whole ADJ per supporter as in SUP (``n = 10``: 626 entries against 1,141).
 - ``"graph"``: a dict of arrays described in :mod:`gnncoord.envs.graph`, any ``n`` and ``N``;
   :func:`gnncoord.envs.to_pyg` turns it into a ``torch_geometric`` ``Data``. With size ranges
   (``num_nodes=(5, 10)``...) the action space is rebuilt at every reset, since its size is ``n + 1``.
@@ -43,7 +50,7 @@ from ..reward import RewardConfig
 from .graph import GraphObservationSpace, graph_observation, graph_static
 from .sampling import InstanceSampler, default_max_steps, is_generator_option
 
-OBSERVATIONS = ("positions", "full", "graph")
+OBSERVATIONS = ("positions", "full", "edges", "graph")
 #: Largest ``n`` of the ``full`` observation (``n^3`` SUP entries: 4 MB of float32 at 100 nodes,
 #: copied every step); ``positions`` and ``graph`` are O(N n) and O(n + m) and have no such limit.
 FULL_MAX_NODES = MAX_DENSE_NODES
@@ -81,6 +88,7 @@ class EpisodeTables:
         self.max_steps = default_max_steps(inst) if max_steps is None else int(max_steps)
         self.one_hot_offsets = np.arange(N, dtype=np.int64) * n
         self._full_static: np.ndarray | None = None
+        self._edges_static: np.ndarray | None = None
         self._graph_static = None
 
     def mask(self, positions: np.ndarray) -> np.ndarray:
@@ -101,6 +109,26 @@ class EpisodeTables:
                 inst.support_tensor().ravel().astype(np.float32),
                 np.array([inst.support_cost], dtype=np.float32)])
         return self._full_static
+
+    @property
+    def edges_static(self) -> np.ndarray:
+        """The ``edges`` observation with no agent placed (goals, per-pair costs and support lists)."""
+        if self._edges_static is None:
+            inst = self.instance
+            n, N = inst.num_nodes, inst.num_agents
+            goals = np.zeros(N * n, dtype=np.float32)
+            goals[self.one_hot_offsets + self.goals] = 1.0
+            u, v = np.minimum(inst.edge_u, inst.edge_v), np.maximum(inst.edge_u, inst.edge_v)
+            pair = u * n - u * (u + 1) // 2 + (v - u - 1)  # row-major index of (u, v), u < v
+            costs = np.zeros((n * (n - 1) // 2, 3), dtype=np.float32)
+            costs[pair] = np.stack([np.ones(len(pair)), inst.edge_cost, inst.edge_reduced_cost], axis=1)
+            support = np.zeros((n * (n - 1) // 2, n), dtype=np.float32)
+            e, z = inst.support_index
+            support[pair[e], z] = 1.0
+            self._edges_static = np.concatenate([
+                np.zeros(N * n, dtype=np.float32), goals, costs.ravel(), support.ravel(),
+                np.array([inst.support_cost], dtype=np.float32)])
+        return self._edges_static
 
     @property
     def graph(self):
@@ -133,8 +161,8 @@ class TeamCoordEnv(gym.Env):
         if observation != "graph" and not self.sampler.fixed_size:
             raise ValueError(f"observation {observation!r} needs a fixed num_nodes and num_agents; "
                              "use observation='graph' for size ranges")
-        if observation == "full" and self.sampler.max_nodes > FULL_MAX_NODES:
-            raise ValueError(f"observation 'full' (dense ADJ n^2 and SUP n^3) is limited to {FULL_MAX_NODES} nodes, "
+        if observation in ("full", "edges") and self.sampler.max_nodes > FULL_MAX_NODES:
+            raise ValueError(f"observation {observation!r} (dense) is limited to {FULL_MAX_NODES} nodes, "
                              f"got instances of up to {self.sampler.max_nodes}; use observation='graph' (sparse)")
         self.observation_mode = observation
         self.max_steps_option = max_steps
@@ -164,6 +192,13 @@ class TeamCoordEnv(gym.Env):
             low[: 2 * N * n] = 0.0
             low[-1] = 0.0
             self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        elif self.observation_mode == "edges":
+            pairs = n * (n - 1) // 2
+            size = 2 * N * n + pairs * (3 + n) + 1
+            high = np.full(size, self.sampler.max_cost, dtype=np.float32)
+            high[: 2 * N * n] = 1.0
+            high[2 * N * n + 3 * pairs: -1] = 1.0
+            self.observation_space = spaces.Box(np.zeros(size, dtype=np.float32), high, dtype=np.float32)
         elif not hasattr(self, "observation_space") or not isinstance(self.observation_space, GraphObservationSpace):
             self.observation_space = GraphObservationSpace(self.sampler, self.sampler.max_cost)
 
@@ -194,8 +229,8 @@ class TeamCoordEnv(gym.Env):
             if (chosen.num_nodes, chosen.num_agents) != (n, N) and self.observation_mode != "graph":
                 raise ValueError(f"options['instance'] has {chosen.num_nodes} nodes and {chosen.num_agents} "
                                  f"agents; this {self.observation_mode!r} env needs {n} and {N}")
-            if self.observation_mode == "full" and chosen.num_nodes > FULL_MAX_NODES:
-                raise ValueError(f"observation 'full' is limited to {FULL_MAX_NODES} nodes, "
+            if self.observation_mode in ("full", "edges") and chosen.num_nodes > FULL_MAX_NODES:
+                raise ValueError(f"observation {self.observation_mode!r} is limited to {FULL_MAX_NODES} nodes, "
                                  f"options['instance'] has {chosen.num_nodes}")
             tables = EpisodeTables(chosen, self.max_steps_option)
         elif self._fixed_tables is not None:
@@ -278,6 +313,6 @@ class TeamCoordEnv(gym.Env):
         if self.observation_mode == "positions":
             obs = np.zeros(len(tables.one_hot_offsets) * tables.instance.num_nodes, dtype=np.float32)
         else:
-            obs = tables.full_static.copy()
+            obs = (tables.full_static if self.observation_mode == "full" else tables.edges_static).copy()
         obs[tables.one_hot_offsets + pos] = 1.0
         return obs

@@ -51,8 +51,15 @@ class Args(PPOHyperparameters):
     density: str = "moderate"
     """Multi-EG: generator density class (sparse, moderate, dense)."""
     distribution: str = "generator"
-    """Multi-EG: ``generator`` (random EGs of ``density``) or ``seed`` (the seed paper's distribution,
-    :mod:`gnncoord.seed_distribution`: all of it at <= 6 nodes, else 20,000 draws from ``seed``)."""
+    """Multi-EG: ``generator`` (random EGs of ``density``), ``seed`` (the seed paper's distribution,
+    :mod:`gnncoord.seed_distribution`: all of it at <= 6 nodes, else 20,000 draws from ``seed``) or
+    ``ladder`` (the seed's public 10-node code: one 2 x 5 ladder graph, every choice of 4 risky edges)."""
+    observation: str = "full"
+    """Multi-EG observation mode: ``full`` (dense ADJ and n^3 SUP) or ``edges`` (per-pair costs and
+    support lists); see :mod:`gnncoord.envs.team_coord`."""
+    multi_exploring_starts: float = 0.0
+    """Multi-EG: probability that a training episode starts from a uniformly random joint state of its
+    freshly drawn EG (not the goals) instead of the starts; 0 = off (see ``exploring_starts``)."""
     total_timesteps: int = 1_000_000
     """Most environment steps (summed over the parallel copies) before training stops."""
     time_limit: float | None = None
@@ -332,16 +339,23 @@ def make_envs(args: Args, instance: Instance | None, rng: np.random.Generator) -
                 for _ in range(args.num_envs)]
     bonus = 10.0 + 4.0 * args.num_nodes if args.goal_bonus is None else args.goal_bonus
     reward = RewardConfig(goal_bonus=bonus, gamma=args.gamma)
-    if args.distribution not in ("generator", "seed"):
-        raise ValueError(f"distribution must be generator or seed, got {args.distribution!r}")
-    if args.distribution == "seed":
-        from ..seed_distribution import training_pool
+    if args.distribution not in ("generator", "seed", "ladder"):
+        raise ValueError(f"distribution must be generator, seed or ladder, got {args.distribution!r}")
+    if args.observation not in ("full", "edges"):
+        raise ValueError(f"observation must be full or edges, got {args.observation!r}")
+    if args.distribution in ("seed", "ladder"):
+        from ..seed_distribution import ladder_instances, training_pool
 
-        pool = training_pool(args.num_nodes, args.num_agents, args.seed)
-        envs = [TeamCoordEnv(None, "full", max_steps=args.max_steps, reward=reward, instances=pool)
+        if args.distribution == "ladder":
+            if args.num_nodes != 10:
+                raise ValueError(f"distribution 'ladder' has 10 nodes, got num_nodes={args.num_nodes}")
+            pool = ladder_instances(args.num_agents)
+        else:
+            pool = training_pool(args.num_nodes, args.num_agents, args.seed)
+        envs = [TeamCoordEnv(None, args.observation, max_steps=args.max_steps, reward=reward, instances=pool)
                 for _ in range(args.num_envs)]
     else:
-        envs = [TeamCoordEnv(None, "full", max_steps=args.max_steps, reward=reward, num_nodes=args.num_nodes,
+        envs = [TeamCoordEnv(None, args.observation, max_steps=args.max_steps, reward=reward, num_nodes=args.num_nodes,
                              num_agents=args.num_agents, density=args.density) for _ in range(args.num_envs)]
     for env in envs:  # each copy draws its own sequence of random EGs
         env.reset(seed=int(rng.integers(2**31)))
@@ -455,7 +469,7 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     if args.log_dir is not None:
         from torch.utils.tensorboard import SummaryWriter
 
-        family = "seeddist" if args.distribution == "seed" else args.density
+        family = {"seed": "seeddist", "ladder": "ladder"}.get(args.distribution, args.density)
         env_name = f"single-{instance.name or f'n{n}'}" if instance is not None else f"multi-n{n}-N{N}-{family}"
         env_name = "".join(c if c.isalnum() or c in "-_." else "_" for c in env_name)
         writer = SummaryWriter(f"{args.log_dir}/{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
@@ -474,7 +488,14 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     from_start = [True] * E  # whether each copy's episode began on the instance's starts
 
     def reset_env(e: int) -> np.ndarray:
-        start = None if single_goals is None else exploring_start(rng, n, single_goals, args.exploring_starts)
+        if single_goals is None:  # multi-EG: draw the EG first, then maybe a random state of it
+            obs = envs[e].reset()[0]
+            start = exploring_start(rng, n, np.asarray(envs[e].instance.goals), args.multi_exploring_starts)
+            from_start[e] = start is None
+            if start is None:
+                return obs
+            return envs[e].reset(options={"instance": envs[e].instance, "positions": start})[0]
+        start = exploring_start(rng, n, single_goals, args.exploring_starts)
         from_start[e] = start is None
         return envs[e].reset(options=None if start is None else {"positions": start})[0]
 
