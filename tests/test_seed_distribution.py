@@ -200,3 +200,24 @@ def test_learning_curves_plot_tensorboard_tags(tmp_path, capsys):
     assert "down charts/success_rate: first 0.500, last 0.100" in printed and out.stat().st_size > 1000
     assert learning_curves.main([str(tmp_path / "missing"), "--tags", "x"]) == 2
     assert "error: " in capsys.readouterr().err
+
+
+def test_general_mlp_summarize_tabulates_hypotheses_against_the_baseline(tmp_path, capsys):
+    sys.path.insert(0, str(ROOT / "experiments"))
+    import general_mlp
+    from table1 import write_csv
+
+    for name, score in (("base", 0.4), ("edges", 0.55)):
+        rows = [{"set": s, "nodes": 10, "method": "ppo-mlp", "instances": 10, "optimality": score, "success": 1.0,
+                 "time_s": 0.003, "train_s": 1080.0, "train_steps": 1000} for s in ("seeddist n10", "data n10 dense")]
+        rows.append({**rows[0], "method": "naive", "optimality": 0.5})
+        write_csv(tmp_path / f"{name}.csv", rows, general_mlp.COMPARE_FIELDS)
+        (tmp_path / f"{name}.md").write_text(f"# x\n\n- Command: `python experiments/general_mlp.py --name {name}` (c)\n")
+    assert general_mlp.main(["--summarize", "base=baseline", "edges=edge lists", "--out", str(tmp_path),
+                             "--name", "hyp"]) == 0
+    text = (tmp_path / "hyp.md").read_text()
+    assert "| edge lists | [edges](edges.md) | 1080 | 1,000 | 0.550 (100%) | +0.150 |  | 0.550 |" in text
+    assert "- baseline: `python experiments/general_mlp.py --name base`" in text
+    capsys.readouterr()
+    assert general_mlp.main(["--summarize", "absent", "--out", str(tmp_path)]) == 2
+    assert_one_error_line(2, capsys.readouterr().err, 2, "absent")
