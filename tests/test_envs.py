@@ -48,7 +48,7 @@ def masked_random_actions(mask: np.ndarray, rng: np.random.Generator, invalid_ra
 
 
 # ---------------------------------------------------------------------- API and registration
-@pytest.mark.parametrize("observation", ["positions", "full", "edges", "graph"])
+@pytest.mark.parametrize("observation", ["positions", "full", "edges", "local", "graph"])
 def test_check_env_passes_for_every_observation_mode(observation):
     inst = generate(None, 3, num_nodes=6, num_agents=3)
     envs = [gym.make("gnncoord/TeamCoord-v0", instance=inst, observation=observation),
@@ -116,6 +116,25 @@ def test_edges_observation_lists_each_pair_once_with_its_support_nodes():
     static = obs[2 * N * n:].copy()
     env.reset(options={"instance": generate(None, 1, num_nodes=4, num_agents=2, density="dense")})
     assert env._observation()[2 * N * n:].tolist() != static.tolist()  # the graph part follows the instance
+
+
+def test_local_observation_shows_each_agents_moves_and_their_support_now():
+    inst = line_instance(starts=(1, 2))
+    n, N = 4, 2
+    env = TeamCoordEnv(inst, "local")
+    obs, _ = env.reset()
+    edges_obs, _ = TeamCoordEnv(inst, "edges").reset()
+    assert obs.shape == env.observation_space.shape == (len(edges_obs) + 4 * N * n,)
+    np.testing.assert_array_equal(obs[: len(edges_obs)], edges_obs)
+    local = obs[len(edges_obs):].reshape(N, n, 4)
+    # agent 0 on node 1: to 0 (safe, 1) or to 2 (risky 2 / 0.5), supported now by agent 1 standing on node 2
+    assert local[0].tolist() == [[1, 1, 1, 0], [0, 0, 0, 0], [1, 2, 0.5, 1], [0, 0, 0, 0]]
+    assert local[1].tolist() == [[0, 0, 0, 0], [1, 2, 0.5, 1], [0, 0, 0, 0], [1, 1, 1, 0]]
+    obs, *_ = env.step([0, 2])  # agent 0 steps back to node 0: nobody supports 1-2 from an endpoint any more
+    local = obs[len(edges_obs):].reshape(N, n, 4)
+    assert local[0].tolist() == [[0, 0, 0, 0], [1, 1, 1, 0], [0, 0, 0, 0], [0, 0, 0, 0]]
+    assert local[1][1].tolist() == [1, 2, 0.5, 0]
+    assert env.observation_space.contains(obs)
 
 
 def test_graph_mode_with_size_ranges_resizes_the_action_space_at_reset():

@@ -142,6 +142,8 @@ def test_ppo_mlp_hypothesis_switches_train_and_change_what_is_learnt():
     inst = seed_instances(5)[7]
     plan, _, _ = ppo_mlp.greedy_rollout(agent, TeamCoordEnv(inst, "edges"))
     replay(inst, plan)  # the edges-trained policy plays legal plans on the edges view
+    local, _ = ppo_mlp.train(ppo_mlp.Args(**{**base, "total_timesteps": 256}, observation="local"))
+    replay(inst, ppo_mlp.greedy_rollout(local, TeamCoordEnv(inst, "local"))[0])
     plain, _ = ppo_mlp.train(ppo_mlp.Args(**base))
     exploring, _ = ppo_mlp.train(ppo_mlp.Args(**base, multi_exploring_starts=1.0))
     # same seed, same instances: only the exploring starts differ, so the learnt weights do

@@ -17,6 +17,10 @@ Observation modes (``observation=``):
   cost the nominal one on a safe edge), then per pair an ``n``-entry multi-hot of its support nodes;
   last ``support_cost``. An undirected edge appears once, not twice as in ADJ, and each support node
   once, not as a copy of the whole ADJ per supporter as in SUP (``n = 10``: 626 entries against 1,141).
+- ``"local"``: ``edges`` followed by an egocentric view, ``4 N n`` more entries: for agent ``k`` and
+  node ``j``, ``[edge p_k-j present, its nominal cost, its reduced cost, a teammate stands on one of
+  its support nodes now]`` (``j``-major within ``k``). The MLP then need not index ADJ by its own
+  one-hot position to see what each of its moves costs, the lookup a GNN gets from its edges.
 - ``"graph"``: a dict of arrays described in :mod:`gnncoord.envs.graph`, any ``n`` and ``N``;
   :func:`gnncoord.envs.to_pyg` turns it into a ``torch_geometric`` ``Data``. With size ranges
   (``num_nodes=(5, 10)``...) the action space is rebuilt at every reset, since its size is ``n + 1``.
@@ -50,10 +54,11 @@ from ..reward import RewardConfig
 from .graph import GraphObservationSpace, graph_observation, graph_static
 from .sampling import InstanceSampler, default_max_steps, is_generator_option
 
-OBSERVATIONS = ("positions", "full", "edges", "graph")
+OBSERVATIONS = ("positions", "full", "edges", "local", "graph")
 #: Largest ``n`` of the ``full`` observation (``n^3`` SUP entries: 4 MB of float32 at 100 nodes,
 #: copied every step); ``positions`` and ``graph`` are O(N n) and O(n + m) and have no such limit.
 FULL_MAX_NODES = MAX_DENSE_NODES
+DENSE_OBSERVATIONS = ("full", "edges", "local")
 _REWARD_FIELDS = {f.name for f in fields(RewardConfig)}
 
 
@@ -89,6 +94,7 @@ class EpisodeTables:
         self.one_hot_offsets = np.arange(N, dtype=np.int64) * n
         self._full_static: np.ndarray | None = None
         self._edges_static: np.ndarray | None = None
+        self._local_tables: tuple[np.ndarray, np.ndarray] | None = None
         self._graph_static = None
 
     def mask(self, positions: np.ndarray) -> np.ndarray:
@@ -131,6 +137,34 @@ class EpisodeTables:
         return self._edges_static
 
     @property
+    def local_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(n, n, 3)`` [present, cost, reduced cost] per node pair and ``(n, n, n)`` bool: node ``z``
+        supports edge ``u-v`` at ``[u, v, z]``."""
+        if self._local_tables is None:
+            inst = self.instance
+            n = inst.num_nodes
+            rows = np.zeros((n, n, 3), dtype=np.float32)
+            for a, b in ((inst.edge_u, inst.edge_v), (inst.edge_v, inst.edge_u)):
+                rows[a, b] = np.stack([np.ones(len(a)), inst.edge_cost, inst.edge_reduced_cost], axis=1)
+            supports = np.zeros((n, n, n), dtype=bool)
+            e, z = inst.support_index
+            supports[inst.edge_u[e], inst.edge_v[e], z] = True
+            supports[inst.edge_v[e], inst.edge_u[e], z] = True
+            self._local_tables = (rows, supports)
+        return self._local_tables
+
+    def local_view(self, positions: np.ndarray) -> np.ndarray:
+        """The ``local`` observation's egocentric ``(N, n, 4)`` block at ``positions``."""
+        rows, supports = self.local_tables
+        N = len(positions)
+        here = supports[positions]  # (N, n, n): does z support the move p_k -> j
+        teammates = np.zeros((N, here.shape[-1]), dtype=bool)
+        for k in range(N):
+            others = np.delete(positions, k)
+            teammates[k] = here[k][:, others].any(axis=1) if len(others) else False
+        return np.concatenate([rows[positions], teammates[..., None].astype(np.float32)], axis=-1)
+
+    @property
     def graph(self):
         if self._graph_static is None:
             self._graph_static = graph_static(self.instance)
@@ -161,7 +195,7 @@ class TeamCoordEnv(gym.Env):
         if observation != "graph" and not self.sampler.fixed_size:
             raise ValueError(f"observation {observation!r} needs a fixed num_nodes and num_agents; "
                              "use observation='graph' for size ranges")
-        if observation in ("full", "edges") and self.sampler.max_nodes > FULL_MAX_NODES:
+        if observation in DENSE_OBSERVATIONS and self.sampler.max_nodes > FULL_MAX_NODES:
             raise ValueError(f"observation {observation!r} (dense) is limited to {FULL_MAX_NODES} nodes, "
                              f"got instances of up to {self.sampler.max_nodes}; use observation='graph' (sparse)")
         self.observation_mode = observation
@@ -192,12 +226,17 @@ class TeamCoordEnv(gym.Env):
             low[: 2 * N * n] = 0.0
             low[-1] = 0.0
             self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        elif self.observation_mode == "edges":
+        elif self.observation_mode in ("edges", "local"):
             pairs = n * (n - 1) // 2
             size = 2 * N * n + pairs * (3 + n) + 1
             high = np.full(size, self.sampler.max_cost, dtype=np.float32)
             high[: 2 * N * n] = 1.0
             high[2 * N * n + 3 * pairs: -1] = 1.0
+            if self.observation_mode == "local":
+                local = np.full((N, n, 4), self.sampler.max_cost, dtype=np.float32)
+                local[..., [0, 3]] = 1.0
+                high = np.concatenate([high, local.ravel()])
+                size = len(high)
             self.observation_space = spaces.Box(np.zeros(size, dtype=np.float32), high, dtype=np.float32)
         elif not hasattr(self, "observation_space") or not isinstance(self.observation_space, GraphObservationSpace):
             self.observation_space = GraphObservationSpace(self.sampler, self.sampler.max_cost)
@@ -229,7 +268,7 @@ class TeamCoordEnv(gym.Env):
             if (chosen.num_nodes, chosen.num_agents) != (n, N) and self.observation_mode != "graph":
                 raise ValueError(f"options['instance'] has {chosen.num_nodes} nodes and {chosen.num_agents} "
                                  f"agents; this {self.observation_mode!r} env needs {n} and {N}")
-            if self.observation_mode in ("full", "edges") and chosen.num_nodes > FULL_MAX_NODES:
+            if self.observation_mode in DENSE_OBSERVATIONS and chosen.num_nodes > FULL_MAX_NODES:
                 raise ValueError(f"observation {self.observation_mode!r} is limited to {FULL_MAX_NODES} nodes, "
                                  f"options['instance'] has {chosen.num_nodes}")
             tables = EpisodeTables(chosen, self.max_steps_option)
@@ -315,4 +354,6 @@ class TeamCoordEnv(gym.Env):
         else:
             obs = (tables.full_static if self.observation_mode == "full" else tables.edges_static).copy()
         obs[tables.one_hot_offsets + pos] = 1.0
+        if self.observation_mode == "local":
+            return np.concatenate([obs, tables.local_view(pos).ravel()])
         return obs

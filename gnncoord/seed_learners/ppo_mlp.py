@@ -55,8 +55,9 @@ class Args(PPOHyperparameters):
     :mod:`gnncoord.seed_distribution`: all of it at <= 6 nodes, else 20,000 draws from ``seed``) or
     ``ladder`` (the seed's public 10-node code: one 2 x 5 ladder graph, every choice of 4 risky edges)."""
     observation: str = "full"
-    """Multi-EG observation mode: ``full`` (dense ADJ and n^3 SUP) or ``edges`` (per-pair costs and
-    support lists); see :mod:`gnncoord.envs.team_coord`."""
+    """Multi-EG observation mode: ``full`` (dense ADJ and n^3 SUP), ``edges`` (per-pair costs and
+    support lists) or ``local`` (``edges`` plus each agent's own moves and whether they are supported
+    now); see :mod:`gnncoord.envs.team_coord`."""
     multi_exploring_starts: float = 0.0
     """Multi-EG: probability that a training episode starts from a uniformly random joint state of its
     freshly drawn EG (not the goals) instead of the starts; 0 = off (see ``exploring_starts``)."""
@@ -341,8 +342,8 @@ def make_envs(args: Args, instance: Instance | None, rng: np.random.Generator) -
     reward = RewardConfig(goal_bonus=bonus, gamma=args.gamma)
     if args.distribution not in ("generator", "seed", "ladder"):
         raise ValueError(f"distribution must be generator, seed or ladder, got {args.distribution!r}")
-    if args.observation not in ("full", "edges"):
-        raise ValueError(f"observation must be full or edges, got {args.observation!r}")
+    if args.observation not in ("full", "edges", "local"):
+        raise ValueError(f"observation must be full, edges or local, got {args.observation!r}")
     if args.distribution in ("seed", "ladder"):
         from ..seed_distribution import ladder_instances, training_pool
 
