@@ -2,6 +2,10 @@
 
     python experiments/general_mlp.py [--nodes 5 10] [--time-limit S]        # ppo_mlp per data/ cell
     python experiments/general_mlp.py --compare --train-seconds 600 --name general_mlp_seed
+    python experiments/general_mlp.py --compare --nodes 10 --learners ppo-mlp --train-seconds 1080 \
+        --ppo-overrides '{"observation": "edges"}' --name general_mlp_seed_h_edges     # one hypothesis
+    python experiments/general_mlp.py --summarize general_mlp_seed=baseline general_mlp_seed_h_edges=edges \
+        --name general_mlp_hypotheses                                                 # their table
 
 ``--compare`` (issue 18) trains the sb3-contrib ``MaskablePPO`` baseline and ``ppo_mlp`` on the
 seed's own distribution (``gnncoord.seed_distribution``) for ``--train-seconds`` each, per node
