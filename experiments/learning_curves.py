@@ -26,7 +26,7 @@ def scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
 
     out: dict[str, list[tuple[int, float]]] = {}
     for events in sorted(run_dir.rglob("events.out.tfevents.*")):
-        acc = EventAccumulator(str(events))
+        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})  # 0 = keep every point, not a sample
         acc.Reload()
         for tag in acc.Tags()["scalars"]:
             out.setdefault(tag, []).extend((e.step, e.value) for e in acc.Scalars(tag))
