@@ -101,19 +101,23 @@ class EpisodeTables:
         """``(N, n + 1)`` masks of agents at ``positions`` (neighbours from the CSR, stay, support)."""
         return action_mask(self.instance, positions)
 
+    def _flat(self, *graph_parts: np.ndarray) -> np.ndarray:
+        """A flat observation with no agent placed: room for the positions, the goals one-hot, the
+        graph parts, then ``support_cost``."""
+        inst = self.instance
+        size = inst.num_agents * inst.num_nodes
+        goals = np.zeros(size, dtype=np.float32)
+        goals[self.one_hot_offsets + self.goals] = 1.0
+        return np.concatenate([np.zeros(size, dtype=np.float32), goals,
+                               *(part.ravel().astype(np.float32) for part in graph_parts),
+                               np.array([inst.support_cost], dtype=np.float32)])
+
     @property
     def full_static(self) -> np.ndarray:
         """The ``full`` observation with no agent placed (goals, ADJ, SUP, support cost filled in)."""
         if self._full_static is None:
             inst = self.instance
-            n, N = inst.num_nodes, inst.num_agents
-            goals = np.zeros(N * n, dtype=np.float32)
-            goals[self.one_hot_offsets + self.goals] = 1.0
-            self._full_static = np.concatenate([
-                np.zeros(N * n, dtype=np.float32), goals,
-                inst.adjacency_matrix().ravel().astype(np.float32),
-                inst.support_tensor().ravel().astype(np.float32),
-                np.array([inst.support_cost], dtype=np.float32)])
+            self._full_static = self._flat(inst.adjacency_matrix(), inst.support_tensor())
         return self._full_static
 
     @property
@@ -121,9 +125,7 @@ class EpisodeTables:
         """The ``edges`` observation with no agent placed (goals, per-pair costs and support lists)."""
         if self._edges_static is None:
             inst = self.instance
-            n, N = inst.num_nodes, inst.num_agents
-            goals = np.zeros(N * n, dtype=np.float32)
-            goals[self.one_hot_offsets + self.goals] = 1.0
+            n = inst.num_nodes
             u, v = np.minimum(inst.edge_u, inst.edge_v), np.maximum(inst.edge_u, inst.edge_v)
             pair = u * n - u * (u + 1) // 2 + (v - u - 1)  # row-major index of (u, v), u < v
             costs = np.zeros((n * (n - 1) // 2, 3), dtype=np.float32)
@@ -131,9 +133,7 @@ class EpisodeTables:
             support = np.zeros((n * (n - 1) // 2, n), dtype=np.float32)
             e, z = inst.support_index
             support[pair[e], z] = 1.0
-            self._edges_static = np.concatenate([
-                np.zeros(N * n, dtype=np.float32), goals, costs.ravel(), support.ravel(),
-                np.array([inst.support_cost], dtype=np.float32)])
+            self._edges_static = self._flat(costs, support)
         return self._edges_static
 
     @property
