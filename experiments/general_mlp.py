@@ -177,7 +177,7 @@ def compare_report(rows: list[dict], args, argv: list[str], elapsed: float, comm
              "support; all of it at 5 nodes, 20,000 draws at 10), seed "
              f"{args.seed}: `sb3` = sb3-contrib MaskablePPO, 128x128 MLP, sb3 defaults, plain masked argmax; "
              "`ppo-mlp` = the project's CleanRL-style learner (its multi-EG defaults, greedy with cycle breaking). "
-             "Both see `full` observations (one-hot positions and goals, ADJ, SUP)."
+             "Both see `full` observations (one-hot positions and goals, ADJ, SUP) unless an override says otherwise."
              + "".join(f" Overrides for {m}: `{o}`." for m, o in args.all_overrides.items() if o),
              "- `gnn` = `models/default`, greedy, never trained on this distribution. `jsg` is exact "
              "(optimality 1 where it finishes in 30 s). Optimality = optimal / achieved cost, 0 for a team that "

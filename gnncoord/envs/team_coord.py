@@ -94,7 +94,7 @@ class EpisodeTables:
         self.one_hot_offsets = np.arange(N, dtype=np.int64) * n
         self._full_static: np.ndarray | None = None
         self._edges_static: np.ndarray | None = None
-        self._local_tables: tuple[np.ndarray, np.ndarray] | None = None
+        self._pair_tables: tuple[np.ndarray, np.ndarray] | None = None
         self._graph_static = None
 
     def mask(self, positions: np.ndarray) -> np.ndarray:
@@ -124,45 +124,33 @@ class EpisodeTables:
     def edges_static(self) -> np.ndarray:
         """The ``edges`` observation with no agent placed (goals, per-pair costs and support lists)."""
         if self._edges_static is None:
-            inst = self.instance
-            n = inst.num_nodes
-            u, v = np.minimum(inst.edge_u, inst.edge_v), np.maximum(inst.edge_u, inst.edge_v)
-            pair = u * n - u * (u + 1) // 2 + (v - u - 1)  # row-major index of (u, v), u < v
-            costs = np.zeros((n * (n - 1) // 2, 3), dtype=np.float32)
-            costs[pair] = np.stack([np.ones(len(pair)), inst.edge_cost, inst.edge_reduced_cost], axis=1)
-            support = np.zeros((n * (n - 1) // 2, n), dtype=np.float32)
-            e, z = inst.support_index
-            support[pair[e], z] = 1.0
-            self._edges_static = self._flat(costs, support)
+            rows, supports = self.pair_tables
+            upper = np.triu_indices(self.instance.num_nodes, 1)  # the pairs i < j, row-major
+            self._edges_static = self._flat(rows[upper], supports[upper])
         return self._edges_static
 
     @property
-    def local_tables(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(n, n, 3)`` [present, cost, reduced cost] per node pair and ``(n, n, n)`` bool: node ``z``
-        supports edge ``u-v`` at ``[u, v, z]``."""
-        if self._local_tables is None:
+    def pair_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(n, n, 3)`` [present, cost, reduced cost] per node pair (zeros where no edge) and
+        ``(n, n, n)`` bool, True at ``[u, v, z]`` where node ``z`` supports edge ``u-v`` (both orders)."""
+        if self._pair_tables is None:
             inst = self.instance
             n = inst.num_nodes
             rows = np.zeros((n, n, 3), dtype=np.float32)
-            for a, b in ((inst.edge_u, inst.edge_v), (inst.edge_v, inst.edge_u)):
-                rows[a, b] = np.stack([np.ones(len(a)), inst.edge_cost, inst.edge_reduced_cost], axis=1)
+            per_edge = np.stack([np.ones(inst.num_edges), inst.edge_cost, inst.edge_reduced_cost], axis=1)
+            rows[inst.edge_u, inst.edge_v] = rows[inst.edge_v, inst.edge_u] = per_edge
             supports = np.zeros((n, n, n), dtype=bool)
             e, z = inst.support_index
-            supports[inst.edge_u[e], inst.edge_v[e], z] = True
-            supports[inst.edge_v[e], inst.edge_u[e], z] = True
-            self._local_tables = (rows, supports)
-        return self._local_tables
+            supports[inst.edge_u[e], inst.edge_v[e], z] = supports[inst.edge_v[e], inst.edge_u[e], z] = True
+            self._pair_tables = (rows, supports)
+        return self._pair_tables
 
     def local_view(self, positions: np.ndarray) -> np.ndarray:
         """The ``local`` observation's egocentric ``(N, n, 4)`` block at ``positions``."""
-        rows, supports = self.local_tables
-        N = len(positions)
-        here = supports[positions]  # (N, n, n): does z support the move p_k -> j
-        teammates = np.zeros((N, here.shape[-1]), dtype=bool)
-        for k in range(N):
-            others = np.delete(positions, k)
-            teammates[k] = here[k][:, others].any(axis=1) if len(others) else False
-        return np.concatenate([rows[positions], teammates[..., None].astype(np.float32)], axis=-1)
+        rows, supports = self.pair_tables
+        # [k, j, m]: agent m stands on a support node of agent k's move to j; an agent never supports itself
+        supported = supports[positions][:, :, positions] & ~np.eye(len(positions), dtype=bool)[:, None, :]
+        return np.concatenate([rows[positions], supported.any(axis=-1, keepdims=True)], axis=-1, dtype=np.float32)
 
     @property
     def graph(self):
@@ -271,7 +259,10 @@ class TeamCoordEnv(gym.Env):
             if self.observation_mode in DENSE_OBSERVATIONS and chosen.num_nodes > FULL_MAX_NODES:
                 raise ValueError(f"observation {self.observation_mode!r} is limited to {FULL_MAX_NODES} nodes, "
                                  f"options['instance'] has {chosen.num_nodes}")
-            tables = EpisodeTables(chosen, self.max_steps_option)
+            if self._tables is not None and self._tables.instance is chosen:
+                tables = self._tables  # replaying the current instance (exploring starts): keep its built views
+            else:
+                tables = EpisodeTables(chosen, self.max_steps_option)
         elif self._fixed_tables is not None:
             tables = self._fixed_tables
         else:
