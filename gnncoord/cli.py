@@ -66,6 +66,33 @@ def _int_at_least(lowest: int, highest: int | None = None, why: str = ""):
     return parse
 
 
+def printable(text: str) -> str:
+    """``text`` for one line of terminal output: control characters (newlines included) escaped, so an
+    instance name cannot break or forge a line."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
+
+
+def interrupted(what: str = "") -> int:
+    """Ctrl-C: one ``error:`` line and exit 130. Later interrupts are ignored from here on, so one that
+    lands while the interpreter joins the process pool's threads at exit prints no second traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    print(f"error: interrupted{f' ({what})' if what else ''}", file=sys.stderr)
+    return 130
+
+
+def require_writable(path, flag: str, folder: bool) -> None:
+    """A usage error unless ``path`` can be written (see :func:`gnncoord.instance.unwritable_reason`)."""
+    from .instance import unwritable_reason
+
+    reason = unwritable_reason(path, folder)
+    if reason:
+        raise UsageError(f"{flag} {path}: {reason}")
+
+
 def open_engine(args):
     """The executor that ``--workers`` / ``--ray`` name (:mod:`gnncoord.executor`); bad ones are usage errors."""
     from .executor import ExecutorError, executor_from_args
@@ -80,8 +107,10 @@ def open_engine(args):
 def cmd_generate(args) -> int:
     import numpy as np
 
-    from .instance import atomic_write_text
+    from .instance import InstanceError, atomic_write_text
 
+    if args.out:
+        require_writable(args.out, "--out", folder=False)
     rng = np.random.default_rng(args.seed)
     if args.family is not None:
         from .families import generate_family
@@ -133,7 +162,10 @@ def cmd_generate(args) -> int:
             config.validate()
         except ValueError as exc:
             raise UsageError(f"generate: {exc}") from None
-        instances = [generate(config, rng) for _ in range(args.count)]
+        try:
+            instances = [generate(config, rng) for _ in range(args.count)]
+        except InstanceError as exc:  # options valid alone, but the instance they make is not (huge costs)
+            raise UsageError(f"generate: {exc}") from None
         for i, inst in enumerate(instances):
             instances[i] = inst.with_meta(seed=args.seed, index=i, density=args.density)
     if args.count == 1 and not (args.out and args.out.endswith(".jsonl")):
@@ -206,12 +238,12 @@ def cmd_solve(args) -> int:
         if args.json:
             lines.append(json.dumps(record))
         elif not result.reached:
-            lines.append(f"{inst.name or where}: method={result.method} failed: the greedy rollout never "
+            lines.append(f"{printable(inst.name or where)}: method={result.method} failed: the greedy rollout never "
                          f"reached the goals (time={result.time_s:.4f}s)")
         else:
             gap = "" if result.proved_gap is None else f" gap={result.proved_gap:.4f}"
             best = f" best_at={result.time_to_best_s:.3f}s" if args.method in (*ANYTIME, "gnn") else ""
-            lines.append(f"{inst.name or where}: method={result.method} cost={result.cost:g} "
+            lines.append(f"{printable(inst.name or where)}: method={result.method} cost={result.cost:g} "
                          f"lower_bound={result.lower_bound:g}{gap} steps={result.steps} "
                          f"optimal={'yes' if result.optimal else 'no'} time={result.time_s:.4f}s{best}")
     # Printed only once everything is solved: a budget failure midway leaves nothing partial.
@@ -221,18 +253,18 @@ def cmd_solve(args) -> int:
 
 # ---------------------------------------------------------------------- render
 def _read_plan(path: str) -> list:
+    from .instance import InstanceError, decode_json
+
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        data = decode_json(Path(path).read_text(encoding="utf-8"), f"--plan {path}")
     except FileNotFoundError:
         raise UsageError(f"--plan {path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise UsageError(f"--plan {path}: cannot read ({exc})") from None
     except json.JSONDecodeError as exc:
         raise UsageError(f"--plan {path}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
-    except RecursionError:
-        raise UsageError(f"--plan {path}: JSON nested too deeply") from None
-    except ValueError as exc:
-        raise UsageError(f"--plan {path}: invalid JSON ({exc})") from None
+    except InstanceError as exc:
+        raise UsageError(str(exc)) from None
     plan = data.get("plan") if isinstance(data, dict) else data
     if not isinstance(plan, list) or not all(
             isinstance(step, list) and all(isinstance(a, int) and not isinstance(a, bool) for a in step)
@@ -249,6 +281,7 @@ def cmd_render(args) -> int:
     if len(instances) != 1:
         raise UsageError(f"{args.file}: render takes one instance, the file holds {len(instances)}")
     inst = instances[0]
+    require_writable(args.out, "--out", folder=False)
     from .render import RENDER_MAX_NODES
 
     if inst.num_nodes > RENDER_MAX_NODES:  # before any solving: the picture could not be drawn
@@ -264,9 +297,19 @@ def cmd_render(args) -> int:
         except InvalidActionError as exc:
             raise UsageError(f"--plan {args.plan}: {exc}") from None
     elif args.solve:
-        from .solvers import solve
+        from .solvers import SOLVERS, BudgetExceeded, SolverInputError, solve
 
-        plan = solve(inst, args.solve).plan
+        if args.solve not in SOLVERS:
+            raise UsageError(f"--solve: unknown method {args.solve!r}; choose from {', '.join(SOLVERS)}")
+        try:
+            result = solve(inst, args.solve)
+        except SolverInputError as exc:
+            raise UsageError(f"{args.file}: {exc}") from None
+        except BudgetExceeded as exc:
+            raise BudgetError(f"{args.file}: {exc}") from None
+        if not result.reached:
+            raise BudgetError(f"{args.file}: --solve {args.solve} found no plan to draw within its budget")
+        plan = result.plan
     from .render import RenderSizeError, render_instance
 
     try:
@@ -283,12 +326,17 @@ def cmd_render(args) -> int:
 def cmd_demo(args) -> int:
     from .demo import run_demo
 
+    require_writable(args.out, "--out", folder=True)
+
     run_demo(out_dir=args.out, seed=args.seed)
     return 0
 
 
 # ---------------------------------------------------------------------- make-eval-set
 def cmd_make_eval_set(args) -> int:
+    default_out = ("data/shifted" if args.shifted else "data/seeddist" if args.seed_distribution
+                   else "data/hard" if args.hard else "data")
+    require_writable(args.out_dir or default_out, "--out-dir", folder=True)  # before any labelling work
     if args.shifted:
         from .datasets import SHIFTED_COUNT, SHIFTED_SEED_BASE, make_shifted_sets
 
@@ -299,18 +347,14 @@ def cmd_make_eval_set(args) -> int:
         if given:
             raise UsageError(f"make-eval-set --shifted: {given[0]} does not apply (sizes and options come from "
                              "gnncoord.datasets.SHIFTED_FAMILIES)")
-        out = Path(args.out_dir or "data/shifted")
-        try:  # before labelling: a bad folder fails at once
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UsageError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+        out = Path(args.out_dir or default_out)
         try:
             with open_engine(args) as engine:
                 paths = make_shifted_sets(out, count=args.count or SHIFTED_COUNT, engine=engine,
                                           families=args.families,
                                           seed_base=SHIFTED_SEED_BASE if args.seed is None else args.seed)
         except OSError as exc:
-            raise UsageError(f"--out {out}: cannot write ({exc.strerror})") from None
+            raise UsageError(f"--out-dir {out}: cannot write ({exc.strerror})") from None
         for path in paths:
             print(f"wrote {path}")
         return 0
@@ -482,14 +526,13 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         return args.func(args)
     except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {printable(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
     except BudgetError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {printable(str(exc))}", file=sys.stderr)
         return EXIT_BUDGET
     except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
+        return interrupted()
     except BrokenPipeError:
         return 0
     except MemoryError:

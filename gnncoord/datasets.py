@@ -18,10 +18,37 @@ import numpy as np
 
 from .executor import Executor, as_executor
 from .generator import DENSITIES, generate
-from .instance import Instance, save_instances
+from .instance import Instance, InstanceError, save_instances
 
 #: Eval seeds start here; training streams are drawn from ``default_rng(train seed)`` and never use them.
 EVAL_SEED_BASE = 10_000
+
+
+#: Cost labels an eval-set line may carry; each must be a finite number >= 0.
+COST_LABELS = ("optimal_cost", "best_cost", "naive_cost")
+#: Relative slack when comparing a label with the proved lower bound (both are float sums of edge costs).
+LABEL_TOLERANCE = 1e-9
+
+
+def check_labels(instances: list[Instance], where: list[str]) -> None:
+    """Raise :class:`InstanceError` naming ``where[i]`` for a cost label that is not a finite number >= 0, or an
+    ``optimal_cost`` below the instance's proved lower bound (no plan can cost less: the label is wrong)."""
+    from .solvers.bounds import baseline_lower_bound
+
+    for inst, place in zip(instances, where):
+        for key in COST_LABELS:
+            if key not in inst.meta:
+                continue
+            value = inst.meta[key]
+            if key == "naive_cost" and value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise InstanceError(f"{place}: {key}: must be a finite number >= 0, got {value!r}")
+        if "optimal_cost" in inst.meta:
+            bound = baseline_lower_bound(inst)
+            if inst.meta["optimal_cost"] < bound - LABEL_TOLERANCE * max(1.0, bound):
+                raise InstanceError(f"{place}: optimal_cost {inst.meta['optimal_cost']!r} is below the instance's "
+                                 f"proved lower bound {bound:.6g}: the label cannot be a plan's cost")
 
 
 def cell_seed(base: int, nodes: int, agents: int, density: str) -> int:

@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from .cli import UsageError, _int_at_least, _Parser, open_engine
+from .cli import UsageError, _int_at_least, _Parser, interrupted, open_engine, printable, require_writable
 from .executor import add_engine_arguments
 
 REPO = Path(__file__).resolve().parent.parent
@@ -61,8 +61,11 @@ def expand_instance_args(items: list[str]) -> list[str]:
 def run(args) -> dict:
     if args.decode not in DECODES:
         raise UsageError(f"--decode: unknown mode {args.decode!r} ({', '.join(DECODES)})")
+    if args.train_nodes and args.train_nodes[0] > args.train_nodes[1]:
+        raise UsageError(f"--train-nodes: MIN {args.train_nodes[0]} is above MAX {args.train_nodes[1]}")
     if not (args.time_limit > 0 and args.time_limit < float("inf")):
         raise UsageError(f"--time-limit: must be a finite number of seconds > 0, got {args.time_limit}")
+    from .datasets import check_labels
     from .instance import InstanceError, load_instances
 
     files = expand_instance_args(args.instances) if args.instances else sorted(str(p) for p in DEFAULT_DATA.glob("*.jsonl"))
@@ -72,12 +75,13 @@ def run(args) -> dict:
     for path in files:
         try:
             loaded = load_instances(path)
+            check_labels(loaded, [f"{path} instance {k + 1}" for k in range(len(loaded))])
         except InstanceError as exc:
             raise UsageError(str(exc)) from None
         instances += loaded
         sets += [Path(path).stem] * len(loaded)
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise UsageError(f"--out {args.out}: exists and is not a folder")
+    if args.out:
+        require_writable(args.out, "--out", folder=True)
 
     from .evaluation import ensure_labels, evaluate_policy, write_report
     from .policy.device import DeviceError, resolve_device
@@ -108,8 +112,10 @@ def main(argv=None) -> int:
         args = build_parser().parse_args(argv)
         summary = run(args)
     except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {printable(str(exc))}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return interrupted()
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

@@ -10,7 +10,7 @@ from statistics import median
 
 import numpy as np
 
-from .instance import Instance, atomic_write_bytes, atomic_write_text
+from .instance import Instance, atomic_write_bytes
 from .policy.decoding import PolicyOutcome, best_of, optimality, run_policy
 
 
@@ -187,16 +187,16 @@ def rows_csv(rows: list[dict]) -> str:
 
 def write_report(out_dir: str | Path, summary: dict, rows: list[dict], instances: list[Instance],
                  train_range: tuple[int, int] | None = None, examples: int = 3) -> list[Path]:
-    """``summary.json``, ``table.md``, ``results.csv`` and figures; every file written atomically."""
+    """``summary.json``, ``table.md``, ``results.csv`` and figures; every file written atomically.
+
+    Everything is rendered in memory first (the figures take seconds), then written in one quick pass:
+    an interrupt while drawing leaves the folder as it was, not half a report."""
     from . import plots
 
     out = Path(out_dir)
-    written = []
-    for name, text in [("summary.json", json.dumps(summary, indent=2) + "\n"),
-                       ("table.md", markdown_table(summary)), ("results.csv", rows_csv(rows))]:
-        atomic_write_text(out / name, text)
-        written.append(out / name)
-    for name, png in plots.report_figures(summary, rows, instances, train_range=train_range, examples=examples):
-        atomic_write_bytes(out / name, png)
-        written.append(out / name)
-    return written
+    files = [("summary.json", (json.dumps(summary, indent=2) + "\n").encode("utf-8")),
+             ("table.md", markdown_table(summary).encode("utf-8")), ("results.csv", rows_csv(rows).encode("utf-8"))]
+    files += list(plots.report_figures(summary, rows, instances, train_range=train_range, examples=examples))
+    for name, data in files:
+        atomic_write_bytes(out / name, data)
+    return [out / name for name, _ in files]

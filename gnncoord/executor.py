@@ -18,6 +18,7 @@ propagates, so callers (whose writes are atomic) leave no partial output.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import sys
@@ -88,6 +89,27 @@ class Executor:
 SerialExecutor = Executor
 
 
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one, else the CPU count)."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def warn(message: str) -> None:
+    """One ``warning:`` line on stderr (the job goes on)."""
+    print(f"warning: {message}", file=sys.stderr)
+
+
+def _ignore_interrupts() -> None:
+    """Worker initializer: Ctrl-C is the parent's to handle (it terminates the workers); a worker that
+    took it too would print its own traceback for every task it was running."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _drain_in_order(results: dict, next_index: int) -> tuple[list, int]:
     out = []
     while next_index in results:
@@ -104,22 +126,37 @@ class ProcessExecutor(Executor):
 
     kind = "processes"
 
-    def __init__(self, workers: int = 2, max_retries: int = MAX_RETRIES):
+    def __init__(self, workers: int = 2, max_retries: int = MAX_RETRIES, warn_above_tasks: bool = False):
         super().__init__(workers, max_retries)
         self._pool = None
+        self._pool_size = 0
+        self._wanted = self.slots
+        self._warn_above_tasks = warn_above_tasks
 
     def _start(self):
         if self._pool is None:
             from concurrent.futures import ProcessPoolExecutor
 
-            self._pool = ProcessPoolExecutor(max_workers=self.slots)
+            self._pool = ProcessPoolExecutor(max_workers=self._wanted, initializer=_ignore_interrupts)
+            self._pool_size = self._wanted
         return self._pool
+
+    def _size_for(self, tasks: int) -> None:
+        """No more processes than tasks: a pool is (re)built with ``min(slots, tasks)`` workers."""
+        self._wanted = max(1, min(self.slots, tasks))
+        if self._warn_above_tasks and tasks < self.slots:
+            warn(f"--workers {self.slots} is above the {tasks} task(s) of this job: starting {self._wanted} "
+                 "process(es)")
+            self._warn_above_tasks = False
+        if self._pool is not None and self._pool_size < self._wanted:
+            self.close()
 
     def _ordered(self, fn, items: list) -> Iterator:
         import heapq
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
+        self._size_for(len(items))
         attempts = [0] * len(items)
         results: dict[int, Any] = {}
         todo = list(range(len(items)))  # a heap: re-queued tasks go first
@@ -208,6 +245,39 @@ def check_address(address: str) -> None:
                             "there?") from None
 
 
+class CapturedStderr:
+    """What :func:`captured_stderr` caught: ``text``, filled when its block ends."""
+
+    text = ""
+
+    def last_line(self) -> str:
+        """The last line written, without Ray's ``[time level pid] file:line:`` prefix."""
+        lines = [line.strip() for line in self.text.splitlines() if line.strip()]
+        if not lines:
+            return ""
+        return lines[-1].rsplit("] ", 1)[-1].split(": ", 1)[-1][:300]
+
+
+@contextlib.contextmanager
+def captured_stderr():
+    """File descriptor 2 goes to a temporary file for the block (C++ writes bypass ``sys.stderr``)."""
+    import tempfile
+
+    caught = CapturedStderr()
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as log:
+        os.dup2(log.fileno(), 2)
+        try:
+            yield caught
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            log.seek(0)
+            caught.text = log.read().decode("utf-8", "replace")
+
+
 class RayExecutor(Executor):
     """Tasks as Ray remote functions (one CPU each) on the cluster at ``address``, or on a Ray
     instance started here with ``address="local"`` and ``cpus`` CPUs. The connection is checked at
@@ -230,15 +300,18 @@ class RayExecutor(Executor):
         if ray.is_initialized():
             raise ExecutorError(f"--ray {address}: this process is already connected to a Ray cluster")
         try:
-            if address == "local":
-                ray.init(num_cpus=cpus or os.cpu_count() or 1, **options)
-                self._owns_cluster = True
-            else:
-                ray.init(address=address, **options)
-        except (ConnectionError, RuntimeError, ValueError) as exc:
+            with captured_stderr() as ray_log:  # Ray's core logs its retries straight to fd 2
+                if address == "local":
+                    ray.init(num_cpus=cpus or usable_cpus(), **options)
+                    self._owns_cluster = True
+                else:
+                    ray.init(address=address, **options)
+        except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:
             ray.shutdown()
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ExecutorError(f"--ray {address}: cannot connect ({first})") from None
+            last_log = ray_log.last_line()
+            raise ExecutorError(f"--ray {address}: cannot connect ({first}"
+                                f"{f'; Ray said: {last_log}' if last_log else ''})") from None
         try:
             self._check_versions()
             slots = int(ray.cluster_resources().get("CPU", 1))
@@ -319,9 +392,14 @@ def open_executor(workers: int | None = None, ray: str | None = None, default_wo
     meaning (the cluster's CPUs decide) and giving it is an error."""
     if workers is not None and workers < 1:
         raise ExecutorError(f"--workers: expected an integer >= 1, got {workers}")
+    cpus = usable_cpus()
+    if workers is not None and workers > cpus and ray in (None, "local"):
+        warn(f"--workers {workers} is above this machine's {cpus} CPUs: using {cpus}")
+        workers = cpus
     if ray is None:
+        explicit = workers is not None
         workers = default_workers if workers is None else workers
-        return SerialExecutor() if workers <= 1 else ProcessExecutor(workers)
+        return SerialExecutor() if workers <= 1 else ProcessExecutor(workers, warn_above_tasks=explicit)
     if ray != "local" and workers is not None:
         raise ExecutorError(f"--ray {ray}: conflicts with --workers {workers}: --workers counts local processes "
                             "(or a --ray local instance's CPUs), and the cluster's CPUs decide how many tasks run "
@@ -333,8 +411,6 @@ def as_executor(engine: Executor | int | None, tasks: int | None = None, default
     """A context manager giving an executor: ``engine`` itself (the caller keeps ownership), or a new
     local one for a worker count (closed on exit; in this process for fewer than 4 ``tasks``, where
     starting processes costs more than it saves). Library functions take either."""
-    import contextlib
-
     if isinstance(engine, Executor):
         return contextlib.nullcontext(engine)
     if tasks is not None and tasks < 4:

@@ -414,6 +414,10 @@ def _parse(d: Any) -> Instance:
     name = d.get("name", "")
     if not isinstance(name, str):
         raise InstanceError(f"name: must be a string, got {name!r}")
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError as exc:  # a JSON escape such as "\ud800" decodes to a lone surrogate
+        raise InstanceError(f"name: not valid Unicode text (a lone surrogate at character {exc.start})") from None
 
     # Every plan worth keeping costs at most the naive plan (N shortest paths, each at most the
     # sum of all edge costs); sums far below float overflow keep every search's arithmetic exact.
@@ -421,6 +425,9 @@ def _parse(d: Any) -> Instance:
         total = math.fsum(costs.tolist()) * len(starts_t) + support_cost
     except OverflowError:  # fsum's partial sums overflowed: far above the limit
         total = math.inf
+    if not support_cost <= MAX_TOTAL_COST / 2:
+        raise InstanceError(f"support_cost: {support_cost:.3g} is above the limit {MAX_TOTAL_COST / 2:g} "
+                            "(team costs could overflow)")
     if not total <= MAX_TOTAL_COST:
         raise InstanceError(f"edges: costs too large: the agents times the sum of all edge costs is {total:.3g}, "
                             f"above the limit {MAX_TOTAL_COST:g} (team costs could overflow)")
@@ -487,11 +494,15 @@ def load_instances(path: str | os.PathLike) -> list[Instance]:
         raise InstanceError(f"{path}: empty file")
     if path.suffix != ".jsonl":
         try:
-            whole = _decode(stripped, f"{path}")
+            whole = decode_json(stripped, f"{path}")
         except json.JSONDecodeError as exc:
-            if "\n" not in stripped:  # one line that is not JSON: report it as such
-                raise InstanceError(f"{path}: invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
-            whole = None  # several lines: try JSON Lines below
+            # Several lines whose first is a whole JSON value: JSON Lines, read below. Otherwise it is one
+            # document (pretty-printed, perhaps truncated): the error is where the parser stopped in it.
+            first = stripped.split("\n", 1)[0]
+            if "\n" not in stripped or not _is_json_value(first):
+                raise InstanceError(f"{path}: invalid JSON ({exc.msg} at line {exc.lineno + _leading_lines(text)} "
+                                    f"column {exc.colno})") from None
+            whole = None
         if whole is not None:
             return [_load_one(whole, f"{path}")]
     instances = []
@@ -499,19 +510,40 @@ def load_instances(path: str | os.PathLike) -> list[Instance]:
         if not line.strip():
             continue
         try:
-            d = _decode(line, f"{path} line {lineno}")
+            d = decode_json(line, f"{path} line {lineno}")
         except json.JSONDecodeError as exc:
             raise InstanceError(f"{path} line {lineno}: invalid JSON ({exc.msg} at column {exc.colno})") from None
         instances.append(_load_one(d, f"{path} line {lineno}"))
     return instances
 
 
-def _decode(text: str, where: str) -> Any:
-    """``json.loads`` whose non-syntax failures (nesting, huge numbers, memory) are InstanceErrors."""
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict:
+    """``object_pairs_hook`` that refuses a repeated key (json would silently keep the last value)."""
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise DuplicateKeyError(key)
+        out[key] = value
+    return out
+
+
+class DuplicateKeyError(ValueError):
+    """A JSON object that names one key twice."""
+
+    def __init__(self, key: str):
+        super().__init__(f"duplicate key {ascii(key)} in a JSON object")
+
+
+def decode_json(text: str, where: str) -> Any:
+    """Strict ``json.loads`` for every file the project reads: a repeated key is an error, and the
+    parser's non-syntax failures (nesting, huge numbers, memory) are InstanceErrors naming ``where``.
+    Syntax errors stay :class:`json.JSONDecodeError` so callers can say where in the text they are."""
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError:
         raise
+    except DuplicateKeyError as exc:
+        raise InstanceError(f"{where}: {exc}") from None
     except RecursionError:
         raise InstanceError(f"{where}: JSON nested too deeply (more than ~{sys.getrecursionlimit()} levels; "
                             "an instance needs 4)") from None
@@ -528,6 +560,60 @@ def _load_one(d: Any, where: str) -> Instance:
         raise InstanceError(f"{where}: {exc}") from None
 
 
+def _is_json_value(text: str) -> bool:
+    try:
+        json.loads(text)
+    except (ValueError, RecursionError):
+        return False
+    return True
+
+
+def _leading_lines(text: str) -> int:
+    """Blank lines before the first non-blank character (``strip`` removed them before parsing)."""
+    return text[: len(text) - len(text.lstrip())].count("\n")
+
+
+def _current_umask() -> int:
+    """The process umask, read without changing it where Linux shows it (``os.umask`` can only swap it,
+    which races with files other threads create meanwhile)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def unwritable_reason(path: str | os.PathLike, folder: bool) -> str | None:
+    """Why ``path`` (a folder to fill when ``folder``, else a file) cannot be written, or None: checked
+    before a long job starts, so that its end is not lost to a bad output path. Nothing is created:
+    the nearest existing ancestor must be a folder that takes a new file (probed, which also catches
+    read-only mounts that ``os.access`` misses when running as root)."""
+    path = Path(path)
+    if path.exists():
+        if folder and not path.is_dir():
+            return "exists and is not a folder"
+        if not folder and path.is_dir():
+            return "is a folder"
+    target = path if folder and path.is_dir() else path.parent
+    ancestor = target
+    while not ancestor.exists():
+        if ancestor.parent == ancestor:
+            break
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        return f"{ancestor} is a file, not a folder"
+    try:
+        with tempfile.TemporaryFile(dir=ancestor):
+            pass
+    except OSError as exc:
+        return f"cannot write in {ancestor} ({exc.strerror or type(exc).__name__})"
+    return None
+
+
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` via a temporary file and rename, so readers never see half a file."""
     atomic_write_bytes(path, text.encode("utf-8"))
@@ -539,6 +625,8 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        # mkstemp creates the file 0600 and the rename keeps that mode: give it what open() would.
+        os.fchmod(fd, 0o666 & ~_current_umask())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

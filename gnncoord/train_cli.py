@@ -11,7 +11,7 @@ import types
 import typing
 from pathlib import Path
 
-from .cli import UsageError, _Parser
+from .cli import UsageError, _Parser, interrupted, printable, require_writable
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
@@ -83,12 +83,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _read_json(path: Path, what: str) -> dict:
+    from .instance import InstanceError, decode_json
+
     try:
-        values = json.loads(path.read_text())
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read {what} ({exc.strerror})") from None
+        values = decode_json(path.read_text(encoding="utf-8"), str(path))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{path}: cannot read {what} ({getattr(exc, 'strerror', None) or exc})") from None
     except json.JSONDecodeError as exc:
         raise UsageError(f"{path}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
+    except InstanceError as exc:
+        raise UsageError(str(exc)) from None
     if not isinstance(values, dict):
         raise UsageError(f"{path}: {what} must be a JSON object")
     return values
@@ -122,6 +126,7 @@ def resolve_args(ns: argparse.Namespace):
     args = Args(**values)
     if not args.run_dir:
         args.run_dir = f"runs/TeamCoord-v0__{args.exp_name}__{args.seed}__{int(time.time())}"
+    require_writable(args.run_dir, "--run-dir", folder=True)
     if not ns.resume and (Path(args.run_dir) / "last.pt").exists():
         raise UsageError(f"--run-dir {args.run_dir}: holds a run already (continue it with --resume, "
                          "or pick a new folder)")
@@ -150,8 +155,10 @@ def resolve_args(ns: argparse.Namespace):
         args.validate()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    if args.conv not in ("gine", "gatv2", "transformer"):
-        raise UsageError(f"--conv: unknown layer {args.conv!r} (gine, gatv2, transformer)")
+    from .policy.network import CONV_LAYERS
+
+    if args.conv not in CONV_LAYERS:
+        raise UsageError(f"--conv: unknown layer {args.conv!r} ({', '.join(CONV_LAYERS)})")
     from .policy.device import DeviceError, resolve_device
 
     try:
@@ -181,9 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"trained in {time.perf_counter() - started:.1f} s; checkpoints in {run_dir}")
         return 0
     except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {printable(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("error: interrupted (the last finished iteration is in last.pt; continue with --resume)",
-              file=sys.stderr)
-        return 130
+        return interrupted("the last finished iteration is in last.pt; continue with --resume")

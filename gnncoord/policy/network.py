@@ -33,6 +33,10 @@ MASKED_LOGIT = -1e9
 _NO_RANK = 1 << 30
 
 
+#: Message-passing layer types, all taking ``edge_dim``.
+CONV_LAYERS = ("gine", "gatv2", "transformer")
+
+
 @dataclass(frozen=True)
 class PolicyConfig:
     """Architecture; saved in ``args.json`` beside every checkpoint."""
@@ -45,6 +49,14 @@ class PolicyConfig:
     """Layer type, all taking ``edge_dim``: gine | gatv2 | transformer."""
     heads: int = 4
     """Attention heads for gatv2 / transformer."""
+
+    def __post_init__(self):
+        for name in ("hidden", "layers", "heads"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.conv not in CONV_LAYERS:
+            raise ValueError(f"conv must be one of {', '.join(CONV_LAYERS)}, got {self.conv!r}")
 
 
 def mlp(*sizes: int) -> nn.Sequential:

@@ -17,7 +17,10 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import math
 import os
+import pickle
+import re
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -25,9 +28,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..datasets import check_labels
 from ..envs import BatchedTeamCoordEnv, InstanceSampler
 from ..generator import DENSITIES
-from ..instance import atomic_write_bytes, atomic_write_text, load_instances
+from ..instance import atomic_write_bytes, atomic_write_text, decode_json, load_instances
 from ..policy.decoding import optimality, run_policy
 from ..policy.device import resolve_device
 from ..policy.features import build_batch, concat_batches
@@ -41,6 +45,22 @@ CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/2"
 CURRICULUM_KEYS = ("min_nodes", "max_nodes", "min_agents", "max_agents", "densities", "generator_options")
 #: Checkpoints of the per-agent-copy architecture (before the shared encoding), which cannot be loaded.
 OLD_FORMATS = ("gnncoord-gnn-ppo/1",)
+
+
+#: ``(low, high, low_is_strict)`` of each numeric option; a value outside is a usage error.
+OPTION_RANGES = {
+    "gamma": (0.0, 1.0, True), "gae_lambda": (0.0, 1.0, False), "num_minibatches": (1, math.inf, False),
+    "update_epochs": (1, math.inf, False), "clip_coef": (0.0, math.inf, True), "ent_coef": (0.0, math.inf, False),
+    "vf_coef": (0.0, math.inf, False), "max_grad_norm": (0.0, math.inf, True), "target_kl": (0.0, math.inf, True),
+    "seed": (0, math.inf, False), "torch_threads": (1, 1024, False), "total_timesteps": (1, math.inf, False),
+    "num_envs": (1, math.inf, False), "num_steps": (1, math.inf, False), "learning_rate": (0.0, math.inf, True),
+    "goal_bonus": (0.0, math.inf, False), "hidden": (1, math.inf, False), "layers": (1, math.inf, False),
+    "imitation_steps": (0, math.inf, False), "imitation_instances": (1, math.inf, False),
+    "imitation_batch": (1, math.inf, False), "imitation_learning_rate": (0.0, math.inf, True),
+    "dagger_rounds": (0, math.inf, False), "dagger_instances": (1, math.inf, False),
+    "teacher_time_limit": (0.0, math.inf, True), "eval_instances": (1, math.inf, False),
+    "eval_every": (1, math.inf, False),
+}
 
 
 @dataclass
@@ -157,6 +177,17 @@ class Args(PPOHyperparameters):
         return 1.0 if self.objective == "cost" else self.gamma
 
     def validate(self) -> None:
+        """Raise ``ValueError`` naming the first option outside its range (every number finite)."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"--{f.name.replace('_', '-')}: must be a finite number, got {value!r}")
+            if f.name in OPTION_RANGES and value is not None:
+                low, high, strict = OPTION_RANGES[f.name]
+                if isinstance(value, bool) or not (value > low if strict else value >= low) or value > high:
+                    sign = ">" if strict else ">="
+                    top = f" and <= {high:g}" if high < math.inf else ""
+                    raise ValueError(f"--{f.name.replace('_', '-')}: must be {sign} {low:g}{top}, got {value!r}")
         if self.objective not in ("cost", "spec"):
             raise ValueError(f"objective must be cost or spec, got {self.objective!r}")
         if self.truncation not in TRUNCATION_MODES:
@@ -200,14 +231,25 @@ def save_checkpoint(path: Path, policy: GNNPolicy, optimizer, args: Args, state:
 
 
 def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[GNNPolicy, dict]:
-    """Rebuild the policy from ``args.json`` beside ``path`` (or the checkpoint's own copy) and load it."""
+    """Rebuild the policy from ``args.json`` beside ``path`` (or the checkpoint's own copy) and load it.
+
+    The file is read with ``torch.load(weights_only=True)``: tensors and plain containers only, so a
+    shared checkpoint cannot run code when opened (a pickle that names any other callable is refused
+    before anything in it is built)."""
     path = Path(path)
     if path.is_dir():
         path = path / "best.pt" if (path / "best.pt").exists() else path / "last.pt"
-    if not path.exists():
+    if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
     try:
-        data = torch.load(path, map_location=device, weights_only=False)
+        data = torch.load(path, map_location=device, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(exc))
+        if found:
+            raise CheckpointError(f"{path}: refused: the file names {found.group(1)}, not only tensors and plain "
+                                  "data, and loading it could run code") from None
+        first = str(exc).strip().splitlines()
+        raise CheckpointError(f"{path}: not a readable checkpoint ({first[-1].strip() if first else 'corrupt'})") from None
     except Exception as exc:  # torch raises many types for a corrupt file
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
     found = data.get("format") if isinstance(data, dict) else None
@@ -216,21 +258,27 @@ def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[GNNPo
                               f"policy encodes the graph once per state: retrain it with train.py")
     if found != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a gnncoord GNN checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
+    for key, kind in (("model", dict), ("policy_config", dict)):
+        if not isinstance(data.get(key), kind):
+            raise CheckpointError(f"{path}: the checkpoint has no {key!r} {'weights' if key == 'model' else 'object'} "
+                                  f"(found {type(data.get(key)).__name__})")
     config = data["policy_config"]
     side = path.parent / "args.json"
     if side.exists():
         try:
-            config = json.loads(side.read_text())["policy_config"]
-        except (json.JSONDecodeError, KeyError) as exc:
-            raise CheckpointError(f"{side}: unreadable args.json ({exc})") from None
+            config = decode_json(side.read_text(encoding="utf-8"), str(side))["policy_config"]
+        except (ValueError, KeyError, TypeError, OSError) as exc:
+            raise CheckpointError(f"{side}: unreadable args.json ({type(exc).__name__}: {exc})") from None
+        if not isinstance(config, dict):
+            raise CheckpointError(f"{side}: policy_config must be a JSON object, got {type(config).__name__}")
     try:
         policy = GNNPolicy(PolicyConfig(**config))
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"{side if side.exists() else path}: bad policy_config ({exc})") from None
     try:
         policy.load_state_dict(data["model"])
-    except RuntimeError as exc:
-        first = str(exc).strip().splitlines()
+    except (RuntimeError, TypeError, AttributeError) as exc:
+        first = str(exc).strip().splitlines() or [type(exc).__name__]
         raise CheckpointError(f"{path}: weights do not fit the architecture in its args.json "
                               f"({first[1].strip() if len(first) > 1 else first[0]})") from None
     return policy.to(device), data
@@ -379,7 +427,10 @@ def train(args: Args, resume: bool = False) -> Path:
         sample_gen.set_state(data["torch_rng_state"])
         torch.set_rng_state(data["torch_global_rng_state"])
 
-    eval_sets = {eval_tag(p): load_instances(p)[: args.eval_instances] for p in args.eval_sets}
+    eval_sets = {}
+    for path in args.eval_sets:
+        eval_sets[eval_tag(path)] = instances = load_instances(path)[: args.eval_instances]
+        check_labels(instances, [f"{path} instance {k + 1}" for k in range(len(instances))])
     writer = SummaryWriter(str(run_dir))
     if state["iteration"] == 0:
         writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" +
