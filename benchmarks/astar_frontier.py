@@ -20,8 +20,9 @@ import time
 from pathlib import Path
 
 from gnncoord.executor import open_executor
+from gnncoord.files import atomic_write_text
 from gnncoord.hard_datasets import hard_cell_seed, hard_instances
-from gnncoord.instance import Instance, atomic_write_text
+from gnncoord.instance import Instance
 from gnncoord.solvers import BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]

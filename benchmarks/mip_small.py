@@ -13,8 +13,8 @@ import sys
 from pathlib import Path
 
 from gnncoord.executor import open_executor
+from gnncoord.files import atomic_write_text
 from gnncoord.generator import generate
-from gnncoord.instance import atomic_write_text
 from gnncoord.solvers import solve
 from gnncoord.solvers.bounds import baseline_lower_bound
 

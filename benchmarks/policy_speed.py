@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gnncoord.families import generate_family  # noqa: E402
-from gnncoord.instance import atomic_write_text  # noqa: E402
+from gnncoord.files import atomic_write_text  # noqa: E402
 from gnncoord.solvers import solve  # noqa: E402
 
 CELLS = ((8, 50), (16, 100), (32, 200), (64, 1000))

@@ -28,8 +28,8 @@ sys.path.insert(0, str(ROOT / "experiments"))
 from table1 import current_commit, machine  # noqa: E402
 
 from gnncoord.executor import open_executor  # noqa: E402
-from gnncoord.hard_datasets import _label_line, hard_cell_seed, hard_instances  # noqa: E402
-from gnncoord.instance import atomic_write_text  # noqa: E402
+from gnncoord.files import atomic_write_text  # noqa: E402
+from gnncoord.hard_datasets import hard_cell_seed, hard_instances, label_hard_task  # noqa: E402
 
 DEFAULT_CELLS = ((50, 6), (50, 8), (100, 8), (100, 16))
 SEED_BASE = 70_000  # away from data/hard's streams (40_000 and up): a benchmark set, not an eval set
@@ -61,7 +61,7 @@ def one_run(kind: str, jobs: list, workers: int) -> dict:
     if kind == "processes":  # the pool starts with the first task; a trivial one makes its start measurable
         engine.map(abs, range(workers), progress=False)
     up = time.perf_counter()
-    lines = engine.map(_label_line, jobs, desc=f"{kind}")
+    lines = engine.map(label_hard_task, jobs, desc=f"{kind}")
     done = time.perf_counter()
     engine.close()
     closed = time.perf_counter()

@@ -29,7 +29,7 @@ from table1 import add_override_flags, current_commit, machine, optimality, read
 from gnncoord import load_instances
 from gnncoord.dynamics import replay
 from gnncoord.executor import open_executor
-from gnncoord.instance import atomic_write_text
+from gnncoord.files import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "results"
@@ -217,9 +217,9 @@ def compare_report(rows: list[dict], args, argv: list[str], elapsed: float, comm
 
 
 def compare_figure(rows: list[dict], path: Path) -> None:
-    from gnncoord.plots import _png, _pyplot
+    from gnncoord.plots import png_bytes, pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     sets = [s for s in dict.fromkeys(r["set"] for r in rows) if s.startswith(("seeddist", "ladder"))]
     fig, axes = plt.subplots(1, len(sets), figsize=(5.5 * len(sets), 4), squeeze=False)
     for ax, name in zip(axes[0], sets):
@@ -233,9 +233,9 @@ def compare_figure(rows: list[dict], path: Path) -> None:
         ax.grid(alpha=0.3, which="both")
     axes[0][0].set_ylabel("mean optimality")
     axes[0][-1].legend(fontsize=8)
-    from gnncoord.instance import atomic_write_bytes
+    from gnncoord.files import atomic_write_bytes
 
-    atomic_write_bytes(path, _png(fig))
+    atomic_write_bytes(path, png_bytes(fig))
 
 
 def run_compare(args, given: list[str]) -> int:

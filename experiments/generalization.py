@@ -25,11 +25,12 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from gnncoord import load_instances, save_instances  # noqa: E402
+from gnncoord.arguments import add_engine_arguments, executor_from_args  # noqa: E402
 from gnncoord.datasets import label_all  # noqa: E402
 from gnncoord.evaluation import evaluate_policy, markdown_table  # noqa: E402
-from gnncoord.executor import ExecutorError, add_engine_arguments, executor_from_args  # noqa: E402
+from gnncoord.executor import ExecutorError  # noqa: E402
+from gnncoord.files import atomic_write_bytes, atomic_write_text  # noqa: E402
 from gnncoord.generator import DENSITIES, generate, generate_grid  # noqa: E402
-from gnncoord.instance import atomic_write_bytes, atomic_write_text  # noqa: E402
 from gnncoord.plots import examples_figure, generalization_figure, optimality_time_figure  # noqa: E402
 from gnncoord.training.ppo import load_checkpoint  # noqa: E402
 

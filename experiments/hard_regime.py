@@ -25,8 +25,10 @@ from pathlib import Path
 # experiments/ is on sys.path when a script here runs
 from table1 import current_commit, machine
 
-from gnncoord.executor import ExecutorError, add_engine_arguments, executor_from_args
-from gnncoord.instance import InstanceError, atomic_write_text, load_instances
+from gnncoord.arguments import add_engine_arguments, executor_from_args
+from gnncoord.executor import ExecutorError
+from gnncoord.files import atomic_write_text
+from gnncoord.instance import InstanceError, load_instances
 from gnncoord.solvers import SOLVERS, BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]

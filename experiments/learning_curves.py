@@ -17,8 +17,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from gnncoord.instance import atomic_write_bytes  # noqa: E402
-from gnncoord.plots import _png, _pyplot  # noqa: E402
+from gnncoord.files import atomic_write_bytes  # noqa: E402
+from gnncoord.plots import png_bytes, pyplot  # noqa: E402
 
 
 def scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.tags:
         return tag_panels(args)
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for run in args.runs:
         data = scalars(Path(run))
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         ax.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    atomic_write_bytes(args.out, _png(fig))
+    atomic_write_bytes(args.out, png_bytes(fig))
     print(f"wrote {args.out}")
     return 0
 
@@ -81,7 +81,7 @@ def tag_panels(args) -> int:
     """One panel per tag, one line per run (a running mean over ``--smooth`` points)."""
     import numpy as np
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(args.tags), figsize=(4.6 * len(args.tags), 3.8), squeeze=False)
     for run, label in zip(args.runs, args.labels or [Path(run).name for run in args.runs]):
         data = scalars(Path(run))
@@ -98,7 +98,7 @@ def tag_panels(args) -> int:
         ax.ticklabel_format(axis="x", style="sci", scilimits=(3, 3))
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    atomic_write_bytes(args.out, _png(fig))
+    atomic_write_bytes(args.out, png_bytes(fig))
     print(f"wrote {args.out}")
     return 0
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from table1 import GRAPHS, OUT, ROOT, current_commit, fmt_time, load_done, machine, optimality, run_cell, write_csv
 
 from gnncoord import load_instances
-from gnncoord.instance import atomic_write_text
+from gnncoord.files import atomic_write_text
 
 FIELDS = ("density", "nodes", "agents", "method", "cap_s", "status", "time_s", "cost", "optimal_cost", "optimality")
 

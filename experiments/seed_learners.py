@@ -12,9 +12,9 @@ from pathlib import Path
 from table1 import add_override_flags, current_commit, optimality, read_override_flags, write_csv
 
 from gnncoord.executor import open_executor
+from gnncoord.files import atomic_write_text
 from gnncoord.generator import generate
-from gnncoord.instance import atomic_write_text
-from gnncoord.solvers import solve
+from gnncoord.solvers import BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "results"
@@ -36,12 +36,17 @@ def run_one(job):
     index, inst, method, seed, overrides = job
     optimal, naive = solve(inst, "astar").cost, solve(inst, "naive").cost
     extra = {"overrides": overrides[method]} if overrides.get(method) else {}
-    result = solve(inst, method, seed=seed, time_limit=CAPS[method], **extra)
-    score = optimality(result.cost, optimal) if result.reached else 0.0
+    started = time.perf_counter()
+    try:
+        result = solve(inst, method, seed=seed, time_limit=CAPS[method], **extra)
+    except BudgetExceeded as exc:  # no greedy rollout reached the goals in time: a failure, optimality 0
+        cost, score, stop, spent = "", 0.0, str(exc), time.perf_counter() - started
+    else:
+        cost, score, stop, spent = result.cost, optimality(result.cost, optimal), result.stats.get("stop", ""), \
+            result.time_s
     return {"instance": inst.name, "index": index, "nodes": inst.num_nodes, "density": inst.name.split("-")[1],
-            "method": method, "optimal_cost": optimal, "naive_cost": naive,
-            "cost": "" if result.cost is None else result.cost, "optimality": score,
-            "time_s": round(result.time_s, 2), "stop": result.stats.get("stop", "")}
+            "method": method, "optimal_cost": optimal, "naive_cost": naive, "cost": cost, "optimality": score,
+            "time_s": round(spent, 2), "stop": stop}
 
 
 def report(rows: list[dict], args, elapsed: float, commit: str) -> str:

@@ -14,8 +14,10 @@ import time
 from pathlib import Path
 
 from gnncoord import load_instances
-from gnncoord.executor import ExecutorError, add_engine_arguments, executor_from_args
-from gnncoord.instance import InstanceError, atomic_write_bytes, atomic_write_text
+from gnncoord.arguments import add_engine_arguments, executor_from_args
+from gnncoord.executor import ExecutorError
+from gnncoord.files import atomic_write_bytes, atomic_write_text
+from gnncoord.instance import InstanceError
 from gnncoord.solvers import BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]

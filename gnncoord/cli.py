@@ -7,107 +7,34 @@ a solver out of budget exits 3.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
-EXIT_USAGE = 2
-EXIT_BUDGET = 3
-
-
-class UsageError(Exception):
-    """Bad input of any kind: printed as ``error: <message>``, exit status 2."""
-
-
-class BudgetError(Exception):
-    """A solver ran out of budget: ``error: ... budget ...``, exit status 3."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse that reports problems as a single ``error:`` line (no usage dump)."""
-
-    def error(self, message: str):
-        raise UsageError(f"{self.prog}: {message}")
-
-
-def _float_from(lowest: float, strict: bool):
-    """An argparse type: a finite float above ``lowest`` (``strict``) or at least ``lowest``."""
-    sign = ">" if strict else ">="
-
-    def parse(text: str) -> float:
-        try:
-            x = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not (x > lowest if strict else x >= lowest) or x == float("inf"):
-            raise argparse.ArgumentTypeError(f"expected a finite number {sign} {lowest:g}, got {text!r}")
-        return x
-    return parse
-
-
-_positive_float = _float_from(0.0, strict=True)
-_nonneg_float = _float_from(0.0, strict=False)
-_at_least_one = _float_from(1.0, strict=False)
-
-
-def _int_at_least(lowest: int, highest: int | None = None, why: str = ""):
-    """An argparse type: an integer >= ``lowest`` (and <= ``highest``, the limit ``why`` names)."""
-    def parse(text: str) -> int:
-        try:
-            x = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text[:40]!r}") from None
-        if x < lowest:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {lowest}, got {x}")
-        if highest is not None and x > highest:
-            raise argparse.ArgumentTypeError(f"{x} is above the limit of {highest:,} ({why}, docs/sizes.md)")
-        return x
-    return parse
-
-
-def printable(text: str) -> str:
-    """``text`` for one line of terminal output: control characters (newlines included) escaped, so an
-    instance name cannot break or forge a line."""
-    if text.isprintable():
-        return text
-    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
-
-
-def interrupted(what: str = "") -> int:
-    """Ctrl-C: one ``error:`` line and exit 130. Later interrupts are ignored from here on, so one that
-    lands while the interpreter joins the process pool's threads at exit prints no second traceback."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    print(f"error: interrupted{f' ({what})' if what else ''}", file=sys.stderr)
-    return 130
-
-
-def require_writable(path, flag: str, folder: bool) -> None:
-    """A usage error unless ``path`` can be written (see :func:`gnncoord.instance.unwritable_reason`)."""
-    from .instance import unwritable_reason
-
-    reason = unwritable_reason(path, folder)
-    if reason:
-        raise UsageError(f"{flag} {path}: {reason}")
-
-
-def open_engine(args):
-    """The executor that ``--workers`` / ``--ray`` name (:mod:`gnncoord.executor`); bad ones are usage errors."""
-    from .executor import ExecutorError, executor_from_args
-
-    try:
-        return executor_from_args(args)
-    except ExecutorError as exc:
-        raise UsageError(str(exc)) from None
+from .arguments import (
+    EXIT_BUDGET,
+    EXIT_USAGE,
+    BudgetError,
+    Parser,
+    UsageError,
+    add_engine_arguments,
+    at_least_one,
+    int_at_least,
+    interrupted,
+    nonneg_float,
+    open_engine,
+    positive_float,
+    printable,
+    require_writable,
+)
 
 
 # ---------------------------------------------------------------------- generate
 def cmd_generate(args) -> int:
     import numpy as np
 
-    from .instance import InstanceError, atomic_write_text
+    from .files import atomic_write_text
+    from .instance import InstanceError
 
     if args.out:
         require_writable(args.out, "--out", folder=False)
@@ -412,15 +339,14 @@ def cmd_make_eval_set(args) -> int:
 
 
 # ---------------------------------------------------------------------- main
-def build_parser() -> argparse.ArgumentParser:
+def build_parser() -> Parser:
     from .datasets import SHIFTED_FAMILIES
-    from .executor import add_engine_arguments
     from .families import FAMILIES
     from .generator import DENSITIES, SUPPORT_POLICIES
     from .instance import MAX_AGENTS, MAX_NODES
 
-    parser = _Parser(prog="gnncoord", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = Parser(prog="gnncoord", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     g = sub.add_parser(
         "generate", help="write one random instance (or --count of them as JSON Lines)",
@@ -429,24 +355,24 @@ def build_parser() -> argparse.ArgumentParser:
                     "at 2-3x and 0.3-0.6x of the edge's base cost, support from the edge's neighbourhood.")
     g.add_argument("--family", choices=FAMILIES, default=None,
                    help="hard-regime instance family (default: the seed's random generator)")
-    node_count = _int_at_least(2, MAX_NODES, "gnncoord.instance.MAX_NODES")
-    team_size = _int_at_least(1, MAX_AGENTS, "gnncoord.instance.MAX_AGENTS")
+    node_count = int_at_least(2, MAX_NODES, "gnncoord.instance.MAX_NODES")
+    team_size = int_at_least(1, MAX_AGENTS, "gnncoord.instance.MAX_AGENTS")
     g.add_argument("--nodes", type=node_count, required=True, help="number of nodes (>= 2; >= 4 with --family)")
     g.add_argument("--agents", type=team_size, required=True, help="team size (>= 1)")
     g.add_argument("--density", choices=DENSITIES, default=None,
                    help="edge density; required without --family, with --family random only (default moderate)")
-    g.add_argument("--seed", type=_int_at_least(0), required=True)
+    g.add_argument("--seed", type=int_at_least(0), required=True)
     g.add_argument("--out", help="output file (default: stdout)")
-    g.add_argument("--count", type=_int_at_least(1), default=1, help="instances to draw (JSON Lines if > 1)")
-    g.add_argument("--risky-ratio", type=_nonneg_float, default=None,
+    g.add_argument("--count", type=int_at_least(1), default=1, help="instances to draw (JSON Lines if > 1)")
+    g.add_argument("--risky-ratio", type=nonneg_float, default=None,
                    help="fraction of risky edges (default 0.3; with --family: the family's risky fraction)")
     g.add_argument("--support", choices=SUPPORT_POLICIES, default=None,
                    help="support-node policy (default endpoints; with --family the default is neighbors, "
                         "endpoints means support size 0 and any is rejected)")
-    g.add_argument("--support-size", type=_int_at_least(1), default=None,
+    g.add_argument("--support-size", type=int_at_least(1), default=None,
                    help="support nodes drawn by the neighbors/any policies (default 2, with --family too)")
-    g.add_argument("--support-cost", type=_nonneg_float, default=0.0, help="c', cost of one support step")
-    g.add_argument("--jitter", type=_nonneg_float, default=None,
+    g.add_argument("--support-cost", type=nonneg_float, default=0.0, help="c', cost of one support step")
+    g.add_argument("--jitter", type=nonneg_float, default=None,
                    help="relative cost jitter in [0, 1) (default 0; with --family: random and grid only)")
     g.add_argument("--per-agent-goals", action="store_true",
                    help="random start and goal for each agent (always so with --family)")
@@ -455,12 +381,12 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("solve", help="solve an instance file (.json or .jsonl)")
     s.add_argument("file")
     s.add_argument("--method", default="astar", help="solver (default: the fast exact solver)")
-    s.add_argument("--time-limit", type=_positive_float, default=None,
+    s.add_argument("--time-limit", type=positive_float, default=None,
                    help="seconds per instance (anytime methods focal, subteam, mip: default 10, best plan then; "
                         "gnn: sampled improvements until then, greedy only without it)")
-    s.add_argument("--memory-limit", type=_positive_float, default=None, help="MiB per instance")
-    s.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of learned and randomised methods")
-    s.add_argument("--weight", type=_at_least_one, default=None,
+    s.add_argument("--memory-limit", type=positive_float, default=None, help="MiB per instance")
+    s.add_argument("--seed", type=int_at_least(0), default=0, help="seed of learned and randomised methods")
+    s.add_argument("--weight", type=at_least_one, default=None,
                    help="focal: one weighted-A* search proving cost <= weight * optimum (default: anytime, "
                         "decreasing weights)")
     s.add_argument("--checkpoint", default=None,
@@ -501,13 +427,13 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--agents", type=team_size, nargs="+", default=None,
                    help="team sizes (with --hard default 8 16 32 64)")
     e.add_argument("--densities", choices=DENSITIES, nargs="+", default=None, help="densities (default: all three)")
-    e.add_argument("--count", type=_int_at_least(1), default=None,
+    e.add_argument("--count", type=int_at_least(1), default=None,
                    help="instances per file (default 50; --shifted: per family, default 40), with --hard per "
                         "family and cell (default 1)")
-    e.add_argument("--seed", type=_int_at_least(0), default=None,
+    e.add_argument("--seed", type=int_at_least(0), default=None,
                    help="base seed, each file's seed is derived (default 10000; --shifted 30000)")
     e.add_argument("--resume", action="store_true", help="--hard: keep the cells whose files are complete")
-    e.add_argument("--label-budget", type=_positive_float, default=None,
+    e.add_argument("--label-budget", type=positive_float, default=None,
                    help="--hard: seconds each labelling method gets per instance (default 5)")
     e.add_argument("--out-dir", "--out", dest="out_dir", default=None,
                    help="output folder (default data, with --hard data/hard, with --shifted data/shifted)")
@@ -516,7 +442,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="generate, solve with every method, print a table, draw a picture")
     d.add_argument("--out", default="runs/demo", help="output folder")
-    d.add_argument("--seed", type=_int_at_least(0), default=0)
+    d.add_argument("--seed", type=int_at_least(0), default=0)
     d.set_defaults(func=cmd_demo)
     return parser
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from .files import atomic_write_text
 from .generator import generate
-from .instance import atomic_write_text
 from .render import render_instance
 from .solvers import SOLVERS, BudgetExceeded, SolverInputError, solve
 

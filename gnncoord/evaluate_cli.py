@@ -6,8 +6,16 @@ import json
 import sys
 from pathlib import Path
 
-from .cli import UsageError, _int_at_least, _Parser, interrupted, open_engine, printable, require_writable
-from .executor import add_engine_arguments
+from .arguments import (
+    Parser,
+    UsageError,
+    add_engine_arguments,
+    int_at_least,
+    interrupted,
+    open_engine,
+    printable,
+    require_writable,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_CHECKPOINT = REPO / "models" / "default"
@@ -16,7 +24,7 @@ DEFAULT_DATA = REPO / "data"
 
 
 def build_parser():
-    parser = _Parser(prog="evaluate.py", description="Evaluate a GNN policy against JSG-optimal labels.")
+    parser = Parser(prog="evaluate.py", description="Evaluate a GNN policy against JSG-optimal labels.")
     parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT),
                         help="a .pt file or a folder with best.pt/last.pt and args.json (default: models/default)")
     parser.add_argument("--instances", "--data", dest="instances", nargs="+", default=None,
@@ -26,13 +34,13 @@ def build_parser():
                         help="greedy (the policy alone), sample (best of --samples), or beam / lns: solve --method gnn "
                              "--search beam|lns with --time-limit per instance (starts from the naive plan)")
     parser.add_argument("--time-limit", type=float, default=1.0, help="seconds per instance with --decode beam or lns")
-    parser.add_argument("--samples", type=_int_at_least(1), default=8, help="decodes per instance with --decode sample")
-    parser.add_argument("--seed", type=_int_at_least(0), default=0, help="seed of sampled decoding")
+    parser.add_argument("--samples", type=int_at_least(1), default=8, help="decodes per instance with --decode sample")
+    parser.add_argument("--seed", type=int_at_least(0), default=0, help="seed of sampled decoding")
     parser.add_argument("--out", default=None, help="folder for summary.json, table.md, results.csv and figures")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_engine_arguments(parser, default_workers=2, what="labelling and --decode beam|lns searches")
     parser.add_argument("--device", default="cpu", help="torch device of the policy: cpu, cuda[:N] or auto")
-    parser.add_argument("--train-nodes", type=_int_at_least(2), nargs=2, default=None, metavar=("MIN", "MAX"),
+    parser.add_argument("--train-nodes", type=int_at_least(2), nargs=2, default=None, metavar=("MIN", "MAX"),
                         help="training size range to shade in the figures (default: from the checkpoint)")
     return parser
 

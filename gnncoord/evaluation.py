@@ -10,7 +10,8 @@ from statistics import median
 
 import numpy as np
 
-from .instance import Instance, atomic_write_bytes
+from .files import atomic_write_bytes
+from .instance import Instance
 from .policy.decoding import PolicyOutcome, best_of, optimality, run_policy
 
 

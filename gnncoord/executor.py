@@ -416,21 +416,3 @@ def as_executor(engine: Executor | int | None, tasks: int | None = None, default
     if tasks is not None and tasks < 4:
         return SerialExecutor()
     return open_executor(engine, None, default_workers)
-
-
-def add_engine_arguments(parser, default_workers: int = 2, what: str = "tasks") -> None:
-    """``--workers`` and ``--ray`` on an argparse parser (read back with :func:`executor_from_args`)."""
-    from .cli import _int_at_least
-
-    parser.add_argument("--workers", type=_int_at_least(1), default=None,
-                        help=f"local processes for the {what} (default {default_workers}; 1 = in this process); "
-                             "with --ray local, the local Ray instance's CPUs")
-    parser.add_argument("--ray", default=None, metavar="ADDRESS",
-                        help="run the tasks on Ray: HOST:PORT (or auto) of a running cluster, or local to start one "
-                             "here (docs/scale_out.md)")
-    parser.set_defaults(_default_workers=default_workers)
-
-
-def executor_from_args(args) -> Executor:
-    """The engine of parsed :func:`add_engine_arguments` flags; :class:`ExecutorError` on bad ones."""
-    return open_executor(args.workers, args.ray, getattr(args, "_default_workers", 2))

@@ -24,11 +24,10 @@ from typing import Literal
 
 import numpy as np
 
+from .graphs import DENSITIES, random_graph, target_num_edges  # noqa: F401 (DENSITIES, target_num_edges: re-exported)
 from .instance import Instance
 
-DENSITIES = ("sparse", "moderate", "dense")
 SUPPORT_POLICIES = ("endpoints", "neighbors", "any")
-_AVG_DEGREE = {"moderate": (4.0, 0.5), "dense": (7.0, 0.7)}
 
 
 @dataclass(frozen=True)
@@ -81,16 +80,6 @@ class GeneratorConfig:
             raise ValueError(f"reduced_cost {self.reduced_cost} exceeds risky_cost {self.risky_cost}")
 
 
-def target_num_edges(num_nodes: int, density: str) -> int:
-    """Number of edges a graph of this size and density gets."""
-    n = num_nodes
-    if density == "sparse":
-        return n - 1
-    cap_degree, clique_fraction = _AVG_DEGREE[density]
-    avg = min(cap_degree, clique_fraction * (n - 1))
-    return int(np.clip(round(avg * n / 2), n - 1, n * (n - 1) // 2))
-
-
 def generate(config: GeneratorConfig | None = None, seed: int | np.random.Generator | None = 0,
              **overrides) -> Instance:
     """One random instance; ``seed`` is an int or a ``numpy.random.Generator``."""
@@ -98,8 +87,6 @@ def generate(config: GeneratorConfig | None = None, seed: int | np.random.Genera
     config.validate()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     n = config.num_nodes
-
-    from .families import random_graph
 
     # The tree plus uniformly random extra pairs, without listing every node pair (O(m log m)
     # above 1,000,000 pairs; below, the pairs are listed so that old seeds keep their graphs).
@@ -137,17 +124,6 @@ def generate(config: GeneratorConfig | None = None, seed: int | np.random.Genera
         "support_cost": config.support_cost, "starts": starts, "goals": goals,
         "name": f"random-{config.density}-n{n}-a{config.num_agents}",
     })
-
-
-def _random_tree(n: int, rng: np.random.Generator) -> list[tuple[int, int]]:
-    """A uniformly relabelled random recursive tree that attaches to the previous node 70% of the
-    time, so sparse graphs look like the seed's paths with a few branches."""
-    order = rng.permutation(n)
-    edges = []
-    for i in range(1, n):
-        parent = i - 1 if rng.random() < 0.7 else int(rng.integers(0, i))
-        edges.append((int(order[parent]), int(order[i])))
-    return edges
 
 
 def _support_nodes(u: int, v: int, neighbours: list[list[int]], config: GeneratorConfig,

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from .executor import Executor, as_executor
-from .instance import Instance, atomic_write_text
+from .files import atomic_write_text
+from .instance import Instance
 
 HARD_NODES = (50, 100, 200, 500)
 HARD_AGENTS = (8, 16, 32, 64)
@@ -93,7 +94,8 @@ def label_hard(inst: Instance, budget: float = DEFAULT_LABEL_BUDGET) -> Instance
     return inst.with_meta(**extra)
 
 
-def _label_line(job: tuple[dict, float]) -> dict:
+def label_hard_task(job: tuple[dict, float]) -> dict:
+    """Executor task: ``(instance dict, budget)`` -> the labelled line (:func:`label_hard`)."""
     return label_hard(Instance.from_dict(job[0]), job[1]).to_dict()
 
 
@@ -127,7 +129,7 @@ def make_hard_suite(out_dir: str | Path = "data/hard", nodes=HARD_NODES, agents=
             atomic_write_text(paths[cell], text)
 
     with as_executor(engine) as executor:
-        for i, line in enumerate(executor.imap(_label_line, jobs,
+        for i, line in enumerate(executor.imap(label_hard_task, jobs,
                                                desc=f"labelling data/hard ({budget:g} s per method)")):
             done(i, line)
     return list(paths.values())

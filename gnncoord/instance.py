@@ -6,7 +6,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -14,6 +13,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .files import atomic_write_text
 
 #: Value of ``ADJ`` / ``SUP`` entries where there is no edge (and on the diagonal).
 #: Costs are > 0 and reduced costs >= 0, so -1 can never be mistaken for a real cost.
@@ -277,25 +278,38 @@ class Instance:
 _INSTANCE_KEYS = {"num_nodes", "edges", "risky_edges", "support_cost", "starts", "goals", "name"}
 
 
-def _is_int(x: Any) -> bool:
+def is_integer(x: Any) -> bool:
+    """A Python or numpy integer, not a bool."""
     return isinstance(x, (int, np.integer)) and not isinstance(x, bool)
 
 
-def _is_num(x: Any) -> bool:
-    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+def is_finite_number(x: Any) -> bool:
+    """A Python or numpy integer or float, not a bool, not NaN or infinite (nor an int beyond float's range)."""
+    if not isinstance(x, (int, float, np.integer, np.floating)) or isinstance(x, bool):
+        return False
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:  # a JSON integer such as 10**400
+        return False
 
 
 def _node(x: Any, n: int, where: str) -> int:
-    if not _is_int(x):
+    if not is_integer(x):
         raise InstanceError(f"{where}: node must be an integer, got {x!r}")
     if not 0 <= x < n:
         raise InstanceError(f"{where}: unknown node {x} (num_nodes is {n})")
     return int(x)
 
 
+def _short(x: Any, limit: int = 60) -> str:
+    """``repr(x)``, cut to ``limit`` characters (a 400-digit integer makes a poor error line)."""
+    text = repr(x)
+    return text if len(text) <= limit else f"{text[: limit - 3]}... ({len(text)} characters)"
+
+
 def _number(x: Any, where: str, *, positive: bool = False) -> float:
-    if not _is_num(x) or not math.isfinite(float(x)):
-        raise InstanceError(f"{where}: must be a finite number, got {x!r}")
+    if not is_finite_number(x):
+        raise InstanceError(f"{where}: must be a finite number, got {_short(x)}")
     x = float(x)
     if positive and x <= 0:
         raise InstanceError(f"{where}: must be > 0, got {x!r}")
@@ -333,7 +347,7 @@ def _parse(d: Any) -> Instance:
     if "num_nodes" not in d:
         raise InstanceError("num_nodes: missing")
     n = d["num_nodes"]
-    if not _is_int(n) or n < 2:
+    if not is_integer(n) or n < 2:
         raise InstanceError(f"num_nodes: must be an integer >= 2, got {n!r}")
     _limit(int(n), MAX_NODES, "num_nodes", "nodes")
     n = int(n)
@@ -571,70 +585,6 @@ def _is_json_value(text: str) -> bool:
 def _leading_lines(text: str) -> int:
     """Blank lines before the first non-blank character (``strip`` removed them before parsing)."""
     return text[: len(text) - len(text.lstrip())].count("\n")
-
-
-def _current_umask() -> int:
-    """The process umask, read without changing it where Linux shows it (``os.umask`` can only swap it,
-    which races with files other threads create meanwhile)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def unwritable_reason(path: str | os.PathLike, folder: bool) -> str | None:
-    """Why ``path`` (a folder to fill when ``folder``, else a file) cannot be written, or None: checked
-    before a long job starts, so that its end is not lost to a bad output path. Nothing is created:
-    the nearest existing ancestor must be a folder that takes a new file (probed, which also catches
-    read-only mounts that ``os.access`` misses when running as root)."""
-    path = Path(path)
-    if path.exists():
-        if folder and not path.is_dir():
-            return "exists and is not a folder"
-        if not folder and path.is_dir():
-            return "is a folder"
-    target = path if folder and path.is_dir() else path.parent
-    ancestor = target
-    while not ancestor.exists():
-        if ancestor.parent == ancestor:
-            break
-        ancestor = ancestor.parent
-    if not ancestor.is_dir():
-        return f"{ancestor} is a file, not a folder"
-    try:
-        with tempfile.TemporaryFile(dir=ancestor):
-            pass
-    except OSError as exc:
-        return f"cannot write in {ancestor} ({exc.strerror or type(exc).__name__})"
-    return None
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and rename, so readers never see half a file."""
-    atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and an atomic rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        # mkstemp creates the file 0600 and the rename keeps that mode: give it what open() would.
-        os.fchmod(fd, 0o666 & ~_current_umask())
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_instances(path: str | os.PathLike, instances: Iterable[Instance]) -> None:

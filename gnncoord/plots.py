@@ -8,7 +8,8 @@ from statistics import median
 import numpy as np
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (no display needed), imported on first use."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -17,16 +18,17 @@ def _pyplot():
     return plt
 
 
-def _png(fig) -> bytes:
+def png_bytes(fig) -> bytes:
+    """``fig`` as PNG bytes (dpi 120, tight box); the figure is closed."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
-    _pyplot().close(fig)
+    pyplot().close(fig)
     return buf.getvalue()
 
 
 def generalization_figure(summary: dict, train_range: tuple[int, int] | None = None) -> bytes:
     """Optimality and success against graph size, one line per team size, training sizes shaded."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     teams = sorted({g["agents"] for g in summary["groups"]})
     for k in teams:
@@ -45,12 +47,12 @@ def generalization_figure(summary: dict, train_range: tuple[int, int] | None = N
     axes[0].set_ylim(0, 1.02)
     axes[1].set_ylim(0, 102)
     axes[0].legend(fontsize=8)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def optimality_time_figure(rows: list[dict], extra_points: dict | None = None) -> bytes:
     """The seed's Fig. 2/3 view: optimality against 1 / solution time (log), per (nodes, agents) group."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4.2))
     keys = sorted({(r["nodes"], r["agents"]) for r in rows})
     series = {"policy": ("policy_time_s", "optimality", "o"), "naive": ("naive_time_s", "naive_optimality", "s"),
@@ -72,14 +74,14 @@ def optimality_time_figure(rows: list[dict], extra_points: dict | None = None) -
     ax.set_ylim(0, 1.05)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def examples_figure(rows: list[dict], instances, count: int = 3) -> bytes:
     """The worst few instances: the policy's plan (left) beside the optimal plan (right)."""
     from .render import draw, layout
 
-    plt = _pyplot()
+    plt = pyplot()
     chosen = sorted(rows, key=lambda r: (r["optimality"], -r["nodes"]))[:count]
     fig, axes = plt.subplots(len(chosen), 2, figsize=(9, 4.2 * len(chosen)), squeeze=False)
     for (left, right), row in zip(axes, chosen):
@@ -88,7 +90,7 @@ def examples_figure(rows: list[dict], instances, count: int = 3) -> bytes:
         policy_title = (f"policy: cost {row['policy_cost']:g}" if row["reached"] else "policy: did not arrive")
         draw(left, inst, row["plan"], xy=xy, title=f"{inst.name} #{row['index']} - {policy_title}")
         draw(right, inst, inst.meta.get("optimal_plan"), xy=xy, title=f"optimal: cost {row['optimal_cost']:g}")
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def report_figures(summary: dict, rows: list[dict], instances, train_range=None, examples: int = 3):

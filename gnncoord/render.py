@@ -8,7 +8,10 @@ import os
 import numpy as np
 
 from .dynamics import replay
-from .instance import Instance, atomic_write_bytes
+
+#: Largest instance drawn. The layout (Kamada-Kawai) keeps an n x n distance matrix and costs
+from .files import atomic_write_bytes
+from .instance import Instance
 
 #: Largest instance drawn. The layout (Kamada-Kawai) keeps an n x n distance matrix and costs
 #: O(n^2) per iteration, and a picture of thousands of labelled nodes shows nothing: above this,

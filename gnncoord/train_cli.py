@@ -7,24 +7,11 @@ import dataclasses
 import json
 import sys
 import time
-import types
-import typing
 from pathlib import Path
 
-from .cli import UsageError, _Parser, interrupted, printable, require_writable
+from .arguments import Parser, UsageError, add_dataclass_flags, interrupted, printable, require_writable
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-
-
-def _field_type(field: dataclasses.Field):
-    hint = typing.get_type_hints(_args_class())[field.name]
-    origin = typing.get_origin(hint)
-    if origin is list:
-        return typing.get_args(hint)[0], "+"
-    if origin is typing.Union or origin is types.UnionType:  # "float | None"
-        inner = [a for a in typing.get_args(hint) if a is not type(None)][0]
-        return inner, None
-    return hint, None
 
 
 def _args_class():
@@ -33,52 +20,13 @@ def _args_class():
     return Args
 
 
-def field_docs(cls) -> dict[str, str]:
-    """The docstring under each dataclass field (what tyro shows as help), read from the source."""
-    import ast
-    import inspect
-
-    docs = {}
-    for klass in reversed([k for k in cls.__mro__ if dataclasses.is_dataclass(k)]):
-        body = ast.parse(inspect.getsource(klass)).body[0].body
-        for stmt, following in zip(body, body[1:]):
-            if (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)
-                    and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)):
-                docs[stmt.target.id] = " ".join(str(following.value.value).split())
-    return docs
-
-
-def _json_object(text: str) -> dict:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r} ({exc.msg})") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
-    return value
-
-
-def _bool(text: str) -> bool:
-    if text.lower() in ("1", "true", "yes", "on"):
-        return True
-    if text.lower() in ("0", "false", "no", "off"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
-
-
 def build_parser() -> argparse.ArgumentParser:
     Args = _args_class()
-    parser = _Parser(prog="train.py", description="Train the GNN policy with masked PPO on random EGs.")
+    parser = Parser(prog="train.py", description="Train the GNN policy with masked PPO on random EGs.")
     parser.add_argument("--preset", default="quick", help="configs/<preset>.json: smoke, quick, full or wide")
     parser.add_argument("--resume", action="store_true", help="continue the run in --run-dir from last.pt")
     parser.add_argument("--print-args", action="store_true", help="print the resolved options and exit")
-    docs = field_docs(Args)
-    for field in dataclasses.fields(Args):
-        kind, nargs = _field_type(field)
-        if kind is dict:
-            kind = _json_object
-        parser.add_argument(f"--{field.name.replace('_', '-')}", dest=field.name, nargs=nargs,
-                            type=_bool if kind is bool else kind, default=None, help=docs.get(field.name))
+    add_dataclass_flags(parser, Args, defaults=False)
     return parser
 
 

@@ -10,15 +10,9 @@ import pytest
 
 from gnncoord import Instance
 from gnncoord.cli import main
-from gnncoord.families import (
-    FAMILIES,
-    default_num_hubs,
-    generate_family,
-    grid_graph,
-    roadmap_base_costs,
-    roadmap_graph,
-)
+from gnncoord.families import FAMILIES, default_num_hubs, generate_family, roadmap_base_costs
 from gnncoord.generator import generate
+from gnncoord.graphs import grid_graph, roadmap_graph
 
 
 def digest(inst: Instance) -> str:

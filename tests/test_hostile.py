@@ -20,7 +20,7 @@ from test_instance import VALID
 
 from gnncoord import evaluate_cli, train_cli
 from gnncoord.executor import ProcessExecutor, captured_stderr, open_executor, usable_cpus
-from gnncoord.instance import atomic_write_text
+from gnncoord.files import atomic_write_text
 from gnncoord.policy.network import GNNPolicy, PolicyConfig
 from gnncoord.training.ppo import Args, CheckpointError, load_checkpoint, save_checkpoint
 
@@ -332,3 +332,10 @@ def test_fuzzed_instance_files_never_trace_back(tmp_path, capsys, text, suffix):
             assert_one_error_line(code, err, 2)
             assert out == ""
         out_file.unlink(missing_ok=True)
+
+
+def test_integer_beyond_float_range_is_one_error_line(tmp_path, capsys):
+    path = tmp_path / "huge.json"
+    path.write_text(json.dumps(VALID)[:-1] .replace('"support_cost": 0.0', f'"support_cost": {10**400}') + "}")
+    code, _, err = cli_call(capsys, "solve", path)
+    assert_one_error_line(code, err, 2, "support_cost", "finite number", "401 characters")

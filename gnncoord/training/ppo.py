@@ -30,8 +30,9 @@ import torch
 
 from ..datasets import check_labels
 from ..envs import BatchedTeamCoordEnv, InstanceSampler
+from ..files import atomic_write_bytes, atomic_write_text
 from ..generator import DENSITIES
-from ..instance import atomic_write_bytes, atomic_write_text, decode_json, load_instances
+from ..instance import decode_json, load_instances
 from ..policy.decoding import optimality, run_policy
 from ..policy.device import resolve_device
 from ..policy.features import build_batch, concat_batches
