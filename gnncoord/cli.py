@@ -156,7 +156,11 @@ def cmd_solve(args) -> int:
     for i, inst in enumerate(instances):
         where = args.file if len(instances) == 1 else f"{args.file} instance {i + 1}"
         # errors come back as values, so the first failing instance is named as in the serial loop
-        result = solve_job((inst, args.method, options)) if outcomes is None else outcomes[i]
+        try:
+            result = solve_job((inst, args.method, options)) if outcomes is None else outcomes[i]
+        except MemoryError:  # a solver over this machine's memory is over its budget (SPEC section 5)
+            raise BudgetError(f"{where}: --method {args.method} ran out of memory: beyond this machine's memory "
+                              "budget (docs/sizes.md)") from None
         if isinstance(result, SolverInputError):
             raise UsageError(f"{where}: {result}")
         if isinstance(result, BudgetExceeded):

@@ -49,8 +49,9 @@ def test_small_table1_run_has_every_cell_and_passes_overrides(tmp_path):
     assert {(r["density"], r["agents"], r["method"]) for r in rows} == {
         (d, str(a), m) for d in ("sparse", "moderate", "dense") for a in (2, 3, 4) for m in ("naive", "astar", "qlearning")}
     assert all(r["status"] == "ok" and float(r["optimality"]) == 1.0 for r in rows if r["method"] == "astar")
-    # three flat-initialised episodes cannot reach the goals of every cell: the overrides got through
-    assert any(r["status"] == "failed" for r in rows if r["method"] == "qlearning")
+    # three flat-initialised episodes cannot reach the goals of every cell (no plan: a budget error, the
+    # seed's "--"): the overrides got through
+    assert any(r["status"] == "budget" for r in rows if r["method"] == "qlearning")
     assert "--qlearning-overrides" in (tmp_path / "table1.md").read_text()
 
 

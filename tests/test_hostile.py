@@ -166,7 +166,8 @@ def test_bad_labels_are_one_error_line(tmp_path, capsys, value, words):
     assert not (tmp_path / "run").exists()
 
 
-@pytest.mark.parametrize("flag,value", [("--learning-rate", "nan"), ("--torch-threads", "0"), ("--hidden", "0"),
+@pytest.mark.parametrize("flag,value", [("--learning-rate", "nan"), ("--learning-rate", "-1e-3"),
+                                        ("--torch-threads", "0"), ("--hidden", "0"),
                                         ("--gamma", "1.5"), ("--clip-coef", "inf"), ("--layers", "-1"),
                                         ("--num-minibatches", "0"), ("--teacher-time-limit", "0")])
 def test_out_of_range_training_options(tmp_path, capsys, flag, value):

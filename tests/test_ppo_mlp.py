@@ -1,5 +1,6 @@
 """Masked PPO with an MLP: masking is exact, one update behaves, the solve method and its seeding."""
 
+import time
 from collections import Counter
 
 import numpy as np
@@ -19,7 +20,7 @@ from gnncoord.seed_learners.ppo_mlp import (
     solve_ppo_mlp,
     train,
 )
-from gnncoord.solvers import solve
+from gnncoord.solvers import BudgetExceeded, solve
 
 
 def random_masks(rng, shape):
@@ -119,18 +120,20 @@ def quick_instance():
     return generate(num_nodes=6, num_agents=2, density="moderate", seed=5001, risky_ratio=0.5)
 
 
-def test_solve_returns_a_valid_plan_or_a_failure():
+def test_solve_returns_a_valid_plan_or_a_budget_error():
     inst = quick_instance()
     result = solve(inst, "ppo-mlp", seed=0, time_limit=8)
-    if result.reached:
-        assert replay(inst, result.plan).reached and result.cost == pytest.approx(replay(inst, result.plan).cost)
-        assert result.cost >= solve(inst, "astar").cost - 1e-9
-    else:
-        assert result.cost is None and result.plan == []
+    assert result.reached
+    assert replay(inst, result.plan).reached and result.cost == pytest.approx(replay(inst, result.plan).cost)
+    assert result.cost >= solve(inst, "astar").cost - 1e-9
     assert not result.optimal and result.time_s <= 8 * 1.1
     torch.optim.Adam(Agent(4, 2, 3).parameters())  # torch's first optimizer pulls in seconds of imports
-    starved = solve_ppo_mlp(generate(num_nodes=15, num_agents=3, density="dense", seed=1), time_limit=0.05)
-    assert starved.time_s < 2  # the time limit is respected; the answer may well be a failure
+    started = time.perf_counter()
+    try:
+        solve_ppo_mlp(generate(num_nodes=15, num_agents=3, density="dense", seed=1), time_limit=0.05)
+    except BudgetExceeded as exc:  # no plan is a budget error, never a result without a plan
+        assert "time budget of 0.05 s ran out" in str(exc)
+    assert time.perf_counter() - started < 2  # the time limit is respected
 
 
 def test_same_seed_same_result():
@@ -327,10 +330,14 @@ def test_restarts_share_the_time_limit_and_keep_the_cheapest_plan():
     assert both.cost == min(r.cost for r in singles)
     assert both.stats["iterations"] == sum(r.stats["iterations"] for r in singles)
     torch.optim.Adam(Agent(4, 2, 3).parameters())  # torch's first optimizer pulls in seconds of imports
-    capped = solve_ppo_mlp(generate(num_nodes=15, num_agents=3, density="dense", seed=1), time_limit=1.0)
-    assert capped.time_s < 1.5  # the runs share one budget
-    starved = solve_ppo_mlp(inst, time_limit=1e-9)  # no time for even one update: one run, one update
-    assert starved.stats["runs"] == 1 and starved.stats["iterations"] == 1
+    started = time.perf_counter()
+    try:
+        solve_ppo_mlp(generate(num_nodes=15, num_agents=3, density="dense", seed=1), time_limit=1.0)
+    except BudgetExceeded:
+        pass  # no plan within the second: the budget error (its runs and updates are tested below)
+    assert time.perf_counter() - started < 1.5  # the runs share one budget
+    with pytest.raises(BudgetExceeded, match=r"\(0 updates, 1 run\)$"):  # no time for an update: one run, no plan
+        solve_ppo_mlp(inst, time_limit=1e-9)
 
 
 def test_exploring_starts_cover_every_joint_state_but_the_goals():

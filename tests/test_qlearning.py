@@ -60,13 +60,15 @@ def test_table_budget_reports_intractable():
         train_qlearning(inst, QLearningConfig(table_budget=5_000), seed=0)
 
 
-def test_rollout_that_never_reaches_is_a_failure_not_a_plan():
+def test_rollout_that_never_reaches_is_a_budget_error_not_a_plan():
     inst = generate(num_nodes=15, num_agents=3, density="sparse", seed=2)
     config = QLearningConfig(max_episodes=3, min_episodes=10, initial_values="flat")
     plan, reached, stats = train_qlearning(inst, config, seed=0)
     assert not reached and stats["episodes"] == 3
-    result = solve_qlearning(inst, time_limit=0.001)
-    assert not result.reached and result.cost is None and result.plan == []
+    with pytest.raises(BudgetExceeded, match="time budget of 0.001 s ran out before the greedy rollout"):
+        solve_qlearning(inst, time_limit=0.001)
+    with pytest.raises(BudgetExceeded, match="budget of 3 episodes"):
+        solve_qlearning(inst, overrides={"max_episodes": 3, "min_episodes": 10, "initial_values": "flat"})
 
 
 def test_same_seed_same_answer():

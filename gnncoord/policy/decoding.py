@@ -12,6 +12,7 @@ import torch
 from ..dynamics import joint_step, replay
 from ..envs.sampling import default_max_steps
 from ..instance import Instance
+from ..solvers.base import BudgetExceeded
 from ..threads import single_thread
 from .features import build_batch, concat_batches
 from .network import GNNPolicy, evaluate_actions, repeat_encoding
@@ -45,7 +46,8 @@ def run_policy(policy: GNNPolicy, instances: list[Instance], *, greedy: bool = T
     (default: seeded with 0), so decoding stays reproducible.
 
     The policy runs on the device of its parameters. At ``deadline`` (a ``time.perf_counter()``
-    value) decoding stops: teams not home by then did not reach their goals.
+    value) decoding stops, also within a step (a team of thousands takes seconds a step; that step
+    is dropped): teams not home by then did not reach their goals.
     """
     with single_thread():
         return _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles, deadline)
@@ -81,8 +83,11 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadl
     active = [i for i, inst in enumerate(instances) if not np.array_equal(positions[i], inst.goals)]
     device = policy.device
     while active and (deadline is None or time.perf_counter() < deadline):
-        batch = build_batch([instances[i] for i in active], [positions[i] for i in active]).to(device)
-        actions, _, _, _ = evaluate_actions(policy, batch, greedy=greedy, generator=generator)
+        try:
+            batch = build_batch([instances[i] for i in active], [positions[i] for i in active], deadline).to(device)
+            actions, _, _, _ = evaluate_actions(policy, batch, greedy=greedy, generator=generator, deadline=deadline)
+        except BudgetExceeded:
+            break
         actions = actions.cpu().numpy()
         chosen, offset = {}, 0
         for i in active:
@@ -92,7 +97,10 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadl
         if break_cycles:
             looping = [i for i in active if following[i].tobytes() in visited[i]]
             if looping:
-                escapes = _escapes(policy, instances, positions, visited, looping, generator)
+                try:
+                    escapes = _escapes(policy, instances, positions, visited, looping, generator, deadline)
+                except BudgetExceeded:
+                    break
                 for i, act in escapes.items():
                     chosen[i] = act
                     following[i] = joint_step(instances[i], positions[i], act).next_positions
@@ -108,14 +116,14 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadl
     return plans
 
 
-def _escapes(policy, instances, positions, visited, looping, generator) -> dict[int, np.ndarray]:
+def _escapes(policy, instances, positions, visited, looping, generator, deadline=None) -> dict[int, np.ndarray]:
     """For each looping team, the most probable sampled joint action leading to an unvisited state."""
     # one featurisation and one encoding of the looping states, repeated for the samples
-    batch = build_batch([instances[i] for i in looping], [positions[i] for i in looping]).to(policy.device)
+    batch = build_batch([instances[i] for i in looping], [positions[i] for i in looping], deadline).to(policy.device)
     encoded = repeat_encoding(policy.encode(batch), ESCAPE_SAMPLES)
     copies = [i for _ in range(ESCAPE_SAMPLES) for i in looping]
     actions, logprob, _, _ = evaluate_actions(policy, concat_batches([batch] * ESCAPE_SAMPLES), greedy=False,
-                                              generator=generator, encoded=encoded)
+                                              generator=generator, encoded=encoded, deadline=deadline)
     actions, logprob = actions.cpu().numpy(), logprob.cpu().numpy()
     escapes, offset = {}, 0
     for copy, i in enumerate(copies):

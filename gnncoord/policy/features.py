@@ -36,6 +36,7 @@ exactly as if all decided one by one in team order, in as many rounds as the lon
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,7 +46,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..arrays import ragged_range
 from ..instance import Instance
-from ..solvers.base import cost_graph, nominal_shortest_paths
+from ..solvers.base import BudgetExceeded, Deadline, cost_graph, nominal_shortest_paths
 
 NODE_DIM = 10
 EDGE_DIM = 5
@@ -85,8 +86,9 @@ class StaticGraph:
 _CACHE: dict[int, tuple[Instance, StaticGraph]] = {}
 
 
-def static_graph(inst: Instance) -> StaticGraph:
-    """The cached :class:`StaticGraph` of ``inst``."""
+def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
+    """The cached :class:`StaticGraph` of ``inst``; its distance tables are built under ``deadline``
+    (a ``time.perf_counter()`` value; :class:`~gnncoord.solvers.base.BudgetExceeded` once it has passed)."""
     hit = _CACHE.get(id(inst))
     if hit is not None and hit[0] is inst:
         return hit[1]
@@ -106,8 +108,9 @@ def static_graph(inst: Instance) -> StaticGraph:
                             np.tile(z_sup, 6)])
     goals = np.asarray(inst.goals, dtype=np.int64)
     distinct, goal_row = np.unique(goals, return_inverse=True)
-    dn, _ = nominal_shortest_paths(inst, sources=distinct.tolist())
-    dr, _ = nominal_shortest_paths(inst, inst.edge_reduced_cost, sources=distinct.tolist())
+    clock = Deadline(None, "policy features", end=deadline)
+    dn, _ = nominal_shortest_paths(inst, sources=distinct.tolist(), deadline=clock)
+    dr, _ = nominal_shortest_paths(inst, inst.edge_reduced_cost, sources=distinct.tolist(), deadline=clock)
     indptr, nbr, nbr_edge = inst.csr
     graph = cost_graph(inst, inst.edge_cost / scale)
     sg = StaticGraph(
@@ -184,13 +187,15 @@ def _joined_csr(parts, offsets, total):
     return np.concatenate([p[:-1] + o for p, o in zip(parts, offsets)] + [[total]]).astype(np.int64)
 
 
-def build_batch(instances: list[Instance], positions: list) -> StateBatch:
+def build_batch(instances: list[Instance], positions: list, deadline: float | None = None) -> StateBatch:
     """Featurise the team of ``instances[b]`` at ``positions[b]`` for every ``b``, vectorised over the batch.
 
     Graphs are laid out one after another (node, edge-row, agent and option indices are batch-global),
-    so every feature is a handful of array operations over the whole batch.
+    so every feature is a handful of array operations over the whole batch. Once ``deadline`` (a
+    ``time.perf_counter()`` value) has passed, :class:`~gnncoord.solvers.base.BudgetExceeded` between
+    the passes of :func:`_layers` (hundreds on a team of thousands).
     """
-    sgs = [static_graph(inst) for inst in instances]
+    sgs = [static_graph(inst, deadline) for inst in instances]
     B = len(sgs)
     n_b = np.array([sg.n for sg in sgs], dtype=np.int64)
     N_b = np.array([len(p) for p in positions], dtype=np.int64)
@@ -308,7 +313,7 @@ def build_batch(instances: list[Instance], positions: list) -> StateBatch:
     return StateBatch(
         x=t(x), node_graph=t(graph_of_node), edge_index=t(np.stack([src, dst])), edge_attr=t(edge_attr),
         agent_x=t(agent_x), agent_node=t(pos), agent_graph=t(graph_of_agent), rank=t(rank),
-        last=t(rank == team - 1), coupled=t(coupled), layer=t(_layers(K, lo, hi)),
+        last=t(rank == team - 1), coupled=t(coupled), layer=t(_layers(K, lo, hi, deadline)),
         cand_agent=t(cand_agent), cand_node=t(cand_node),
         cand_edge=t(cand_edge), cand_kind=t(cand_kind), cand_x=t(cand_x), cand_action=t(cand_action), slots=t(slots),
         pair_cand=t(move_slot[pair_move]), pair_node=t(pair_z), num_graphs=B,
@@ -344,7 +349,7 @@ def _partners(K: int, pos: np.ndarray, pair_z: np.ndarray, mover: np.ndarray, he
     return np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
 
 
-def _layers(K: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def _layers(K: int, lo: np.ndarray, hi: np.ndarray, deadline: float | None = None) -> np.ndarray:
     """Decision round of every agent: 0 without a lower-rank partner, else 1 + its partners' latest round.
 
     Agents of a round do not interact, and everyone an agent depends on has decided in an earlier
@@ -353,6 +358,8 @@ def _layers(K: int, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """
     layer = np.zeros(K, dtype=np.int64)
     for _ in range(K):
+        if deadline is not None and time.perf_counter() > deadline:
+            raise BudgetExceeded("policy features: time budget exceeded while layering the team")
         new = layer.copy()
         np.maximum.at(new, hi, layer[lo] + 1)
         if np.array_equal(new, layer):

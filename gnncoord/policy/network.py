@@ -19,6 +19,7 @@ deciding one by one, in ``1 + (longest chain)`` cheap rounds over cached encodin
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass
 
 import torch
@@ -26,6 +27,7 @@ from torch import nn
 from torch_geometric.nn import GATv2Conv, GINEConv, TransformerConv
 from torch_geometric.utils import scatter
 
+from ..solvers.base import BudgetExceeded
 from .features import AGENT_DIM, CAND_DIM, DYNAMIC_DIM, EDGE_DIM, MOVE, NODE_DIM, SUPPORT, StateBatch
 
 #: Logit of a forbidden option: exp() of it is exactly 0 in float32, and 0 * it stays finite.
@@ -198,12 +200,14 @@ def _rounds(batch: StateBatch) -> list[torch.Tensor]:
 
 def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor | None = None,
                      greedy: bool = False, generator: torch.Generator | None = None,
-                     encoded: Encoded | None = None):
+                     encoded: Encoded | None = None, deadline: float | None = None):
     """Decode (greedy or sampled) or score given joint ``actions``: ``(actions, logprob, entropy, value)``.
 
     Actions are SPEC actions per agent (destination node, own node = stay, ``n`` = support);
     log-probabilities and entropies are summed over each team. ``encoded`` reuses an encoding of
-    ``batch`` (e.g. one state's, repeated for several samples).
+    ``batch`` (e.g. one state's, repeated for several samples). Decoding raises
+    :class:`~gnncoord.solvers.base.BudgetExceeded` between rounds once ``deadline`` (a
+    ``time.perf_counter()`` value) has passed: a team of thousands takes hundreds of rounds a step.
     """
     if encoded is None:
         encoded = policy.encode(batch)
@@ -221,6 +225,8 @@ def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor
         agent_logp = torch.zeros(num_agents, device=batch.rank.device)
         agent_entropy = torch.zeros(num_agents, device=batch.rank.device)
         for who in _rounds(batch):
+            if deadline is not None and time.perf_counter() > deadline:
+                raise BudgetExceeded("policy decode: time budget exceeded within a step")
             logits = policy.option_logits(batch, encoded, chosen, who)
             logp = torch.log_softmax(logits, dim=1)
             if greedy:

@@ -14,7 +14,8 @@ from ..dynamics import joint_step, replay
 from ..envs.sampling import default_max_steps
 from ..instance import Instance
 from ..solvers.anytime import Incumbent
-from ..solvers.base import PROOF_TOLERANCE, SolveResult, finish, walk_plan
+from ..solvers.base import PROOF_TOLERANCE, BudgetExceeded, SolveResult, finish, walk_plan
+from ..solvers.naive import AgentPaths
 from ..training.cost_signal import CostTables
 from .decoding import run_policy
 from .features import build_batch, concat_batches
@@ -72,6 +73,12 @@ class PolicyIncumbent(Incumbent):
     def __init__(self, inst: Instance, time_limit: float, started: float):
         super().__init__(inst, "gnn", time_limit, started)
         self.source: str | None = None
+        self.paths: AgentPaths | None = None  # the naive plan's, for the LNS
+
+    def offer_naive(self) -> AgentPaths:
+        self.paths = super().offer_naive()
+        self.source = "naive"  # the first offer is always kept
+        return self.paths
 
     def offer(self, plan, claimed_cost: float | None = None, source: str = "") -> bool:
         kept = super().offer(plan, claimed_cost)
@@ -91,16 +98,10 @@ class PolicyIncumbent(Incumbent):
     def result_of_policy(self, stats: dict) -> SolveResult:
         limit = self.time_limit if math.isfinite(self.time_limit) else None  # None: greedy only, no limit
         stats = {**stats, "source": self.source, "trace": self.trace, "time_limit_s": limit}
+        self.prove_baseline()
         return finish(self.inst, "gnn", self.plan, optimal=False, started=self.started, claimed_cost=self.cost,
-                      proves=False, stats=stats, time_to_best=self.found_at)
-
-
-def offer_naive(inst: Instance, best: PolicyIncumbent) -> None:
-    """The first incumbent, before any decoding: the naive plan."""
-    from ..solvers.naive import solve_naive
-
-    naive = solve_naive(inst)
-    best.offer(naive.plan, naive.cost, source="naive")
+                      proves=False, stats=stats, time_to_best=self.found_at, baseline=self.baseline,
+                      replayed=self.replayed)
 
 
 # ---------------------------------------------------------------------- sample
@@ -179,12 +180,16 @@ def _beam_round(policy, inst, best, tables, width, children, generator, score_by
             break
         levels += 1
         P = len(frontier)
-        batch = build_batch([inst] * P, [pos[i] for i in frontier]).to(device)
-        encoded = policy.encode(batch)
-        acts = [evaluate_actions(policy, batch, greedy=True, encoded=encoded)[0]]
-        if children > 1:
-            acts.append(evaluate_actions(policy, concat_batches([batch] * (children - 1)), greedy=False,
-                                         generator=generator, encoded=repeat_encoding(encoded, children - 1))[0])
+        try:  # a level of a team of thousands takes seconds: the clock may stop it (the level is dropped)
+            batch = build_batch([inst] * P, [pos[i] for i in frontier], best.deadline).to(device)
+            encoded = policy.encode(batch)
+            acts = [evaluate_actions(policy, batch, greedy=True, encoded=encoded, deadline=best.deadline)[0]]
+            if children > 1:
+                acts.append(evaluate_actions(policy, concat_batches([batch] * (children - 1)), greedy=False,
+                                             generator=generator, encoded=repeat_encoding(encoded, children - 1),
+                                             deadline=best.deadline)[0])
+        except BudgetExceeded:
+            break
         acts = torch.cat(acts).cpu().numpy().reshape(-1, N)  # row c * P + p: copy c of frontier[p]
         par = np.tile(np.asarray(frontier), children)
         before = np.stack([pos[i] for i in par])
@@ -229,7 +234,10 @@ def _beam_round(policy, inst, best, tables, width, children, generator, score_by
             else:
                 score = so_far + tables.lower_bound(np.stack(states))
             if score_by == "critic":
-                value = policy(build_batch([inst] * len(live), states).to(device)).cpu().numpy()
+                try:
+                    value = policy(build_batch([inst] * len(live), states, best.deadline).to(device)).cpu().numpy()
+                except BudgetExceeded:
+                    break
                 score = score - tables.scale * value
             keep = np.argsort(score, kind="stable")[:width]
             live = [live[i] for i in sorted(keep)]
@@ -285,7 +293,7 @@ class _PolicyLNS:
 
         self.policy, self.inst, self.best, self.tables, self.generator = policy, inst, best, tables, generator
         self.use_policy = use_policy
-        self.work = _Decomposition(inst, best, seed)
+        self.work = _Decomposition(inst, best, seed, best.paths)
         self.Group = _Group
         N = inst.num_agents
         self.groups = {k: self.work.singleton(k) for k in range(N)}  # keyed by the group's first agent
@@ -304,9 +312,11 @@ class _PolicyLNS:
             self.affinity[j, i] += 1
 
     def offer(self, order=None) -> bool:
-        """Offer the groups' plans run one after another (in ``order``, default by first agent)."""
+        """Offer the groups' plans composed as ``subteam`` does (in ``order``, default by first agent), if the
+        limit leaves time to replay them."""
         order = order or self.current()
-        return self.best.offer(self.work.compose(order), sum(grp.cost for grp in order), source="lns")
+        plan, cost = self.work.compose(order)
+        return self.best.affords(plan) and self.best.offer(plan, cost, source="lns")
 
     def group_score(self, a: tuple[int, ...], b: tuple[int, ...]) -> float:
         """Estimated worth of planning groups ``a`` and ``b`` together: proximity plus policy interactions."""
@@ -317,7 +327,7 @@ class _PolicyLNS:
         return self.group_score((pair[0],), (pair[1],))
 
     def owners(self, agents) -> list[int]:
-        return sorted({k for k, grp in self.groups.items() if set(grp.agents) & set(agents)})
+        return sorted({int(self.work.owner[a]) for a in agents})
 
     def propose(self, agents, use_policy: bool = False) -> bool:
         """Re-plan the union of the groups holding ``agents``; keep it when cheaper. Returns whether kept."""
@@ -341,7 +351,18 @@ class _PolicyLNS:
         for k in keys:
             del self.groups[k]
         self.groups[group.agents[0]] = group
+        self.work.regroup(group)
         self.counts["kept"] += 1
+
+    def scores_with(self, agents: tuple[int, ...], keys: list[int]) -> np.ndarray:
+        """:meth:`group_score` of ``agents`` with each group of ``keys``, in one pass over the team."""
+        return (self.work.scores_with(agents, keys)
+                + LNS_AFFINITY_WEIGHT * self.tables.scale * self.work.scores_with(agents, keys, self.affinity))
+
+    def merge_options(self, limit: int) -> list[tuple[float, int, int]]:
+        """The best pairs of groups to merge by :meth:`group_score` (``subteam``'s ``merge_options``)."""
+        combined = self.work.scores + LNS_AFFINITY_WEIGHT * self.tables.scale * self.affinity
+        return self.work.merge_options(self.groups, limit, combined)
 
     def replan(self, union: tuple[int, ...], apart: float, use_policy: bool = False):
         """A plan of the sub-team ``union`` cheaper than ``apart``, or None (see :func:`lns_search`)."""
@@ -414,85 +435,84 @@ def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables:
     """
     import networkx as nx
 
-    from ..solvers.subteam import EXACT_GROUP_SIZE, MAX_GROUP_SIZE, ORDER_TRIES, PARTNERS_PER_AGENT
+    from ..solvers.subteam import AGENT_CHUNK, MAX_GROUP_SIZE, ORDER_TRIES, disjoint_pairs
 
     generator = generator or torch.Generator().manual_seed(seed)
     lns = _PolicyLNS(policy, inst, best, tables, seed, generator, use_policy)
     work, N = lns.work, inst.num_agents
-    for plan in policy_plans if use_policy else ():
-        lns.observe(plan)
-    lns.offer()
-    # 1. pairs by proximity: each agent's best partners (whose paths pass the support nodes of its risky edges),
-    #    each solved alone; a maximum-weight matching on the measured savings picks disjoint ones
-    pairs = {(i, j) for i in range(N) for j in range(i + 1, N) if lns.affinity[i, j] > 0}
-    close = set()
-    for i in range(N):
-        for j in np.argsort(-work.scores[i], kind="stable")[:PARTNERS_PER_AGENT]:
-            if work.scores[i, j] > 0:
-                close.add((min(i, int(j)), max(i, int(j))))
-    ranked = sorted(close, key=lambda p: (-lns.pair_score(p), p))
-    matching, pair_plans = nx.Graph(), {}
-    for i, j in ranked:
-        if best.expired() or best.solved():
-            break
-        apart = lns.groups[i].cost + lns.groups[j].cost
-        found = lns.replan((i, j), apart)
-        if found is not None:
-            matching.add_edge(i, j, weight=apart - found.cost)
-            pair_plans[(i, j)] = found
-    for i, j in sorted(tuple(sorted(e)) for e in nx.max_weight_matching(matching)):
-        lns.replace([i, j], pair_plans[(i, j)])
-    lns.offer()
-    # 2. merges: the policy's proposals, i.e. the components (union-find) of the agents it made interact and
-    #    those pairs (most interactions first), then groups whose members score together while merges pay
-    components = [c for c in union_find_groups(N, sorted(pairs)) if len(c) > 2]
-    queue = sorted(components, key=lambda c: (-lns.affinity[np.ix_(c, c)].sum(), c))
-    queue += sorted(pairs, key=lambda p: (-lns.affinity[p], p))
-    for agents in queue:
-        if best.expired() or best.solved():
-            break
-        lns.propose(agents)
-    merged = True
-    while merged and not best.expired() and not best.solved():
-        merged = False
-        keys = sorted(lns.groups)
-        options = []
-        for x, a in enumerate(keys):
-            for b in keys[x + 1:]:
-                score = lns.group_score(lns.groups[a].agents, lns.groups[b].agents)
-                if score > 0 and len(lns.groups[a].agents) + len(lns.groups[b].agents) <= EXACT_GROUP_SIZE:
-                    options.append((-score, a, b))
-        for _, a, b in sorted(options)[: 2 * N]:
+    steps = 0
+    stopped = None
+    try:  # every table is built under the clock: a team of thousands may leave time for nothing else
+        work.score_pairs()
+        for plan in policy_plans if use_policy else ():
+            lns.observe(plan)
+        lns.offer()
+        # 1. pairs by proximity: each agent's best partners (whose paths pass the support nodes of its risky
+        #    edges), each solved alone; a maximum-weight matching on the measured savings picks disjoint ones
+        pairs = set(zip(*(side.tolist() for side in np.nonzero(np.triu(lns.affinity, 1) > 0))))
+        close = set()
+        for i in range(N):
+            if not i % AGENT_CHUNK:
+                best.clock.check()
+            close |= {(min(i, int(j)), max(i, int(j))) for j in work.best_partners(i)}
+        ranked = sorted(close, key=lambda p: (-lns.pair_score(p), p))
+        matching, pair_plans = nx.Graph(), {}
+        for i, j in ranked:
             if best.expired() or best.solved():
                 break
-            if a in lns.groups and b in lns.groups:
-                merged |= lns.propose(lns.groups[a].agents + lns.groups[b].agents)
-    # 3. improvement: a random group and one or two partners (by proximity and policy affinity) re-planned jointly
-    steps = idle = 0
-    rng = work.rng
-    while not best.expired() and not best.solved() and len(lns.groups) > 1:
-        steps += 1
-        keys = sorted(lns.groups)
-        slack = np.array([lns.groups[k].cost for k in keys]) + 1e-9
-        first = keys[int(rng.choice(len(keys), p=slack / slack.sum()))]
-        others = [k for k in keys if k != first]
-        a = lns.groups[first].agents
-        score = np.array([lns.group_score(a, lns.groups[k].agents) for k in others]) + 1e-3
-        picks = rng.choice(len(others), size=min(len(others), int(rng.integers(1, 3))), replace=False,
-                           p=score / score.sum())
-        chosen = [first, *(others[int(p)] for p in picks)]
-        agents = tuple(sorted(x for k in chosen for x in lns.groups[k].agents))
-        kept = False
-        if len(agents) <= MAX_GROUP_SIZE:
-            if rng.random() < ORDER_TRIES:  # another order of the groups: who waits where (and supports) differs
-                order = lns.current()
-                rng.shuffle(order)
-                kept = lns.offer(order)
-            else:
-                kept = lns.propose(agents, use_policy=use_policy and rng.random() < LNS_POLICY_TRIES)
-        idle = 0 if kept else idle + 1
-        if idle > 50 * N:
-            break  # nothing left to find in these neighbourhoods
+            apart = lns.groups[i].cost + lns.groups[j].cost
+            found = lns.replan((i, j), apart)
+            if found is not None:
+                matching.add_edge(i, j, weight=apart - found.cost)
+                pair_plans[(i, j)] = found
+        for i, j in disjoint_pairs(matching, best.clock):
+            lns.replace([i, j], pair_plans[(i, j)])
+        lns.offer()
+        # 2. merges: the policy's proposals, i.e. the components (union-find) of the agents it made interact and
+        #    those pairs (most interactions first), then groups whose members score together while merges pay
+        components = [c for c in union_find_groups(N, sorted(pairs)) if len(c) > 2]
+        queue = sorted(components, key=lambda c: (-lns.affinity[np.ix_(c, c)].sum(), c))
+        queue += sorted(pairs, key=lambda p: (-lns.affinity[p], p))
+        for agents in queue:
+            if best.expired() or best.solved():
+                break
+            lns.propose(agents)
+        merged = True
+        while merged and not best.expired() and not best.solved():
+            merged = False
+            for _, a, b in lns.merge_options(2 * N):
+                if best.expired() or best.solved():
+                    break
+                if a in lns.groups and b in lns.groups:
+                    merged |= lns.propose(lns.groups[a].agents + lns.groups[b].agents)
+        # 3. improvement: a random group and one or two partners (by proximity and policy affinity) re-planned
+        #    jointly
+        idle = 0
+        rng = work.rng
+        while not best.expired() and not best.solved() and len(lns.groups) > 1:
+            steps += 1
+            keys = sorted(lns.groups)
+            slack = np.array([lns.groups[k].cost for k in keys]) + 1e-9
+            first = keys[int(rng.choice(len(keys), p=slack / slack.sum()))]
+            others = [k for k in keys if k != first]
+            score = lns.scores_with(lns.groups[first].agents, others) + 1e-3
+            picks = rng.choice(len(others), size=min(len(others), int(rng.integers(1, 3))), replace=False,
+                               p=score / score.sum())
+            chosen = [first, *(others[int(p)] for p in picks)]
+            agents = tuple(sorted(x for k in chosen for x in lns.groups[k].agents))
+            kept = False
+            if len(agents) <= MAX_GROUP_SIZE:
+                if rng.random() < ORDER_TRIES:  # another order of the groups: who waits where (and supports) differs
+                    order = lns.current()
+                    rng.shuffle(order)
+                    kept = work.sequential(order) and lns.offer(order)  # side by side, the order changes nothing
+                else:
+                    kept = lns.propose(agents, use_policy=use_policy and rng.random() < LNS_POLICY_TRIES)
+            idle = 0 if kept else idle + 1
+            if idle > 50 * N:
+                break  # nothing left to find in these neighbourhoods
+    except BudgetExceeded as exc:
+        stopped = str(exc)
     return {"lns_groups": [list(grp.agents) for grp in lns.current()], "lns_steps": steps,
             "lns_interactions": int(lns.affinity.sum() // 2), **{f"lns_{k}": v for k, v in lns.counts.items()},
-            "lns_group_budget_s": work.budget}
+            "lns_group_budget_s": work.budget, "lns_stopped": stopped}

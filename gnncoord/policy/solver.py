@@ -14,7 +14,7 @@ import torch
 from ..envs.sampling import default_max_steps
 from ..instance import Instance
 from ..solvers.anytime import DEFAULT_TIME_LIMIT, validate_time_limit
-from ..solvers.base import SolveResult, SolverInputError
+from ..solvers.base import BudgetExceeded, SolveResult, SolverInputError
 from ..threads import single_thread
 from ..training.cost_signal import CostTables
 from .decoding import run_policy
@@ -26,7 +26,6 @@ from .search import (
     beam_search,
     completed_cost,
     lns_search,
-    offer_naive,
     sample_search,
 )
 
@@ -113,23 +112,34 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
         validate_time_limit(time_limit)
     except ValueError as exc:
         raise SolverInputError(str(exc)) from None
-    policy = load_policy(checkpoint, device)
+    loading = time.perf_counter()
+    policy = load_policy(checkpoint, device)  # outside the time limit (SPEC section 7), reported as ``load_s``
+    load_s = round(time.perf_counter() - loading, 4)
     critic = critic_in_cost_units(checkpoint)
     with single_thread():
-        if time_limit is None and search in ("sample", "greedy"):
-            started = time.perf_counter()
-            greedy = run_policy(policy, instances, greedy=True)
-            share = (time.perf_counter() - started) / max(len(instances), 1)
-            results = []
-            for inst, first in zip(instances, greedy):
-                best, tables = PolicyIncumbent(inst, float("inf"), time.perf_counter() - share), CostTables(inst)
-                offer_naive(inst, best)
-                best.offer_prefix(first.plan, tables, "greedy")
-                results.append(best.result_of_policy({"search": search, **_greedy_stats(inst, first, tables),
-                                                      "samples": 0}))
-            return results
-        limit = DEFAULT_TIME_LIMIT if time_limit is None else float(time_limit)
-        return [_solve_one(policy, inst, search, limit, seed, critic, beam_max_width) for inst in instances]
+        results = _solve_all(policy, instances, search, time_limit, seed, critic, beam_max_width)
+    for result in results:
+        result.stats["load_s"] = load_s
+    return results
+
+
+def _solve_all(policy, instances: list[Instance], search: str, time_limit: float | None, seed: int, critic: bool,
+               beam_max_width: int) -> list[SolveResult]:
+    """:func:`solve_gnn_many` with the policy loaded."""
+    if time_limit is None and search in ("sample", "greedy"):
+        started = time.perf_counter()
+        greedy = run_policy(policy, instances, greedy=True)
+        share = (time.perf_counter() - started) / max(len(instances), 1)
+        results = []
+        for inst, first in zip(instances, greedy):
+            best, tables = PolicyIncumbent(inst, float("inf"), time.perf_counter() - share), CostTables(inst)
+            best.offer_naive()
+            best.offer_prefix(first.plan, tables, "greedy")
+            results.append(best.result_of_policy({"search": search, **_greedy_stats(inst, first, tables),
+                                                  "samples": 0}))
+        return results
+    limit = DEFAULT_TIME_LIMIT if time_limit is None else float(time_limit)
+    return [_solve_one(policy, inst, search, limit, seed, critic, beam_max_width) for inst in instances]
 
 
 def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
@@ -142,26 +152,30 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, seed: int, cri
                beam_max_width: int) -> SolveResult:
     started = time.perf_counter()
     best = PolicyIncumbent(inst, limit, started)
-    offer_naive(inst, best)
-    tables = CostTables(inst)
-    greedy_deadline = started + GREEDY_SHARE[search] * (best.deadline - started)
-    # a share of 0 (the ablation) decodes no step: the empty prefix's naive completion never beats naive
-    first = run_policy(policy, [inst], greedy=True, deadline=greedy_deadline)[0]
-    best.offer_prefix(first.plan, tables, "greedy")
-    stats = {"search": search, **_greedy_stats(inst, first, tables), "greedy_s": round(time.perf_counter() - started, 4)}
-    generator = torch.Generator().manual_seed(seed)
-    if search == "beam":
-        stats.update(beam_search(policy, inst, best, tables, seed=seed, score="critic" if critic else "naive",
-                                 max_width=beam_max_width))
-    elif search in ("lns", "lns-without-policy"):
-        stats.update(lns_search(policy, inst, best, tables, seed=seed, policy_plans=[first.plan], generator=generator,
-                                use_policy=search == "lns"))
-    if search in ("beam", "lns") and not first.reached and len(first.plan) < default_max_steps(inst) \
-            and not best.expired() and not best.solved():
-        # the search left time and the clock had stopped the greedy decode: it runs again with the rest
-        again = run_policy(policy, [inst], greedy=True, deadline=best.deadline)[0]
-        best.offer_prefix(again.plan, tables, "greedy")
-        stats.update({**_greedy_stats(inst, again, tables), "greedy_rerun": True})
-    if search in ("sample", "lns"):  # sampling, or the time LNS left once out of proposals
-        stats.update(sample_search(policy, inst, best, tables, generator))
+    best.offer_naive()
+    stats: dict = {"search": search}
+    try:  # on a team of thousands the tables alone may outlast the limit: the naive plan is then the answer
+        tables = CostTables(inst, best.clock)
+        greedy_deadline = started + GREEDY_SHARE[search] * (best.deadline - started)
+        # a share of 0 (the ablation) decodes no step: the empty prefix's naive completion never beats naive
+        first = run_policy(policy, [inst], greedy=True, deadline=greedy_deadline)[0]
+        best.offer_prefix(first.plan, tables, "greedy")
+        stats.update({**_greedy_stats(inst, first, tables), "greedy_s": round(time.perf_counter() - started, 4)})
+        generator = torch.Generator().manual_seed(seed)
+        if search == "beam":
+            stats.update(beam_search(policy, inst, best, tables, seed=seed, score="critic" if critic else "naive",
+                                     max_width=beam_max_width))
+        elif search in ("lns", "lns-without-policy"):
+            stats.update(lns_search(policy, inst, best, tables, seed=seed, policy_plans=[first.plan],
+                                    generator=generator, use_policy=search == "lns"))
+        if search in ("beam", "lns") and not first.reached and len(first.plan) < default_max_steps(inst) \
+                and not best.expired() and not best.solved():
+            # the search left time and the clock had stopped the greedy decode: it runs again with the rest
+            again = run_policy(policy, [inst], greedy=True, deadline=best.deadline)[0]
+            best.offer_prefix(again.plan, tables, "greedy")
+            stats.update({**_greedy_stats(inst, again, tables), "greedy_rerun": True})
+        if search in ("sample", "lns"):  # sampling, or the time LNS left once out of proposals
+            stats.update(sample_search(policy, inst, best, tables, generator))
+    except BudgetExceeded as exc:
+        stats["stopped"] = str(exc)
     return best.result_of_policy(stats)

@@ -24,7 +24,8 @@ from ..dynamics import joint_step, replay
 from ..envs import TeamCoordEnv
 from ..instance import Instance
 from ..reward import RewardConfig
-from ..solvers.base import SolveResult, failure, finish, nominal_shortest_paths
+from ..solvers.anytime import WRAP_UP_SHARE
+from ..solvers.base import BudgetExceeded, SolveResult, finish, nominal_shortest_paths
 from ..threads import single_thread
 from ..training.objective import PPOHyperparameters, clipped_ppo_loss, explained_variance, gradient_step
 from .qlearning import solver_reward
@@ -64,7 +65,7 @@ class Args(PPOHyperparameters):
     total_timesteps: int = 1_000_000
     """Most environment steps (summed over the parallel copies) before training stops."""
     time_limit: float | None = None
-    """Wall-clock seconds for training plus the final greedy rollout; None = no limit."""
+    """Wall-clock seconds for training plus its greedy rollouts; None = no limit."""
     ent_coef: float = 0.2
     """Weight of the entropy bonus; 20x CleanRL's 0.01, tuned single-EG together with
     ``exploring_starts``: with 0.05 the policy turns deterministic within about 300 updates, before
@@ -247,12 +248,15 @@ def masked_entropy(log_probs: torch.Tensor, masks: torch.Tensor) -> torch.Tensor
 
 
 def ppo_update(agent: Agent, optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor], args: Args,
-               rng: np.random.Generator) -> dict[str, float]:
-    """``update_epochs`` passes of clipped PPO over one rollout batch (flattened, masks included)."""
+               rng: np.random.Generator, deadline: float = math.inf) -> dict[str, float]:
+    """``update_epochs`` passes of clipped PPO over one rollout batch (flattened, masks included); after
+    the first, none starts once ``deadline`` (a ``time.perf_counter()`` value) has passed."""
     batch_size = len(batch["obs"])
     minibatch_size = max(1, batch_size // args.num_minibatches)
     clipfracs, approx_kl, old_approx_kl = [], torch.tensor(0.0), torch.tensor(0.0)
-    for _ in range(args.update_epochs):
+    for epoch in range(args.update_epochs):
+        if epoch and time.perf_counter() > deadline:
+            break
         order = rng.permutation(batch_size)
         for start in range(0, batch_size, minibatch_size):
             idx = torch.from_numpy(order[start:start + minibatch_size])
@@ -400,9 +404,10 @@ def exploring_start(rng: np.random.Generator, num_nodes: int, goals: np.ndarray,
 ESCAPE_SAMPLES = 16
 
 
-def greedy_rollout(agent: Agent, env: TeamCoordEnv, break_cycles: bool = True,
+def greedy_rollout(agent: Agent, env: TeamCoordEnv, break_cycles: bool = True, deadline: float = math.inf,
                    **reset_options) -> tuple[list[list[int]], float, bool]:
-    """Argmax, agent by agent, until the goals or truncation: ``(plan, return, reached)``.
+    """Argmax, agent by agent, until the goals, truncation or ``deadline`` (a ``time.perf_counter()``
+    value): ``(plan, return, reached)``.
 
     ``break_cycles``: as in :func:`gnncoord.rollout.run_policy`, a greedy policy that re-enters a
     joint state loops until truncation, and no optimal plan needs a revisit; there the most probable
@@ -415,6 +420,8 @@ def greedy_rollout(agent: Agent, env: TeamCoordEnv, break_cycles: bool = True,
     generator = torch.Generator().manual_seed(0)
     with torch.no_grad():
         for _ in range(env.max_steps):
+            if time.perf_counter() > deadline:
+                break
             state = (torch.from_numpy(obs)[None], torch.from_numpy(env.action_masks())[None],
                      torch.from_numpy(env.positions)[None])
             action = agent.act(*state, greedy=True)[0].numpy()
@@ -453,8 +460,10 @@ def train(args: Args, instance: Instance | None = None) -> tuple[Agent, dict]:
 def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     """The CleanRL loop: collect a rollout, GAE, PPO update, log, check the stopping rule."""
     started = time.perf_counter()
-    # Leave room for the final greedy rollout inside the time limit (it is a few ms).
-    deadline = math.inf if args.time_limit is None else started + 0.98 * args.time_limit
+    # Training stops at the limit less the anytime methods' wrap-up share, checked at every rollout step;
+    # the greedy rollout after each update may run until the limit.
+    deadline = math.inf if args.time_limit is None else started + (1 - WRAP_UP_SHARE) * args.time_limit
+    limit = math.inf if args.time_limit is None else started + args.time_limit
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     envs = make_envs(args, instance, rng)
@@ -512,12 +521,16 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     sil_buffer = SelfImitationBuffer(args.sil_episodes, args.gamma) if args.self_imitation and instance is not None else None
     running_episodes: list[list] = [[] for _ in range(E)]  # this episode's steps so far, per env copy
     stats: dict = {}
-    iteration = 0
+    updates = 0
     for iteration in range(1, num_iterations + 1):
         if args.anneal_lr:
             optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1.0) / num_iterations) * args.learning_rate
 
+        out_of_time = False
         for step in range(T):
+            if time.perf_counter() > deadline:
+                out_of_time = True
+                break
             global_step += E
             obs_buf[step], mask_buf[step], done_buf[step] = next_obs, next_mask, next_done
             position_buf[step] = next_positions
@@ -559,6 +572,9 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
             next_mask = torch.from_numpy(np.stack(masks))
             next_positions = torch.from_numpy(np.stack([env.positions for env in envs]))
             next_done = torch.from_numpy(dones).float()
+        if out_of_time:  # a partial rollout is no batch: no update
+            stop_reason = "time_limit"
+            break
 
         # Generalised advantage estimation, bootstrapped from the state after the rollout.
         with torch.no_grad():
@@ -578,12 +594,13 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
                  "log_probs": log_prob_buf.reshape(-1),
                  "advantages": advantages.reshape(-1), "returns": returns.reshape(-1),
                  "values": value_buf.reshape(-1)}
-        stats = ppo_update(agent, optimizer, batch, args, rng)
+        stats = ppo_update(agent, optimizer, batch, args, rng, deadline)
+        updates += 1
         if sil_buffer is not None:
             stats.update(self_imitation_update(agent, optimizer, sil_buffer, args))
 
         if eval_env is not None:
-            greedy_plan, greedy_return, reached = greedy_rollout(agent, eval_env)
+            greedy_plan, greedy_return, reached = greedy_rollout(agent, eval_env, deadline=limit)
             greedy_history.append((greedy_return, reached))
             if reached and (cost := replay(instance, greedy_plan).cost) < best_cost:
                 best_plan, best_cost = greedy_plan, cost
@@ -616,7 +633,8 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
             break
     if writer is not None:
         writer.close()
-    stats.update(iterations=iteration, global_step=global_step, stop=stop_reason,
+    stats.setdefault("success_rate", 0.0)  # (no update at all: the limit passed during the first rollout)
+    stats.update(iterations=updates, global_step=global_step, stop=stop_reason,
                  train_time_s=time.perf_counter() - started, best_plan=best_plan, best_cost=best_cost)
     return agent, stats
 
@@ -626,6 +644,7 @@ def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int 
     """``gnncoord solve --method ppo-mlp``: ``Args.restarts`` single-EG trainings plus greedy rollouts, timed together.
 
     ``overrides``: :class:`Args` fields to change (ablations, e.g. ``{"autoregressive": False}``).
+    :class:`BudgetExceeded` when no run's greedy rollout reached the goals within the budget.
     """
     started = time.perf_counter()
     if inst.starts == inst.goals:
@@ -635,25 +654,25 @@ def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int 
     with single_thread():
         for run in range(max(1, args.restarts)):
             left = None if time_limit is None else time_limit - (time.perf_counter() - started)
-            if run and left is not None and left <= 0.02 * time_limit:
-                break  # the first run always starts, however small the limit
+            if run and left is not None and left <= max(0.02 * time_limit, 1.5 * runs[-1]["train_time_s"]
+                                                        / max(1, runs[-1]["iterations"])):
+                break  # the first run always starts; another one only with time for an update of the last one
             run_args = dataclasses.replace(args, seed=args.seed + run, time_limit=left)
-            agent, stats = run_training(run_args, inst)
-            plan, _, reached = greedy_rollout(agent, TeamCoordEnv(inst, "positions", max_steps=args.max_steps))
-            # The greedy rollout is scored after every update; the run's answer is the final policy's
-            # rollout or, if cheaper, an earlier snapshot's (PPO's policy can drift away from a plan).
-            candidates = [(replay(inst, plan).cost, plan)] if reached else []
-            if stats["best_plan"] is not None:
-                candidates.append((stats["best_cost"], stats["best_plan"]))
-            for cost, candidate in candidates:
-                if cost < best_cost:
-                    best_plan, best_cost = candidate, cost
+            _, stats = run_training(run_args, inst)
+            # The greedy rollout is scored after every update, the final policy's included; the run's answer
+            # is the cheapest (PPO's policy can drift away from a plan).
+            if stats["best_plan"] is not None and stats["best_cost"] < best_cost:
+                best_plan, best_cost = stats["best_plan"], stats["best_cost"]
             runs.append({k: stats[k] for k in ("iterations", "global_step", "stop", "train_time_s", "success_rate")})
     stats = {"runs": len(runs), "iterations": sum(r["iterations"] for r in runs),
              "global_step": sum(r["global_step"] for r in runs), "stop": ",".join(r["stop"] for r in runs),
              "train_time_s": sum(r["train_time_s"] for r in runs), "success_rate": runs[-1]["success_rate"]}
-    if best_plan is None:
-        return failure(inst, "ppo-mlp", started=started, stats=stats)
+    if best_plan is None:  # no plan is a budget error (SPEC section 5), not an answer
+        budget = f"time budget of {time_limit:g} s" if "time_limit" in stats["stop"] else \
+            f"budget of {args.total_timesteps:,} timesteps"
+        updates, count = stats["iterations"], stats["runs"]
+        raise BudgetExceeded(f"ppo-mlp: {budget} ran out before a greedy rollout reached the goals "
+                             f"({updates:,} update{'s' * (updates != 1)}, {count} run{'s' * (count != 1)})")
     return finish(inst, "ppo-mlp", best_plan, optimal=False, started=started, stats=stats, proves=False)
 
 

@@ -12,21 +12,31 @@ from __future__ import annotations
 import math
 import time
 
-from ..dynamics import replay
+from ..dynamics import Replay, replay
 from ..instance import Instance
-from .base import PROOF_TOLERANCE, BudgetExceeded, SolveResult, finish
+from .base import PROOF_TOLERANCE, BudgetExceeded, Deadline, SolveResult, finish
 from .bounds import baseline_lower_bound
+from .naive import AgentPaths, agent_paths
 from .support_pass import improve_support
 
 #: ``--time-limit`` of an anytime method when none is given.
 DEFAULT_TIME_LIMIT = 10.0
 #: Share of the limit kept back from the search for wrapping up (freeing a search's millions of
-#: states, recovering and replaying the plan), so the whole call ends within the limit.
+#: states, recovering and replaying the plan, the support pass of the last offer), so the whole call
+#: ends within the limit.
 WRAP_UP_SHARE = 0.08
+#: Seconds to replay one plan entry (a step of one agent) and convert it, with a margin of two over
+#: the dev box's ~0.5 us (a team of thousands has plans of millions of entries).
+REPLAY_SECONDS_PER_ENTRY = 1e-6
 
 
 class Incumbent:
-    """The best valid plan found so far, with its cost, when it was found and the bound proved."""
+    """The best valid plan found so far, with its cost, when it was found and the bound proved.
+
+    ``clock`` is the method's :class:`~.base.Deadline` (the limit less :data:`WRAP_UP_SHARE`): every
+    long loop of the method checks it. The baseline bound is proved by :meth:`offer_naive`, after the
+    first plan (on a big team either can take seconds).
+    """
 
     def __init__(self, inst: Instance, method: str, time_limit: float | None, started: float | None = None,
                  improve: bool = True):
@@ -36,10 +46,13 @@ class Incumbent:
         self.started = time.perf_counter() if started is None else started
         self.time_limit = DEFAULT_TIME_LIMIT if time_limit is None else float(time_limit)
         self.deadline = self.started + self.time_limit * (1 - WRAP_UP_SHARE)  # when the work stops
+        self.clock = Deadline(self.time_limit, method, end=self.deadline)
         self.plan: list[list[int]] | None = None
+        self.replayed: Replay | None = None  # the replay of ``plan``
         self.cost = math.inf
         self.found_at: float | None = None
-        self.lower_bound = baseline_lower_bound(inst)
+        self.baseline: float | None = None  # the baseline bound, once proved
+        self.lower_bound = 0.0
         self.trace: list[tuple[float, float]] = []  # (seconds since start, cost) per improvement
 
     # ------------------------------------------------------------------ time
@@ -47,10 +60,19 @@ class Incumbent:
         return time.perf_counter() - self.started
 
     def remaining(self) -> float:
-        return max(0.0, self.deadline - time.perf_counter())
+        return self.clock.remaining()
 
     def expired(self) -> bool:
-        return time.perf_counter() >= self.deadline
+        return self.clock.expired()
+
+    def replay_seconds(self, plan) -> float:
+        """About how long replaying ``plan`` twice takes (time proportional to its steps x agents)."""
+        return 2 * len(plan) * self.inst.num_agents * REPLAY_SECONDS_PER_ENTRY
+
+    def affords(self, plan) -> bool:
+        """Whether ``plan`` can still be offered and returned within the limit (the clock may have
+        passed, the limit not yet)."""
+        return time.perf_counter() + self.replay_seconds(plan) < self.started + self.time_limit
 
     # ------------------------------------------------------------------ plans and bounds
     def offer(self, plan, claimed_cost: float | None = None) -> bool:
@@ -63,16 +85,39 @@ class Incumbent:
         if claimed_cost is not None and not math.isclose(rep.cost, claimed_cost, rel_tol=1e-9, abs_tol=1e-9):
             raise AssertionError(f"{self.method}: claimed cost {claimed_cost} but the plan replays to {rep.cost}")
         if self.improve:
-            better = improve_support(self.inst, plan)
-            better_rep = replay(self.inst, better)
-            if not better_rep.reached or better_rep.cost > rep.cost + PROOF_TOLERANCE * max(1.0, rep.cost):
-                raise AssertionError(f"{self.method}: the support pass made a plan worse")
-            plan, rep = better, better_rep
+            # the pass may use the wrap-up time, less what replaying its result takes
+            until = Deadline(self.time_limit, self.method, end=self.started + self.time_limit - self.replay_seconds(plan))
+            better = improve_support(self.inst, plan, until)
+            if better != plan:  # (the limit may have stopped the pass before any change)
+                better_rep = replay(self.inst, better)
+                if not better_rep.reached or better_rep.cost > rep.cost + PROOF_TOLERANCE * max(1.0, rep.cost):
+                    raise AssertionError(f"{self.method}: the support pass made a plan worse")
+                plan, rep = better, better_rep
         if rep.cost < self.cost - PROOF_TOLERANCE * max(1.0, self.cost if self.cost < math.inf else 1.0):
-            self.plan, self.cost, self.found_at = plan, rep.cost, self.elapsed()
+            self.plan, self.replayed, self.cost, self.found_at = plan, rep, rep.cost, self.elapsed()
             self.trace.append((round(self.found_at, 6), rep.cost))
             return True
         return False
+
+    def offer_naive(self) -> AgentPaths:
+        """The first incumbent, the naive plan (always valid), then the baseline bound; returns the
+        agents' paths it was made of.
+
+        :class:`BudgetExceeded` when even the naive plan cannot be built in time (no plan at all);
+        a bound cut short by the clock is the partial sum :func:`~.bounds.baseline_lower_bound` proves.
+        """
+        try:
+            paths = agent_paths(self.inst, self.clock)
+        except BudgetExceeded as exc:
+            raise BudgetExceeded(f"{exc} before the first plan (the naive one) was built") from None
+        self.offer(paths.plan(), paths.cost)
+        self.prove_baseline()
+        return paths
+
+    def prove_baseline(self) -> None:
+        if self.baseline is None:
+            self.baseline = baseline_lower_bound(self.inst, self.clock)
+            self.raise_bound(self.baseline)
 
     def raise_bound(self, bound: float | None) -> None:
         """Record a proved lower bound (ignored when None or weaker than the one held)."""
@@ -89,10 +134,12 @@ class Incumbent:
         if self.plan is None:
             raise BudgetExceeded(f"{self.method}: time budget of {self.time_limit:g} s exceeded before any plan "
                                  f"was found", lower_bound=self.lower_bound)
+        self.prove_baseline()
         bound = min(self.lower_bound, self.cost)
         stats = {**(stats or {}), "trace": self.trace, "time_limit_s": self.time_limit}
         return finish(self.inst, self.method, self.plan, optimal=self.solved(), started=self.started,
-                      claimed_cost=self.cost, stats=stats, lower_bound=bound, time_to_best=self.found_at)
+                      claimed_cost=self.cost, stats=stats, lower_bound=bound, time_to_best=self.found_at,
+                      baseline=self.baseline, replayed=self.replayed)
 
 
 def validate_time_limit(time_limit: float | None) -> float | None:

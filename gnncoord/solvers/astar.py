@@ -61,7 +61,7 @@ from bisect import insort
 from dataclasses import dataclass
 
 from ..instance import Instance
-from .base import PROOF_TOLERANCE, BudgetExceeded, SolveResult, finish, walk_plan
+from .base import NO_DEADLINE, PROOF_TOLERANCE, BudgetExceeded, Deadline, SolveResult, finish, walk_plan
 from .bounds import (  # noqa: F401
     agent_heuristics,
     baseline_lower_bound,
@@ -81,6 +81,17 @@ BYTES_PER_HEAP_ENTRY = 140
 BYTES_PER_CLOSED = 110
 #: Budgets are checked whenever this many more states have been generated (and every 256 pops).
 _CHECK_GENERATED = 2048
+#: The clock is also checked every this many agents within one expansion (power of two): on a team of
+#: thousands one expansion generates thousands of states of thousands of positions each.
+_CHECK_AGENTS = 64
+#: Estimated bytes per entry of the per-goal-class successor tables (a 5-tuple and a boxed float), and
+#: seconds to build one, optimistic (~1 us on the dev box): tables that cannot be built in the time left
+#: are refused before millions of tuples are allocated (a team with hundreds of goals on a big graph).
+BYTES_PER_MOVE_ENTRY = 112
+SECONDS_PER_MOVE_ENTRY = 0.5e-6
+#: Seconds per agent position written into a successor state (a list copy and a tuple; optimistic,
+#: ~6 ns on the dev box): an expansion of N agents writes (sum of degrees) x N of them.
+SECONDS_PER_POSITION = 3e-9
 
 
 def goal_classes(inst: Instance, symmetry: bool = True) -> list[list[int]]:
@@ -94,23 +105,29 @@ def goal_classes(inst: Instance, symmetry: bool = True) -> list[list[int]]:
 
 
 class _Model:
-    """Per-instance tables and the successor generators of the search."""
+    """Per-instance tables and the successor generators of the search.
 
-    def __init__(self, inst: Instance, symmetry: bool, prune: bool, heuristic_cache: dict | None = None):
+    ``clock`` bounds building the distance tables (one Dijkstra per goal class: thousands on a big team);
+    a model whose successor tables cannot be built in the time left is refused at once.
+    """
+
+    def __init__(self, inst: Instance, symmetry: bool, prune: bool, heuristic_cache: dict | None = None,
+                 clock: Deadline = NO_DEADLINE):
         self.inst = inst
         n = self.n = inst.num_nodes
         self.classes = goal_classes(inst, symmetry)
+        self.prune = prune
+        self._refuse_slow_tables(clock, clock.what)
         self.slot_agent = [k for cls in self.classes for k in cls]  # canonical slot -> agent
         self.blocks = []
         lo = 0
         for cls in self.classes:
             self.blocks.append((lo, lo + len(cls)))
             lo += len(cls)
-        per_agent = agent_heuristics(inst, heuristic_cache)
+        per_agent = agent_heuristics(inst, heuristic_cache, clock)
         self.slot_h = [per_agent[k] for k in self.slot_agent]
         self.slot_class = [b for b, (lo, hi) in enumerate(self.blocks) for _ in range(lo, hi)]
         self.support_cost = inst.support_cost
-        self.prune = prune
 
         risky = {(r.u, r.v): r for r in inst.risky_edges}
         # Per node: (target, nominal, reduced, support nodes Z_e); an empty set = support cannot
@@ -155,32 +172,57 @@ class _Model:
         return sum(slot_h[i][v] for i, v in enumerate(state))
 
     # ------------------------------------------------------------------ successors
-    def successor_function(self):
-        """``succ(state) -> list of (step cost, next state, change of h)`` for the hot loop."""
-        if self.prune and self.support_cost == 0:
-            return self._single_moves_free_support()
-        steps, h = self.steps_with_actions, self.h
-        return lambda s: [(c, t, h(t) - h(s)) for c, t, _ in steps(s)]
+    def _table_entries(self) -> int:
+        """Entries of the ``c' = 0`` successor tables: every move of every node, per goal class."""
+        return len(self.classes) * 2 * self.inst.num_edges if self.prune and self.inst.support_cost == 0 else 0
 
-    def _single_moves_free_support(self):
+    def _refuse_slow_tables(self, clock: Deadline, what: str) -> None:
+        if self._table_entries() * SECONDS_PER_MOVE_ENTRY > clock.remaining():
+            raise BudgetExceeded(f"{what}: time budget exceeded: the successor tables of {len(self.classes):,} goal "
+                                 f"classes take longer to build than the time left")
+
+    def successor_function(self, clock: Deadline = NO_DEADLINE, memory_budget: float = math.inf,
+                           what: str = "astar"):
+        """``succ(state) -> list of (step cost, next state, change of h)`` for the hot loop.
+
+        Building its tables and each call check ``clock`` (:class:`BudgetExceeded` once it has passed);
+        tables over ``memory_budget`` bytes are refused before they are built.
+        """
+        if self.prune and self.support_cost == 0:
+            return self._single_moves_free_support(clock, memory_budget, what)
+        steps, h = self.steps_with_actions, self.h
+        return lambda s: [(c, t, h(t) - h(s)) for c, t, _ in steps(s, clock)]
+
+    def _single_moves_free_support(self, clock: Deadline, memory_budget: float, what: str):
         """``c' = 0``: one mover per step; written for speed, it is the search's inner loop.
 
         Returns ``(cost, next state, change of h)``: sorting within a goal class does not change
         ``h`` (all its slots share one distance table), so ``h`` is updated by one difference.
         """
+        table_bytes = self._table_entries() * BYTES_PER_MOVE_ENTRY
+        if table_bytes > memory_budget:
+            raise BudgetExceeded(f"{what}: memory budget of {memory_budget / 2**20:.0f} MiB exceeded: the successor "
+                                 f"tables of {len(self.classes):,} goal classes take ~{table_bytes / 2**20:.0f} MiB")
+        self._refuse_slow_tables(clock, what)
         blocks = self.blocks
         single_block = len(blocks) == 1
         block_of = [b for b, (lo, hi) in enumerate(blocks) for _ in range(lo, hi)]
         first_of_block = [lo for lo, hi in blocks for _ in range(lo, hi)]
         block_h = [self.slot_h[lo] for lo, _ in blocks]
         # Per goal class and node: (target, nominal, reduced, support nodes, change of h).
-        block_moves = [[[(j, c, cr, zs, table[j] - table[v]) for j, c, cr, zs in self.moves[v]]
-                        for v in range(self.n)] for table in block_h]
+        block_moves = []
+        for table in block_h:
+            clock.check()
+            block_moves.append([[(j, c, cr, zs, table[j] - table[v]) for j, c, cr, zs in self.moves[v]]
+                                for v in range(self.n)])
+        check_mask = _CHECK_AGENTS - 1
 
         def succ(s):
             out = []
             append = out.append
             for i, v in enumerate(s):
+                if i & check_mask == check_mask:
+                    clock.check()
                 # Identical agents (same class, same node) give the same successors: expand one.
                 if i and s[i - 1] == v and first_of_block[i] < i:
                     continue
@@ -219,11 +261,14 @@ class _Model:
                 lst[i] = j
                 yield cost, self.canonical(lst), actions
 
-    def paid_support_steps(self, s):
+    def paid_support_steps(self, s, clock: Deadline = NO_DEADLINE):
         """``c' > 0`` canonical steps: single unsupported moves, then one-supporter steps."""
         n, cs = self.n, self.support_cost
         canonical = self.canonical
+        check_mask = _CHECK_AGENTS - 1
         for i, v in enumerate(s):
+            if i & check_mask == check_mask:
+                clock.check()
             for j, c, _, _ in self.moves[v]:
                 lst = list(s)
                 lst[i] = j
@@ -237,6 +282,8 @@ class _Model:
         # Supporter: one slot per distinct (class, node), since identical agents are interchangeable.
         seen = set()
         for sup in range(len(s)):
+            if sup & check_mask == check_mask:
+                clock.check()
             key = (slot_class[sup], s[sup])
             if key in seen:
                 continue
@@ -292,12 +339,12 @@ class _Model:
             nxt = [v if a == n else a for v, a in zip(s, actions)]
             yield cost, self.canonical(nxt), list(actions)
 
-    def steps_with_actions(self, s):
+    def steps_with_actions(self, s, clock: Deadline = NO_DEADLINE):
         if not self.prune:
             return self.all_steps(s)
         if self.support_cost == 0:
             return self.free_support_steps(s)
-        return self.paid_support_steps(s)
+        return self.paid_support_steps(s, clock)
 
     # ------------------------------------------------------------------ plan recovery
     def _single_move_joint(self, a, b, step: float, positions: list[int]) -> list[int] | None:
@@ -421,9 +468,16 @@ def best_first_search(model: _Model, *, weight: float = 1.0, deadline: float = m
     Budgets raise :class:`BudgetExceeded`; with ``weight = 1`` it carries the largest ``f`` expanded,
     a lower bound on the optimum (``f`` never decreases along expansions of a consistent heuristic).
     """
-    succ = model.successor_function()
     start, goal = model.start_state(), model.goal_state()
     state_bytes = BYTES_PER_STATE + BYTES_PER_AGENT * model.inst.num_agents
+    branching = sum(len(model.moves[v]) for v in start)
+    if branching * state_bytes > memory_budget:  # a team of thousands: one expansion alone would not fit
+        raise BudgetExceeded(f"{what}: memory budget of {memory_budget / 2**20:.0f} MiB exceeded: one expansion "
+                             f"holds ~{branching * state_bytes / 2**20:.0f} MiB of states")
+    if branching * len(start) * SECONDS_PER_POSITION > deadline - time.perf_counter():
+        raise BudgetExceeded(f"{what}: time budget exceeded: one expansion of {len(start):,} agents takes longer "
+                             f"than the time left")
+    succ = model.successor_function(Deadline(None, what, end=deadline), memory_budget, what)
     prune_at = upper_bound - PROOF_TOLERANCE * max(1.0, abs(upper_bound)) if upper_bound < math.inf else math.inf
 
     h0 = model.h(start)
@@ -464,7 +518,15 @@ def best_first_search(model: _Model, *, weight: float = 1.0, deadline: float = m
             if len(best_g) > max_states:
                 raise BudgetExceeded(f"{what}: node budget of {max_states:,} stored states exceeded",
                                      lower_bound=bound_so_far())
-        for cost, t, dh in succ(s):
+        try:
+            successors = succ(s)
+        except BudgetExceeded:
+            if time.perf_counter() <= deadline:
+                raise  # not the clock: e.g. too many supported steps to enumerate
+            # the clock stopped an expansion (thousands of agents)
+            raise BudgetExceeded(f"{what}: time budget exceeded after {expanded:,} expansions",
+                                 lower_bound=bound_so_far()) from None
+        for cost, t, dh in successors:
             g2 = g + cost
             if g2 < best_g.get(t, inf):
                 h2 = h + dh

@@ -10,7 +10,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from ..dynamics import replay
+from ..dynamics import Replay, replay
 from ..instance import Instance
 from .bounds import baseline_lower_bound, proved_gap
 
@@ -41,7 +41,7 @@ class SolveResult:
     """
 
     method: str
-    cost: float | None  # None only for a failed learned method (reached is False)
+    cost: float | None  # None only when reached is False
     steps: int
     plan: list[list[int]]
     optimal: bool
@@ -70,16 +70,21 @@ PROOF_TOLERANCE = 1e-9
 def finish(inst: Instance, method: str, plan, *, optimal: bool, started: float,
            claimed_cost: float | None = None, stats: dict | None = None,
            lower_bound: float | None = None, time_to_best: float | None = None,
-           proves: bool = True) -> SolveResult:
+           proves: bool = True, baseline: float | None = None, replayed: Replay | None = None) -> SolveResult:
     """Replay ``plan`` and package it; a claimed cost that the replay contradicts is a bug.
 
     The result's bound is the cost when ``optimal``, else the larger of ``lower_bound`` and the
     baseline bound. With ``proves`` (classical methods) a cost that meets its bound is reported as
     proved optimal; learned methods pass False and never claim optimality (their ``proved_gap``
-    still shows 1).
+    still shows 1). ``baseline``: the baseline bound when the caller holds it (computed here otherwise:
+    thousands of Dijkstra rows on a large team). ``replayed``: the replay of ``plan`` (a list of lists
+    of ints) when the caller holds it, as anytime methods do (a large team's plan takes long to replay).
     """
-    plan = [[int(a) for a in step] for step in plan]
-    rep = replay(inst, plan)
+    if replayed is None:
+        plan = [[int(a) for a in step] for step in plan]
+        rep = replay(inst, plan)
+    else:
+        rep = replayed
     if claimed_cost is not None and not math.isclose(rep.cost, claimed_cost, rel_tol=1e-9, abs_tol=1e-9):
         raise AssertionError(f"{method}: claimed cost {claimed_cost} but the plan replays to {rep.cost}")
     if not rep.reached:
@@ -87,7 +92,8 @@ def finish(inst: Instance, method: str, plan, *, optimal: bool, started: float,
     if optimal:
         bound = rep.cost
     else:
-        bound = max(baseline_lower_bound(inst), -math.inf if lower_bound is None else lower_bound)
+        baseline = baseline_lower_bound(inst) if baseline is None else baseline
+        bound = max(baseline, -math.inf if lower_bound is None else lower_bound)
         if bound > rep.cost * (1 + PROOF_TOLERANCE) + PROOF_TOLERANCE:
             raise AssertionError(f"{method}: lower bound {bound} exceeds the cost {rep.cost} of a valid plan")
         if proves and rep.cost <= bound * (1 + PROOF_TOLERANCE) + PROOF_TOLERANCE:
@@ -97,23 +103,40 @@ def finish(inst: Instance, method: str, plan, *, optimal: bool, started: float,
                        lower_bound=bound, time_to_best_s=elapsed if time_to_best is None else time_to_best)
 
 
-def failure(inst: Instance, method: str, *, started: float, stats: dict | None = None) -> SolveResult:
-    """A learned method whose greedy rollout never reached the goals: no plan, no cost."""
-    return SolveResult(method, None, 0, [], False, time.perf_counter() - started, stats or {}, False,
-                       lower_bound=baseline_lower_bound(inst))
-
-
 class Deadline:
-    """Wall-clock budget; ``check()`` raises :class:`BudgetExceeded` once it has passed."""
+    """A wall-clock budget shared by every phase of a method; ``check()`` raises :class:`BudgetExceeded`
+    once it has passed.
 
-    def __init__(self, seconds: float | None, what: str):
+    Every loop whose iteration can take long (per agent, per goal, per chunk of Dijkstra rows, per
+    search expansion) calls ``check()`` or ``expired()``: a ``perf_counter`` call, far below any
+    iteration's own cost, so no phase runs on past the end. ``seconds`` is the budget that messages
+    name; ``end`` (a ``time.perf_counter()`` value) defaults to now plus ``seconds`` and may be set
+    earlier, as anytime methods do to keep time back for wrapping up.
+    """
+
+    def __init__(self, seconds: float | None, what: str, end: float | None = None):
         self.seconds = seconds
         self.what = what
-        self.end = math.inf if seconds is None else time.perf_counter() + seconds
+        if end is None:
+            end = math.inf if seconds is None else time.perf_counter() + seconds
+        self.end = end
+
+    def expired(self) -> bool:
+        return time.perf_counter() > self.end
+
+    def remaining(self) -> float:
+        return max(0.0, self.end - time.perf_counter())
 
     def check(self) -> None:
         if time.perf_counter() > self.end:
-            raise BudgetExceeded(f"{self.what}: time budget of {self.seconds:g} s exceeded")
+            budget = "time budget" if self.seconds is None else f"time budget of {self.seconds:g} s"
+            raise BudgetExceeded(f"{self.what}: {budget} exceeded")
+
+
+#: A deadline that never passes (the default of helpers that take one).
+NO_DEADLINE = Deadline(None, "unbounded")
+#: Dijkstra rows computed per call between two deadline checks (~50 ms on 5,000 nodes).
+_ROWS_PER_CHECK = 2**18
 
 
 def cost_graph(inst: Instance, costs: np.ndarray | None = None) -> csr_matrix:
@@ -127,14 +150,33 @@ def cost_graph(inst: Instance, costs: np.ndarray | None = None) -> csr_matrix:
                                                  np.concatenate([inst.edge_v, inst.edge_u]))), shape=(n, n))
 
 
-def nominal_shortest_paths(inst: Instance, costs: np.ndarray | None = None, sources: list[int] | None = None):
+def nominal_shortest_paths(inst: Instance, costs: np.ndarray | None = None, sources: list[int] | None = None,
+                           deadline: Deadline = NO_DEADLINE):
     """Shortest paths over the EG with per-edge ``costs`` (default: nominal), from every node or
     only from ``sources``.
 
     Returns ``(dist, predecessors)`` as scipy's ``dijkstra`` gives them: ``(n, n)`` each, or one row
-    per source in ``sources`` order.
+    per source in ``sources`` order. Computed in chunks of sources with ``deadline.check()`` between
+    them (thousands of sources on thousands of nodes take seconds).
     """
-    return dijkstra(cost_graph(inst, costs), directed=True, indices=sources, return_predecessors=True)
+    graph = cost_graph(inst, costs)
+    n = inst.num_nodes
+    sources = list(range(n)) if sources is None else list(sources)
+    dist = np.empty((len(sources), n))
+    pred = np.empty((len(sources), n), dtype=np.int32)
+    for lo, chunk in source_chunks(n, sources, deadline):
+        dist[lo:lo + len(chunk)], pred[lo:lo + len(chunk)] = dijkstra(graph, directed=True, indices=chunk,
+                                                                      return_predecessors=True)
+    return dist, pred
+
+
+def source_chunks(n: int, sources: list[int], deadline: Deadline | None = None):
+    """``(offset, sources)`` chunks for batched Dijkstra calls on ``n`` nodes, ``deadline.check()`` before each."""
+    step = max(1, _ROWS_PER_CHECK // max(n, 1))
+    for lo in range(0, len(sources), step):
+        if deadline is not None:
+            deadline.check()
+        yield lo, sources[lo:lo + step]
 
 
 def path_nodes(pred: np.ndarray, source: int, target: int) -> list[int]:
@@ -154,6 +196,12 @@ def path_from_row(pred_row: np.ndarray, source: int, target: int) -> list[int]:
 
 
 def walk_plan(paths: list[list[int]]) -> list[list[int]]:
-    """Joint actions moving every agent along its node path at once; arrived agents stay."""
-    horizon = max(len(p) for p in paths) - 1
-    return [[p[min(t + 1, len(p) - 1)] for p in paths] for t in range(horizon)]
+    """Joint actions moving every agent along its node path at once; arrived agents stay.
+
+    One index table instead of a loop per step and agent: a team of thousands has millions of entries.
+    """
+    lengths = np.array([len(p) for p in paths], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    steps = np.arange(1, int(lengths.max()))
+    nodes = np.concatenate(paths).astype(np.int64)
+    return nodes[offsets[None, :] + np.minimum(steps[:, None], lengths[None, :] - 1)].tolist()

@@ -15,12 +15,18 @@ from __future__ import annotations
 
 import heapq
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.sparse.csgraph import dijkstra
 
 from ..instance import Instance
 
-#: Above this many nodes, distances come from scipy's C Dijkstra instead of the Python loop.
+if TYPE_CHECKING:
+    from .base import Deadline
+
+#: Above this many distance entries (goals x nodes), distances come from scipy's C Dijkstra instead
+#: of the Python loop.
 _SCIPY_FROM_NODES = 2_000
 
 
@@ -70,18 +76,30 @@ def distances_to(inst: Instance, goal: int, weights: dict[tuple[int, int], float
     return dist
 
 
-def agent_heuristics(inst: Instance, cache: dict | None = None) -> list[list[float]]:
+def agent_heuristics(inst: Instance, cache: dict | None = None, deadline: Deadline | None = None) -> list[list[float]]:
     """``H[k][v]``: the baseline bound on agent ``k``'s cost-to-go from node ``v``.
 
     ``cache`` (a dict kept by the caller) shares distance tables between sub-teams of one
     instance: a table depends only on the goal and the team size (through ``c' / (N - 1)``).
+    Many goals at once go through scipy in chunks (hundreds of goals of a big team would take the
+    Python loop seconds each). ``deadline.check()`` runs between goals and chunks.
     """
     cache = {} if cache is None else cache
-    weights = None
-    for g in set(inst.goals):
-        if (g, inst.num_agents) not in cache:
-            weights = heuristic_weights(inst) if weights is None else weights
-            cache[(g, inst.num_agents)] = distances_to(inst, g, weights)
+    missing = sorted({g for g in inst.goals if (g, inst.num_agents) not in cache})
+    if missing:
+        weights = heuristic_weights(inst)
+        if len(missing) * inst.num_nodes > _SCIPY_FROM_NODES:
+            from .base import cost_graph, source_chunks  # base imports this module
+
+            graph = cost_graph(inst, heuristic_weight_array(inst, weights))
+            for _, chunk in source_chunks(inst.num_nodes, missing, deadline):
+                for g, row in zip(chunk, dijkstra(graph, directed=True, indices=chunk)):
+                    cache[(g, inst.num_agents)] = row.tolist()
+        else:
+            for g in missing:
+                if deadline is not None:
+                    deadline.check()
+                cache[(g, inst.num_agents)] = distances_to(inst, g, weights)
     return [cache[(g, inst.num_agents)] for g in inst.goals]
 
 
@@ -91,9 +109,28 @@ def joint_heuristic(inst: Instance, positions) -> float:
     return float(sum(table[k][v] for k, v in enumerate(positions)))
 
 
-def baseline_lower_bound(inst: Instance) -> float:
-    """SPEC section 7's baseline bound: ``sum_k d_w(s_k, g_k)``."""
-    return joint_heuristic(inst, inst.starts)
+def baseline_lower_bound(inst: Instance, deadline: Deadline | None = None) -> float:
+    """SPEC section 7's baseline bound: ``sum_k d_w(s_k, g_k)``, from one Dijkstra row per distinct goal.
+
+    When ``deadline`` passes first, the sum over the agents whose goals were reached by then: still a
+    proof, as every term is ``>= 0`` (a big team's thousands of rows can take longer than its budget).
+    """
+    from .base import BudgetExceeded, cost_graph, source_chunks  # base imports this module
+
+    goals = sorted(set(inst.goals))
+    agents_of: dict[int, list[int]] = {}
+    for k, g in enumerate(inst.goals):
+        agents_of.setdefault(g, []).append(k)
+    graph = cost_graph(inst, heuristic_weight_array(inst))
+    total = 0.0
+    try:
+        for _, chunk in source_chunks(inst.num_nodes, goals, deadline):
+            rows = dijkstra(graph, directed=True, indices=chunk)
+            for g, row in zip(chunk, rows):
+                total += float(row[[inst.starts[k] for k in agents_of[g]]].sum())
+    except BudgetExceeded:
+        pass
+    return total
 
 
 def proved_gap(cost: float | None, lower_bound: float | None) -> float | None:

@@ -20,7 +20,6 @@ from ..instance import Instance
 from .anytime import Incumbent
 from .astar import DEFAULT_MEMORY_BUDGET, _Model, best_first_search
 from .base import BudgetExceeded, SolveResult
-from .naive import solve_naive
 
 #: Weights of the anytime schedule, largest first; the last, 1, is A*.
 WEIGHT_SCHEDULE = (3.0, 2.0, 1.5, 1.25, 1.1, 1.05, 1.0)
@@ -33,11 +32,14 @@ def solve_focal(inst: Instance, *, time_limit: float | None = None, weight: floa
         raise ValueError(f"weight must be a finite number >= 1, got {weight!r}")
     started = time.perf_counter()
     incumbent = Incumbent(inst, "focal", time_limit, started)
-    naive = solve_naive(inst)
-    incumbent.offer(naive.plan, naive.cost)
-    model = _Model(inst, symmetry=True, prune=True)
+    incumbent.offer_naive()
     schedule = WEIGHT_SCHEDULE if weight is None else (float(weight),)
     runs = []
+    try:  # a big team's distance tables alone can outlast the limit: the naive plan is then the answer
+        model = _Model(inst, symmetry=True, prune=True, clock=incumbent.clock)
+    except BudgetExceeded as exc:
+        runs.append({"outcome": "budget", "message": f"building the model: {exc}"})
+        schedule = ()
     for w in schedule:
         if incumbent.solved() or incumbent.expired():
             break

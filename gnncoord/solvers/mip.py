@@ -115,8 +115,7 @@ import numpy as np
 from ..dynamics import replay
 from ..instance import Instance
 from .anytime import Incumbent, validate_time_limit
-from .base import SolveResult, nominal_shortest_paths, path_from_row, walk_plan
-from .naive import solve_naive
+from .base import NO_DEADLINE, BudgetExceeded, Deadline, SolveResult, nominal_shortest_paths, path_from_row, walk_plan
 
 #: A model with more variables than this is not built.
 MAX_VARIABLES = 2_000_000
@@ -165,7 +164,7 @@ def _goal_classes(inst: Instance) -> list[list[int]]:
 class _Tables:
     """Per-instance data: integer costs, distances, classes; independent of the horizon."""
 
-    def __init__(self, inst: Instance):
+    def __init__(self, inst: Instance, clock: Deadline = NO_DEADLINE):
         self.inst = inst
         n = self.n = inst.num_nodes
         N = self.N = inst.num_agents
@@ -199,7 +198,8 @@ class _Tables:
         goals = [inst.goals[cls[0]] for cls in self.classes]
         starts = sorted(set(inst.starts))
         sources = sorted(set(goals) | set(starts))
-        dist, pred = nominal_shortest_paths(inst, np.asarray(self.w_int, dtype=np.float64), sources=sources)
+        dist, pred = nominal_shortest_paths(inst, np.asarray(self.w_int, dtype=np.float64), sources=sources,
+                                            deadline=clock)
         row = {s: i for i, s in enumerate(sources)}
         self.h = [dist[row[g]] for g in goals]  # integer-valued floats (inf: unreachable)
         self.lb0 = float(sum(self.h[ci][inst.starts[k]] for ci, cls in enumerate(self.classes) for k in cls))
@@ -212,6 +212,7 @@ class _Tables:
         # per class: a(v) = min_s d_w(s, v) - h(s) over its starts
         self.a, self.start_count = [], []
         for ci, cls in enumerate(self.classes):
+            clock.check()
             ss = sorted({inst.starts[k] for k in cls})
             self.a.append(np.min([dist[row[s]] - self.h[ci][s] for s in ss], axis=0))
             counts: dict[int, int] = {}
@@ -221,6 +222,8 @@ class _Tables:
         # T_0 = ceil(FIRST_HORIZON_FACTOR * H) + 2, H the largest hop count of an agent's w-shortest path
         longest = 0
         for k in range(N):
+            if not k % 256:
+                clock.check()
             ci, s = self.agent_class[k], inst.starts[k]
             g = self.goal[ci]
             steps, x = 0, s
@@ -237,7 +240,7 @@ class _Tables:
         # Nominal distances to the goals only (undirected: a row from g gives every d(x, g)): k x n.
         self.nom_sources = sorted(set(inst.goals))
         self.nom_row = {g: i for i, g in enumerate(self.nom_sources)}
-        self.nom_dist, self.nom_pred = nominal_shortest_paths(inst, sources=self.nom_sources)
+        self.nom_dist, self.nom_pred = nominal_shortest_paths(inst, sources=self.nom_sources, deadline=clock)
 
     def t_exact(self, ub: float) -> float:
         """A horizon at which the model's optimum is the true optimum (module docstring)."""
@@ -268,7 +271,9 @@ class _Model:
         classes = range(len(tab.classes))
         node_ok = [(tab.a[ci] + tab.h[ci] <= slack) & np.isfinite(tab.h[ci]) for ci in classes]
         arcs, hops = [], []  # per class: allowed arcs (u, v, e, hop(u)); hops from the starts over them
-        for ci in classes:
+        for ci in classes:  # a pass over the arcs per goal class: hundreds of classes on a big team
+            if time.perf_counter() > deadline:
+                return "time"
             a, h, ok = tab.a[ci], tab.h[ci], node_ok[ci]
             allowed = [(u, v, e) for u, v, e in tab.arcs if ok[u] and ok[v] and a[u] + tab.w_int[e] + h[v] <= slack]
             hop = _bfs(tab.n, allowed, tab.start_count[ci])
@@ -545,21 +550,27 @@ def solve_mip(inst: Instance, *, time_limit: float | None = None, seed: int = 0,
     Raises :class:`~gnncoord.solvers.base.BudgetExceeded` only when no plan was found at all.
     """
     validate_time_limit(time_limit)
+    imported = time.perf_counter()
+    from ortools.sat.python import cp_model  # outside the limit (SPEC section 7): about a second the first time
+
+    stats: dict = {"solves": [], "import_s": round(time.perf_counter() - imported, 4)}
     incumbent = Incumbent(inst, "mip", time_limit)
     limit = incumbent.time_limit
     margin = 0.02 + 0.005 * limit  # CP-SAT's shutdown and decoding (the incumbent's deadline keeps more back)
-    naive = solve_naive(inst)
-    incumbent.offer(naive.plan, claimed_cost=naive.cost)
-    stats: dict = {"solves": []}
+    incumbent.offer_naive()
     if incumbent.solved():
         stats["status"] = "naive meets the baseline bound"
         return incumbent.result(stats)
 
-    from ortools.sat.python import cp_model
-
     build_started = time.perf_counter()
-    tab = _Tables(inst)
-    stats.update(scale=tab.scale, scale_exact=tab.exact, t_states=tab.t_states, w_min=tab.w_min / tab.scale)
+    try:
+        tab = _Tables(inst, incumbent.clock)
+    except BudgetExceeded as exc:  # a big team's distance tables outlasted the limit: the naive plan stands
+        stats["status"] = f"no model ({exc})"
+        return incumbent.result(stats)
+    # a big team's state count has thousands of digits, beyond what json writes as an integer
+    t_states = tab.t_states if tab.t_states < 2**63 else f"~10^{int(tab.t_states.bit_length() * math.log10(2))}"
+    stats.update(scale=tab.scale, scale_exact=tab.exact, t_states=t_states, w_min=tab.w_min / tab.scale)
     build_s = time.perf_counter() - build_started
     T = max(1, int(horizon)) if horizon is not None else tab.t0
     errors: list = []

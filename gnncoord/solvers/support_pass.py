@@ -12,11 +12,20 @@ sub-teams one after another leave many agents idle, so this often helps them.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from ..instance import Instance
 
+if TYPE_CHECKING:
+    from .base import Deadline
 
-def improve_support(inst: Instance, plan: list[list[int]]) -> list[list[int]]:
-    """``plan`` with the support switches of the module docstring (a new list; the input is kept)."""
+
+def improve_support(inst: Instance, plan: list[list[int]], deadline: Deadline | None = None) -> list[list[int]]:
+    """``plan`` with the support switches of the module docstring (a new list; the input is kept).
+
+    Each step's switches change nobody's position, so the pass may stop after any step: once
+    ``deadline`` has passed, the remaining steps are kept as they are (valid, never worse).
+    """
     n, cs = inst.num_nodes, inst.support_cost
     risky = {}
     cost_of = {(u, v): c for u, v, c in inst.edges}
@@ -25,33 +34,67 @@ def improve_support(inst: Instance, plan: list[list[int]]) -> list[list[int]]:
             risky[(r.u, r.v)] = (cost_of[(r.u, r.v)] - r.reduced_cost, frozenset(r.support_nodes))
     positions = list(inst.starts)
     out = []
-    for joint in plan:
+    for t, joint in enumerate(plan):
+        if deadline is not None and deadline.expired():
+            out += [list(step) for step in plan[t:]]
+            break
         joint = list(joint)
-        crossings = []  # (saving, support nodes, mover) of risky moves this step
-        for k, (v, a) in enumerate(zip(positions, joint)):
+        crossings = []  # (saving, support nodes) of risky moves this step (a mover never supports itself)
+        for v, a in zip(positions, joint):
             if a != n and a != v:
                 edge = risky.get((min(v, a), max(v, a)))
                 if edge is not None:
-                    crossings.append((edge[0], edge[1], k))
+                    crossings.append(edge)
         supporters = [k for k, a in enumerate(joint) if a == n]
         if cs > 0:  # drop paid supporters that cover nobody
+            wanted = frozenset().union(*(nodes for _, nodes in crossings))
             for k in supporters:
-                if not any(positions[k] in nodes and mover != k for _, nodes, mover in crossings):
+                if positions[k] not in wanted:
                     joint[k] = positions[k]
             supporters = [k for k in supporters if joint[k] == n]
-        uncovered = [c for c in crossings if not any(positions[s] in c[1] and s != c[2] for s in supporters)]
-        idle = [k for k, a in enumerate(joint) if a == positions[k]]
-        while uncovered and idle:
-            best, best_gain = None, cs
-            for k in idle:
-                gain = sum(saving for saving, nodes, mover in uncovered if positions[k] in nodes and mover != k)
-                if gain > best_gain:
-                    best, best_gain = k, gain
-            if best is None:
-                break
-            joint[best] = n
-            idle.remove(best)
-            uncovered = [c for c in uncovered if not (positions[best] in c[1] and c[2] != best)]
+        supported_at = {positions[k] for k in supporters}
+        uncovered = [c for c in crossings if c[1].isdisjoint(supported_at)]
+        if uncovered:
+            _add_supporters(joint, positions, uncovered, cs, n)
         out.append(joint)
         positions = [p if a == n else a for p, a in zip(positions, joint)]
     return out
+
+
+def _add_supporters(joint: list[int], positions: list[int], uncovered: list, cs: float, n: int) -> None:
+    """Greedily turn idle agents into supporters while one saves more than ``c'`` (in ``joint``).
+
+    Each round takes the idle agent whose node covers the largest saving of the uncovered crossings,
+    the lowest-numbered one on a tie. Agents on one node gain the same, so gains are kept per node
+    (a large team has thousands of idle agents): only the nodes of newly covered crossings change.
+    """
+    idle_at: dict[int, list[int]] = {}  # node -> idle agents there, in agent order
+    for k, a in enumerate(joint):
+        if a == positions[k]:
+            idle_at.setdefault(a, []).append(k)
+    crossings_at: dict[int, list[int]] = {}  # node -> uncovered crossings it could support, in order
+    for i, (_, nodes) in enumerate(uncovered):
+        for z in nodes:
+            if z in idle_at:
+                crossings_at.setdefault(z, []).append(i)
+    covered = [False] * len(uncovered)
+
+    def gain(z: int) -> float:
+        return sum(uncovered[i][0] for i in crossings_at[z] if not covered[i])
+
+    gains = {z: gain(z) for z in crossings_at}
+    while gains:
+        best = min(gains, key=lambda z: (-gains[z], idle_at[z][0]))
+        if not gains[best] > cs:
+            break
+        k = idle_at[best].pop(0)
+        joint[k] = n
+        changed = set()
+        for i in crossings_at[best]:
+            if not covered[i]:
+                covered[i] = True
+                changed |= uncovered[i][1]
+        for z in changed & gains.keys():
+            gains[z] = gain(z)
+        for z in [z for z in gains if not idle_at[z] or gains[z] <= 0]:
+            del gains[z]
