@@ -24,6 +24,7 @@ from gnncoord.executor import (
     WorkerLost,
     as_executor,
     open_executor,
+    usable_cpus,
 )
 from gnncoord.generator import generate
 
@@ -116,8 +117,8 @@ def test_engine_choice_from_the_flags():
     assert type(open_executor(None, None)) is ProcessExecutor and open_executor(None, None).slots == 2
     assert type(open_executor(1, None)) is SerialExecutor
     assert open_executor(None, None, default_workers=1).slots == 1
-    with as_executor(3) as engine:
-        assert engine.slots == 3
+    with as_executor(3) as engine:  # capped at the CPUs (SPEC section 8)
+        assert engine.slots == min(3, usable_cpus())
     with as_executor(3, tasks=2) as engine:
         assert engine.slots == 1  # too few tasks to start processes for
     mine = SerialExecutor()
