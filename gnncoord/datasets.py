@@ -18,7 +18,7 @@ import numpy as np
 
 from .executor import Executor, as_executor
 from .generator import DENSITIES, generate
-from .instance import Instance, InstanceError, save_instances
+from .instance import Instance, InstanceError, is_finite_number, save_instances
 
 #: Eval seeds start here; training streams are drawn from ``default_rng(train seed)`` and never use them.
 EVAL_SEED_BASE = 10_000
@@ -42,7 +42,7 @@ def check_labels(instances: list[Instance], where: list[str]) -> None:
             value = inst.meta[key]
             if key == "naive_cost" and value is None:
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+            if not is_finite_number(value) or value < 0:
                 raise InstanceError(f"{place}: {key}: must be a finite number >= 0, got {value!r}")
         if "optimal_cost" in inst.meta:
             bound = baseline_lower_bound(inst)
