@@ -23,7 +23,7 @@ from gnncoord.executor import open_executor
 from gnncoord.files import atomic_write_text
 from gnncoord.hard_datasets import hard_cell_seed, hard_instances
 from gnncoord.instance import Instance
-from gnncoord.solvers import BudgetExceeded, solve
+from gnncoord.methods import BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = {"plain": {"incumbent": False}, "bounded": {"incumbent": True}}

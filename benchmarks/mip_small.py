@@ -15,7 +15,7 @@ from pathlib import Path
 from gnncoord.executor import open_executor
 from gnncoord.files import atomic_write_text
 from gnncoord.generator import generate
-from gnncoord.solvers import solve
+from gnncoord.methods import solve
 from gnncoord.solvers.bounds import baseline_lower_bound
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 
 from gnncoord.families import generate_family  # noqa: E402
 from gnncoord.files import atomic_write_text  # noqa: E402
-from gnncoord.solvers import solve  # noqa: E402
+from gnncoord.methods import solve  # noqa: E402
 
 CELLS = ((8, 50), (16, 100), (32, 200), (64, 1000))
 RIVAL, RIVAL_SECONDS = "subteam", 1.0
@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, AssertionError):
         print("error: --cells is AGENTSxNODES,... (nodes >= 4), --instances >= 1, --cap > 0", file=sys.stderr)
         return 2
-    from gnncoord.training.ppo import CheckpointError, load_checkpoint
+    from gnncoord.policy.checkpoint import CheckpointError, load_checkpoint
 
     try:
         policy, _ = load_checkpoint(args.checkpoint)

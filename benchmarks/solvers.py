@@ -24,7 +24,7 @@ import scipy
 
 from gnncoord import load_instances
 from gnncoord.generator import generate
-from gnncoord.solvers import BudgetExceeded, solve
+from gnncoord.methods import BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_GRAPHS = ROOT.parent / "shared" / "benchmarks" / "paper_graphs.jsonl"

@@ -45,8 +45,8 @@ def eval_sets(data: Path, nodes: int, agents: int, density: str) -> list[Path]:
 def run_one(job) -> dict:
     """Train one multi-EG policy on ``(nodes, agents, density)`` random EGs, then score it on data/'s set."""
     from gnncoord.envs import TeamCoordEnv
+    from gnncoord.methods import solve
     from gnncoord.seed_learners import ppo_mlp
-    from gnncoord.solvers import solve
     from gnncoord.threads import single_thread
 
     nodes, agents, density, args = job
@@ -130,9 +130,9 @@ def train_and_score(job) -> list[dict]:
 
 def classical_and_gnn_rows(nodes: int, sets: dict, checkpoint: str) -> list[dict]:
     """naive, JSG (exact; its time) and the shipped GNN (greedy, no training on this distribution)."""
+    from gnncoord.methods import BudgetExceeded, solve
     from gnncoord.policy.decoding import run_policy
     from gnncoord.policy.solver import load_policy
-    from gnncoord.solvers import BudgetExceeded, solve
     from gnncoord.threads import single_thread
 
     policy = load_policy(checkpoint)

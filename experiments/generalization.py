@@ -32,7 +32,7 @@ from gnncoord.executor import ExecutorError  # noqa: E402
 from gnncoord.files import atomic_write_bytes, atomic_write_text  # noqa: E402
 from gnncoord.generator import DENSITIES, generate, generate_grid  # noqa: E402
 from gnncoord.plots import examples_figure, generalization_figure, optimality_time_figure  # noqa: E402
-from gnncoord.training.ppo import load_checkpoint  # noqa: E402
+from gnncoord.policy.checkpoint import load_checkpoint  # noqa: E402
 
 SIZES = (5, 10, 20, 30, 40, 50)
 TEAMS = (1, 2, 3, 4, 6)
@@ -73,7 +73,7 @@ def cached(name: str, build, engine) -> list:
 
 def jsg_points(instances) -> tuple[list, list]:
     """jsg's median time per (nodes, agents) group where it fits in 10 s (it is exact: optimality 1)."""
-    from gnncoord.solvers import BudgetExceeded, solve
+    from gnncoord.methods import BudgetExceeded, solve
     from gnncoord.solvers.jsg import jsg_size
 
     xs, ys = [], []

@@ -29,7 +29,8 @@ from gnncoord.arguments import add_engine_arguments, executor_from_args
 from gnncoord.executor import ExecutorError
 from gnncoord.files import atomic_write_text
 from gnncoord.instance import InstanceError, load_instances
-from gnncoord.solvers import SOLVERS, BudgetExceeded, solve
+from gnncoord.methods import METHODS as REGISTRY
+from gnncoord.methods import BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data" / "hard"
@@ -369,7 +370,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     methods = [m for m in args.methods.split(",") if m]
-    known = [*SOLVERS, *(m for m in GNN_METHODS if m not in SOLVERS)]
+    known = [*REGISTRY, *(m for m in GNN_METHODS if m not in REGISTRY)]
     unknown = [m for m in methods if m not in known]
     if unknown:
         print(f"error: --methods: unknown method {unknown[0]!r}; choose from {', '.join(known)}", file=sys.stderr)

@@ -14,7 +14,7 @@ from table1 import add_override_flags, current_commit, optimality, read_override
 from gnncoord.executor import open_executor
 from gnncoord.files import atomic_write_text
 from gnncoord.generator import generate
-from gnncoord.solvers import BudgetExceeded, solve
+from gnncoord.methods import BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "results"

@@ -18,7 +18,7 @@ from gnncoord.arguments import add_engine_arguments, executor_from_args
 from gnncoord.executor import ExecutorError
 from gnncoord.files import atomic_write_bytes, atomic_write_text
 from gnncoord.instance import InstanceError
-from gnncoord.solvers import BudgetExceeded, solve
+from gnncoord.methods import BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 GRAPHS = ROOT.parent / "shared" / "benchmarks" / "paper_graphs.jsonl"

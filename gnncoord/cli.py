@@ -120,10 +120,10 @@ def _load(path: str):
 
 
 def cmd_solve(args) -> int:
-    from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolverInputError, solve_job, solve_many
+    from .methods import ANYTIME_METHODS, METHODS, BudgetExceeded, SolverInputError, solve_job, solve_many
 
-    if args.method not in SOLVERS:
-        raise UsageError(f"--method: unknown method {args.method!r}; choose from {', '.join(SOLVERS)}")
+    if args.method not in METHODS:
+        raise UsageError(f"--method: unknown method {args.method!r}; choose from {', '.join(METHODS)}")
     if args.weight is not None and args.method != "focal":
         raise UsageError(f"--weight: only --method focal takes a weight (got --method {args.method})")
     for flag, value in (("--checkpoint", args.checkpoint), ("--device", args.device), ("--search", args.search)):
@@ -173,7 +173,7 @@ def cmd_solve(args) -> int:
                          f"reached the goals (time={result.time_s:.4f}s)")
         else:
             gap = "" if result.proved_gap is None else f" gap={result.proved_gap:.4f}"
-            best = f" best_at={result.time_to_best_s:.3f}s" if args.method in (*ANYTIME, "gnn") else ""
+            best = f" best_at={result.time_to_best_s:.3f}s" if args.method in ANYTIME_METHODS else ""
             lines.append(f"{printable(inst.name or where)}: method={result.method} cost={result.cost:g} "
                          f"lower_bound={result.lower_bound:g}{gap} steps={result.steps} "
                          f"optimal={'yes' if result.optimal else 'no'} time={result.time_s:.4f}s{best}")
@@ -228,10 +228,10 @@ def cmd_render(args) -> int:
         except InvalidActionError as exc:
             raise UsageError(f"--plan {args.plan}: {exc}") from None
     elif args.solve:
-        from .solvers import SOLVERS, BudgetExceeded, SolverInputError, solve
+        from .methods import METHODS, BudgetExceeded, SolverInputError, solve
 
-        if args.solve not in SOLVERS:
-            raise UsageError(f"--solve: unknown method {args.solve!r}; choose from {', '.join(SOLVERS)}")
+        if args.solve not in METHODS:
+            raise UsageError(f"--solve: unknown method {args.solve!r}; choose from {', '.join(METHODS)}")
         try:
             result = solve(inst, args.solve)
         except SolverInputError as exc:

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from .files import atomic_write_text
 from .generator import generate
+from .methods import METHODS, BudgetExceeded, SolverInputError, solve
 from .render import render_instance
-from .solvers import SOLVERS, BudgetExceeded, SolverInputError, solve
 
 DEMO_CELLS = [(5, 2, "sparse"), (8, 2, "moderate"), (10, 3, "dense"), (15, 2, "dense"), (15, 3, "moderate")]
 
@@ -36,7 +36,7 @@ def run_demo(out_dir: str | Path = "runs/demo", seed: int = 0, time_limit: float
     saying so; the optimality ratio is against the best proved-optimal cost of the cell.
     """
     out_dir = Path(out_dir)
-    methods = list(SOLVERS) if methods is None else methods
+    methods = list(METHODS) if methods is None else methods
     rows = []
     for i, (n, k, density) in enumerate(DEMO_CELLS):
         inst = generate(num_nodes=n, num_agents=k, density=density, seed=seed + i)

@@ -92,8 +92,8 @@ def run(args) -> dict:
         require_writable(args.out, "--out", folder=True)
 
     from .evaluation import ensure_labels, evaluate_policy, write_report
+    from .policy.checkpoint import CheckpointError, load_checkpoint
     from .policy.device import DeviceError, resolve_device
-    from .training.ppo import CheckpointError, load_checkpoint
 
     try:
         policy, data = load_checkpoint(args.checkpoint, str(resolve_device(args.device)))

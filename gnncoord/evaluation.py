@@ -105,7 +105,7 @@ def searched(instances: list[Instance], search: str, checkpoint, time_limit: flo
     if engine is None or engine.slots == 1 or device != "cpu":
         results = solve_gnn_many(instances, **options)
     else:
-        from .solvers import solve_job
+        from .methods import solve_job
 
         results = engine.map(solve_job, [(inst.to_dict(), "gnn", options) for inst in instances],
                              desc=f"--decode {search}")

@@ -124,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(dataclasses.asdict(args), indent=2))
             return 0
         from .instance import InstanceError
-        from .training.ppo import CheckpointError, train
+        from .policy.checkpoint import CheckpointError
+        from .training.ppo import train
 
         started = time.perf_counter()
         try:

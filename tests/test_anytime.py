@@ -14,7 +14,8 @@ from test_solvers import tiny_instances
 from gnncoord.dynamics import replay
 from gnncoord.families import generate_family
 from gnncoord.generator import generate
-from gnncoord.solvers import ANYTIME, BudgetExceeded, solve
+from gnncoord.methods import BudgetExceeded, solve
+from gnncoord.solvers import ANYTIME
 from gnncoord.solvers.anytime import Incumbent
 from gnncoord.solvers.bounds import baseline_lower_bound
 

@@ -16,10 +16,10 @@ from gnncoord import Instance
 from gnncoord.cli import main
 from gnncoord.dynamics import action_mask, joint_step
 from gnncoord.generator import generate
-from gnncoord.solvers import SOLVERS, BudgetExceeded, solve
+from gnncoord.methods import METHODS, BudgetExceeded, solve
 from gnncoord.solvers.astar import agent_heuristics, heuristic_weights, joint_heuristic, solve_astar
-from gnncoord.solvers.base import nominal_shortest_paths
 from gnncoord.solvers.jsg import solve_jsg
+from gnncoord.solvers.tables import nominal_shortest_paths
 
 SETTINGS = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -143,7 +143,7 @@ def test_heuristic_is_consistent(inst, rnd):
 
 # ---------------------------------------------------------------------- registration and budgets
 def test_astar_is_the_default_method():
-    assert next(iter(SOLVERS)) == "astar"
+    assert next(iter(METHODS)) == "astar"
     assert solve(generate(num_nodes=6, num_agents=2, seed=0)).method == "astar"
 
 

@@ -9,7 +9,7 @@ from conftest import make, scaled
 from gnncoord.dynamics import joint_step
 from gnncoord.envs import BatchedTeamCoordEnv, InstanceSampler
 from gnncoord.generator import generate
-from gnncoord.solvers import solve
+from gnncoord.methods import solve
 from gnncoord.solvers.bounds import baseline_lower_bound, joint_heuristic
 from gnncoord.training.cost_signal import CostSignal, CostTables
 from gnncoord.training.ppo import Args, train

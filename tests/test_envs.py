@@ -16,7 +16,7 @@ from gnncoord.dynamics import InvalidActionError, action_mask, joint_step, joint
 from gnncoord.envs import BatchedTeamCoordEnv, TeamCoordEnv, default_max_steps, to_pyg
 from gnncoord.generator import generate
 from gnncoord.instance import NO_EDGE
-from gnncoord.solvers import solve
+from gnncoord.methods import solve
 
 PAPER_GRAPHS = "/work/shared/benchmarks/paper_graphs.jsonl"
 

@@ -12,10 +12,11 @@ from plan_checks import revisits
 from gnncoord.dynamics import replay
 from gnncoord.generator import generate
 from gnncoord.instance import save_instances
+from gnncoord.methods import solve
+from gnncoord.policy.checkpoint import load_checkpoint, save_checkpoint
 from gnncoord.policy.decoding import run_policy
 from gnncoord.policy.network import GNNPolicy, PolicyConfig
-from gnncoord.solvers import solve
-from gnncoord.training.ppo import Args, load_checkpoint, save_checkpoint
+from gnncoord.training.ppo import Args
 
 REPO = Path(__file__).resolve().parent.parent
 

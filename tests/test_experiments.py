@@ -9,7 +9,7 @@ import pytest
 from gnncoord import load_instances
 from gnncoord.generator import generate
 from gnncoord.instance import save_instances
-from gnncoord.solvers import solve
+from gnncoord.methods import solve
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data"

@@ -14,7 +14,8 @@ from gnncoord import load_instances
 from gnncoord.dynamics import replay
 from gnncoord.families import generate_family
 from gnncoord.hard_datasets import hard_cell_seed, hard_instances, label_hard
-from gnncoord.solvers import BudgetExceeded, astar, solve
+from gnncoord.methods import BudgetExceeded, solve
+from gnncoord.solvers import astar
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
@@ -164,12 +165,12 @@ def test_hard_regime_bad_flags_exit_2(flags, capsys, tmp_path):
 @pytest.mark.slow
 def test_demo_shows_every_method_with_failures_as_rows(tmp_path, capsys):
     from gnncoord.demo import run_demo
-    from gnncoord.solvers import SOLVERS
+    from gnncoord.methods import METHODS
 
     rows = run_demo(out_dir=tmp_path, time_limit=1.0)
     out = capsys.readouterr().out
-    assert {r["method"] for r in rows} == set(SOLVERS)
-    assert len(rows) == 5 * len(SOLVERS)
+    assert {r["method"] for r in rows} == set(METHODS)
+    assert len(rows) == 5 * len(METHODS)
     assert any("error" in r for r in rows)  # cjsg refuses 3 agents: shown, not dropped
     for method in ("focal", "subteam", "mip"):
         assert method in out

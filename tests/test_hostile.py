@@ -21,8 +21,9 @@ from test_instance import VALID
 from gnncoord import evaluate_cli, train_cli
 from gnncoord.executor import ProcessExecutor, captured_stderr, open_executor, usable_cpus
 from gnncoord.files import atomic_write_text
+from gnncoord.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from gnncoord.policy.network import GNNPolicy, PolicyConfig
-from gnncoord.training.ppo import Args, CheckpointError, load_checkpoint, save_checkpoint
+from gnncoord.training.ppo import Args
 
 REPO = Path(__file__).resolve().parent.parent
 LABELLED = REPO / "data" / "n5_a2_moderate_s11052.jsonl"

@@ -6,9 +6,9 @@ import torch
 
 from gnncoord.dynamics import action_mask, replay
 from gnncoord.generator import generate, generate_grid
+from gnncoord.methods import solve
 from gnncoord.policy.network import GNNPolicy, PolicyConfig
 from gnncoord.reward import RewardConfig
-from gnncoord.solvers import solve
 from gnncoord.training.imitation import canonical_plan, dagger_samples, expert_samples
 
 

@@ -11,7 +11,7 @@ from test_solvers import tiny_instances
 
 from gnncoord.dynamics import replay
 from gnncoord.generator import generate
-from gnncoord.solvers import solve
+from gnncoord.methods import solve
 from gnncoord.solvers.bounds import baseline_lower_bound
 from gnncoord.solvers.mip import integer_scale, solve_mip
 

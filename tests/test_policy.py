@@ -226,9 +226,9 @@ def test_two_identical_agents_split_into_mover_and_supporter():
     from conftest import make
 
     from gnncoord.dynamics import replay
+    from gnncoord.methods import solve
     from gnncoord.policy.decoding import run_policy
     from gnncoord.reward import RewardConfig
-    from gnncoord.solvers import solve
     from gnncoord.training.imitation import expert_samples, fit
 
     torch.manual_seed(0)

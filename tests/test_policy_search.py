@@ -11,11 +11,10 @@ import pytest
 from gnncoord.dynamics import action_mask, joint_step, replay
 from gnncoord.families import generate_family
 from gnncoord.instance import load_instances
+from gnncoord.methods import solve
 from gnncoord.policy import solver as policy_solver
 from gnncoord.policy.search import complete_naively, interactions, union_find_groups
-from gnncoord.solvers import solve
-from gnncoord.solvers.base import nominal_shortest_paths
-from gnncoord.training.cost_signal import CostTables
+from gnncoord.solvers.tables import CostTables, nominal_shortest_paths
 
 ROOT = Path(__file__).resolve().parents[1]
 SPARSE = load_instances(ROOT / "data" / "n30_a4_sparse_s10304.jsonl")

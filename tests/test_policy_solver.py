@@ -9,7 +9,7 @@ import pytest
 
 from gnncoord.dynamics import replay
 from gnncoord.instance import load_instances
-from gnncoord.solvers import solve, solve_many
+from gnncoord.methods import solve, solve_many
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data" / "n10_a3_dense_s12103.jsonl"
@@ -55,10 +55,11 @@ def test_a_time_limit_samples_and_never_returns_worse_than_greedy():
     # an instance whose greedy plan is not proved optimal by the bound (the search stops at a proof)
     candidates = load_instances(ROOT / "data" / "n30_a4_sparse_s10304.jsonl")
     inst = next(i for i in candidates if solve(i, "gnn").cost > baseline_lower_bound(i) + 1e-6)
-    result = solve(inst, "gnn", time_limit=0.5, seed=1)
+    # 1.5 s: under a loaded parallel test run the 38-step greedy decode alone has taken 0.44 s
+    result = solve(inst, "gnn", time_limit=1.5, seed=1)
     assert result.stats["samples"] > 0
     assert result.cost <= result.stats["greedy_cost"] + 1e-9
-    assert result.time_s < 2.0
+    assert result.time_s < 3.0
 
 
 def test_torch_is_imported_only_on_the_gnn_path(tmp_path):

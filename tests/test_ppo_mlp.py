@@ -9,6 +9,7 @@ import torch
 
 from gnncoord.dynamics import action_mask, replay
 from gnncoord.generator import generate
+from gnncoord.methods import BudgetExceeded, solve
 from gnncoord.seed_learners.ppo_mlp import (
     Agent,
     Args,
@@ -20,7 +21,6 @@ from gnncoord.seed_learners.ppo_mlp import (
     solve_ppo_mlp,
     train,
 )
-from gnncoord.solvers import BudgetExceeded, solve
 
 
 def random_masks(rng, shape):
@@ -189,7 +189,7 @@ def test_independent_heads_ignore_teammates():
 def test_shaping_potential_is_minus_the_supported_distance_to_the_goals():
     from gnncoord.envs import TeamCoordEnv
     from gnncoord.seed_learners.ppo_mlp import GoalDistancePotential
-    from gnncoord.solvers.base import nominal_shortest_paths
+    from gnncoord.solvers.tables import nominal_shortest_paths
 
     inst = generate(num_nodes=7, num_agents=2, density="moderate", seed=5005)
     env = TeamCoordEnv(inst, "positions")

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from gnncoord.dynamics import action_mask, decode_states
 from gnncoord.generator import generate
+from gnncoord.methods import BudgetExceeded, solve
 from gnncoord.reward import RewardConfig
 from gnncoord.seed_learners.qlearning import (
     QLearningConfig,
@@ -17,7 +18,6 @@ from gnncoord.seed_learners.qlearning import (
     solver_reward,
     train_qlearning,
 )
-from gnncoord.solvers import BudgetExceeded, solve
 
 
 @pytest.mark.parametrize("seed", range(6))

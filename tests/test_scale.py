@@ -11,8 +11,8 @@ from gnncoord.dynamics import action_mask, joint_step, replay
 from gnncoord.envs import TeamCoordEnv
 from gnncoord.families import generate_family
 from gnncoord.generator import generate
+from gnncoord.methods import BudgetExceeded, solve
 from gnncoord.render import RenderSizeError, render_rgb
-from gnncoord.solvers import BudgetExceeded, solve
 
 pytestmark = pytest.mark.slow
 N = 100_000

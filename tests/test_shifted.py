@@ -25,7 +25,7 @@ from gnncoord.evaluate_cli import main as evaluate_main
 from gnncoord.evaluation import markdown_table, summarise, worse_than_naive
 from gnncoord.generator import generate
 from gnncoord.instance import save_instances
-from gnncoord.solvers import solve
+from gnncoord.methods import solve
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted((ROOT / "data" / "shifted").glob("*.jsonl"))
@@ -171,8 +171,9 @@ def test_worse_than_naive_share_by_hand():
 
 
 def test_evaluate_reads_naive_labels_and_reports_each_set(tmp_path, capsys):
+    from gnncoord.policy.checkpoint import save_checkpoint
     from gnncoord.policy.network import GNNPolicy, PolicyConfig
-    from gnncoord.training.ppo import Args, save_checkpoint
+    from gnncoord.training.ppo import Args
 
     torch.manual_seed(0)
     model = tmp_path / "model"

@@ -8,9 +8,9 @@ from hypothesis import strategies as st
 
 from gnncoord.dynamics import replay
 from gnncoord.generator import generate
-from gnncoord.solvers import BudgetExceeded, SolverInputError, solve
-from gnncoord.solvers.base import nominal_shortest_paths
+from gnncoord.methods import BudgetExceeded, SolverInputError, solve
 from gnncoord.solvers.jsg import jsg_size
+from gnncoord.solvers.tables import nominal_shortest_paths
 
 
 @st.composite

@@ -17,10 +17,11 @@ from gnncoord.cli import main
 from gnncoord.dynamics import replay
 from gnncoord.families import generate_family
 from gnncoord.generator import generate
-from gnncoord.solvers import SOLVERS, BudgetExceeded, solve
-from gnncoord.solvers.base import Deadline, nominal_shortest_paths
+from gnncoord.methods import METHODS, BudgetExceeded, solve
 from gnncoord.solvers.bounds import baseline_lower_bound
+from gnncoord.solvers.clock import Deadline
 from gnncoord.solvers.support_pass import improve_support
+from gnncoord.solvers.tables import nominal_shortest_paths
 
 
 def within(limit: float) -> float:
@@ -249,8 +250,8 @@ def test_ppo_mlp_without_a_plan_is_a_budget_error():
 
 def test_ppo_mlp_without_a_plan_exits_3(tmp_path, capsys, monkeypatch):
     inst = generate(num_nodes=8, num_agents=2, density="sparse", seed=0)
-    plain = SOLVERS["ppo-mlp"]
-    monkeypatch.setitem(SOLVERS, "ppo-mlp", lambda i, **options: plain(i, **options, overrides=NO_PLAN))
+    plain = METHODS["ppo-mlp"]
+    monkeypatch.setitem(METHODS, "ppo-mlp", lambda i, **options: plain(i, **options, overrides=NO_PLAN))
     code = main(["solve", _write(tmp_path, inst), "--method", "ppo-mlp", "--json"])
     out, err = capsys.readouterr()
     assert code == 3 and out == ""

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from gnncoord.training.ppo import CheckpointError, load_checkpoint
+from gnncoord.policy.checkpoint import CheckpointError, load_checkpoint
 
 REPO = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.slow

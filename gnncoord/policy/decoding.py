@@ -12,7 +12,7 @@ import torch
 from ..dynamics import joint_step, replay
 from ..envs.sampling import default_max_steps
 from ..instance import Instance
-from ..solvers.base import BudgetExceeded
+from ..solvers.clock import BudgetExceeded
 from ..threads import single_thread
 from .features import build_batch, concat_batches
 from .network import GNNPolicy, evaluate_actions, repeat_encoding

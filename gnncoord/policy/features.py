@@ -46,7 +46,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..arrays import ragged_range
 from ..instance import Instance
-from ..solvers.base import BudgetExceeded, Deadline, cost_graph, nominal_shortest_paths
+from ..solvers.clock import BudgetExceeded, Deadline
+from ..solvers.tables import cost_graph, nominal_shortest_paths
 
 NODE_DIM = 10
 EDGE_DIM = 5

@@ -27,7 +27,7 @@ from torch import nn
 from torch_geometric.nn import GATv2Conv, GINEConv, TransformerConv
 from torch_geometric.utils import scatter
 
-from ..solvers.base import BudgetExceeded
+from ..solvers.clock import BudgetExceeded
 from .features import AGENT_DIM, CAND_DIM, DYNAMIC_DIM, EDGE_DIM, MOVE, NODE_DIM, SUPPORT, StateBatch
 
 #: Logit of a forbidden option: exp() of it is exactly 0 in float32, and 0 * it stays finite.
@@ -84,6 +84,9 @@ class GNNPolicy(nn.Module):
     def __init__(self, config: PolicyConfig = PolicyConfig()):
         super().__init__()
         self.config = config
+        #: The signal the weights were trained on (``cost`` or ``spec``): what the critic's values mean.
+        #: Checkpoints set it on loading; a fresh policy takes SPEC's reward.
+        self.objective = "spec"
         h = config.hidden
         self.node_in = mlp(NODE_DIM, h, h)
         self.edge_in = mlp(EDGE_DIM, h, h)

@@ -14,9 +14,10 @@ from ..dynamics import joint_step, replay
 from ..envs.sampling import default_max_steps
 from ..instance import Instance
 from ..solvers.anytime import Incumbent
-from ..solvers.base import PROOF_TOLERANCE, BudgetExceeded, SolveResult, finish, walk_plan
+from ..solvers.base import PROOF_TOLERANCE, SolveResult, finish, walk_plan
+from ..solvers.clock import BudgetExceeded
 from ..solvers.naive import AgentPaths
-from ..training.cost_signal import CostTables
+from ..solvers.tables import CostTables
 from .decoding import run_policy
 from .features import build_batch, concat_batches
 from .network import GNNPolicy, evaluate_actions, repeat_encoding

@@ -5,7 +5,6 @@ The searches (``--search``: ``sample``, ``beam``, ``lns``) live in :mod:`gnncoor
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -14,10 +13,13 @@ import torch
 from ..envs.sampling import default_max_steps
 from ..instance import Instance
 from ..solvers.anytime import DEFAULT_TIME_LIMIT, validate_time_limit
-from ..solvers.base import BudgetExceeded, SolveResult, SolverInputError
+from ..solvers.base import SolveResult, SolverInputError
+from ..solvers.clock import BudgetExceeded
+from ..solvers.tables import CostTables
 from ..threads import single_thread
-from ..training.cost_signal import CostTables
+from .checkpoint import CheckpointError, load_checkpoint
 from .decoding import run_policy
+from .network import GNNPolicy
 from .search import (
     BEAM_MAX_WIDTH,
     SAMPLES_PER_ROUND,  # noqa: F401  (re-exported: the sampling batch size)
@@ -37,13 +39,12 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "models" / "default"
 #: 1.167 with 0.3).
 GREEDY_SHARE = {"greedy": 1.0, "sample": 1.0, "beam": 0.5, "lns": 0.1, "lns-without-policy": 0.0}
 
-_LOADED: dict[tuple[str, str], object] = {}
-_OBJECTIVE: dict[str, str] = {}
+_LOADED: dict[tuple[str, str], GNNPolicy] = {}
 
 
-def load_policy(checkpoint: str | Path | None = None, device: str = "cpu"):
-    """The policy of ``checkpoint`` (default ``models/default``) on ``device``, loaded once per process."""
-    from ..training.ppo import CheckpointError, load_checkpoint
+def load_policy(checkpoint: str | Path | None = None, device: str = "cpu") -> GNNPolicy:
+    """The policy of ``checkpoint`` (default ``models/default``) on ``device``, loaded once per process, with
+    ``policy.objective`` its training signal."""
     from .device import DeviceError, resolve_device
 
     path = str(checkpoint or DEFAULT_CHECKPOINT)
@@ -54,32 +55,16 @@ def load_policy(checkpoint: str | Path | None = None, device: str = "cpu"):
     key = (str(Path(path).resolve()), where)
     if key not in _LOADED:
         try:
-            policy, data = load_checkpoint(path, where)
+            policy, _ = load_checkpoint(path, where)
         except CheckpointError as exc:
             raise SolverInputError(f"--checkpoint {exc}") from None
         _LOADED[key] = policy.eval()
-        _OBJECTIVE[key[0]] = _objective(Path(path), data)
     return _LOADED[key]
 
 
-def _objective(path: Path, data: dict) -> str:
-    """The training signal of a checkpoint (``cost`` or ``spec``), from ``args.json`` beside it or its own args.
-
-    Checkpoints from before the ``objective`` option were trained on SPEC's reward: ``spec``.
-    """
-    side = (path if path.is_dir() else path.parent) / "args.json"
-    args = data.get("args") if isinstance(data.get("args"), dict) else {}
-    if side.exists():
-        try:
-            args = json.loads(side.read_text())
-        except json.JSONDecodeError:
-            pass
-    return str(args.get("objective", "spec"))
-
-
-def critic_in_cost_units(checkpoint: str | Path | None = None) -> bool:
-    """Whether the checkpoint's critic estimates ``-(cost to go - LB) / scale`` (trained with the cost signal)."""
-    return _OBJECTIVE.get(str(Path(checkpoint or DEFAULT_CHECKPOINT).resolve())) == "cost"
+def critic_in_cost_units(policy: GNNPolicy) -> bool:
+    """Whether the policy's critic estimates ``-(cost to go - LB) / scale`` (trained with the cost signal)."""
+    return getattr(policy, "objective", "spec") == "cost"
 
 
 def solve_gnn(inst: Instance, **options) -> SolveResult:
@@ -115,7 +100,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     loading = time.perf_counter()
     policy = load_policy(checkpoint, device)  # outside the time limit (SPEC section 7), reported as ``load_s``
     load_s = round(time.perf_counter() - loading, 4)
-    critic = critic_in_cost_units(checkpoint)
+    critic = critic_in_cost_units(policy)
     with single_thread():
         results = _solve_all(policy, instances, search, time_limit, seed, critic, beam_max_width)
     for result in results:

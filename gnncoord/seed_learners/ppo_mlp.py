@@ -25,7 +25,9 @@ from ..envs import TeamCoordEnv
 from ..instance import Instance
 from ..reward import RewardConfig
 from ..solvers.anytime import WRAP_UP_SHARE
-from ..solvers.base import BudgetExceeded, SolveResult, finish, nominal_shortest_paths
+from ..solvers.base import SolveResult, finish
+from ..solvers.clock import BudgetExceeded
+from ..solvers.tables import nominal_shortest_paths
 from ..threads import single_thread
 from ..training.objective import PPOHyperparameters, clipped_ppo_loss, explained_variance, gradient_step
 from .qlearning import solver_reward

@@ -40,8 +40,10 @@ from ..dynamics import decode_states, encode_states, joint_step
 from ..instance import Instance
 from ..reward import RewardConfig
 from ..solvers.anytime import WRAP_UP_SHARE
-from ..solvers.base import NO_DEADLINE, BudgetExceeded, Deadline, SolveResult, finish, nominal_shortest_paths
+from ..solvers.base import SolveResult, finish
+from ..solvers.clock import NO_DEADLINE, BudgetExceeded, Deadline
 from ..solvers.jsg import expand, option_table
+from ..solvers.tables import nominal_shortest_paths
 
 
 @dataclass(frozen=True)

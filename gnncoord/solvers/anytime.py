@@ -14,8 +14,9 @@ import time
 
 from ..dynamics import Replay, replay
 from ..instance import Instance
-from .base import PROOF_TOLERANCE, BudgetExceeded, Deadline, SolveResult, finish
+from .base import PROOF_TOLERANCE, SolveResult, finish
 from .bounds import baseline_lower_bound
+from .clock import BudgetExceeded, Deadline
 from .naive import AgentPaths, agent_paths
 from .support_pass import improve_support
 

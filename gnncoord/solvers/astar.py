@@ -61,7 +61,7 @@ from bisect import insort
 from dataclasses import dataclass
 
 from ..instance import Instance
-from .base import NO_DEADLINE, PROOF_TOLERANCE, BudgetExceeded, Deadline, SolveResult, finish, walk_plan
+from .base import PROOF_TOLERANCE, SolveResult, finish, walk_plan
 from .bounds import (  # noqa: F401
     agent_heuristics,
     baseline_lower_bound,
@@ -69,6 +69,7 @@ from .bounds import (  # noqa: F401
     joint_heuristic,
     separation_bound,
 )
+from .clock import NO_DEADLINE, BudgetExceeded, Deadline
 
 DEFAULT_MEMORY_BUDGET = 4 * 2**30
 #: Estimated bytes held per search entry, from CPython object sizes and checked against the peak

@@ -7,24 +7,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from ..dynamics import Replay, replay
 from ..instance import Instance
 from .bounds import baseline_lower_bound, proved_gap
-
-
-class BudgetExceeded(RuntimeError):
-    """A solver ran out of its time or memory budget; it returns nothing partial.
-
-    ``lower_bound`` is what the search had proved by then (e.g. the largest ``f`` that ``astar``
-    expanded), or None.
-    """
-
-    def __init__(self, message: str, lower_bound: float | None = None):
-        super().__init__(message)
-        self.lower_bound = lower_bound
 
 
 class SolverInputError(ValueError):
@@ -101,98 +87,6 @@ def finish(inst: Instance, method: str, plan, *, optimal: bool, started: float,
     elapsed = time.perf_counter() - started
     return SolveResult(method, rep.cost, rep.steps, plan, optimal, elapsed, stats or {}, True,
                        lower_bound=bound, time_to_best_s=elapsed if time_to_best is None else time_to_best)
-
-
-class Deadline:
-    """A wall-clock budget shared by every phase of a method; ``check()`` raises :class:`BudgetExceeded`
-    once it has passed.
-
-    Every loop whose iteration can take long (per agent, per goal, per chunk of Dijkstra rows, per
-    search expansion) calls ``check()`` or ``expired()``: a ``perf_counter`` call, far below any
-    iteration's own cost, so no phase runs on past the end. ``seconds`` is the budget that messages
-    name; ``end`` (a ``time.perf_counter()`` value) defaults to now plus ``seconds`` and may be set
-    earlier, as anytime methods do to keep time back for wrapping up.
-    """
-
-    def __init__(self, seconds: float | None, what: str, end: float | None = None):
-        self.seconds = seconds
-        self.what = what
-        if end is None:
-            end = math.inf if seconds is None else time.perf_counter() + seconds
-        self.end = end
-
-    def expired(self) -> bool:
-        return time.perf_counter() > self.end
-
-    def remaining(self) -> float:
-        return max(0.0, self.end - time.perf_counter())
-
-    def check(self) -> None:
-        if time.perf_counter() > self.end:
-            budget = "time budget" if self.seconds is None else f"time budget of {self.seconds:g} s"
-            raise BudgetExceeded(f"{self.what}: {budget} exceeded")
-
-
-#: A deadline that never passes (the default of helpers that take one).
-NO_DEADLINE = Deadline(None, "unbounded")
-#: Dijkstra rows computed per call between two deadline checks (~50 ms on 5,000 nodes).
-_ROWS_PER_CHECK = 2**18
-
-
-def cost_graph(inst: Instance, costs: np.ndarray | None = None) -> csr_matrix:
-    """The EG as a scipy CSR matrix, both directions of every edge weighted by ``costs`` (default nominal).
-
-    scipy's csgraph keeps explicitly stored zeros as zero-cost edges (reduced costs may be 0).
-    """
-    w = np.asarray(inst.edge_cost if costs is None else costs, dtype=np.float64)
-    n = inst.num_nodes
-    return csr_matrix((np.concatenate([w, w]), (np.concatenate([inst.edge_u, inst.edge_v]),
-                                                 np.concatenate([inst.edge_v, inst.edge_u]))), shape=(n, n))
-
-
-def nominal_shortest_paths(inst: Instance, costs: np.ndarray | None = None, sources: list[int] | None = None,
-                           deadline: Deadline = NO_DEADLINE):
-    """Shortest paths over the EG with per-edge ``costs`` (default: nominal), from every node or
-    only from ``sources``.
-
-    Returns ``(dist, predecessors)`` as scipy's ``dijkstra`` gives them: ``(n, n)`` each, or one row
-    per source in ``sources`` order. Computed in chunks of sources with ``deadline.check()`` between
-    them (thousands of sources on thousands of nodes take seconds).
-    """
-    graph = cost_graph(inst, costs)
-    n = inst.num_nodes
-    sources = list(range(n)) if sources is None else list(sources)
-    dist = np.empty((len(sources), n))
-    pred = np.empty((len(sources), n), dtype=np.int32)
-    for lo, chunk in source_chunks(n, sources, deadline):
-        dist[lo:lo + len(chunk)], pred[lo:lo + len(chunk)] = dijkstra(graph, directed=True, indices=chunk,
-                                                                      return_predecessors=True)
-    return dist, pred
-
-
-def source_chunks(n: int, sources: list[int], deadline: Deadline | None = None):
-    """``(offset, sources)`` chunks for batched Dijkstra calls on ``n`` nodes, ``deadline.check()`` before each."""
-    step = max(1, _ROWS_PER_CHECK // max(n, 1))
-    for lo in range(0, len(sources), step):
-        if deadline is not None:
-            deadline.check()
-        yield lo, sources[lo:lo + step]
-
-
-def path_nodes(pred: np.ndarray, source: int, target: int) -> list[int]:
-    """Node sequence ``source .. target`` from a predecessor matrix."""
-    return path_from_row(pred[source], source, target)
-
-
-def path_from_row(pred_row: np.ndarray, source: int, target: int) -> list[int]:
-    """Node sequence ``source .. target`` from the predecessor row of ``source``."""
-    path = [target]
-    while path[-1] != source:
-        p = int(pred_row[path[-1]])
-        if p < 0:
-            raise ValueError(f"node {target} is unreachable from {source}")
-        path.append(p)
-    return path[::-1]
 
 
 def walk_plan(paths: list[list[int]]) -> list[list[int]]:

@@ -13,67 +13,22 @@ agent's ``w``-length of its walk is at least its ``w``-shortest-path distance ``
 
 from __future__ import annotations
 
-import heapq
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from ..instance import Instance
-
-if TYPE_CHECKING:
-    from .base import Deadline
-
-#: Above this many distance entries (goals x nodes), distances come from scipy's C Dijkstra instead
-#: of the Python loop.
-_SCIPY_FROM_NODES = 2_000
-
-
-def heuristic_weights(inst: Instance) -> dict[tuple[int, int], float]:
-    """``w_e`` of the baseline bound for every edge ``(u, v)``, ``u < v`` (module docstring)."""
-    n_agents = inst.num_agents
-    share = inst.support_cost / (n_agents - 1) if n_agents > 1 else math.inf
-    weights = {(u, v): c for u, v, c in inst.edges}
-    for r in inst.risky_edges:
-        weights[(r.u, r.v)] = min(weights[(r.u, r.v)], r.reduced_cost + share)
-    return weights
-
-
-def heuristic_weight_array(inst: Instance, weights: dict[tuple[int, int], float] | None = None) -> np.ndarray:
-    """:func:`heuristic_weights` as an array per edge id (``inst.edges`` order), for scipy's graph routines."""
-    weights = heuristic_weights(inst) if weights is None else weights
-    return np.array([weights[(u, v)] for u, v, _ in inst.edges], dtype=np.float64)
-
-
-def distances_to(inst: Instance, goal: int, weights: dict[tuple[int, int], float]) -> list[float]:
-    """Single-source Dijkstra on the (undirected) EG with per-edge ``weights``.
-
-    In plain Python on graphs of up to a few thousand nodes (tens of microseconds at tens of
-    nodes, well under scipy's sparse-matrix set-up); scipy's C implementation beyond.
-    """
-    n = inst.num_nodes
-    if n > _SCIPY_FROM_NODES:
-        from .base import nominal_shortest_paths  # base imports this module
-
-        return nominal_shortest_paths(inst, heuristic_weight_array(inst, weights), sources=[goal])[0][0].tolist()
-    adjacency: list[list[tuple[int, float]]] = [[] for _ in range(n)]
-    for (u, v), w in weights.items():
-        adjacency[u].append((v, w))
-        adjacency[v].append((u, w))
-    dist = [math.inf] * n
-    dist[goal] = 0.0
-    heap = [(0.0, goal)]
-    while heap:
-        d, x = heapq.heappop(heap)
-        if d > dist[x]:
-            continue
-        for y, w in adjacency[x]:
-            nd = d + w
-            if nd < dist[y]:
-                dist[y] = nd
-                heapq.heappush(heap, (nd, y))
-    return dist
+from .clock import BudgetExceeded, Deadline
+from .tables import (
+    SCIPY_FROM_NODES,
+    cost_graph,
+    distances_to,
+    heuristic_weight_array,
+    heuristic_weights,
+    nominal_shortest_paths,
+    source_chunks,
+)
 
 
 def agent_heuristics(inst: Instance, cache: dict | None = None, deadline: Deadline | None = None) -> list[list[float]]:
@@ -88,9 +43,7 @@ def agent_heuristics(inst: Instance, cache: dict | None = None, deadline: Deadli
     missing = sorted({g for g in inst.goals if (g, inst.num_agents) not in cache})
     if missing:
         weights = heuristic_weights(inst)
-        if len(missing) * inst.num_nodes > _SCIPY_FROM_NODES:
-            from .base import cost_graph, source_chunks  # base imports this module
-
+        if len(missing) * inst.num_nodes > SCIPY_FROM_NODES:
             graph = cost_graph(inst, heuristic_weight_array(inst, weights))
             for _, chunk in source_chunks(inst.num_nodes, missing, deadline):
                 for g, row in zip(chunk, dijkstra(graph, directed=True, indices=chunk)):
@@ -115,8 +68,6 @@ def baseline_lower_bound(inst: Instance, deadline: Deadline | None = None) -> fl
     When ``deadline`` passes first, the sum over the agents whose goals were reached by then: still a
     proof, as every term is ``>= 0`` (a big team's thousands of rows can take longer than its budget).
     """
-    from .base import BudgetExceeded, cost_graph, source_chunks  # base imports this module
-
     goals = sorted(set(inst.goals))
     agents_of: dict[int, list[int]] = {}
     for k, g in enumerate(inst.goals):
@@ -164,8 +115,6 @@ def separation_bound(inst: Instance) -> tuple[float, float, list[list[int]]] | N
     N = inst.num_agents
     if N < 2 or N > SEPARATION_MAX_AGENTS:
         return None
-    from .base import nominal_shortest_paths  # base imports this module
-
     weights = heuristic_weights(inst)
     w = np.array([weights[(u, v)] for u, v, _ in inst.edges], dtype=np.float64)
     sources = sorted(set(inst.starts) | set(inst.goals))

@@ -26,7 +26,8 @@ import time
 import numpy as np
 
 from ..instance import Instance
-from .base import SolveResult, SolverInputError, finish, nominal_shortest_paths, path_from_row, walk_plan
+from .base import SolveResult, SolverInputError, finish, walk_plan
+from .tables import nominal_shortest_paths, path_from_row
 
 
 def critical_states(inst: Instance) -> list[tuple[int, int]]:

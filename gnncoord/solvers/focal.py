@@ -19,7 +19,8 @@ import time
 from ..instance import Instance
 from .anytime import Incumbent
 from .astar import DEFAULT_MEMORY_BUDGET, _Model, best_first_search
-from .base import BudgetExceeded, SolveResult
+from .base import SolveResult
+from .clock import BudgetExceeded
 
 #: Weights of the anytime schedule, largest first; the last, 1, is A*.
 WEIGHT_SCHEDULE = (3.0, 2.0, 1.5, 1.25, 1.1, 1.05, 1.0)

@@ -16,7 +16,8 @@ import numpy as np
 
 from ..dynamics import decode_states, encode_states, joint_step
 from ..instance import Instance
-from .base import BudgetExceeded, Deadline, SolveResult, finish
+from .base import SolveResult, finish
+from .clock import BudgetExceeded, Deadline
 
 #: Bytes per stored transition: int64 target + float64 cost (build temporaries are per chunk).
 BYTES_PER_TRANSITION = 16

@@ -115,7 +115,9 @@ import numpy as np
 from ..dynamics import replay
 from ..instance import Instance
 from .anytime import Incumbent, validate_time_limit
-from .base import NO_DEADLINE, BudgetExceeded, Deadline, SolveResult, nominal_shortest_paths, path_from_row, walk_plan
+from .base import SolveResult, walk_plan
+from .clock import NO_DEADLINE, BudgetExceeded, Deadline
+from .tables import nominal_shortest_paths, path_from_row
 
 #: A model with more variables than this is not built.
 MAX_VARIABLES = 2_000_000

@@ -8,7 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..instance import Instance
-from .base import NO_DEADLINE, Deadline, SolveResult, finish, nominal_shortest_paths, path_from_row, walk_plan
+from .base import SolveResult, finish, walk_plan
+from .clock import NO_DEADLINE, Deadline
+from .tables import nominal_shortest_paths, path_from_row
 
 
 @dataclass

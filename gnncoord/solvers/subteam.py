@@ -45,9 +45,10 @@ from scipy.sparse import csr_matrix
 from ..instance import Instance
 from .anytime import Incumbent
 from .astar import _Model, best_first_search
-from .base import BudgetExceeded, Deadline, SolveResult, nominal_shortest_paths, path_from_row
-from .bounds import heuristic_weights
+from .base import SolveResult
+from .clock import BudgetExceeded, Deadline
 from .naive import AgentPaths
+from .tables import heuristic_weights, nominal_shortest_paths, path_from_row
 
 #: Largest group solved by exact A* (larger neighbourhoods use weighted A*).
 EXACT_GROUP_SIZE = 4

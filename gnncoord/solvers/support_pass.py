@@ -12,12 +12,8 @@ sub-teams one after another leave many agents idle, so this often helps them.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from ..instance import Instance
-
-if TYPE_CHECKING:
-    from .base import Deadline
+from .clock import Deadline
 
 
 def improve_support(inst: Instance, plan: list[list[int]], deadline: Deadline | None = None) -> list[list[int]]:

@@ -31,44 +31,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..instance import Instance
-from ..solvers.base import NO_DEADLINE, Deadline, nominal_shortest_paths, path_from_row
-from ..solvers.bounds import heuristic_weight_array
+from ..solvers.tables import CostTables
 
 TRUNCATION_MODES = ("complete", "bootstrap")
-
-
-class CostTables:
-    """Per-agent distances to the goals of one instance, in cost units: the baseline bound's and the
-    nominal ones, with each goal's nominal shortest-path tree (two Dijkstra runs per distinct goal).
-
-    ``lower_bound`` / ``naive_to_go`` take joint positions ``(..., N)`` and return ``(...)``. The Dijkstra
-    rows are computed under ``deadline`` (a big team's thousands of goals take seconds).
-    """
-
-    def __init__(self, inst: Instance, deadline: Deadline = NO_DEADLINE):
-        self.inst = inst
-        self.scale = float(inst.edge_cost.mean()) if inst.num_edges else 1.0  # mean nominal edge cost
-        distinct, row = np.unique(np.asarray(inst.goals, dtype=np.int64), return_inverse=True)
-        self._agents = np.arange(inst.num_agents)
-        self._tree_of_agent = row
-        bound, _ = nominal_shortest_paths(inst, heuristic_weight_array(inst), sources=distinct.tolist(),
-                                          deadline=deadline)
-        naive, self._pred = nominal_shortest_paths(inst, sources=distinct.tolist(), deadline=deadline)
-        self.bound = bound[row]  # (N, n) d_w(v, g_k)
-        self.naive = naive[row]  # (N, n) d_c(v, g_k)
-
-    def lower_bound(self, positions: np.ndarray):
-        """Baseline bound of joint positions: the sum of ``d_w`` to the goals."""
-        return self.bound[self._agents, positions].sum(axis=-1)
-
-    def naive_to_go(self, positions: np.ndarray):
-        """Cost of finishing naively from joint positions: the sum of nominal distances to the goals."""
-        return self.naive[self._agents, positions].sum(axis=-1)
-
-    def path_home(self, k: int, v: int) -> list[int]:
-        """Agent ``k``'s nominal shortest path ``v .. g_k`` (graphs are undirected: the goal's tree reversed)."""
-        g = self.inst.goals[k]
-        return path_from_row(self._pred[self._tree_of_agent[k]], g, int(v))[::-1]
 
 
 class CostSignal:

@@ -15,14 +15,10 @@ discounted reward (the seed's, kept for comparison).
 from __future__ import annotations
 
 import dataclasses
-import io
-import json
 import math
 import os
-import pickle
-import re
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -30,9 +26,9 @@ import torch
 
 from ..datasets import check_labels
 from ..envs import BatchedTeamCoordEnv, InstanceSampler
-from ..files import atomic_write_bytes, atomic_write_text
 from ..generator import DENSITIES
-from ..instance import decode_json, load_instances
+from ..instance import load_instances
+from ..policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ..policy.decoding import optimality, run_policy
 from ..policy.device import resolve_device
 from ..policy.features import build_batch, concat_batches
@@ -41,11 +37,8 @@ from ..reward import RewardConfig
 from .cost_signal import TRUNCATION_MODES, CostSignal
 from .objective import PPOHyperparameters, clipped_ppo_loss, explained_variance, gradient_step
 
-CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/2"
 #: What a curriculum stage may change: the training distribution, nothing else.
 CURRICULUM_KEYS = ("min_nodes", "max_nodes", "min_agents", "max_agents", "densities", "generator_options")
-#: Checkpoints of the per-agent-copy architecture (before the shared encoding), which cannot be loaded.
-OLD_FORMATS = ("gnncoord-gnn-ppo/1",)
 
 
 #: ``(low, high, low_is_strict)`` of each numeric option; a value outside is a usage error.
@@ -215,76 +208,6 @@ class Args(PPOHyperparameters):
         return RewardConfig(goal_bonus=self.goal_bonus, gamma=self.gamma)
 
 
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used: missing, corrupt, or of another architecture."""
-
-
-# ---------------------------------------------------------------------- checkpoints
-def save_checkpoint(path: Path, policy: GNNPolicy, optimizer, args: Args, state: dict) -> None:
-    """Write ``path`` and ``args.json`` beside it, both atomically."""
-    buf = io.BytesIO()
-    torch.save({"format": CHECKPOINT_FORMAT, "model": policy.state_dict(),
-                "optimizer": optimizer.state_dict() if optimizer is not None else None,
-                "policy_config": policy.config_dict(), "args": asdict(args), **state}, buf)
-    atomic_write_bytes(path, buf.getvalue())
-    atomic_write_text(path.parent / "args.json",
-                      json.dumps({**asdict(args), "policy_config": policy.config_dict()}, indent=2) + "\n")
-
-
-def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[GNNPolicy, dict]:
-    """Rebuild the policy from ``args.json`` beside ``path`` (or the checkpoint's own copy) and load it.
-
-    The file is read with ``torch.load(weights_only=True)``: tensors and plain containers only, so a
-    shared checkpoint cannot run code when opened (a pickle that names any other callable is refused
-    before anything in it is built)."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "best.pt" if (path / "best.pt").exists() else path / "last.pt"
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint")
-    try:
-        data = torch.load(path, map_location=device, weights_only=True)
-    except pickle.UnpicklingError as exc:
-        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(exc))
-        if found:
-            raise CheckpointError(f"{path}: refused: the file names {found.group(1)}, not only tensors and plain "
-                                  "data, and loading it could run code") from None
-        first = str(exc).strip().splitlines()
-        raise CheckpointError(f"{path}: not a readable checkpoint ({first[-1].strip() if first else 'corrupt'})") from None
-    except Exception as exc:  # torch raises many types for a corrupt file
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
-    found = data.get("format") if isinstance(data, dict) else None
-    if found in OLD_FORMATS:
-        raise CheckpointError(f"{path}: a checkpoint of the old per-agent-copy GNN ({found}); this version's "
-                              f"policy encodes the graph once per state: retrain it with train.py")
-    if found != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not a gnncoord GNN checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
-    for key, kind in (("model", dict), ("policy_config", dict)):
-        if not isinstance(data.get(key), kind):
-            raise CheckpointError(f"{path}: the checkpoint has no {key!r} {'weights' if key == 'model' else 'object'} "
-                                  f"(found {type(data.get(key)).__name__})")
-    config = data["policy_config"]
-    side = path.parent / "args.json"
-    if side.exists():
-        try:
-            config = decode_json(side.read_text(encoding="utf-8"), str(side))["policy_config"]
-        except (ValueError, KeyError, TypeError, OSError) as exc:
-            raise CheckpointError(f"{side}: unreadable args.json ({type(exc).__name__}: {exc})") from None
-        if not isinstance(config, dict):
-            raise CheckpointError(f"{side}: policy_config must be a JSON object, got {type(config).__name__}")
-    try:
-        policy = GNNPolicy(PolicyConfig(**config))
-    except (TypeError, ValueError) as exc:
-        raise CheckpointError(f"{side if side.exists() else path}: bad policy_config ({exc})") from None
-    try:
-        policy.load_state_dict(data["model"])
-    except (RuntimeError, TypeError, AttributeError) as exc:
-        first = str(exc).strip().splitlines() or [type(exc).__name__]
-        raise CheckpointError(f"{path}: weights do not fit the architecture in its args.json "
-                              f"({first[1].strip() if len(first) > 1 else first[0]})") from None
-    return policy.to(device), data
-
-
 # ---------------------------------------------------------------------- helpers
 def generator_options(args: Args) -> dict:
     """The training distribution as InstanceSampler options (a tuple = range, a list = choices)."""
@@ -427,6 +350,7 @@ def train(args: Args, resume: bool = False) -> Path:
         rng.bit_generator.state = data["numpy_rng_state"]
         sample_gen.set_state(data["torch_rng_state"])
         torch.set_rng_state(data["torch_global_rng_state"])
+    policy.objective = args.objective
 
     eval_sets = {}
     for path in args.eval_sets:

@@ -1,0 +1,155 @@
+"""Distance tables at the bottom of the solvers, shared by planners, bounds, heuristics and the policy.
+
+The EG as a scipy graph, shortest paths from chosen sources in deadline-checked chunks, the
+supported edge weights ``w_e`` of the baseline bound (:mod:`gnncoord.solvers.bounds` proves it), and
+:class:`CostTables`: per-agent bound and nominal distances to the goals of one instance.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from ..instance import Instance
+from .clock import NO_DEADLINE, Deadline
+
+#: Above this many distance entries (goals x nodes), distances come from scipy's C Dijkstra instead
+#: of the Python loop.
+SCIPY_FROM_NODES = 2_000
+
+
+#: Dijkstra rows computed per call between two deadline checks (~50 ms on 5,000 nodes).
+ROWS_PER_CHECK = 2**18
+
+
+def cost_graph(inst: Instance, costs: np.ndarray | None = None) -> csr_matrix:
+    """The EG as a scipy CSR matrix, both directions of every edge weighted by ``costs`` (default nominal).
+
+    scipy's csgraph keeps explicitly stored zeros as zero-cost edges (reduced costs may be 0).
+    """
+    w = np.asarray(inst.edge_cost if costs is None else costs, dtype=np.float64)
+    n = inst.num_nodes
+    return csr_matrix((np.concatenate([w, w]), (np.concatenate([inst.edge_u, inst.edge_v]),
+                                                 np.concatenate([inst.edge_v, inst.edge_u]))), shape=(n, n))
+
+
+def nominal_shortest_paths(inst: Instance, costs: np.ndarray | None = None, sources: list[int] | None = None,
+                           deadline: Deadline = NO_DEADLINE):
+    """Shortest paths over the EG with per-edge ``costs`` (default: nominal), from every node or
+    only from ``sources``.
+
+    Returns ``(dist, predecessors)`` as scipy's ``dijkstra`` gives them: ``(n, n)`` each, or one row
+    per source in ``sources`` order. Computed in chunks of sources with ``deadline.check()`` between
+    them (thousands of sources on thousands of nodes take seconds).
+    """
+    graph = cost_graph(inst, costs)
+    n = inst.num_nodes
+    sources = list(range(n)) if sources is None else list(sources)
+    dist = np.empty((len(sources), n))
+    pred = np.empty((len(sources), n), dtype=np.int32)
+    for lo, chunk in source_chunks(n, sources, deadline):
+        dist[lo:lo + len(chunk)], pred[lo:lo + len(chunk)] = dijkstra(graph, directed=True, indices=chunk,
+                                                                      return_predecessors=True)
+    return dist, pred
+
+
+def source_chunks(n: int, sources: list[int], deadline: Deadline | None = None):
+    """``(offset, sources)`` chunks for batched Dijkstra calls on ``n`` nodes, ``deadline.check()`` before each."""
+    step = max(1, ROWS_PER_CHECK // max(n, 1))
+    for lo in range(0, len(sources), step):
+        if deadline is not None:
+            deadline.check()
+        yield lo, sources[lo:lo + step]
+
+
+def path_from_row(pred_row: np.ndarray, source: int, target: int) -> list[int]:
+    """Node sequence ``source .. target`` from the predecessor row of ``source``."""
+    path = [target]
+    while path[-1] != source:
+        p = int(pred_row[path[-1]])
+        if p < 0:
+            raise ValueError(f"node {target} is unreachable from {source}")
+        path.append(p)
+    return path[::-1]
+
+
+def heuristic_weights(inst: Instance) -> dict[tuple[int, int], float]:
+    """``w_e`` of the baseline bound for every edge ``(u, v)``, ``u < v`` (module docstring)."""
+    n_agents = inst.num_agents
+    share = inst.support_cost / (n_agents - 1) if n_agents > 1 else math.inf
+    weights = {(u, v): c for u, v, c in inst.edges}
+    for r in inst.risky_edges:
+        weights[(r.u, r.v)] = min(weights[(r.u, r.v)], r.reduced_cost + share)
+    return weights
+
+
+def heuristic_weight_array(inst: Instance, weights: dict[tuple[int, int], float] | None = None) -> np.ndarray:
+    """:func:`heuristic_weights` as an array per edge id (``inst.edges`` order), for scipy's graph routines."""
+    weights = heuristic_weights(inst) if weights is None else weights
+    return np.array([weights[(u, v)] for u, v, _ in inst.edges], dtype=np.float64)
+
+
+def distances_to(inst: Instance, goal: int, weights: dict[tuple[int, int], float]) -> list[float]:
+    """Single-source Dijkstra on the (undirected) EG with per-edge ``weights``.
+
+    In plain Python on graphs of up to a few thousand nodes (tens of microseconds at tens of
+    nodes, well under scipy's sparse-matrix set-up); scipy's C implementation beyond.
+    """
+    n = inst.num_nodes
+    if n > SCIPY_FROM_NODES:
+        return nominal_shortest_paths(inst, heuristic_weight_array(inst, weights), sources=[goal])[0][0].tolist()
+    adjacency: list[list[tuple[int, float]]] = [[] for _ in range(n)]
+    for (u, v), w in weights.items():
+        adjacency[u].append((v, w))
+        adjacency[v].append((u, w))
+    dist = [math.inf] * n
+    dist[goal] = 0.0
+    heap = [(0.0, goal)]
+    while heap:
+        d, x = heapq.heappop(heap)
+        if d > dist[x]:
+            continue
+        for y, w in adjacency[x]:
+            nd = d + w
+            if nd < dist[y]:
+                dist[y] = nd
+                heapq.heappush(heap, (nd, y))
+    return dist
+
+
+class CostTables:
+    """Per-agent distances to the goals of one instance, in cost units: the baseline bound's and the
+    nominal ones, with each goal's nominal shortest-path tree (two Dijkstra runs per distinct goal).
+
+    ``lower_bound`` / ``naive_to_go`` take joint positions ``(..., N)`` and return ``(...)``. The Dijkstra
+    rows are computed under ``deadline`` (a big team's thousands of goals take seconds).
+    """
+
+    def __init__(self, inst: Instance, deadline: Deadline = NO_DEADLINE):
+        self.inst = inst
+        self.scale = float(inst.edge_cost.mean()) if inst.num_edges else 1.0  # mean nominal edge cost
+        distinct, row = np.unique(np.asarray(inst.goals, dtype=np.int64), return_inverse=True)
+        self._agents = np.arange(inst.num_agents)
+        self._tree_of_agent = row
+        bound, _ = nominal_shortest_paths(inst, heuristic_weight_array(inst), sources=distinct.tolist(),
+                                          deadline=deadline)
+        naive, self._pred = nominal_shortest_paths(inst, sources=distinct.tolist(), deadline=deadline)
+        self.bound = bound[row]  # (N, n) d_w(v, g_k)
+        self.naive = naive[row]  # (N, n) d_c(v, g_k)
+
+    def lower_bound(self, positions: np.ndarray):
+        """Baseline bound of joint positions: the sum of ``d_w`` to the goals."""
+        return self.bound[self._agents, positions].sum(axis=-1)
+
+    def naive_to_go(self, positions: np.ndarray):
+        """Cost of finishing naively from joint positions: the sum of nominal distances to the goals."""
+        return self.naive[self._agents, positions].sum(axis=-1)
+
+    def path_home(self, k: int, v: int) -> list[int]:
+        """Agent ``k``'s nominal shortest path ``v .. g_k`` (graphs are undirected: the goal's tree reversed)."""
+        g = self.inst.goals[k]
+        return path_from_row(self._pred[self._tree_of_agent[k]], g, int(v))[::-1]
