@@ -148,10 +148,10 @@ def test_subteam_holds_the_naive_plan_when_the_limit_is_too_short_for_more():
 
 
 def test_subteam_groups_side_by_side_on_a_team_too_big_to_run_one_after_another(monkeypatch):
-    import gnncoord.solvers.subteam as subteam
+    import gnncoord.solvers.lns as lns
 
     inst = generate_family("roadmap", 100, 16, seed=3)
-    monkeypatch.setattr(subteam, "SEQUENTIAL_MAX_ENTRIES", 0)  # every composition side by side
+    monkeypatch.setattr(lns, "SEQUENTIAL_MAX_ENTRIES", 0)  # every composition side by side
     result = solve(inst, "subteam", time_limit=1.0)
     check_plan(inst, result)
     assert result.cost < solve(inst, "naive").cost

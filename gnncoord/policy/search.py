@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 
@@ -16,6 +15,7 @@ from ..instance import Instance
 from ..solvers.anytime import Incumbent
 from ..solvers.base import PROOF_TOLERANCE, SolveResult, finish, walk_plan
 from ..solvers.clock import BudgetExceeded
+from ..solvers.lns import Decomposition, Group, Proposer, Replanner, SubteamLNS
 from ..solvers.naive import AgentPaths
 from ..solvers.tables import CostTables
 from .decoding import run_policy
@@ -75,6 +75,8 @@ class PolicyIncumbent(Incumbent):
         super().__init__(inst, "gnn", time_limit, started)
         self.source: str | None = None
         self.paths: AgentPaths | None = None  # the naive plan's, for the LNS
+        #: What a plan offered without a source is credited to (the LNS core offers its compositions plainly).
+        self.offer_source = ""
 
     def offer_naive(self) -> AgentPaths:
         self.paths = super().offer_naive()
@@ -84,7 +86,7 @@ class PolicyIncumbent(Incumbent):
     def offer(self, plan, claimed_cost: float | None = None, source: str = "") -> bool:
         kept = super().offer(plan, claimed_cost)
         if kept:
-            self.source = source
+            self.source = source or self.offer_source
         return kept
 
     def offer_prefix(self, plan, tables: CostTables, source: str) -> bool:
@@ -286,108 +288,77 @@ def union_find_groups(num_agents: int, pairs) -> list[tuple[int, ...]]:
     return sorted(tuple(c) for c in comps.values() if len(c) > 1)
 
 
-class _PolicyLNS:
-    """The state of one LNS run: groups, the policy's interaction counts, and the re-planners."""
+class PolicyProposer(Proposer):
+    """Proximity scores plus the interactions the policy showed (one agent supporting a risky crossing of
+    another, in its decodes of the team and of sub-teams), :data:`LNS_AFFINITY_WEIGHT` cost units each."""
 
-    def __init__(self, policy, inst, best, tables, seed, generator, use_policy=True):
-        from ..solvers.subteam import _Decomposition, _Group  # reuses subteam's tables, exact group solves, composition
-
-        self.policy, self.inst, self.best, self.tables, self.generator = policy, inst, best, tables, generator
-        self.use_policy = use_policy
-        self.work = _Decomposition(inst, best, seed, best.paths)
-        self.Group = _Group
-        N = inst.num_agents
-        self.groups = {k: self.work.singleton(k) for k in range(N)}  # keyed by the group's first agent
+    def __init__(self, work: Decomposition, scale: float, policy_plans=()):
+        super().__init__(work)
+        N = work.inst.num_agents
+        self.weight = LNS_AFFINITY_WEIGHT * scale
         self.affinity = np.zeros((N, N))  # policy interactions observed between agents
-        self.tried: set[tuple] = set()
-        self.counts = {"proposals": 0, "kept": 0, "astar": 0, "policy": 0, "policy_kept": 0, "skipped": 0}
-
-    def current(self):
-        return sorted(self.groups.values(), key=lambda grp: grp.agents[0])
+        for plan in policy_plans:
+            self.observe(plan)
 
     def observe(self, plan, agents: tuple[int, ...] | None = None, inst: Instance | None = None) -> None:
         """Add the interactions of a policy plan (of the sub-team ``agents``, in sub-instance ``inst``)."""
-        for a, b in interactions(inst or self.inst, plan):
+        for a, b in interactions(inst or self.work.inst, plan):
             i, j = (a, b) if agents is None else (agents[a], agents[b])
             self.affinity[i, j] += 1
             self.affinity[j, i] += 1
 
-    def offer(self, order=None) -> bool:
-        """Offer the groups' plans composed as ``subteam`` does (in ``order``, default by first agent), if the
-        limit leaves time to replay them."""
-        order = order or self.current()
-        plan, cost = self.work.compose(order)
-        return self.best.affords(plan) and self.best.offer(plan, cost, source="lns")
-
-    def group_score(self, a: tuple[int, ...], b: tuple[int, ...]) -> float:
-        """Estimated worth of planning groups ``a`` and ``b`` together: proximity plus policy interactions."""
-        rows = np.ix_(a, b)
-        return float(self.work.scores[rows].sum() + LNS_AFFINITY_WEIGHT * self.tables.scale * self.affinity[rows].sum())
-
     def pair_score(self, pair: tuple[int, int]) -> float:
-        return self.group_score((pair[0],), (pair[1],))
-
-    def owners(self, agents) -> list[int]:
-        return sorted({int(self.work.owner[a]) for a in agents})
-
-    def propose(self, agents, use_policy: bool = False) -> bool:
-        """Re-plan the union of the groups holding ``agents``; keep it when cheaper. Returns whether kept."""
-        from ..solvers.subteam import MAX_GROUP_SIZE
-
-        keys = self.owners(agents)
-        union = tuple(sorted(a for k in keys for a in self.groups[k].agents))
-        apart = sum(self.groups[k].cost for k in keys)
-        if len(keys) < 2 or len(union) > MAX_GROUP_SIZE or (union, round(apart, 9), use_policy) in self.tried:
-            self.counts["skipped"] += 1
-            return False
-        self.tried.add((union, round(apart, 9), use_policy))
-        found = self.replan(union, apart, use_policy)
-        if found is None:
-            return False
-        self.replace(keys, found)
-        self.offer()
-        return True
-
-    def replace(self, keys, group) -> None:
-        for k in keys:
-            del self.groups[k]
-        self.groups[group.agents[0]] = group
-        self.work.regroup(group)
-        self.counts["kept"] += 1
+        return float(self.work.scores[pair] + self.weight * self.affinity[pair])
 
     def scores_with(self, agents: tuple[int, ...], keys: list[int]) -> np.ndarray:
-        """:meth:`group_score` of ``agents`` with each group of ``keys``, in one pass over the team."""
-        return (self.work.scores_with(agents, keys)
-                + LNS_AFFINITY_WEIGHT * self.tables.scale * self.work.scores_with(agents, keys, self.affinity))
+        return self.work.scores_with(agents, keys) + self.weight * self.work.scores_with(agents, keys, self.affinity)
 
-    def merge_options(self, limit: int) -> list[tuple[float, int, int]]:
-        """The best pairs of groups to merge by :meth:`group_score` (``subteam``'s ``merge_options``)."""
-        combined = self.work.scores + LNS_AFFINITY_WEIGHT * self.tables.scale * self.affinity
-        return self.work.merge_options(self.groups, limit, combined)
+    def merge_options(self, groups, limit: int) -> list[tuple[float, int, int]]:
+        return self.work.merge_options(groups, limit, self.work.scores + self.weight * self.affinity)
 
-    def replan(self, union: tuple[int, ...], apart: float, use_policy: bool = False):
-        """A plan of the sub-team ``union`` cheaper than ``apart``, or None (see :func:`lns_search`)."""
-        self.counts["proposals"] += 1
+    def seed_proposals(self) -> list[tuple[int, ...]]:
+        """The components (union-find) of the agents the policy made interact, then those pairs, most
+        interactions first (the policy's pairs did worse as candidates of the pair matching on data/hard:
+        its interactions there are many and incidental)."""
+        pairs = sorted(zip(*(side.tolist() for side in np.nonzero(np.triu(self.affinity, 1) > 0))))
+        components = [c for c in union_find_groups(self.work.inst.num_agents, pairs) if len(c) > 2]
+        return (sorted(components, key=lambda c: (-self.affinity[np.ix_(c, c)].sum(), c))
+                + sorted(pairs, key=lambda p: (-self.affinity[p], p)))
+
+
+class PolicyReplanner(Replanner):
+    """A* as the classical hook, and the policy's greedy and sampled decodes of the sub-team on a share
+    :data:`LNS_POLICY_TRIES` of the random-neighbourhood steps and whenever A* runs out of its share."""
+
+    MODES = ("astar", "policy")
+
+    def __init__(self, work: Decomposition, proposer: PolicyProposer, policy: GNNPolicy, generator: torch.Generator):
+        super().__init__(work)
+        self.proposer, self.policy, self.generator = proposer, policy, generator
+        self.counts = {"lns_astar": 0, "lns_policy": 0, "lns_policy_kept": 0}
+
+    def mode(self, rng: np.random.Generator) -> str:
+        return "policy" if rng.random() < LNS_POLICY_TRIES else "astar"
+
+    def replan(self, agents: tuple[int, ...], apart: float, mode: str = "astar") -> Group | None:
         found, settled = None, False
-        if not use_policy:
-            # A* within its share (exact up to EXACT_GROUP_SIZE agents, weighted A* above or once it runs out)
-            self.counts["astar"] += 1
+        if mode == "astar":
+            self.counts["lns_astar"] += 1
             outs = self.work.budget_outs
-            found = self.work.solve(union, apart)
+            found = self.work.solve(agents, apart)
             settled = found is not None or self.work.budget_outs == outs  # a plan, or none cheaper than apart
-        if not settled and self.use_policy:  # the policy's turn, or a search that ran out of its share
-            found = self.policy_plan(union, apart)
+        if not settled:  # the policy's turn, or a search that ran out of its share
+            found = self.policy_plan(agents, apart)
         return found if found is not None and found.cost < apart - _tol(apart) else None
 
-    def policy_plan(self, agents: tuple[int, ...], apart: float):
+    def policy_plan(self, agents: tuple[int, ...], apart: float) -> Group | None:
         """The cheapest of the policy's greedy and sampled decodes of the sub-team (completed naively),
         if it is below ``apart``."""
-        inst = self.inst
-        sub = dataclasses.replace(inst, starts=tuple(inst.starts[a] for a in agents),
-                                  goals=tuple(inst.goals[a] for a in agents), name="", meta={})
-        share = max(self.work.budget, LNS_POLICY_SHARE * self.best.time_limit)
-        deadline = time.perf_counter() + min(self.best.remaining(), share)
-        self.counts["policy"] += 1
+        work, best = self.work, self.work.incumbent
+        sub = work.sub_instance(agents)
+        share = max(work.budget, LNS_POLICY_SHARE * best.time_limit)
+        deadline = time.perf_counter() + min(best.remaining(), share)
+        self.counts["lns_policy"] += 1
         outcomes = run_policy(self.policy, [sub], greedy=True, deadline=deadline)
         if time.perf_counter() < deadline:
             outcomes += run_policy(self.policy, [sub] * LNS_POLICY_SAMPLES, greedy=False, generator=self.generator,
@@ -395,125 +366,40 @@ class _PolicyLNS:
         sub_tables = CostTables(sub)
         found = None
         for o in outcomes:
-            self.observe(o.plan, agents, sub)
+            self.proposer.observe(o.plan, agents, sub)
             cost, reached = completed_cost(sub, o.plan, sub_tables)
             if cost < apart - _tol(apart) and (found is None or cost < found[0]):
                 found = (cost, o.plan if reached else complete_naively(sub, o.plan, sub_tables))
         if found is None:
             return None
-        self.counts["policy_kept"] += 1
-        return self.Group(agents, found[0], found[1])
+        self.counts["lns_policy_kept"] += 1
+        return Group(agents, found[0], found[1])
 
 
 def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: CostTables, *, seed: int = 0,
                policy_plans=(), generator: torch.Generator | None = None, use_policy: bool = True) -> dict:
-    """Policy-guided large-neighbourhood search over sub-teams until the incumbent's deadline.
+    """Policy-guided sub-team LNS until the incumbent's deadline: :mod:`gnncoord.solvers.lns` with the
+    policy's hooks (:class:`PolicyProposer`, :class:`PolicyReplanner`).
 
-    ``use_policy=False`` is the ablation: no policy interactions, proposals or re-plans, A* only.
-
-    SPEC section 7's composition rule: the plans of disjoint groups run one after another form a
-    valid plan whose cost is the sum of theirs. The incumbent is a partition of the team into groups,
-    each with its plan (first: singletons, i.e. the naive plan). Proposals, in order:
-
-    1. pairs by proximity: each agent's best partners (a partner's path passes the support nodes of
-       the risky edges on the agent's path: :mod:`gnncoord.solvers.subteam`'s scores), each re-planned
-       alone; a maximum-weight matching on the measured savings picks disjoint pairs;
-    2. the policy's proposals, merging the groups that hold them: the components (union-find) of the
-       agents that interact in ``policy_plans`` (one supports a risky crossing of the other), then those
-       interacting pairs; then pairs of groups whose members score together (proximity plus policy
-       interactions), while merges pay (the policy's pairs did worse as candidates of the matching of
-       step 1 on data/hard: its interactions there are many and incidental);
-    3. until the time is up: a random group and one or two partners drawn by that score (which also
-       counts the interactions seen in the policy's sub-team decodes), or another order of the groups.
-
-    A proposal's groups are re-planned together by
-    A* within a time share (exact up to ``subteam.EXACT_GROUP_SIZE`` agents, weighted above), or, on a
-    share :data:`LNS_POLICY_TRIES` of the steps and whenever the search runs out of its share, by the
-    policy's greedy and sampled decodes of the sub-team's sub-instance, completed naively; the result
-    is kept when cheaper than the groups apart. Every composition is replayed (with the idle-support
-    pass) before it becomes the incumbent. It returns early when the groups run out of proposals
-    (e.g. one group is left).
+    The interactions of ``policy_plans`` (the greedy decode of the team) and of every sub-team decode
+    join the proximity scores in every proposal, and their components are proposed before the merges;
+    re-plans are A*'s, or the policy's decodes of the sub-team completed naively. ``use_policy=False`` is
+    the ablation: the classical hooks, i.e. ``subteam``'s search inside this method. Every composition is
+    replayed (with the idle-support pass) before it becomes the incumbent.
     """
-    import networkx as nx
-
-    from ..solvers.subteam import AGENT_CHUNK, MAX_GROUP_SIZE, ORDER_TRIES, disjoint_pairs
-
     generator = generator or torch.Generator().manual_seed(seed)
-    lns = _PolicyLNS(policy, inst, best, tables, seed, generator, use_policy)
-    work, N = lns.work, inst.num_agents
-    steps = 0
-    stopped = None
-    try:  # every table is built under the clock: a team of thousands may leave time for nothing else
-        work.score_pairs()
-        for plan in policy_plans if use_policy else ():
-            lns.observe(plan)
-        lns.offer()
-        # 1. pairs by proximity: each agent's best partners (whose paths pass the support nodes of its risky
-        #    edges), each solved alone; a maximum-weight matching on the measured savings picks disjoint ones
-        pairs = set(zip(*(side.tolist() for side in np.nonzero(np.triu(lns.affinity, 1) > 0))))
-        close = set()
-        for i in range(N):
-            if not i % AGENT_CHUNK:
-                best.clock.check()
-            close |= {(min(i, int(j)), max(i, int(j))) for j in work.best_partners(i)}
-        ranked = sorted(close, key=lambda p: (-lns.pair_score(p), p))
-        matching, pair_plans = nx.Graph(), {}
-        for i, j in ranked:
-            if best.expired() or best.solved():
-                break
-            apart = lns.groups[i].cost + lns.groups[j].cost
-            found = lns.replan((i, j), apart)
-            if found is not None:
-                matching.add_edge(i, j, weight=apart - found.cost)
-                pair_plans[(i, j)] = found
-        for i, j in disjoint_pairs(matching, best.clock):
-            lns.replace([i, j], pair_plans[(i, j)])
-        lns.offer()
-        # 2. merges: the policy's proposals, i.e. the components (union-find) of the agents it made interact and
-        #    those pairs (most interactions first), then groups whose members score together while merges pay
-        components = [c for c in union_find_groups(N, sorted(pairs)) if len(c) > 2]
-        queue = sorted(components, key=lambda c: (-lns.affinity[np.ix_(c, c)].sum(), c))
-        queue += sorted(pairs, key=lambda p: (-lns.affinity[p], p))
-        for agents in queue:
-            if best.expired() or best.solved():
-                break
-            lns.propose(agents)
-        merged = True
-        while merged and not best.expired() and not best.solved():
-            merged = False
-            for _, a, b in lns.merge_options(2 * N):
-                if best.expired() or best.solved():
-                    break
-                if a in lns.groups and b in lns.groups:
-                    merged |= lns.propose(lns.groups[a].agents + lns.groups[b].agents)
-        # 3. improvement: a random group and one or two partners (by proximity and policy affinity) re-planned
-        #    jointly
-        idle = 0
-        rng = work.rng
-        while not best.expired() and not best.solved() and len(lns.groups) > 1:
-            steps += 1
-            keys = sorted(lns.groups)
-            slack = np.array([lns.groups[k].cost for k in keys]) + 1e-9
-            first = keys[int(rng.choice(len(keys), p=slack / slack.sum()))]
-            others = [k for k in keys if k != first]
-            score = lns.scores_with(lns.groups[first].agents, others) + 1e-3
-            picks = rng.choice(len(others), size=min(len(others), int(rng.integers(1, 3))), replace=False,
-                               p=score / score.sum())
-            chosen = [first, *(others[int(p)] for p in picks)]
-            agents = tuple(sorted(x for k in chosen for x in lns.groups[k].agents))
-            kept = False
-            if len(agents) <= MAX_GROUP_SIZE:
-                if rng.random() < ORDER_TRIES:  # another order of the groups: who waits where (and supports) differs
-                    order = lns.current()
-                    rng.shuffle(order)
-                    kept = work.sequential(order) and lns.offer(order)  # side by side, the order changes nothing
-                else:
-                    kept = lns.propose(agents, use_policy=use_policy and rng.random() < LNS_POLICY_TRIES)
-            idle = 0 if kept else idle + 1
-            if idle > 50 * N:
-                break  # nothing left to find in these neighbourhoods
-    except BudgetExceeded as exc:
-        stopped = str(exc)
-    return {"lns_groups": [list(grp.agents) for grp in lns.current()], "lns_steps": steps,
-            "lns_interactions": int(lns.affinity.sum() // 2), **{f"lns_{k}": v for k, v in lns.counts.items()},
-            "lns_group_budget_s": work.budget, "lns_stopped": stopped}
+    work = Decomposition(inst, best, seed, best.paths)
+    proposer = replanner = None
+    if use_policy:
+        proposer = PolicyProposer(work, tables.scale, policy_plans)
+        replanner = PolicyReplanner(work, proposer, policy, generator)
+    search = SubteamLNS(work, proposer, replanner)
+    best.offer_source = "lns"
+    try:
+        stats = search.run()
+    finally:
+        best.offer_source = ""
+    interactions_seen = int(proposer.affinity.sum() // 2) if proposer else 0
+    counts = replanner.counts if replanner else {"lns_astar": work.solves, "lns_policy": 0, "lns_policy_kept": 0}
+    return {**{(k if k.startswith("lns_") else f"lns_{k}"): v for k, v in stats.items()}, **counts,
+            "lns_interactions": interactions_seen}

@@ -105,7 +105,7 @@ def goal_classes(inst: Instance, symmetry: bool = True) -> list[list[int]]:
     return list(groups.values())
 
 
-class _Model:
+class SearchModel:
     """Per-instance tables and the successor generators of the search.
 
     ``clock`` bounds building the distance tables (one Dijkstra per goal class: thousands on a big team);
@@ -454,7 +454,7 @@ class SearchOutcome:
     stats: dict
 
 
-def best_first_search(model: _Model, *, weight: float = 1.0, deadline: float = math.inf,
+def best_first_search(model: SearchModel, *, weight: float = 1.0, deadline: float = math.inf,
                       memory_budget: int = DEFAULT_MEMORY_BUDGET, max_states: float = math.inf,
                       upper_bound: float = math.inf, max_expansions: float = math.inf,
                       what: str = "astar") -> SearchOutcome:
@@ -581,7 +581,7 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
                 return finish(inst, "astar", walk_plan(paths), optimal=True, started=started, claimed_cost=naive,
                               stats=stats)
             proved_floor = min(naive, meeting)
-    model = _Model(inst, symmetry, prune)
+    model = SearchModel(inst, symmetry, prune)
     deadline = math.inf if time_limit is None else started + time_limit
     max_states = math.inf if node_budget is None else node_budget
     upper, upper_plan, phases = math.inf, None, []

@@ -18,7 +18,7 @@ import time
 
 from ..instance import Instance
 from .anytime import Incumbent
-from .astar import DEFAULT_MEMORY_BUDGET, _Model, best_first_search
+from .astar import DEFAULT_MEMORY_BUDGET, SearchModel, best_first_search
 from .base import SolveResult
 from .clock import BudgetExceeded
 
@@ -37,7 +37,7 @@ def solve_focal(inst: Instance, *, time_limit: float | None = None, weight: floa
     schedule = WEIGHT_SCHEDULE if weight is None else (float(weight),)
     runs = []
     try:  # a big team's distance tables alone can outlast the limit: the naive plan is then the answer
-        model = _Model(inst, symmetry=True, prune=True, clock=incumbent.clock)
+        model = SearchModel(inst, symmetry=True, prune=True, clock=incumbent.clock)
     except BudgetExceeded as exc:
         runs.append({"outcome": "budget", "message": f"building the model: {exc}"})
         schedule = ()

@@ -1,7 +1,8 @@
 """Sub-team decomposition: groups formed where coordination pays, solved exactly, run one after another.
 
 In the spirit of independence detection (Standley 2010) and RHOC-A* (Limbu et al.), with
-large-neighbourhood search on top:
+large-neighbourhood search on top: the sub-team LNS of :mod:`gnncoord.solvers.lns` with its classical
+hooks (proximity scores propose, A* re-plans). Its phases:
 
 1. **Singletons.** An agent alone is never supported, so its optimum is its nominal shortest path;
    all of them walking at once is the naive plan, the first incumbent, and run one after another
@@ -12,8 +13,8 @@ large-neighbourhood search on top:
    are solved exactly (``astar``'s search, pruned by what the two pay apart), and a maximum-weight
    matching on the measured savings picks disjoint pairs.
 3. **Merges.** Groups whose members score together are merged while the merged group's optimum
-   is cheaper than the groups apart, up to :data:`EXACT_GROUP_SIZE` agents (a group whose exact
-   solve runs out of its share is retried once by weighted A*, ``w =`` :data:`LARGE_GROUP_WEIGHT`).
+   is cheaper than the groups apart, up to ``lns.EXACT_GROUP_SIZE`` agents (a group whose exact
+   solve runs out of its share is retried once by weighted A*, ``w =`` ``lns.LARGE_GROUP_WEIGHT``).
 4. **Large-neighbourhood improvement** until the time runs out: a random group (drawn by its
    cost) and one or two groups that score with it are re-solved jointly, exactly when small
    enough and by weighted A* otherwise, and kept when cheaper; one step in five instead tries a
@@ -24,408 +25,35 @@ large-neighbourhood search on top:
 Composition (SPEC section 7): waiting is free and the objective has no time term, so the plans of
 disjoint groups executed one after another, everyone else staying, form a valid plan whose cost is
 the sum of theirs. That plan has (sum of the groups' lengths) x N entries: on a team of hundreds it
-would take longer to replay than the limit, so beyond :data:`SEQUENTIAL_MAX_ENTRIES` the groups run
-side by side instead (:meth:`_Decomposition.compose`). Every composed plan is replayed before it is
-kept. Every group solve runs under a share of the budget (:data:`GROUP_SHARE` of the limit, capped at
-:data:`MAX_GROUP_BUDGET` seconds), so no single group can use it up, and every table of the
-decomposition is built under the incumbent's clock: on a team of thousands the naive plan may be
-all the time allows.
+would take longer to replay than the limit, so beyond ``lns.SEQUENTIAL_MAX_ENTRIES`` the groups run
+side by side instead (:meth:`gnncoord.solvers.lns.Decomposition.compose`). Every composed plan is
+replayed before it is kept. Every group solve runs under a share of the budget (``lns.GROUP_SHARE``
+of the limit, capped at ``lns.MAX_GROUP_BUDGET`` seconds), so no single group can use it up, and
+every table of the decomposition is built under the incumbent's clock: on a team of thousands the
+naive plan may be all the time allows. The search ends at the limit, at a proved optimum, or after
+50 N random-neighbourhood steps in a row that keep nothing.
 The bound reported is the baseline bound (sub-team costs are not bounds on the whole team).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import heapq
 import time
-
-import numpy as np
-from scipy.sparse import csr_matrix
 
 from ..instance import Instance
 from .anytime import Incumbent
-from .astar import _Model, best_first_search
 from .base import SolveResult
-from .clock import BudgetExceeded, Deadline
-from .naive import AgentPaths
-from .tables import heuristic_weights, nominal_shortest_paths, path_from_row
-
-#: Largest group solved by exact A* (larger neighbourhoods use weighted A*).
-EXACT_GROUP_SIZE = 4
-#: Largest group the improvement phase forms.
-MAX_GROUP_SIZE = 8
-#: Weight of the bounded-suboptimal search used on groups above the exact size.
-LARGE_GROUP_WEIGHT = 1.5
-#: Fraction of the time limit one group solve may take, at least MIN_GROUP_BUDGET and at most
-#: MAX_GROUP_BUDGET seconds: past the cap a longer limit buys more improvement steps, not slower ones.
-GROUP_SHARE = 0.03
-MIN_GROUP_BUDGET = 0.02
-MAX_GROUP_BUDGET = 0.3
-#: Pairs solved exactly per agent in phase 2 (its best-scored partners).
-PARTNERS_PER_AGENT = 3
-#: Share of improvement steps that try a random order of the groups instead of a re-solve.
-ORDER_TRIES = 0.2
-#: Memory per group search.
-GROUP_MEMORY_BUDGET = 512 * 2**20
-#: Most entries (steps x agents) of a plan composed one group after another; beyond it the groups run
-#: side by side. An offer replays a plan and runs the support pass over it, ~1.5 us per entry on a
-#: 2-core laptop: this keeps an offer near a third of a second (16 agents of data/hard: ~5,000 entries).
-SEQUENTIAL_MAX_ENTRIES = 250_000
-#: Agents per chunk of the score tables, with a clock check between chunks.
-AGENT_CHUNK = 256
-
-
-@dataclasses.dataclass
-class _Group:
-    agents: tuple[int, ...]
-    cost: float
-    plan: list  # group-local joint actions (one entry per member, in ``agents`` order)
-
-
-class _Decomposition:
-    """Per-instance tables, group solves and the composition of group plans.
-
-    ``paths`` are the agents' nominal shortest paths the naive plan was made of. The pair scores
-    (:meth:`score_pairs`) are built under the incumbent's clock: :class:`BudgetExceeded` once it has
-    passed, and the method answers with the plans it has.
-    """
-
-    def __init__(self, inst: Instance, incumbent: Incumbent, seed: int, paths: AgentPaths):
-        self.inst = inst
-        self.incumbent = incumbent
-        self.clock: Deadline = incumbent.clock
-        self.rng = np.random.default_rng(seed)
-        self.heuristic_cache: dict = {}
-        self.budget = min(MAX_GROUP_BUDGET, max(MIN_GROUP_BUDGET, GROUP_SHARE * incumbent.time_limit))
-        self.solves = self.exact_solves = self.budget_outs = 0
-        self.paths = paths
-        self.single_cost = paths.costs
-        N = inst.num_agents
-        self.scores = np.zeros((N, N))
-        self.owner = np.arange(N)  # agent -> key (first agent) of its group
-
-    # ------------------------------------------------------------------ scores
-    def score_pairs(self) -> None:
-        """``scores[i, j]``: estimated saving of solving agents ``i`` and ``j`` together (symmetric).
-
-        ``one_way[i, j]`` sums, over the risky edges on ``i``'s supported-cost shortest path, what
-        ``j``'s support there could save ``i``: the edge's saving less ``j``'s cheapest detour
-        ``d(s_j, z) + d(z, g_j) - d(s_j, g_j)`` to one of its support nodes ``z``, if positive.
-        """
-        inst, clock = self.inst, self.clock
-        N = inst.num_agents
-        weights = heuristic_weights(dataclasses.replace(inst, starts=inst.starts[:2], goals=inst.goals[:2], meta={})
-                                    if N > 2 else inst)
-        cost_of = {(u, v): c for u, v, c in inst.edges}
-        risky = [r for r in inst.risky_edges if weights[(r.u, r.v)] < cost_of[(r.u, r.v)]]
-        if not risky or N < 2:
-            return
-        w_vec = np.array([weights[(u, v)] for u, v, _ in inst.edges])
-        starts, start_row = list(self.paths.row), self.paths.row
-        goals = sorted(set(inst.goals))
-        goal_row = {g: i for i, g in enumerate(goals)}
-        # Which risky edges lie on each agent's supported-cost shortest path.
-        _, supported_pred = nominal_shortest_paths(inst, w_vec, sources=starts, deadline=clock)
-        edge_index = {(r.u, r.v): e for e, r in enumerate(risky)}
-        on_path_agent, on_path_edge = [], []
-        for k, (s, g) in enumerate(zip(inst.starts, inst.goals)):
-            if not k % AGENT_CHUNK:
-                clock.check()
-            nodes = path_from_row(supported_pred[start_row[s]], s, g)
-            edges = {edge_index.get((min(a, b), max(a, b))) for a, b in zip(nodes, nodes[1:])} - {None}
-            on_path_agent += [k] * len(edges)
-            on_path_edge += sorted(edges)
-        on_path = csr_matrix((np.ones(len(on_path_agent)), (on_path_agent, on_path_edge)), shape=(N, len(risky)))
-        del supported_pred
-        # Each partner's cheapest detour to some support node of each risky edge, as the gain it allows.
-        to_goal, _ = nominal_shortest_paths(inst, sources=goals, deadline=clock)
-        saving = np.array([cost_of[(r.u, r.v)] - weights[(r.u, r.v)] for r in risky])
-        support = np.concatenate([np.asarray(r.support_nodes, dtype=np.int64) for r in risky])
-        first_support = np.cumsum([0] + [len(r.support_nodes) for r in risky[:-1]])
-        agent_start = np.array([start_row[s] for s in inst.starts])
-        agent_goal = np.array([goal_row[g] for g in inst.goals])
-        gain = np.empty((N, len(risky)))
-        for lo in range(0, N, AGENT_CHUNK):
-            clock.check()
-            hi = min(N, lo + AGENT_CHUNK)
-            detour = (self.paths.dist[agent_start[lo:hi]][:, support] + to_goal[agent_goal[lo:hi]][:, support]
-                      - self.single_cost[lo:hi, None])
-            gain[lo:hi] = np.maximum(0.0, saving - np.minimum.reduceat(detour, first_support, axis=1))
-        del to_goal
-        scores = np.empty((N, N))
-        for lo in range(0, N, AGENT_CHUNK):
-            clock.check()
-            scores[lo:lo + AGENT_CHUNK] = on_path[lo:lo + AGENT_CHUNK] @ gain.T  # one_way[i, j]
-        scores += scores.T
-        np.fill_diagonal(scores, 0.0)
-        self.scores = scores
-
-    def best_partners(self, i: int) -> np.ndarray:
-        """Agent ``i``'s :data:`PARTNERS_PER_AGENT` best-scored partners (ties: lower index), all with score > 0."""
-        row = self.scores[i]
-        positive = np.flatnonzero(row > 0)
-        return positive[np.argsort(-row[positive], kind="stable")[:PARTNERS_PER_AGENT]]
-
-    def scores_with(self, agents: tuple[int, ...], keys: list[int], scores: np.ndarray | None = None) -> np.ndarray:
-        """The pair scores of ``agents`` summed with each group of ``keys``, in one pass over the team
-        (``scores``: another agent-pair matrix instead of the pair scores)."""
-        scores = self.scores if scores is None else scores
-        per_key = np.bincount(self.owner, weights=scores[list(agents)].sum(axis=0), minlength=len(self.owner))
-        return per_key[keys]
-
-    def merge_options(self, groups: dict[int, _Group], limit: int,
-                      scores: np.ndarray | None = None) -> list[tuple[float, int, int]]:
-        """``(-score, a, b)`` of the ``limit`` best-scored pairs of groups ``a < b`` (keys) that score together
-        and fit :data:`EXACT_GROUP_SIZE` together, best first (ties by keys); ``scores`` as in :meth:`scores_with`.
-
-        Group scores come from the agent-pair matrix a chunk of groups at a time, with a clock check
-        between chunks (a team of thousands has millions of pairs of groups)."""
-        scores = self.scores if scores is None else scores
-        keys = sorted(groups)
-        sizes = np.array([len(groups[k].agents) for k in keys])
-        rank = np.empty(len(self.owner), dtype=np.int64)
-        rank[keys] = np.arange(len(keys))
-        member = csr_matrix((np.ones(len(self.owner)), (rank[self.owner], np.arange(len(self.owner)))),
-                            shape=(len(keys), len(self.owner)))
-        best: list[tuple[float, int, int]] = []
-        for lo in range(0, len(keys), AGENT_CHUNK):
-            self.clock.check()
-            hi = min(len(keys), lo + AGENT_CHUNK)
-            block = (member[lo:hi] @ scores) @ member.T  # group scores of groups lo..hi with every group
-            block = np.asarray(block)
-            rows, cols = np.nonzero((block > 0) & (sizes[lo:hi, None] + sizes[None, :] <= EXACT_GROUP_SIZE)
-                                    & (np.arange(lo, hi)[:, None] < np.arange(len(keys))[None, :]))
-            values = block[rows, cols]
-            if len(values) > limit:  # only the best can make the cut: keep every value tying the limit-th
-                top = values >= np.partition(values, len(values) - limit)[len(values) - limit]
-                rows, cols, values = rows[top], cols[top], values[top]
-            best = heapq.nsmallest(limit, best + [(-v, keys[lo + r], keys[c]) for v, r, c in
-                                                  zip(values.tolist(), rows.tolist(), cols.tolist())])
-        return best
-
-    # ------------------------------------------------------------------ solving
-    def singleton(self, k: int) -> _Group:
-        return _Group((k,), float(self.single_cost[k]), list(zip(self.paths.paths[k][1:])))  # one 1-tuple a step
-
-    def solve(self, agents: tuple[int, ...], upper_bound: float) -> _Group | None:
-        """The group's best plan cheaper than ``upper_bound`` within a share of the budget, or None."""
-        if self.incumbent.remaining() <= 0:
-            return None
-        inst = self.inst
-        sub = dataclasses.replace(inst, starts=tuple(inst.starts[a] for a in agents),
-                                  goals=tuple(inst.goals[a] for a in agents), name="", meta={})
-        exact = len(agents) <= EXACT_GROUP_SIZE
-        share = min(self.budget, self.incumbent.remaining())
-        try:
-            model = _Model(sub, symmetry=True, prune=True, heuristic_cache=self.heuristic_cache,
-                           clock=Deadline(share, "subteam group"))
-        except BudgetExceeded:  # the distance tables of a big graph outlasted the share
-            self.budget_outs += 1
-            return None
-        # An exact solve that runs out of its share is retried once as weighted A* with another share.
-        for weight in ((1.0, LARGE_GROUP_WEIGHT) if exact else (LARGE_GROUP_WEIGHT,)):
-            remaining = self.incumbent.remaining()
-            if remaining <= 0:
-                return None
-            self.solves += 1
-            try:
-                found = best_first_search(model, weight=weight, deadline=time.perf_counter() + min(self.budget, remaining),
-                                          memory_budget=GROUP_MEMORY_BUDGET, upper_bound=upper_bound,
-                                          what="subteam group")
-            except BudgetExceeded:
-                self.budget_outs += 1
-                continue
-            self.exact_solves += weight == 1.0
-            if found.chain is None:
-                return None
-            return _Group(tuple(agents), found.cost, model.plan(found.chain))
-        return None
-
-    def regroup(self, group: _Group) -> None:
-        """Record that ``group``'s members now belong to it (for :meth:`scores_with` / :meth:`merge_options`)."""
-        self.owner[list(group.agents)] = group.agents[0]
-
-    # ------------------------------------------------------------------ composition
-    def compose(self, groups: list[_Group]) -> tuple[list[list[int]], float | None]:
-        """The groups' plans as one team plan, and its cost when the layout makes it exact.
-
-        One after another, everyone else staying (SPEC section 7: the cost is the sum of theirs) while
-        that takes at most :data:`SEQUENTIAL_MAX_ENTRIES` entries. Beyond, side by side from the first
-        step, each group's members staying once done: support only lowers a mover's cost and moves do
-        not interact otherwise, so that plan costs at most the sum (the replay tells how much).
-        """
-        if self.sequential(groups):
-            return self._one_after_another(groups), sum(g.cost for g in groups)
-        return self._side_by_side(groups), None
-
-    def _one_after_another(self, groups: list[_Group]) -> list[list[int]]:
-        positions = list(self.inst.starts)
-        n = self.inst.num_nodes
-        plan = []
-        for group in groups:
-            for step in group.plan:
-                joint = list(positions)
-                for agent, action in zip(group.agents, step):
-                    joint[agent] = action
-                    if action != n:
-                        positions[agent] = action
-                plan.append(joint)
-        return plan
-
-    def _side_by_side(self, groups: list[_Group]) -> list[list[int]]:
-        positions = list(self.inst.starts)
-        n = self.inst.num_nodes
-        plan = []
-        for t in range(max(len(g.plan) for g in groups)):
-            joint = list(positions)
-            for group in groups:
-                if t < len(group.plan):
-                    for agent, action in zip(group.agents, group.plan[t]):
-                        joint[agent] = action
-                        if action != n:
-                            positions[agent] = action
-            plan.append(joint)
-        return plan
-
-    def sequential(self, groups: list[_Group]) -> bool:
-        """Whether :meth:`compose` runs ``groups`` one after another (so that their order matters)."""
-        return sum(len(g.plan) for g in groups) * self.inst.num_agents <= SEQUENTIAL_MAX_ENTRIES
-
-
-    def offer(self, groups: list[_Group]) -> bool:
-        """Offer the composition in the given order (the support pass makes the order matter), unless
-        too little of the limit is left to replay it."""
-        plan, cost = self.compose(groups)
-        if not self.incumbent.affords(plan):
-            return False
-        return self.incumbent.offer(plan, cost)
-
-
-def disjoint_pairs(graph, clock: Deadline) -> list[tuple[int, int]]:
-    """A maximum-weight matching of ``graph``, component by component (networkx's blossom algorithm is
-    cubic in a component's size); once ``clock`` has passed, the other components are matched greedily,
-    heaviest pair first."""
-    import networkx as nx
-
-    pairs = []
-    for nodes in sorted(nx.connected_components(graph), key=min):
-        part = graph.subgraph(nodes)
-        if not clock.expired():
-            pairs += [tuple(sorted(e)) for e in nx.max_weight_matching(part)]
-            continue
-        taken = set()
-        for i, j, _ in sorted(part.edges(data="weight"), key=lambda e: (-e[2], min(e[:2]), max(e[:2]))):
-            if i not in taken and j not in taken:
-                taken |= {i, j}
-                pairs.append((min(i, j), max(i, j)))
-    return pairs
+from .lns import EXACT_GROUP_SIZE, MAX_GROUP_SIZE, Decomposition, SubteamLNS
 
 
 def solve_subteam(inst: Instance, *, time_limit: float | None = None, seed: int = 0, **_ignored) -> SolveResult:
     """Best composed plan within ``time_limit`` (module docstring)."""
     imported = time.perf_counter()
-    import networkx as nx  # outside the limit (SPEC section 7), reported as ``import_s``
+    import networkx  # noqa: F401  (outside the limit, SPEC section 7, reported as ``import_s``)
 
     started = time.perf_counter()
     incumbent = Incumbent(inst, "subteam", time_limit, started)
-    work = _Decomposition(inst, incumbent, seed, incumbent.offer_naive())
-    N = inst.num_agents
-    groups = {k: work.singleton(k) for k in range(N)}  # keyed by the group's first agent
-    stats: dict = {"import_s": round(started - imported, 4)}
-    ranked: list = []
-    matching_graph = nx.Graph()
-    phase_s: dict = {}
-    lns_tries = lns_kept = 0
-
-    def current() -> list[_Group]:
-        return sorted(groups.values(), key=lambda g: g.agents[0])
-
-    def keep(union: _Group, replaced) -> None:
-        for k in replaced:
-            del groups[k]
-        groups[union.agents[0]] = union
-        work.regroup(union)
-
-    try:
-        if work.sequential(current()):
-            work.offer(current())  # idle agents may support those that walk
-        work.score_pairs()
-
-        # 2. pairs: solve each agent's best-scored partners, then a maximum-weight matching.
-        candidates: set[tuple[int, int]] = set()
-        for i in range(N):
-            if not i % AGENT_CHUNK:
-                work.clock.check()
-            candidates |= {(min(i, int(j)), max(i, int(j))) for j in work.best_partners(i)}
-        ranked = sorted(candidates, key=lambda p: -work.scores[p])
-        pair_plans = {}
-        for i, j in ranked:
-            if incumbent.expired():
-                break
-            apart = groups[i].cost + groups[j].cost
-            pair = work.solve((i, j), apart)
-            if pair is not None and pair.cost < apart:
-                matching_graph.add_edge(i, j, weight=apart - pair.cost)
-                pair_plans[(i, j)] = pair
-        for i, j in disjoint_pairs(matching_graph, work.clock):
-            keep(pair_plans[(i, j)], (i, j))
-        work.offer(current())
-        phase_s["pairs"] = round(incumbent.elapsed(), 3)
-
-        # 3. merges while they pay, best-scored first.
-        merged = True
-        while merged and not incumbent.expired():
-            merged = False
-            for _, a, b in work.merge_options(groups, 2 * N):
-                if incumbent.expired():
-                    break
-                if a not in groups or b not in groups:
-                    continue
-                if len(groups[a].agents) + len(groups[b].agents) > EXACT_GROUP_SIZE:
-                    continue  # one of them grew in an earlier merge of this round
-                apart = groups[a].cost + groups[b].cost
-                union = work.solve(tuple(sorted(groups[a].agents + groups[b].agents)), apart)
-                if union is not None and union.cost < apart:
-                    keep(union, (a, b))
-                    merged = True
-            work.offer(current())
-        phase_s["merges"] = round(incumbent.elapsed(), 3)
-
-        # 4. large-neighbourhood improvement until the time runs out.
-        while not incumbent.expired() and len(groups) > 1 and not incumbent.solved():
-            keys = sorted(groups)
-            slack = np.array([groups[k].cost for k in keys]) + 1e-9
-            first = keys[int(work.rng.choice(len(keys), p=slack / slack.sum()))]
-            others = [k for k in keys if k != first]
-            score = work.scores_with(groups[first].agents, others) + 1e-3
-            picks = work.rng.choice(len(others), size=min(len(others), int(work.rng.integers(1, 3))),
-                                    replace=False, p=score / score.sum())
-            chosen = [first, *(others[int(p)] for p in picks)]
-            agents = tuple(sorted(a for k in chosen for a in groups[k].agents))
-            if len(agents) > MAX_GROUP_SIZE:
-                continue
-            lns_tries += 1
-            if work.rng.random() < ORDER_TRIES:  # another order of the same groups: idle agents differ
-                order = current()
-                work.rng.shuffle(order)
-                if work.sequential(order):  # side by side, the order changes nothing
-                    lns_kept += work.offer(order)
-                continue
-            apart = sum(groups[k].cost for k in chosen)
-            union = work.solve(agents, apart)
-            if union is not None and union.cost < apart:
-                keep(union, chosen)
-                lns_kept += 1
-                work.offer(current())
-            if lns_tries > 50 * N and lns_kept == 0:
-                break  # nothing left to find in these neighbourhoods
-    except BudgetExceeded as exc:  # a table of a big team outlasted the limit: the plans so far stand
-        stats["stopped"] = str(exc)
-    stats.update({"groups": [list(g.agents) for g in current()], "group_solves": work.solves,
-                  "exact_group_solves": work.exact_solves, "group_budget_outs": work.budget_outs,
-                  "lns_tries": lns_tries, "lns_kept": lns_kept, "group_budget_s": work.budget,
-                  "phase_end_s": phase_s, "pairs_tried": len(ranked),
-                  "pairs_saving": matching_graph.number_of_edges()})
+    search = SubteamLNS(Decomposition(inst, incumbent, seed, incumbent.offer_naive()))
+    stats = {"import_s": round(started - imported, 4), **search.run()}
     return incumbent.result(stats)
 
 
