@@ -13,6 +13,15 @@ import numpy as np
 from .arrays import ragged_range
 from .instance import Instance
 
+#: Default episode length per node. Optimal (jsg) plans measured on the seed's paper graphs and on
+#: 300 random instances up to 30 nodes used at most 1.8 n steps (tests/test_envs.py re-checks it).
+STEPS_PER_NODE = 4
+
+
+def default_max_steps(inst: Instance) -> int:
+    """The default truncation horizon of an episode on ``inst``: ``4 * num_nodes``."""
+    return STEPS_PER_NODE * inst.num_nodes
+
 
 class InvalidActionError(ValueError):
     """An action that is neither stay, support nor a move to a neighbour."""

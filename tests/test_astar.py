@@ -17,9 +17,10 @@ from gnncoord.cli import main
 from gnncoord.dynamics import action_mask, joint_step
 from gnncoord.generator import generate
 from gnncoord.methods import METHODS, BudgetExceeded, solve
-from gnncoord.solvers.astar import agent_heuristics, heuristic_weights, joint_heuristic, solve_astar
+from gnncoord.solvers.astar import solve_astar
+from gnncoord.solvers.bounds import agent_heuristics, joint_heuristic
 from gnncoord.solvers.jsg import solve_jsg
-from gnncoord.solvers.tables import nominal_shortest_paths
+from gnncoord.solvers.tables import heuristic_weights, nominal_shortest_paths
 
 SETTINGS = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -1,8 +1,9 @@
 """Gymnasium environments of SPEC section 2: :class:`TeamCoordEnv` and the batched trainer env."""
 
+from ..dynamics import default_max_steps
 from .batched import BatchedTeamCoordEnv
 from .graph import EDGE_FEATURES, NODE_FEATURES, GraphObservationSpace, graph_observation, graph_static
-from .sampling import InstanceSampler, default_max_steps
+from .sampling import InstanceSampler
 from .team_coord import OBSERVATIONS, TeamCoordEnv
 
 ENV_ID = "gnncoord/TeamCoord-v0"

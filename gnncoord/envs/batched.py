@@ -30,12 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from ..dynamics import EdgeTables, InvalidActionError, joint_step_batched, neighbour_mask
+from ..dynamics import EdgeTables, InvalidActionError, default_max_steps, joint_step_batched, neighbour_mask
 from ..generator import GeneratorConfig
 from ..instance import Instance
 from ..reward import RewardConfig
 from .graph import agent_fraction, graph_static
-from .sampling import default_max_steps
 from .team_coord import reward_and_sampler
 
 

@@ -11,16 +11,7 @@ import numpy as np
 from ..generator import GeneratorConfig, generate
 from ..instance import Instance
 
-#: Default episode length per node. Optimal (jsg) plans measured on the seed's paper graphs and on
-#: 300 random instances up to 30 nodes used at most 1.8 n steps (tests/test_envs.py re-checks it).
-STEPS_PER_NODE = 4
-
 _GENERATOR_FIELDS = {f.name: f for f in fields(GeneratorConfig)}
-
-
-def default_max_steps(inst: Instance) -> int:
-    """The default truncation horizon of an episode on ``inst``: ``4 * num_nodes``."""
-    return STEPS_PER_NODE * inst.num_nodes
 
 
 #: ``family`` values: ``generator`` (:func:`gnncoord.generator.generate`) or one of the hard-regime

@@ -47,12 +47,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..dynamics import InvalidActionError, action_mask, joint_step
+from ..dynamics import InvalidActionError, action_mask, default_max_steps, joint_step
 from ..generator import GeneratorConfig
 from ..instance import MAX_DENSE_NODES, Instance
 from ..reward import RewardConfig
 from .graph import GraphObservationSpace, graph_observation, graph_static
-from .sampling import InstanceSampler, default_max_steps, is_generator_option
+from .sampling import InstanceSampler, is_generator_option
 
 OBSERVATIONS = ("positions", "full", "edges", "local", "graph")
 #: Largest ``n`` of the ``full`` observation (``n^3`` SUP entries: 4 MB of float32 at 100 nodes,

@@ -9,8 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..dynamics import joint_step, replay
-from ..envs.sampling import default_max_steps
+from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
 from ..solvers.clock import BudgetExceeded
 from ..threads import single_thread

@@ -29,9 +29,8 @@ from torch_geometric.utils import scatter
 
 from ..solvers.clock import BudgetExceeded
 from .features import AGENT_DIM, CAND_DIM, DYNAMIC_DIM, EDGE_DIM, MOVE, NODE_DIM, SUPPORT, StateBatch
+from .masking import masked_logits
 
-#: Logit of a forbidden option: exp() of it is exactly 0 in float32, and 0 * it stays finite.
-MASKED_LOGIT = -1e9
 _NO_RANK = 1 << 30
 
 
@@ -137,7 +136,7 @@ class GNNPolicy(nn.Module):
         logits = self.option_out(nn.functional.silu(z)).squeeze(-1)
         idle = batch.cand_kind[rows] != MOVE
         allowed = valid & ~(forced[who][:, None] & idle)
-        return torch.where(allowed, logits, torch.full_like(logits, MASKED_LOGIT))
+        return masked_logits(logits, allowed)
 
     @property
     def device(self) -> torch.device:

@@ -9,8 +9,7 @@ import numpy as np
 import torch
 
 from ..disjoint_sets import DisjointSets
-from ..dynamics import joint_step, replay
-from ..envs.sampling import default_max_steps
+from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
 from ..solvers.anytime import Incumbent
 from ..solvers.base import PROOF_TOLERANCE, SolveResult, finish, walk_plan

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from ..envs.sampling import default_max_steps
+from ..dynamics import default_max_steps
 from ..instance import Instance
 from ..solvers.anytime import DEFAULT_TIME_LIMIT, validate_time_limit
 from ..solvers.base import SolveResult, SolverInputError

@@ -10,7 +10,6 @@ greedy rollout never re-enters a joint state (:func:`greedy_rollout`)."""
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import time
@@ -23,23 +22,26 @@ import torch.nn as nn
 from ..dynamics import joint_step, replay
 from ..envs import TeamCoordEnv
 from ..instance import Instance
+from ..policy.masking import masked_logits
 from ..reward import RewardConfig
 from ..solvers.anytime import WRAP_UP_SHARE
 from ..solvers.base import SolveResult, finish
 from ..solvers.clock import BudgetExceeded
 from ..solvers.tables import nominal_shortest_paths
 from ..threads import single_thread
-from ..training.objective import PPOHyperparameters, clipped_ppo_loss, explained_variance, gradient_step
+from ..training.objective import (
+    PPOHyperparameters,
+    clipped_ppo_loss,
+    explained_variance,
+    generalised_advantages,
+    gradient_step,
+)
 from .qlearning import solver_reward
-
-#: Logit given to an invalid action: exp() of it underflows to exactly 0 in float32, unlike a
-#: merely large negative number, and unlike -inf it keeps ``p * log p`` finite (0 * -1e9 = 0).
-MASKED_LOGIT = -1e9
 
 
 @dataclass
 class Args(PPOHyperparameters):
-    """Everything one training run depends on; ``python -m gnncoord.ppo_mlp --help`` lists them."""
+    """Everything one training run depends on; ``python -m gnncoord.seed_learners.ppo_mlp --help`` lists them."""
 
     exp_name: str = "ppo_mlp"
     """Experiment name, part of the TensorBoard run directory."""
@@ -234,7 +236,7 @@ def layer_init(layer: nn.Linear, std: float = math.sqrt(2), bias_const: float = 
 
 
 def masked_log_softmax(logits: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
-    return torch.log_softmax(torch.where(masks, logits, torch.full_like(logits, MASKED_LOGIT)), dim=-1)
+    return torch.log_softmax(masked_logits(logits, masks), dim=-1)
 
 
 def sample_actions(log_probs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -578,18 +580,13 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
             stop_reason = "time_limit"
             break
 
-        # Generalised advantage estimation, bootstrapped from the state after the rollout.
+        # GAE bootstrapped from the state after the rollout; ``done_buf[t]`` (CleanRL's) marks step t as an
+        # episode's first, so the episode of step t ended there when ``done_buf[t + 1]`` is set.
         with torch.no_grad():
             next_value = agent.get_value(next_obs)
-            advantages = torch.zeros((T, E))
-            last_gae = torch.zeros(E)
-            for t in reversed(range(T)):
-                next_non_terminal = 1.0 - (next_done if t == T - 1 else done_buf[t + 1])
-                next_values = next_value if t == T - 1 else value_buf[t + 1]
-                delta = reward_buf[t] + args.gamma * next_values * next_non_terminal - value_buf[t]
-                last_gae = delta + args.gamma * args.gae_lambda * next_non_terminal * last_gae
-                advantages[t] = last_gae
-            returns = advantages + value_buf
+            ended = torch.cat([done_buf[1:], next_done[None]])
+            advantages, returns = generalised_advantages(reward_buf, value_buf, next_value, ended, args.gamma,
+                                                         args.gae_lambda)
 
         batch = {"obs": obs_buf.reshape(batch_size, obs_size), "masks": mask_buf.reshape(batch_size, N, n + 1),
                  "actions": action_buf.reshape(batch_size, N), "positions": position_buf.reshape(batch_size, N),
@@ -680,21 +677,24 @@ def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int 
 
 def parse_args(argv: list[str] | None = None) -> Args:
     """Command-line flags named after :class:`Args`' fields (``--total-timesteps 100000``)."""
-    parser = argparse.ArgumentParser(description=__doc__)
-    for f in dataclasses.fields(Args):
-        flag = "--" + f.name.replace("_", "-")
-        if f.type in ("bool",):
-            parser.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes"), default=f.default)
-        else:
-            kind = {"int": int, "float": float}.get(f.type.split(" ")[0], str)
-            parser.add_argument(flag, type=kind, default=f.default)
+    from ..arguments import Parser, add_dataclass_flags
+
+    parser = Parser(prog="python -m gnncoord.seed_learners.ppo_mlp", description=__doc__.splitlines()[0])
+    add_dataclass_flags(parser, Args)
     return Args(**vars(parser.parse_args(argv)))
 
 
 def main(argv: list[str] | None = None) -> None:
+    import sys
+
+    from ..arguments import UsageError
     from ..instance import load_instances
 
-    args = parse_args(argv)
+    try:
+        args = parse_args(argv)
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     instance = load_instances(args.instance)[0] if args.instance else None
     agent, stats = train(args, instance)
     print({k: v for k, v in stats.items()})

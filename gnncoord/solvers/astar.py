@@ -62,14 +62,9 @@ from dataclasses import dataclass
 
 from ..instance import Instance
 from .base import PROOF_TOLERANCE, SolveResult, finish, walk_plan
-from .bounds import (  # noqa: F401
-    agent_heuristics,
-    baseline_lower_bound,
-    heuristic_weights,
-    joint_heuristic,
-    separation_bound,
-)
+from .bounds import agent_heuristics, baseline_lower_bound, separation_bound
 from .clock import NO_DEADLINE, BudgetExceeded, Deadline
+from .tables import goal_classes
 
 DEFAULT_MEMORY_BUDGET = 4 * 2**30
 #: Estimated bytes held per search entry, from CPython object sizes and checked against the peak
@@ -93,16 +88,6 @@ SECONDS_PER_MOVE_ENTRY = 0.5e-6
 #: Seconds per agent position written into a successor state (a list copy and a tuple; optimistic,
 #: ~6 ns on the dev box): an expansion of N agents writes (sum of degrees) x N of them.
 SECONDS_PER_POSITION = 3e-9
-
-
-def goal_classes(inst: Instance, symmetry: bool = True) -> list[list[int]]:
-    """Agents grouped by goal (first-appearance order); singletons without ``symmetry``."""
-    if not symmetry:
-        return [[k] for k in range(inst.num_agents)]
-    groups: dict[int, list[int]] = {}
-    for k, g in enumerate(inst.goals):
-        groups.setdefault(g, []).append(k)
-    return list(groups.values())
 
 
 class SearchModel:

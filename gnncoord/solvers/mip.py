@@ -117,7 +117,7 @@ from ..instance import Instance
 from .anytime import Incumbent, validate_time_limit
 from .base import SolveResult, walk_plan
 from .clock import NO_DEADLINE, BudgetExceeded, Deadline
-from .tables import nominal_shortest_paths, path_from_row
+from .tables import goal_classes, nominal_shortest_paths, path_from_row
 
 #: A model with more variables than this is not built.
 MAX_VARIABLES = 2_000_000
@@ -156,13 +156,6 @@ def _scaled(value: float, scale: int) -> int:
     return int(round(x)) if _near_int(x) else math.floor(x)
 
 
-def _goal_classes(inst: Instance) -> list[list[int]]:
-    groups: dict[int, list[int]] = {}
-    for k, g in enumerate(inst.goals):
-        groups.setdefault(g, []).append(k)
-    return list(groups.values())
-
-
 class _Tables:
     """Per-instance data: integer costs, distances, classes; independent of the horizon."""
 
@@ -196,7 +189,7 @@ class _Tables:
         self.arcs = [(self.eu[i], self.ev[i], i) for i in range(len(self.c))] + \
                     [(self.ev[i], self.eu[i], i) for i in range(len(self.c))]
 
-        self.classes = _goal_classes(inst)
+        self.classes = goal_classes(inst)
         goals = [inst.goals[cls[0]] for cls in self.classes]
         starts = sorted(set(inst.starts))
         sources = sorted(set(goals) | set(starts))

@@ -26,6 +26,17 @@ SCIPY_FROM_NODES = 2_000
 ROWS_PER_CHECK = 2**18
 
 
+def goal_classes(inst: Instance, symmetry: bool = True) -> list[list[int]]:
+    """Agents grouped by goal (first-appearance order): agents with one goal are interchangeable and share
+    one distance table; singletons without ``symmetry``."""
+    if not symmetry:
+        return [[k] for k in range(inst.num_agents)]
+    groups: dict[int, list[int]] = {}
+    for k, g in enumerate(inst.goals):
+        groups.setdefault(g, []).append(k)
+    return list(groups.values())
+
+
 def cost_graph(inst: Instance, costs: np.ndarray | None = None) -> csr_matrix:
     """The EG as a scipy CSR matrix, both directions of every edge weighted by ``costs`` (default nominal).
 

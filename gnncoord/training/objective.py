@@ -37,6 +37,25 @@ class PPOHyperparameters:
     """Stop an update's epochs early once the approximate KL exceeds this; None = never."""
 
 
+def generalised_advantages(rewards: torch.Tensor, values: torch.Tensor, next_value: torch.Tensor,
+                           ended: torch.Tensor, gamma: float, gae_lambda: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """GAE over a ``(T, E)`` rollout: ``(advantages, returns)``.
+
+    ``ended[t]`` is 1 where the episode ended at step ``t`` (the slot restarted, so step ``t`` does not
+    bootstrap from ``t + 1``); ``next_value`` is the value of the state after the rollout.
+    """
+    T = len(rewards)
+    advantages = torch.zeros_like(rewards)
+    last_gae = torch.zeros_like(next_value)
+    for t in reversed(range(T)):
+        following = next_value if t == T - 1 else values[t + 1]
+        not_done = 1.0 - ended[t]
+        delta = rewards[t] + gamma * following * not_done - values[t]
+        last_gae = delta + gamma * gae_lambda * not_done * last_gae
+        advantages[t] = last_gae
+    return advantages, advantages + values
+
+
 def clipped_ppo_loss(new_logprob: torch.Tensor, old_logprob: torch.Tensor, advantages: torch.Tensor,
                      new_value: torch.Tensor, old_value: torch.Tensor, returns: torch.Tensor, entropy: torch.Tensor,
                      args) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:

@@ -35,7 +35,13 @@ from ..policy.features import build_batch, concat_batches
 from ..policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from ..reward import RewardConfig
 from .cost_signal import TRUNCATION_MODES, CostSignal
-from .objective import PPOHyperparameters, clipped_ppo_loss, explained_variance, gradient_step
+from .objective import (
+    PPOHyperparameters,
+    clipped_ppo_loss,
+    explained_variance,
+    generalised_advantages,
+    gradient_step,
+)
 
 #: What a curriculum stage may change: the training distribution, nothing else.
 CURRICULUM_KEYS = ("min_nodes", "max_nodes", "min_agents", "max_agents", "densities", "generator_options")
@@ -264,7 +270,7 @@ def evaluate_sets(policy: GNNPolicy, sets: dict[str, list]) -> dict[str, tuple[f
 
 def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.Generator,
                generator: torch.Generator, progress) -> None:
-    """Behaviour cloning on astar plans, then ``dagger_rounds`` rounds of DAgger (see gnncoord.imitation)."""
+    """Behaviour cloning on astar plans, then ``dagger_rounds`` rounds of DAgger (see :mod:`gnncoord.training.imitation`)."""
     from . import imitation
 
     reward = args.value_signal()
@@ -446,16 +452,7 @@ def train(args: Args, resume: bool = False) -> Path:
             next_value = policy(batch.to(device))
             next_value = next_value.cpu()
 
-        # GAE: an episode that ended at step t does not bootstrap from t + 1 (its slot restarted).
-        advantages = torch.zeros_like(rewards)
-        last_gae = torch.zeros(args.num_envs)
-        for t in reversed(range(args.num_steps)):
-            following = next_value if t == args.num_steps - 1 else values[t + 1]
-            not_done = 1.0 - dones[t]
-            delta = rewards[t] + args.discount * following * not_done - values[t]
-            last_gae = delta + args.discount * args.gae_lambda * not_done * last_gae
-            advantages[t] = last_gae
-        returns = advantages + values
+        advantages, returns = generalised_advantages(rewards, values, next_value, dones, args.discount, args.gae_lambda)
 
         policy.train()
         steps_per_minibatch = max(1, args.num_steps // args.num_minibatches)
