@@ -461,6 +461,172 @@ def train(args: Args, instance: Instance | None = None) -> tuple[Agent, dict]:
         return run_training(args, instance)
 
 
+class Rollouts:
+    """The env copies, their rollout storage and the state carried between rollouts (CleanRL's buffers).
+
+    Masks are stored so that the update scores actions against the same valid sets. Episodes that begin
+    on the instance's starts (not on an exploring start) are the ones the curves describe and the ones
+    self-imitation ranks."""
+
+    def __init__(self, args: Args, instance: Instance | None, envs: list, agent: Agent, rng: np.random.Generator,
+                 sil_buffer: SelfImitationBuffer | None):
+        self.args, self.envs, self.agent, self.rng, self.sil_buffer = args, envs, agent, rng, sil_buffer
+        T, E = args.num_steps, args.num_envs
+        self.n, self.N = envs[0].instance.num_nodes, envs[0].instance.num_agents
+        n, N = self.n, self.N
+        self.obs_size = envs[0].observation_space.shape[0]
+        self.obs = torch.zeros((T, E, self.obs_size))
+        self.masks = torch.zeros((T, E, N, n + 1), dtype=torch.bool)
+        self.actions = torch.zeros((T, E, N), dtype=torch.long)
+        self.positions = torch.zeros((T, E, N), dtype=torch.long)
+        self.log_probs, self.rewards, self.dones, self.values = (torch.zeros((T, E)) for _ in range(4))
+        self.single_goals = np.asarray(instance.goals) if instance is not None else None
+        self.from_start = [True] * E  # whether each copy's episode began on the instance's starts
+        self.running_episodes: list[list] = [[] for _ in range(E)]  # this episode's steps so far, per copy
+        self.potential = GoalDistancePotential()
+        self.next_obs = torch.from_numpy(np.stack([self.reset_env(e) for e in range(E)]))
+        self.next_mask = torch.from_numpy(np.stack([env.action_masks() for env in envs]))
+        self.next_positions = torch.from_numpy(np.stack([env.positions for env in envs]))
+        self.next_done = torch.zeros(E)
+        self.episode_returns, self.episode_costs, self.episode_success = [], [], []
+        self.env_steps = 0
+
+    def reset_env(self, e: int) -> np.ndarray:
+        args, env, n = self.args, self.envs[e], self.n
+        if self.single_goals is None:  # multi-EG: draw the EG first, then maybe a random state of it
+            obs = env.reset()[0]
+            start = exploring_start(self.rng, n, np.asarray(env.instance.goals), args.multi_exploring_starts)
+            self.from_start[e] = start is None
+            if start is None:
+                return obs
+            return env.reset(options={"instance": env.instance, "positions": start})[0]
+        start = exploring_start(self.rng, n, self.single_goals, args.exploring_starts)
+        self.from_start[e] = start is None
+        return env.reset(options=None if start is None else {"positions": start})[0]
+
+    def collect(self, deadline: float) -> bool:
+        """Fill the storage with ``num_steps`` steps of every copy (counted in ``env_steps``); False when
+        ``deadline`` passed first (a partial rollout is no batch)."""
+        args, agent = self.args, self.agent
+        for step in range(args.num_steps):
+            if time.perf_counter() > deadline:
+                return False
+            self.env_steps += args.num_envs
+            self.obs[step], self.masks[step], self.dones[step] = self.next_obs, self.next_mask, self.next_done
+            self.positions[step] = self.next_positions
+            with torch.no_grad():
+                action, log_prob, _, value = agent.get_action_and_value(self.next_obs, self.next_mask,
+                                                                        positions=self.next_positions)
+            self.actions[step], self.log_probs[step], self.values[step] = action, log_prob, value
+            self.rewards[step] = torch.from_numpy(self.step_envs(action)).float()
+        return True
+
+    def step_envs(self, action: torch.Tensor) -> np.ndarray:
+        """One step of every copy (resetting the ones that end); the rewards, time-outs bootstrapped."""
+        args, E = self.args, self.args.num_envs
+        rewards, dones, observations, masks, truncated_obs = np.zeros(E), np.zeros(E), [], [], {}
+        for e, env in enumerate(self.envs):
+            phi_before = self.potential(env) if args.potential_shaping else 0.0
+            o, r, terminated, truncated, info = env.step(action[e].numpy())
+            if args.potential_shaping:
+                r += args.gamma * self.potential(env) - phi_before  # phi is 0 on the goals
+            rewards[e], dones[e] = r, terminated or truncated
+            if self.sil_buffer is not None and self.from_start[e]:  # only episodes from the starts are ranked
+                self.running_episodes[e].append((self.next_obs[e], self.next_mask[e], self.next_positions[e],
+                                                 action[e], r))
+                if terminated:
+                    self.sil_buffer.add(self.running_episodes[e])
+                if terminated or truncated:
+                    self.running_episodes[e] = []
+            if (terminated or truncated) and self.from_start[e]:  # curves describe the task, not the exploration
+                self.episode_returns.append(info["episode_return"])
+                self.episode_success.append(info["is_success"])
+                if info["is_success"]:
+                    self.episode_costs.append(info["episode_team_cost"])
+            if terminated or truncated:
+                if truncated and not terminated:
+                    truncated_obs[e] = o
+                o = self.reset_env(e)
+            observations.append(o)
+            masks.append(env.action_masks())
+        if truncated_obs:
+            # A time-out is not a terminal state: bootstrap with the value of where it stopped.
+            with torch.no_grad():
+                final_values = self.agent.get_value(torch.from_numpy(np.stack(list(truncated_obs.values()))))
+            for e, v in zip(truncated_obs, final_values.tolist()):
+                rewards[e] += args.gamma * v
+        self.next_obs = torch.from_numpy(np.stack(observations))
+        self.next_mask = torch.from_numpy(np.stack(masks))
+        self.next_positions = torch.from_numpy(np.stack([env.positions for env in self.envs]))
+        self.next_done = torch.from_numpy(dones).float()
+        return rewards
+
+    def batch(self) -> dict:
+        """The rollout as one flat batch with its advantages and returns.
+
+        GAE is bootstrapped from the state after the rollout; ``dones[t]`` (CleanRL's) marks step t as an
+        episode's first, so the episode of step t ended there when ``dones[t + 1]`` is set."""
+        args, N, n = self.args, self.N, self.n
+        size = args.num_steps * args.num_envs
+        with torch.no_grad():
+            next_value = self.agent.get_value(self.next_obs)
+            ended = torch.cat([self.dones[1:], self.next_done[None]])
+            advantages, returns = generalised_advantages(self.rewards, self.values, next_value, ended, args.gamma,
+                                                         args.gae_lambda)
+        return {"obs": self.obs.reshape(size, self.obs_size), "masks": self.masks.reshape(size, N, n + 1),
+                "actions": self.actions.reshape(size, N), "positions": self.positions.reshape(size, N),
+                "log_probs": self.log_probs.reshape(-1), "advantages": advantages.reshape(-1),
+                "returns": returns.reshape(-1), "values": self.values.reshape(-1)}
+
+    def finished_episodes(self) -> tuple[list, list, list]:
+        """The returns, costs (of successes) and successes of the episodes from the starts since the last call."""
+        out = self.episode_returns, self.episode_costs, self.episode_success
+        self.episode_returns, self.episode_costs, self.episode_success = [], [], []
+        return out
+
+
+def make_writer(args: Args, instance: Instance | None, n: int, N: int):
+    """A TensorBoard writer under ``args.log_dir`` named after the env (None without a log dir)."""
+    if args.log_dir is None:
+        return None
+    from torch.utils.tensorboard import SummaryWriter
+
+    family = {"seed": "seeddist", "ladder": "ladder"}.get(args.distribution, args.density)
+    env_name = f"single-{instance.name or f'n{n}'}" if instance is not None else f"multi-n{n}-N{N}-{family}"
+    env_name = "".join(c if c.isalnum() or c in "-_." else "_" for c in env_name)
+    writer = SummaryWriter(f"{args.log_dir}/{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
+    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(
+        f"|{k}|{v}|" for k, v in dataclasses.asdict(args).items()))
+    return writer
+
+
+def log_update(writer, step: int, optimizer, episodes: tuple[list, list, list], stats: dict, greedy, sps: int) -> None:
+    """CleanRL's TensorBoard tags: ``charts/`` for the run (and the greedy rollout), ``losses/`` for the update."""
+    episode_returns, episode_costs, episode_success = episodes
+    writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], step)
+    if episode_returns:
+        writer.add_scalar("charts/episodic_return", float(np.mean(episode_returns)), step)
+        writer.add_scalar("charts/success_rate", float(np.mean(episode_success)), step)
+    if episode_costs:
+        writer.add_scalar("charts/episodic_team_cost", float(np.mean(episode_costs)), step)
+    if greedy is not None:
+        writer.add_scalar("charts/greedy_return", greedy[0], step)
+        writer.add_scalar("charts/greedy_reached", float(greedy[1]), step)
+    for key in ("value_loss", "policy_loss", "entropy", "old_approx_kl", "approx_kl", "clipfrac",
+                "explained_variance", "sil_loss", "sil_active"):
+        if key in stats:
+            writer.add_scalar(f"losses/{key}", stats[key], step)
+    writer.add_scalar("charts/SPS", sps, step)
+
+
+def converged(args: Args, iteration: int, greedy_history: list[tuple[float, bool]]) -> bool:
+    """The stopping rule: the last ``stop_window`` greedy rollouts all reached the goals with returns within
+    ``stop_tolerance`` of each other (after at least ``min_updates`` updates)."""
+    window = greedy_history[-args.stop_window:]
+    return (iteration >= args.min_updates and len(window) == args.stop_window and all(r for _, r in window)
+            and max(g for g, _ in window) - min(g for g, _ in window) < args.stop_tolerance)
+
+
 def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     """The CleanRL loop: collect a rollout, GAE, PPO update, log, check the stopping rule."""
     started = time.perf_counter()
@@ -474,157 +640,45 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     eval_env = TeamCoordEnv(instance, "positions", max_steps=args.max_steps,
                             reward=envs[0].reward_config) if instance is not None else None
     n, N = envs[0].instance.num_nodes, envs[0].instance.num_agents
-    obs_size = envs[0].observation_space.shape[0]
-    agent = Agent(obs_size, N, n + 1, args.hidden_size, args.autoregressive)
-    potential = GoalDistancePotential()
+    agent = Agent(envs[0].observation_space.shape[0], N, n + 1, args.hidden_size, args.autoregressive)
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
-
-    writer = None
-    if args.log_dir is not None:
-        from torch.utils.tensorboard import SummaryWriter
-
-        family = {"seed": "seeddist", "ladder": "ladder"}.get(args.distribution, args.density)
-        env_name = f"single-{instance.name or f'n{n}'}" if instance is not None else f"multi-n{n}-N{N}-{family}"
-        env_name = "".join(c if c.isalnum() or c in "-_." else "_" for c in env_name)
-        writer = SummaryWriter(f"{args.log_dir}/{env_name}__{args.exp_name}__{args.seed}__{int(time.time())}")
-        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(
-            f"|{k}|{v}|" for k, v in dataclasses.asdict(args).items()))
-
-    # Rollout storage; masks are stored so the update scores actions against the same valid sets.
-    T, E = args.num_steps, args.num_envs
-    obs_buf = torch.zeros((T, E, obs_size))
-    mask_buf = torch.zeros((T, E, N, n + 1), dtype=torch.bool)
-    action_buf = torch.zeros((T, E, N), dtype=torch.long)
-    position_buf = torch.zeros((T, E, N), dtype=torch.long)
-    log_prob_buf, reward_buf, done_buf, value_buf = (torch.zeros((T, E)) for _ in range(4))
-
-    single_goals = np.asarray(instance.goals) if instance is not None else None
-    from_start = [True] * E  # whether each copy's episode began on the instance's starts
-
-    def reset_env(e: int) -> np.ndarray:
-        if single_goals is None:  # multi-EG: draw the EG first, then maybe a random state of it
-            obs = envs[e].reset()[0]
-            start = exploring_start(rng, n, np.asarray(envs[e].instance.goals), args.multi_exploring_starts)
-            from_start[e] = start is None
-            if start is None:
-                return obs
-            return envs[e].reset(options={"instance": envs[e].instance, "positions": start})[0]
-        start = exploring_start(rng, n, single_goals, args.exploring_starts)
-        from_start[e] = start is None
-        return envs[e].reset(options=None if start is None else {"positions": start})[0]
-
-    next_obs = torch.from_numpy(np.stack([reset_env(e) for e in range(E)]))
-    next_mask = torch.from_numpy(np.stack([env.action_masks() for env in envs]))
-    next_positions = torch.from_numpy(np.stack([env.positions for env in envs]))
-    next_done = torch.zeros(E)
-    batch_size = T * E
-    num_iterations = max(1, args.total_timesteps // batch_size)
-    global_step, greedy_history, stop_reason = 0, [], "total_timesteps"
-    best_plan, best_cost = None, math.inf  # cheapest greedy plan that reached the goals (single-EG)
-    episode_returns, episode_costs, episode_success = [], [], []
+    writer = make_writer(args, instance, n, N)
     sil_buffer = SelfImitationBuffer(args.sil_episodes, args.gamma) if args.self_imitation and instance is not None else None
-    running_episodes: list[list] = [[] for _ in range(E)]  # this episode's steps so far, per env copy
+    rollouts = Rollouts(args, instance, envs, agent, rng, sil_buffer)
+
+    num_iterations = max(1, args.total_timesteps // (args.num_steps * args.num_envs))
+    greedy_history, stop_reason = [], "total_timesteps"
+    best_plan, best_cost = None, math.inf  # cheapest greedy plan that reached the goals (single-EG)
     stats: dict = {}
     updates = 0
     for iteration in range(1, num_iterations + 1):
         if args.anneal_lr:
             optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1.0) / num_iterations) * args.learning_rate
-
-        out_of_time = False
-        for step in range(T):
-            if time.perf_counter() > deadline:
-                out_of_time = True
-                break
-            global_step += E
-            obs_buf[step], mask_buf[step], done_buf[step] = next_obs, next_mask, next_done
-            position_buf[step] = next_positions
-            with torch.no_grad():
-                action, log_prob, _, value = agent.get_action_and_value(next_obs, next_mask, positions=next_positions)
-            action_buf[step], log_prob_buf[step], value_buf[step] = action, log_prob, value
-            rewards, dones, observations, masks, truncated_obs = np.zeros(E), np.zeros(E), [], [], {}
-            for e, env in enumerate(envs):
-                phi_before = potential(env) if args.potential_shaping else 0.0
-                o, r, terminated, truncated, info = env.step(action[e].numpy())
-                if args.potential_shaping:
-                    r += args.gamma * potential(env) - phi_before  # phi is 0 on the goals
-                rewards[e], dones[e] = r, terminated or truncated
-                if sil_buffer is not None and from_start[e]:  # only episodes from the starts are ranked
-                    running_episodes[e].append((next_obs[e], next_mask[e], next_positions[e], action[e], r))
-                    if terminated:
-                        sil_buffer.add(running_episodes[e])
-                    if terminated or truncated:
-                        running_episodes[e] = []
-                if (terminated or truncated) and from_start[e]:  # curves describe the task, not the exploration
-                    episode_returns.append(info["episode_return"])
-                    episode_success.append(info["is_success"])
-                    if info["is_success"]:
-                        episode_costs.append(info["episode_team_cost"])
-                if terminated or truncated:
-                    if truncated and not terminated:
-                        truncated_obs[e] = o
-                    o = reset_env(e)
-                observations.append(o)
-                masks.append(env.action_masks())
-            if truncated_obs:
-                # A time-out is not a terminal state: bootstrap with the value of where it stopped.
-                with torch.no_grad():
-                    final_values = agent.get_value(torch.from_numpy(np.stack(list(truncated_obs.values()))))
-                for e, v in zip(truncated_obs, final_values.tolist()):
-                    rewards[e] += args.gamma * v
-            reward_buf[step] = torch.from_numpy(rewards).float()
-            next_obs = torch.from_numpy(np.stack(observations))
-            next_mask = torch.from_numpy(np.stack(masks))
-            next_positions = torch.from_numpy(np.stack([env.positions for env in envs]))
-            next_done = torch.from_numpy(dones).float()
-        if out_of_time:  # a partial rollout is no batch: no update
+        complete = rollouts.collect(deadline)
+        global_step = rollouts.env_steps
+        if not complete:
             stop_reason = "time_limit"
             break
-
-        # GAE bootstrapped from the state after the rollout; ``done_buf[t]`` (CleanRL's) marks step t as an
-        # episode's first, so the episode of step t ended there when ``done_buf[t + 1]`` is set.
-        with torch.no_grad():
-            next_value = agent.get_value(next_obs)
-            ended = torch.cat([done_buf[1:], next_done[None]])
-            advantages, returns = generalised_advantages(reward_buf, value_buf, next_value, ended, args.gamma,
-                                                         args.gae_lambda)
-
-        batch = {"obs": obs_buf.reshape(batch_size, obs_size), "masks": mask_buf.reshape(batch_size, N, n + 1),
-                 "actions": action_buf.reshape(batch_size, N), "positions": position_buf.reshape(batch_size, N),
-                 "log_probs": log_prob_buf.reshape(-1),
-                 "advantages": advantages.reshape(-1), "returns": returns.reshape(-1),
-                 "values": value_buf.reshape(-1)}
-        stats = ppo_update(agent, optimizer, batch, args, rng, deadline)
+        stats = ppo_update(agent, optimizer, rollouts.batch(), args, rng, deadline)
         updates += 1
         if sil_buffer is not None:
             stats.update(self_imitation_update(agent, optimizer, sil_buffer, args))
 
+        greedy = None
         if eval_env is not None:
             greedy_plan, greedy_return, reached = greedy_rollout(agent, eval_env, deadline=limit)
-            greedy_history.append((greedy_return, reached))
+            greedy = (greedy_return, reached)
+            greedy_history.append(greedy)
             if reached and (cost := replay(instance, greedy_plan).cost) < best_cost:
                 best_plan, best_cost = greedy_plan, cost
             stats.update(greedy_return=greedy_return, greedy_reached=float(reached))
+        episodes = rollouts.finished_episodes()
         if writer is not None:
-            writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], global_step)
-            if episode_returns:
-                writer.add_scalar("charts/episodic_return", float(np.mean(episode_returns)), global_step)
-                writer.add_scalar("charts/success_rate", float(np.mean(episode_success)), global_step)
-            if episode_costs:
-                writer.add_scalar("charts/episodic_team_cost", float(np.mean(episode_costs)), global_step)
-            if eval_env is not None:
-                writer.add_scalar("charts/greedy_return", greedy_return, global_step)
-                writer.add_scalar("charts/greedy_reached", float(reached), global_step)
-            for key in ("value_loss", "policy_loss", "entropy", "old_approx_kl", "approx_kl", "clipfrac",
-                        "explained_variance", "sil_loss", "sil_active"):
-                if key in stats:
-                    writer.add_scalar(f"losses/{key}", stats[key], global_step)
-            writer.add_scalar("charts/SPS", int(global_step / (time.perf_counter() - started)), global_step)
-        stats.update(success_rate=float(np.mean(episode_success)) if episode_success else 0.0)
-        episode_returns, episode_costs, episode_success = [], [], []
+            log_update(writer, global_step, optimizer, episodes, stats, greedy,
+                       int(global_step / (time.perf_counter() - started)))
+        stats.update(success_rate=float(np.mean(episodes[2])) if episodes[2] else 0.0)
 
-        window = greedy_history[-args.stop_window:]
-        if (iteration >= args.min_updates and len(window) == args.stop_window and all(r for _, r in window)
-                and max(g for g, _ in window) - min(g for g, _ in window) < args.stop_tolerance):
+        if converged(args, iteration, greedy_history):
             stop_reason = "converged"
             break
         if time.perf_counter() > deadline:
@@ -633,7 +687,7 @@ def run_training(args: Args, instance: Instance | None) -> tuple[Agent, dict]:
     if writer is not None:
         writer.close()
     stats.setdefault("success_rate", 0.0)  # (no update at all: the limit passed during the first rollout)
-    stats.update(iterations=updates, global_step=global_step, stop=stop_reason,
+    stats.update(iterations=updates, global_step=rollouts.env_steps, stop=stop_reason,
                  train_time_s=time.perf_counter() - started, best_plan=best_plan, best_cost=best_cost)
     return agent, stats
 

@@ -5,110 +5,19 @@ bound, and ``optimal`` only when the two meet. The naive plan is the first incum
 always exists; CP-SAT's solutions are decoded, replayed and offered to the
 :class:`~gnncoord.solvers.anytime.Incumbent` as they come (its trace records them).
 
-The model at horizon ``T``
---------------------------
-**Aggregated flows per goal class.** Agents that share a goal are interchangeable (the step rule
-looks only at where agents stand, the objective only at where each one ends: ``astar``'s module
-docstring), so a goal class ``C`` of ``|C|`` agents is one integer flow. For every step
-``t = 0..T-1``: ``x[C, u->v, t]`` agents of ``C`` move along the directed edge ``u->v``,
-``stay[C, v, t]`` stay and ``sup[C, v, t]`` support at ``v``. Conservation: the class's count at
-``v`` at time ``t`` (its starts at ``t = 0``, else the previous step's in-moves + stays + supports
-at ``v``) equals the out-moves + stays + supports at ``v`` in step ``t``.
-
-**Support.** On a risky edge with ``c~_e < c_e`` (a *useful* one; ``N >= 2``) a traversal is split
-into a nominal and a reduced part, ``x = x_nom + x_red``, and in every step
-``sum_{C, both directions} x_red[e, t] <= (N - 1) * sum_{z in Z_e} sum_C sup[C, z, t]``. A mover
-never supports in the same step, so a supporter is always another agent; one supporter covers
-every traversal it can support, and a step with a supporter has at most ``N - 1`` movers, so the
-factor ``N - 1`` cuts off no real step. Supports are modelled only on the support nodes of useful
-edges (a support anywhere else pays ``c'`` for nothing: a stay is never worse). Step cost:
-``sum c_e x_nom + c~_e x_red + c' sum sup``.
-
-**Non-empty steps.** ``done[t]`` (monotone in ``t``) says that every agent stands on its goal and
-stays there in step ``t``; while not done, every step must move at least one agent.
-*Valid:* dropping a step in which nobody moves leaves every position unchanged and saves its
-supports, so some optimal plan has no empty step (and visits no joint state twice: cutting a cycle
-costs nothing either).
-
-**Terminal term.** A plan may need more than ``T`` steps, so the objective is the cost of the
-first ``T`` steps plus ``sum_{C, v} cnt[C, v, T] * h_C(v)``, ``h_C`` the baseline cost-to-go of
-:mod:`.bounds` (``w_e = min(c_e, c~_e + c'/(N - 1))``, 0 at the goal).
-
-Why this is a lower bound, and why the non-empty steps are needed
------------------------------------------------------------------
-*Lower bound for every T.* Take an optimal plan with no empty step, of ``L`` steps. If
-``L <= T``, it is a solution of the model (``done`` from ``L`` on) whose objective is its cost.
-If ``L > T``, its first ``T`` steps are a solution (each moves someone) whose objective is their
-cost plus ``h`` of the joint position at ``T``, at most the cost of the rest of the plan (the
-baseline bound from that position, :mod:`.bounds`). Either way ``model optimum <= OPT``, and so is
-any dual bound CP-SAT proves.
-
-*Without the non-empty rule the model would prove nothing:* ``h`` is consistent (a step costs at
-least the ``h`` it removes), so every solution has objective ``>= h(starts)`` and "everyone stays
-``T`` steps" attains it: the optimum would always equal the baseline bound. With it, a solution
-that is not done by ``T`` has ``T`` steps with a mover each; a step costs at least the sum of
-``w_e`` over its movers (the baseline-bound argument, which holds for the model's coefficients),
-so its objective is at least ``T * w_min``.
-
-*When the bound is exact.* (a) If ``T * w_min >= UB`` (the incumbent's cost), every solution not
-done by ``T`` costs ``>= UB >= OPT`` and every done one is a real plan (cost ``>= OPT`` with an
-exact integer scale, below), so the model's optimum equals ``OPT``: ``T_w = ceil(UB / w_min)``
-(when ``w_min > 0``). (b) An optimal plan with no repeated joint state (up to permuting
-interchangeable agents) has at most ``S - 1`` steps, ``S = prod_C multiset-count(n, |C|)``; for
-``T >= T_s = S - 1`` the model *forces* every agent onto its goal at ``T`` (no terminal term
-needed) and is exact. This covers the case
-``w_min = 0`` on small instances (``c~_e = 0`` with free support).
-
-**Horizon and iterative deepening.** ``T_0 = ceil(1.5 * H) + 2`` (:data:`FIRST_HORIZON_FACTOR`),
-``H`` the largest hop count of an agent's ``w``-shortest path, capped at ``T* = min(T_w, T_s)``.
-After an ``OPTIMAL`` solve whose plan does not meet the bound, ``T`` doubles (capped at ``T*``,
-recomputed from the improved incumbent); each solve's dual bound is raised on the incumbent. A
-solve stopped by the time limit ends the run with the best plan and the best bound.
-
-**Pruning by the incumbent.** An agent of class ``C`` whose walk uses node ``v`` (or edge ``u->v``)
-adds at least ``min_s d_w(s, v) + h_C(v) - h_C(s)`` (or ``... d_w(s, u) + w_uv + h_C(v) ...``) to
-the baseline bound ``LB_0`` (every step cost is at least its movers' ``w``, the terminal is ``h``),
-so such variables are only created where ``LB_0 +`` that excess ``<= UB``, and at step ``t`` only
-on the nodes the class can reach from its starts in ``t`` moves along the arcs kept. The
-restricted optimum ``z`` then proves ``min(z, UB)``, which is what is recorded. The model also
-carries the redundant cut ``objective >= LB_0`` (true of every solution, ``h`` being consistent).
-
-From a solution to a plan
--------------------------
-Step by step, the agents of class ``C`` standing on ``v`` are handed the out-moves, supports and
-stays counted at ``v`` (any assignment: they are interchangeable); move = target node, stay = own
-node, support = ``n`` (SPEC section 2). The plan stops at the first ``done`` step; then every agent
-not on its goal walks its nominal shortest path (all at once, nobody supports). The nominal tails
-cost ``>= h``, so the replay of an optimal solution's plan costs at least its objective, and exactly
-that when everyone is done by ``T``. (A non-optimal solution may leave a traversal nominal while a
-supporter stands on ``Z_e``; the replay then charges ``c~_e``, as the step rule says.) A reduced
-traversal without a supporter on ``Z_e``, or a replay that differs from the cost the decoded flows
-predict, is a bug and raises. Empty steps and joint-state cycles are cut before
-the plan is offered.
-
-**Integer costs.** CP-SAT needs integer coefficients: costs are multiplied by the smallest
-``10^k``, ``k <= 6``, that makes every ``c_e``, ``c~_e`` and ``c'`` integral (relative slack
-``1e-12``); ``c'/(N - 1)`` is floored and ``h`` / ``d_w`` are integer Dijkstra on the scaled ``w``.
-When no such ``k`` exists the scale is ``10^6`` and every coefficient is floored: the model only
-under-estimates, so ``bound / scale`` stays a proof (and optimality is proved only when a plan's
-replayed cost meets it). Reported costs are always replays, never model objectives.
-
-**Time.** Everything counts against the limit (OR-Tools' import, tables, building, solving,
-decoding): a model is not built when its estimated size exceeds :data:`MAX_VARIABLES` or its
-estimated build time half of what is left, the build watches the clock, and CP-SAT gets what is
-left before the incumbent's deadline minus a small margin. CP-SAT runs with ``num_workers``
-threads (default 1) and ``random_seed = seed``; see :data:`DEFAULT_CPSAT_PARAMETERS`.
-
-**What it proves in practice.** Short horizons rarely prove more than the baseline bound (the
-model can spend ``T`` steps on moves that cost exactly their ``w``); the bound beats the baseline
-when an ``OPTIMAL`` solve at a horizon with room for the optimal plan proves it, which happens on
-small instances. Its plans come from CP-SAT's search started from the naive plan.
+The model, in brief: one integer flow per goal class over ``T`` time steps (moves, stays and supports),
+reduced traversals covered by supporters on the edge's support nodes, every step moving someone until
+everyone is done, and the baseline cost-to-go as the terminal term, so that the model's optimum (and
+any dual bound CP-SAT proves) is a lower bound on the team's optimum at every horizon; the horizon
+deepens until the bound is exact. Costs are scaled to integers (floored where they cannot be, so the
+bound stays a proof). ``docs/mip_model.md`` states the model and proves each of these claims.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -125,7 +34,7 @@ MAX_VARIABLES = 2_000_000
 BUILD_SECONDS_PER_VARIABLE = 15e-6
 #: Largest power of ten tried for an exact integer scale.
 MAX_SCALE_EXPONENT = 6
-#: ``T_0 = ceil(FIRST_HORIZON_FACTOR * H) + 2`` (module docstring).
+#: ``T_0 = ceil(FIRST_HORIZON_FACTOR * H) + 2`` (docs/mip_model.md).
 FIRST_HORIZON_FACTOR = 1.5
 #: CP-SAT parameters set on every solve (``cpsat_parameters`` overrides them). ``interleave_search``
 #: runs CP-SAT's portfolio (LNS included) deterministically inside ``num_workers`` threads, so one
@@ -154,6 +63,16 @@ def _scaled(value: float, scale: int) -> int:
     """``value * scale`` rounded when (nearly) integral, else floored: never above the true value."""
     x = float(value) * scale
     return int(round(x)) if _near_int(x) else math.floor(x)
+
+
+@dataclass
+class _StepActions:
+    """The action variables of one goal class in one step: index rows, and the variables by the node they
+    leave and the node they reach (the next step's inflow)."""
+
+    rows: list = field(default_factory=list)
+    out: dict = field(default_factory=dict)
+    arrive: dict = field(default_factory=dict)
 
 
 class _Tables:
@@ -238,7 +157,7 @@ class _Tables:
         self.nom_dist, self.nom_pred = nominal_shortest_paths(inst, sources=self.nom_sources, deadline=clock)
 
     def t_exact(self, ub: float) -> float:
-        """A horizon at which the model's optimum is the true optimum (module docstring)."""
+        """A horizon at which the model's optimum is the true optimum (docs/mip_model.md)."""
         t_w = math.ceil(ub * self.scale * (1 + 1e-12) / self.w_min) if self.w_min > 0 else math.inf
         return min(t_w, self.t_states)
 
@@ -256,120 +175,149 @@ class _Model:
 
     # ------------------------------------------------------------------ building
     def build(self, deadline: float) -> str | None:
-        """Build the model (module docstring); the reason when it is not built (size, time)."""
+        """Build the model (docs/mip_model.md); the reason when it is not built (size, time)."""
         from ortools.sat.python import cp_model
 
         tab, T = self.tab, self.T
-        N = tab.N
-        slack = self.ub * tab.scale - tab.lb0
-        slack += 1e-9 * max(1.0, abs(self.ub * tab.scale)) + 1e-6  # pruning may only be looser
-        classes = range(len(tab.classes))
-        node_ok = [(tab.a[ci] + tab.h[ci] <= slack) & np.isfinite(tab.h[ci]) for ci in classes]
-        arcs, hops = [], []  # per class: allowed arcs (u, v, e, hop(u)); hops from the starts over them
-        for ci in classes:  # a pass over the arcs per goal class: hundreds of classes on a big team
+        pruned = self._reachable_arcs(deadline)
+        if pruned is None:
+            return "time"
+        arcs, hops = pruned
+        self.estimate = self._estimated_variables(arcs, hops)
+        if self.estimate > MAX_VARIABLES:
+            return "size"
+        if self.estimate * BUILD_SECONDS_PER_VARIABLE > 0.5 * (deadline - time.perf_counter()):
+            return "time"  # it would leave CP-SAT too little of the limit to be of use
+
+        self.cp = cp_model.CpModel()
+        self._objective: tuple[list, list] = ([], [])  # variables and their coefficients
+        inflow: list[dict] = [{v: c for v, c in tab.start_count[ci].items()} for ci in range(len(tab.classes))]
+        prev_done = None
+        for t in range(T):
             if time.perf_counter() > deadline:
                 return "time"
-            a, h, ok = tab.a[ci], tab.h[ci], node_ok[ci]
+            step = self._add_step(t, arcs, hops, inflow, prev_done, deadline)
+            if step is None:
+                return "time"
+            inflow, prev_done = step
+        self._add_objective(inflow)
+        proto = self.cp.proto
+        self.num_variables, self.num_constraints = len(proto.variables), len(proto.constraints)
+        return None
+
+    def _reachable_arcs(self, deadline: float) -> tuple[list, list] | None:
+        """Per goal class, the arcs ``(u, v, e, hop(u))`` the incumbent's cost leaves room for (pruning by
+        the incumbent) and the hop counts from the class's starts over them; None once ``deadline`` passes."""
+        tab = self.tab
+        slack = self.ub * tab.scale - tab.lb0
+        slack += 1e-9 * max(1.0, abs(self.ub * tab.scale)) + 1e-6  # pruning may only be looser
+        arcs, hops = [], []
+        for ci in range(len(tab.classes)):  # a pass over the arcs per goal class: hundreds on a big team
+            if time.perf_counter() > deadline:
+                return None
+            a, h = tab.a[ci], tab.h[ci]
+            ok = (a + h <= slack) & np.isfinite(h)
             allowed = [(u, v, e) for u, v, e in tab.arcs if ok[u] and ok[v] and a[u] + tab.w_int[e] + h[v] <= slack]
             hop = _bfs(tab.n, allowed, tab.start_count[ci])
             hops.append(hop)
             arcs.append([(u, v, e, hop[u]) for u, v, e in allowed if hop[u] < math.inf])
-        support = set(tab.support_nodes)
+        return arcs, hops
+
+    def _estimated_variables(self, arcs: list, hops: list) -> int:
+        """The number of variables the model at horizon ``T`` would have (stays, supports, moves, reduced moves)."""
+        tab, T = self.tab, self.T
         estimate = 0
-        for ci in classes:
+        for ci in range(len(tab.classes)):
             hop = hops[ci]
             groups = [hop, hop[tab.support_nodes], [x[3] for x in arcs[ci]], [x[3] for x in arcs[ci] if tab.useful[x[2]]]]
             for values in groups:
                 if len(values):
                     estimate += int(np.clip(T - np.asarray(values, dtype=np.float64), 0, None).sum())
-        self.estimate = estimate
-        if estimate > MAX_VARIABLES:
-            return "size"
-        if estimate * BUILD_SECONDS_PER_VARIABLE > 0.5 * (deadline - time.perf_counter()):
-            return "time"  # it would leave CP-SAT too little of the limit to be of use
+        return estimate
 
-        model = self.cp = cp_model.CpModel()
-        new, total = model.new_int_var, cp_model.LinearExpr.sum
-        obj_vars, obj_coefs = [], []
-        inflow: list[dict] = [{v: c for v, c in tab.start_count[ci].items()} for ci in classes]
-        prev_done = None
-        for t in range(T):
+    def _new_action(self, ci: int, t: int, kind: int, u: int, v: int, e: int, coef: int, step: _StepActions):
+        """One action variable: ``kind`` agents of class ``ci`` from ``u`` to ``v`` (edge ``e``) in step ``t``."""
+        var = self.cp.new_int_var(0, self.tab.class_size[ci], "")
+        step.rows.append((var.index, kind, u, v, e))
+        self.var[(ci, t, kind, u, v)] = var
+        step.out.setdefault(u, []).append(var)
+        step.arrive.setdefault(v, []).append(var)
+        if coef:
+            self._objective[0].append(var)
+            self._objective[1].append(coef)
+        return var
+
+    def _add_step(self, t: int, arcs: list, hops: list, inflow: list[dict], prev_done, deadline: float):
+        """Step ``t``'s actions, conservation, support cover and done / non-empty rules: the next inflow
+        and ``done[t]``, or None once ``deadline`` passes."""
+        from ortools.sat.python import cp_model
+
+        tab, model, total = self.tab, self.cp, cp_model.LinearExpr.sum
+        classes = range(len(tab.classes))
+        last = t == self.T - 1
+        sup_here = {z for z in tab.support_nodes for ci in classes if hops[ci][z] <= t}
+        moves, red_by_edge, sup_by_node, tables = [], {}, {}, []
+        next_inflow: list[dict] = []
+        for ci in classes:
             if time.perf_counter() > deadline:
-                return "time"
-            last = t == T - 1
-            sup_here = {z for z in support for ci in classes if hops[ci][z] <= t}
-            moves, red_by_edge, sup_by_node, tables = [], {}, {}, []
-            next_inflow: list[dict] = [{} for _ in classes]
-            for ci in classes:
-                if time.perf_counter() > deadline:
-                    return "time"
-                size, hop, h = tab.class_size[ci], hops[ci], tab.h[ci]
-                rows: list[tuple] = []
-                out: dict[int, list] = {}
+                return None
+            hop, h = hops[ci], tab.h[ci]
+            step = _StepActions()
+            for u in np.flatnonzero(hop <= t).tolist():
+                term = int(h[u]) if last else 0
+                self._new_action(ci, t, _STAY, u, u, -1, term, step)
+                if u in sup_here:
+                    sup_by_node.setdefault(u, []).append(self._new_action(ci, t, _SUP, u, u, -1, tab.cs_int + term, step))
+            for u, v, e, hu in arcs[ci]:
+                if hu > t:
+                    continue
+                term = int(h[v]) if last else 0
+                moves.append(self._new_action(ci, t, _NOM, u, v, e, tab.cn_int[e] + term, step))
+                if tab.useful[e] and any(z in sup_here for z in tab.zs[e]):
+                    var = self._new_action(ci, t, _RED, u, v, e, tab.cr_int[e] + term, step)
+                    moves.append(var)
+                    red_by_edge.setdefault(e, []).append(var)
+            # conservation: what stands on u at time t leaves u (move, stay or support) in step t
+            if inflow[ci].keys() != step.out.keys():
+                raise AssertionError(f"mip: class {ci} at time {t}: nodes reached and nodes with actions differ")
+            for u, src in inflow[ci].items():
+                model.add(total(step.out[u]) == (src if isinstance(src, int) else total(src)))
+            tables.append(tuple(np.array([r[j] for r in step.rows], dtype=np.int64) for j in range(5)))
+            next_inflow.append(step.arrive)
+        for e, reds in red_by_edge.items():
+            sups = [var for z in tab.zs[e] for var in sup_by_node.get(z, [])]
+            model.add(total(reds) <= (tab.N - 1) * total(sups))
+        # done[t]: everyone on its goal and staying there (monotone); otherwise someone moves
+        stays = [self.var.get((ci, t, _STAY, tab.goal[ci], tab.goal[ci])) for ci in classes]
+        if all(s is not None for s in stays):
+            done = model.new_bool_var("")
+            for ci, s in zip(classes, stays):
+                model.add(s == tab.class_size[ci]).only_enforce_if(done)
+            model.add(total(moves) >= 1).only_enforce_if(~done)
+            if prev_done is not None:
+                model.add_implication(prev_done, done)
+        else:
+            if prev_done is not None:
+                raise AssertionError("mip: a goal was reachable before this step but is not now")
+            done = None
+            model.add(total(moves) >= 1)
+        self.done.append(done)
+        self.steps.append(tables)
+        return next_inflow, done
 
-                def add(k, u, v, e, coef, _ci=ci, _size=size, _rows=rows, _out=out, _nxt=next_inflow[ci], _t=t):
-                    var = new(0, _size, "")
-                    _rows.append((var.index, k, u, v, e))
-                    self.var[(_ci, _t, k, u, v)] = var
-                    _out.setdefault(u, []).append(var)
-                    _nxt.setdefault(v, []).append(var)
-                    if coef:
-                        obj_vars.append(var)
-                        obj_coefs.append(coef)
-                    return var
+    def _add_objective(self, inflow: list[dict]) -> None:
+        """The forced final positions (exact horizons), the objective and the baseline-bound cut."""
+        from ortools.sat.python import cp_model
 
-                for u in np.flatnonzero(hop <= t).tolist():
-                    term = int(h[u]) if last else 0
-                    add(_STAY, u, u, -1, term)
-                    if u in sup_here:
-                        sup_by_node.setdefault(u, []).append(add(_SUP, u, u, -1, tab.cs_int + term))
-                for u, v, e, hu in arcs[ci]:
-                    if hu > t:
-                        continue
-                    term = int(h[v]) if last else 0
-                    moves.append(add(_NOM, u, v, e, tab.cn_int[e] + term))
-                    if tab.useful[e] and any(z in sup_here for z in tab.zs[e]):
-                        var = add(_RED, u, v, e, tab.cr_int[e] + term)
-                        moves.append(var)
-                        red_by_edge.setdefault(e, []).append(var)
-                # conservation: what stands on u at time t leaves u (move, stay or support) in step t
-                if inflow[ci].keys() != out.keys():
-                    raise AssertionError(f"mip: class {ci} at time {t}: nodes reached and nodes with actions differ")
-                for u, src in inflow[ci].items():
-                    model.add(total(out[u]) == (src if isinstance(src, int) else total(src)))
-                tables.append(tuple(np.array([r[j] for r in rows], dtype=np.int64) for j in range(5)))
-            for e, reds in red_by_edge.items():
-                sups = [var for z in tab.zs[e] for var in sup_by_node.get(z, [])]
-                model.add(total(reds) <= (N - 1) * total(sups))
-            # done[t]: everyone on its goal and staying there (monotone); otherwise someone moves
-            stays = [self.var.get((ci, t, _STAY, tab.goal[ci], tab.goal[ci])) for ci in classes]
-            if all(s is not None for s in stays):
-                done = model.new_bool_var("")
-                for ci, s in zip(classes, stays):
-                    model.add(s == tab.class_size[ci]).only_enforce_if(done)
-                model.add(total(moves) >= 1).only_enforce_if(~done)
-                if prev_done is not None:
-                    model.add_implication(prev_done, done)
-                prev_done = done
-            else:
-                if prev_done is not None:
-                    raise AssertionError("mip: a goal was reachable before this step but is not now")
-                done = None
-                model.add(total(moves) >= 1)
-            self.done.append(done)
-            self.steps.append(tables)
-            inflow = next_inflow
+        tab, model, total = self.tab, self.cp, cp_model.LinearExpr.sum
         if self.forced:
-            for ci in classes:
+            for ci in range(len(tab.classes)):
                 for v, src in inflow[ci].items():
                     model.add(total(src) == (tab.class_size[ci] if v == tab.goal[ci] else 0))
-        objective = cp_model.LinearExpr.weighted_sum(obj_vars, obj_coefs)
+        objective = cp_model.LinearExpr.weighted_sum(*self._objective)
         # redundant but valid (h is consistent): every solution costs at least the baseline bound
         model.add(objective >= math.ceil(tab.lb0 - 1e-6))
         model.minimize(objective)
-        proto = model.proto
-        self.num_variables, self.num_constraints = len(proto.variables), len(proto.constraints)
-        return None
 
     # ------------------------------------------------------------------ plans <-> flows
     def hint(self, plan) -> None:
@@ -410,7 +358,7 @@ class _Model:
             self.cp.add_hint(var, values.get(var.index, 0))
 
     def decode(self, solution: np.ndarray) -> tuple[list[list[int]], float]:
-        """The plan of a solution (module docstring) and the cost its flows predict."""
+        """The plan of a solution (docs/mip_model.md) and the cost its flows predict."""
         tab, inst, n = self.tab, self.tab.inst, self.tab.n
         pos = list(inst.starts)
         plan: list[list[int]] = []
@@ -539,7 +487,7 @@ def _offer(model: _Model, incumbent: Incumbent, solution: np.ndarray) -> bool:
 def solve_mip(inst: Instance, *, time_limit: float | None = None, seed: int = 0, workers: int = 1,
               horizon: int | None = None, deepen: bool = True, cpsat_parameters: dict | None = None,
               **_ignored) -> SolveResult:
-    """Best plan of the time-expanded CP-SAT model within ``time_limit`` (module docstring).
+    """Best plan of the time-expanded CP-SAT model within ``time_limit`` (docs/mip_model.md).
 
     ``horizon`` overrides the first horizon ``T_0``; ``deepen=False`` solves that one model only.
     Raises :class:`~gnncoord.solvers.base.BudgetExceeded` only when no plan was found at all.

@@ -324,19 +324,103 @@ def minibatch_loss(policy: GNNPolicy, args: Args, batches, actions, old_logprob,
 
 
 # ---------------------------------------------------------------------- training
-def train(args: Args, resume: bool = False) -> Path:
-    """Run PPO (after the optional imitation warm start); returns the run directory."""
-    from torch.utils.tensorboard import SummaryWriter
-    from tqdm import tqdm
+@dataclass
+class Rollout:
+    """One rollout of ``num_steps`` x ``num_envs``: the state batches, the actions taken, their
+    log-probabilities and values, the training signal's rewards, where episodes ended, and the
+    episodes that finished in it."""
 
-    args.validate()
-    run_dir = Path(args.run_dir or f"runs/TeamCoord-v0__{args.exp_name}__{args.seed}__{int(time.time())}")
-    device = resolve_device(args.device)
-    torch.set_num_threads(args.torch_threads)
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
-    sample_gen = torch.Generator().manual_seed(args.seed)
+    batches: list
+    actions: list
+    logprobs: torch.Tensor
+    values: torch.Tensor
+    rewards: torch.Tensor
+    dones: torch.Tensor
+    next_value: torch.Tensor
+    episode_returns: list = field(default_factory=list)
+    episode_costs: list = field(default_factory=list)
+    episode_success: list = field(default_factory=list)
 
+
+def collect_rollout(policy: GNNPolicy, env: BatchedTeamCoordEnv, args: Args, signal: CostSignal | None,
+                    episode_return: np.ndarray, generator: torch.Generator, device) -> Rollout:
+    """Step every env ``num_steps`` times with sampled actions (``episode_return`` carries the open
+    episodes' returns across rollouts)."""
+    shape = (args.num_steps, args.num_envs)
+    out = Rollout([], [], torch.zeros(shape), torch.zeros(shape), torch.zeros(shape), torch.zeros(shape),
+                  torch.zeros(args.num_envs))
+    policy.eval()
+    for t in range(args.num_steps):
+        batch = build_batch(env.instances, team_positions(env))
+        with torch.no_grad():
+            action, logprob, _, value = evaluate_actions(policy, batch.to(device), generator=generator)
+        out.batches.append(batch)
+        out.actions.append(action.cpu())
+        out.logprobs[t], out.values[t] = logprob.cpu(), value.cpu()
+        instances, before = list(env.instances), env.positions.copy()
+        _, reward, terminated, truncated, info = env.step(to_env_actions(env, action.cpu()))
+        completion = np.zeros(args.num_envs)
+        if signal is not None:
+            reward, completion = signal.step_rewards(instances, before, info["final_positions"],
+                                                     info["team_cost"], terminated, truncated)
+            if args.truncation == "bootstrap" and truncated.any():
+                reward = reward + final_values(policy, instances, info["final_positions"], truncated, device)
+        out.rewards[t] = torch.from_numpy(reward.astype(np.float32))
+        done = terminated | truncated
+        out.dones[t] = torch.from_numpy(done.astype(np.float32))
+        episode_return += reward
+        for b in np.flatnonzero(done):
+            out.episode_returns.append(episode_return[b])
+            out.episode_costs.append(info["episode_team_cost"][b] + completion[b])
+            out.episode_success.append(bool(terminated[b]))
+            episode_return[b] = 0.0
+    with torch.no_grad():
+        out.next_value = policy(build_batch(env.instances, team_positions(env)).to(device)).cpu()
+    return out
+
+
+def ppo_update(policy: GNNPolicy, optimizer, args: Args, rollout: Rollout, advantages: torch.Tensor,
+               returns: torch.Tensor, generator: torch.Generator, device) -> dict:
+    """``update_epochs`` passes of clipped PPO over the rollout's steps in random minibatches (early stop at
+    ``target_kl``); the last minibatch's loss terms and every minibatch's clip fraction."""
+    policy.train()
+    steps_per_minibatch = max(1, args.num_steps // args.num_minibatches)
+    clipfracs, stats = [], {"kl": torch.tensor(0.0)}
+    for _epoch in range(args.update_epochs):
+        order = torch.randperm(args.num_steps, generator=generator)
+        for lo in range(0, args.num_steps, steps_per_minibatch):
+            mb = order[lo: lo + steps_per_minibatch].tolist()
+            loss, stats = minibatch_loss(
+                policy, args, [rollout.batches[t].to(device) for t in mb],
+                [rollout.actions[t].to(device) for t in mb], rollout.logprobs[mb].reshape(-1),
+                advantages[mb].reshape(-1), returns[mb].reshape(-1), rollout.values[mb].reshape(-1))
+            clipfracs.append(stats["clipfrac"].item())
+            gradient_step(optimizer, loss, policy.parameters(), args.max_grad_norm)
+        if args.target_kl is not None and stats["kl"] > args.target_kl:
+            break
+    return {**stats, "clipfracs": clipfracs}
+
+
+def log_iteration(writer, step: int, optimizer, stage_index: int, rollout: Rollout, update: dict,
+                  explained_var: float, sps: int) -> None:
+    """CleanRL's TensorBoard tags: ``charts/`` for the run, ``losses/`` for the update."""
+    writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], step)
+    writer.add_scalar("charts/curriculum_stage", stage_index, step)
+    if rollout.episode_returns:
+        writer.add_scalar("charts/episodic_return", float(np.mean(rollout.episode_returns)), step)
+        writer.add_scalar("charts/episodic_team_cost", float(np.mean(rollout.episode_costs)), step)
+        writer.add_scalar("charts/success_rate", float(np.mean(rollout.episode_success)), step)
+    writer.add_scalar("charts/SPS", sps, step)
+    for tag, key in (("value_loss", "v"), ("policy_loss", "pg"), ("entropy", "entropy"), ("approx_kl", "kl")):
+        writer.add_scalar(f"losses/{tag}", update[key].item(), step)
+    writer.add_scalar("losses/clipfrac", float(np.mean(update["clipfracs"])), step)
+    writer.add_scalar("losses/explained_variance", explained_var, step)
+
+
+def start_policy(args: Args, resume: bool, run_dir: Path, device, rng: np.random.Generator,
+                 generator: torch.Generator):
+    """The policy, optimizer, run state and NumPy RNG to train with: fresh, from ``init_from``, or restored
+    from ``run_dir/last.pt`` on resume (with every RNG state, so the run continues as if uninterrupted)."""
     policy = GNNPolicy(args.policy_config()).to(device)
     if args.init_from and not resume:
         policy, _ = load_checkpoint(args.init_from, str(device))
@@ -354,14 +438,35 @@ def train(args: Args, resume: bool = False) -> Path:
         state = {k: data[k] for k in state}
         rng = np.random.default_rng()
         rng.bit_generator.state = data["numpy_rng_state"]
-        sample_gen.set_state(data["torch_rng_state"])
+        generator.set_state(data["torch_rng_state"])
         torch.set_rng_state(data["torch_global_rng_state"])
     policy.objective = args.objective
+    return policy, optimizer, state, rng
 
+
+def load_eval_sets(args: Args) -> dict[str, list]:
+    """The labelled eval sets by tag, their labels checked."""
     eval_sets = {}
     for path in args.eval_sets:
         eval_sets[eval_tag(path)] = instances = load_instances(path)[: args.eval_instances]
         check_labels(instances, [f"{path} instance {k + 1}" for k in range(len(instances))])
+    return eval_sets
+
+
+def train(args: Args, resume: bool = False) -> Path:
+    """Run PPO (after the optional imitation warm start); returns the run directory."""
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    args.validate()
+    run_dir = Path(args.run_dir or f"runs/TeamCoord-v0__{args.exp_name}__{args.seed}__{int(time.time())}")
+    device = resolve_device(args.device)
+    torch.set_num_threads(args.torch_threads)
+    torch.manual_seed(args.seed)
+    sample_gen = torch.Generator().manual_seed(args.seed)
+    policy, optimizer, state, rng = start_policy(args, resume, run_dir, device, np.random.default_rng(args.seed),
+                                                 sample_gen)
+    eval_sets = load_eval_sets(args)
     writer = SummaryWriter(str(run_dir))
     if state["iteration"] == 0:
         writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" +
@@ -414,86 +519,24 @@ def train(args: Args, resume: bool = False) -> Path:
         if args.anneal_lr:
             optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (iteration - 1) / args.num_iterations)
 
-        batches, actions_buf = [], []
-        logprobs = torch.zeros(args.num_steps, args.num_envs)
-        values = torch.zeros(args.num_steps, args.num_envs)
-        rewards = torch.zeros(args.num_steps, args.num_envs)
-        dones = torch.zeros(args.num_steps, args.num_envs)
-        episode_returns, episode_costs, episode_success = [], [], []
-        policy.eval()
-        for t in range(args.num_steps):
-            batch = build_batch(env.instances, team_positions(env))
-            with torch.no_grad():
-                action, logprob, _, value = evaluate_actions(policy, batch.to(device),
-                                                             generator=sample_gen)
-            batches.append(batch)
-            actions_buf.append(action.cpu())
-            logprobs[t], values[t] = logprob.cpu(), value.cpu()
-            instances, before = list(env.instances), env.positions.copy()
-            _, reward, terminated, truncated, info = env.step(to_env_actions(env, action.cpu()))
-            completion = np.zeros(args.num_envs)
-            if signal is not None:
-                reward, completion = signal.step_rewards(instances, before, info["final_positions"],
-                                                         info["team_cost"], terminated, truncated)
-                if args.truncation == "bootstrap" and truncated.any():
-                    reward = reward + final_values(policy, instances, info["final_positions"], truncated, device)
-            rewards[t] = torch.from_numpy(reward.astype(np.float32))
-            done = terminated | truncated
-            dones[t] = torch.from_numpy(done.astype(np.float32))
-            episode_return += reward
-            for b in np.flatnonzero(done):
-                episode_returns.append(episode_return[b])
-                episode_costs.append(info["episode_team_cost"][b] + completion[b])
-                episode_success.append(bool(terminated[b]))
-                episode_return[b] = 0.0
+        rollout = collect_rollout(policy, env, args, signal, episode_return, sample_gen, device)
         state["global_step"] += args.batch_size
-        with torch.no_grad():
-            batch = build_batch(env.instances, team_positions(env))
-            next_value = policy(batch.to(device))
-            next_value = next_value.cpu()
+        advantages, returns = generalised_advantages(rollout.rewards, rollout.values, rollout.next_value,
+                                                     rollout.dones, args.discount, args.gae_lambda)
+        update = ppo_update(policy, optimizer, args, rollout, advantages, returns, sample_gen, device)
 
-        advantages, returns = generalised_advantages(rewards, values, next_value, dones, args.discount, args.gae_lambda)
-
-        policy.train()
-        steps_per_minibatch = max(1, args.num_steps // args.num_minibatches)
-        clipfracs, approx_kl = [], torch.tensor(0.0)
-        for _epoch in range(args.update_epochs):
-            order = torch.randperm(args.num_steps, generator=sample_gen)
-            for lo in range(0, args.num_steps, steps_per_minibatch):
-                mb = order[lo: lo + steps_per_minibatch].tolist()
-                loss, stats = minibatch_loss(
-                    policy, args, [batches[t].to(device) for t in mb],
-                    [actions_buf[t].to(device) for t in mb], logprobs[mb].reshape(-1), advantages[mb].reshape(-1),
-                    returns[mb].reshape(-1), values[mb].reshape(-1))
-                pg_loss, v_loss, entropy_loss, approx_kl = (stats[k] for k in ("pg", "v", "entropy", "kl"))
-                clipfracs.append(stats["clipfrac"].item())
-                gradient_step(optimizer, loss, policy.parameters(), args.max_grad_norm)
-            if args.target_kl is not None and approx_kl > args.target_kl:
-                break
-
-        explained_var = explained_variance(values.reshape(-1).numpy(), returns.reshape(-1).numpy())
+        explained_var = explained_variance(rollout.values.reshape(-1).numpy(), returns.reshape(-1).numpy())
         elapsed = time.perf_counter() - started
         sps = int((state["global_step"] - iter_started_step) / max(elapsed, 1e-9))
         step = state["global_step"]
-        writer.add_scalar("charts/learning_rate", optimizer.param_groups[0]["lr"], step)
-        writer.add_scalar("charts/curriculum_stage", stage_index, step)
-        if episode_returns:
-            writer.add_scalar("charts/episodic_return", float(np.mean(episode_returns)), step)
-            writer.add_scalar("charts/episodic_team_cost", float(np.mean(episode_costs)), step)
-            writer.add_scalar("charts/success_rate", float(np.mean(episode_success)), step)
-        writer.add_scalar("charts/SPS", sps, step)
-        writer.add_scalar("losses/value_loss", v_loss.item(), step)
-        writer.add_scalar("losses/policy_loss", pg_loss.item(), step)
-        writer.add_scalar("losses/entropy", entropy_loss.item(), step)
-        writer.add_scalar("losses/approx_kl", approx_kl.item(), step)
-        writer.add_scalar("losses/clipfrac", float(np.mean(clipfracs)), step)
-        writer.add_scalar("losses/explained_variance", explained_var, step)
+        log_iteration(writer, step, optimizer, stage_index, rollout, update, explained_var, sps)
 
         state["iteration"] = iteration
         state["train_seconds"] += time.perf_counter() - started
         started = time.perf_counter()
         iter_started_step = state["global_step"]
-        postfix = f"SPS {sps} success {np.mean(episode_success) if episode_success else float('nan'):.2f}"
+        success = np.mean(rollout.episode_success) if rollout.episode_success else float("nan")
+        postfix = f"SPS {sps} success {success:.2f}"
         if eval_sets and (iteration % args.eval_every == 0 or iteration == args.num_iterations):
             postfix += f" eval-opt {evaluate_and_keep_best(step):.3f}"
             started = time.perf_counter()  # evaluation is not training time
