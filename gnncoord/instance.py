@@ -344,14 +344,53 @@ def _parse(d: Any) -> Instance:
     """Validate and build; O(m log m) time, a few arrays of O(n + m) memory beyond the input."""
     if not isinstance(d, dict):
         raise InstanceError(f"instance: must be a JSON object, got {type(d).__name__}")
+    n = _parse_num_nodes(d)
+    us, vs, costs, sorted_keys, order = _parse_edges(d, n)
+    risky = _parse_risky_edges(d, n, costs, sorted_keys, order)
+    support_cost = _number(d.get("support_cost", 0.0), "support_cost")
+    starts, goals = _parse_team(d, n)
+    name = _parse_name(d)
+    _check_cost_range(costs, len(starts), support_cost)
+    component = _components(n, us, vs)
+    for k, (s, g) in enumerate(zip(starts, goals)):
+        if component[s] != component[g]:
+            raise InstanceError(f"goals[{k}]: node {g} is unreachable from starts[{k}] = {s}")
+
+    meta = {k: v for k, v in d.items() if k not in _INSTANCE_KEYS}
+    edges = tuple(zip(us.tolist(), vs.tolist(), costs.tolist()))
+    inst = Instance(n, edges, tuple(risky), support_cost, starts, goals, name, meta)
+    # The arrays just built are the cached views (cached_property reads the instance __dict__).
+    inst.__dict__.update(edge_u=us, edge_v=vs, edge_cost=costs, _edge_keys=(sorted_keys, order.astype(np.int64)))
+    return inst
+
+
+def _parse_num_nodes(d: dict) -> int:
     if "num_nodes" not in d:
         raise InstanceError("num_nodes: missing")
     n = d["num_nodes"]
     if not is_integer(n) or n < 2:
         raise InstanceError(f"num_nodes: must be an integer >= 2, got {n!r}")
     _limit(int(n), MAX_NODES, "num_nodes", "nodes")
-    n = int(n)
+    return int(n)
 
+
+def _sorted_keys(keys: np.ndarray, raw: list, field_name: str, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(sorted keys, order)`` of the edge keys ``u * n + v``; a repeated key is an error naming the first
+    later occurrence in file order and the entry it repeats."""
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    repeat = np.flatnonzero(sorted_keys[1:] == sorted_keys[:-1]) + 1
+    if len(repeat):
+        at = repeat[np.argmin(order[repeat])]
+        first = order[np.searchsorted(sorted_keys, sorted_keys[at])]
+        i = int(order[at])
+        raise InstanceError(f"{field_name}[{i}]: duplicate {what} {{{raw[i]['u']}, {raw[i]['v']}}} "
+                            f"(already {field_name}[{first}])")
+    return sorted_keys, order
+
+
+def _parse_edges(d: dict, n: int):
+    """``(u, v, cost, sorted keys, order)``: the edges with ``u < v`` in file order, and their keys sorted."""
     raw_edges = _list(d, "edges")
     _limit(len(raw_edges), MAX_EDGES, "edges", "edges")
     m = len(raw_edges)
@@ -366,17 +405,12 @@ def _parse(d: Any) -> Instance:
             raise InstanceError(f"{where}: self-loop at node {u}")
         us[i], vs[i] = (u, v) if u < v else (v, u)
         costs[i] = _number(item["cost"], f"{where}.cost", positive=True)
-    keys = us * n + vs
-    order = np.argsort(keys, kind="stable")
-    sorted_keys = keys[order]
-    repeat = np.flatnonzero(sorted_keys[1:] == sorted_keys[:-1]) + 1
-    if len(repeat):  # the first later occurrence in file order, and the edge it repeats
-        at = repeat[np.argmin(order[repeat])]
-        first = order[np.searchsorted(sorted_keys, sorted_keys[at])]
-        i = int(order[at])
-        raise InstanceError(f"edges[{i}]: duplicate edge {{{raw_edges[i]['u']}, {raw_edges[i]['v']}}} "
-                            f"(already edges[{first}])")
+    sorted_keys, order = _sorted_keys(us * n + vs, raw_edges, "edges", "edge")
+    return us, vs, costs, sorted_keys, order
 
+
+def _parse_risky_edges(d: dict, n: int, costs: np.ndarray, sorted_keys: np.ndarray, order: np.ndarray) -> list:
+    """The risky edges, each an edge of the EG with ``reduced_cost <= cost`` and a non-empty support set."""
     if "risky_edges" in d and not isinstance(d["risky_edges"], list):
         raise InstanceError(f"risky_edges: must be a list, got {type(d['risky_edges']).__name__}")
     raw_risky = d.get("risky_edges", [])
@@ -391,7 +425,7 @@ def _parse(d: Any) -> Instance:
         lo, hi = min(u, v), max(u, v)
         risky_keys[i] = lo * n + hi
         at = np.searchsorted(sorted_keys, risky_keys[i])
-        if u == v or at == m or sorted_keys[at] != risky_keys[i]:
+        if u == v or at == len(sorted_keys) or sorted_keys[at] != risky_keys[i]:
             raise InstanceError(f"{where}: {{{u}, {v}}} is not listed in edges")
         reduced = _number(item["reduced_cost"], f"{where}.reduced_cost")
         cost = float(costs[order[at]])
@@ -404,27 +438,22 @@ def _parse(d: Any) -> Instance:
         _limit(entries, MAX_SUPPORT_ENTRIES, f"{where}.support_nodes", "support entries in all")
         nodes = sorted({_node(z, n, f"{where}.support_nodes[{j}]") for j, z in enumerate(support)})
         parsed.append((lo, hi, reduced, tuple(nodes)))
-    r_order = np.argsort(risky_keys, kind="stable")
-    r_sorted = risky_keys[r_order]
-    repeat = np.flatnonzero(r_sorted[1:] == r_sorted[:-1]) + 1
-    if len(repeat):
-        at = repeat[np.argmin(r_order[repeat])]
-        first = r_order[np.searchsorted(r_sorted, r_sorted[at])]
-        i = int(r_order[at])
-        raise InstanceError(f"risky_edges[{i}]: duplicate risky edge {{{raw_risky[i]['u']}, {raw_risky[i]['v']}}} "
-                            f"(already risky_edges[{first}])")
-    risky = [RiskyEdge(*p) for p in parsed]
+    _sorted_keys(risky_keys, raw_risky, "risky_edges", "risky edge")
+    return [RiskyEdge(*p) for p in parsed]
 
-    support_cost = _number(d.get("support_cost", 0.0), "support_cost")
+
+def _parse_team(d: dict, n: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
     starts, goals = _list(d, "starts"), _list(d, "goals")
     if not starts:
         raise InstanceError("starts: must list at least one agent")
     _limit(len(starts), MAX_AGENTS, "starts", "agents")
     if len(starts) != len(goals):
         raise InstanceError(f"goals: {len(goals)} goals for {len(starts)} starts")
-    starts_t = tuple(_node(x, n, f"starts[{k}]") for k, x in enumerate(starts))
-    goals_t = tuple(_node(x, n, f"goals[{k}]") for k, x in enumerate(goals))
+    return (tuple(_node(x, n, f"starts[{k}]") for k, x in enumerate(starts)),
+            tuple(_node(x, n, f"goals[{k}]") for k, x in enumerate(goals)))
 
+
+def _parse_name(d: dict) -> str:
     name = d.get("name", "")
     if not isinstance(name, str):
         raise InstanceError(f"name: must be a string, got {name!r}")
@@ -432,11 +461,14 @@ def _parse(d: Any) -> Instance:
         name.encode("utf-8")
     except UnicodeEncodeError as exc:  # a JSON escape such as "\ud800" decodes to a lone surrogate
         raise InstanceError(f"name: not valid Unicode text (a lone surrogate at character {exc.start})") from None
+    return name
 
-    # Every plan worth keeping costs at most the naive plan (N shortest paths, each at most the
-    # sum of all edge costs); sums far below float overflow keep every search's arithmetic exact.
+
+def _check_cost_range(costs: np.ndarray, num_agents: int, support_cost: float) -> None:
+    """Every plan worth keeping costs at most the naive plan (N shortest paths, each at most the sum of all
+    edge costs); sums far below float overflow keep every search's arithmetic exact."""
     try:
-        total = math.fsum(costs.tolist()) * len(starts_t) + support_cost
+        total = math.fsum(costs.tolist()) * num_agents + support_cost
     except OverflowError:  # fsum's partial sums overflowed: far above the limit
         total = math.inf
     if not support_cost <= MAX_TOTAL_COST / 2:
@@ -445,18 +477,6 @@ def _parse(d: Any) -> Instance:
     if not total <= MAX_TOTAL_COST:
         raise InstanceError(f"edges: costs too large: the agents times the sum of all edge costs is {total:.3g}, "
                             f"above the limit {MAX_TOTAL_COST:g} (team costs could overflow)")
-
-    component = _components(n, us, vs)
-    for k, (s, g) in enumerate(zip(starts_t, goals_t)):
-        if component[s] != component[g]:
-            raise InstanceError(f"goals[{k}]: node {g} is unreachable from starts[{k}] = {s}")
-
-    meta = {k: v for k, v in d.items() if k not in _INSTANCE_KEYS}
-    edges = tuple(zip(us.tolist(), vs.tolist(), costs.tolist()))
-    inst = Instance(n, edges, tuple(risky), support_cost, starts_t, goals_t, name, meta)
-    # The arrays just built are the cached views (cached_property reads the instance __dict__).
-    inst.__dict__.update(edge_u=us, edge_v=vs, edge_cost=costs, _edge_keys=(sorted_keys, order.astype(np.int64)))
-    return inst
 
 
 def _components(n: int, us: np.ndarray, vs: np.ndarray) -> np.ndarray | list[int]:

@@ -188,35 +188,66 @@ def _joined_csr(parts, offsets, total):
     return np.concatenate([p[:-1] + o for p, o in zip(parts, offsets)] + [[total]]).astype(np.int64)
 
 
-def build_batch(instances: list[Instance], positions: list, deadline: float | None = None) -> StateBatch:
-    """Featurise the team of ``instances[b]`` at ``positions[b]`` for every ``b``, vectorised over the batch.
+@dataclass
+class _Layout:
+    """A batch's graphs laid out one after another: sizes, offsets, and the batch-global positions and goals
+    of its agents, with the flattened (goals x nodes) distance tables of every graph."""
 
-    Graphs are laid out one after another (node, edge-row, agent and option indices are batch-global),
-    so every feature is a handful of array operations over the whole batch. Once ``deadline`` (a
-    ``time.perf_counter()`` value) has passed, :class:`~gnncoord.solvers.base.BudgetExceeded` between
-    the passes of :func:`_layers` (hundreds on a team of thousands).
-    """
+    sgs: list
+    n_b: np.ndarray  # nodes per graph
+    N_b: np.ndarray  # agents per graph
+    node_off: np.ndarray
+    agent_off: np.ndarray
+    row_off: np.ndarray
+    P: int  # nodes
+    K: int  # agents
+    E: int  # edge rows
+    graph_of_agent: np.ndarray
+    graph_of_node: np.ndarray
+    pos: np.ndarray
+    goals: np.ndarray
+    support_cost: np.ndarray  # per graph
+    unfinished: np.ndarray  # per agent
+    here: np.ndarray  # agents per node
+    table_off: np.ndarray
+    flat_nom: np.ndarray
+    flat_red: np.ndarray
+    goal_row: np.ndarray  # per agent: its goal's row in its graph's table
+    base: np.ndarray  # per agent: where its goal's row starts in the flat tables, less its node offset
+    my_nom: np.ndarray  # per agent: nominal distance to its goal
+    my_red: np.ndarray  # per agent: reduced-cost distance to its goal
+
+
+def _layout(instances: list[Instance], positions: list, deadline: float | None) -> _Layout:
     sgs = [static_graph(inst, deadline) for inst in instances]
     B = len(sgs)
     n_b = np.array([sg.n for sg in sgs], dtype=np.int64)
     N_b = np.array([len(p) for p in positions], dtype=np.int64)
     rows_b = np.array([len(sg.src) for sg in sgs], dtype=np.int64)
-    node_off, agent_off, row_off = _offsets(n_b), _offsets(N_b), _offsets(rows_b)
-    P, K, E = int(n_b.sum()), int(N_b.sum()), int(rows_b.sum())
+    node_off = _offsets(n_b)
     graph_of_agent = np.repeat(np.arange(B), N_b)
-    graph_of_node = np.repeat(np.arange(B), n_b)
     pos = _cat([np.asarray(p, dtype=np.int64) for p in positions]) + node_off[graph_of_agent]
     goals = _cat([sg.goals for sg in sgs]) + node_off[graph_of_agent]
-    team = N_b[graph_of_agent]
-    support_cost = np.array([sg.support_cost for sg in sgs])
+    P = int(n_b.sum())
+    table_off = _offsets([sg.dist_nominal.size for sg in sgs])
+    flat_nom = _cat([sg.dist_nominal.ravel() for sg in sgs])
+    flat_red = _cat([sg.dist_reduced.ravel() for sg in sgs])
+    goal_row = _cat([sg.goal_row for sg in sgs])
+    base = table_off[graph_of_agent] + goal_row * n_b[graph_of_agent] - node_off[graph_of_agent]
+    return _Layout(sgs, n_b, N_b, node_off, _offsets(N_b), _offsets(rows_b), P, int(N_b.sum()), int(rows_b.sum()),
+                   graph_of_agent, np.repeat(np.arange(B), n_b), pos, goals,
+                   np.array([sg.support_cost for sg in sgs]), pos != goals, np.bincount(pos, minlength=P),
+                   table_off, flat_nom, flat_red, goal_row, base, flat_nom[base + pos], flat_red[base + pos])
 
-    # nodes
-    unfinished = pos != goals
-    here = np.bincount(pos, minlength=P)
+
+def _node_features(lay: _Layout) -> np.ndarray:
+    """``x``: occupancy, unfinished agents and goals, support nodes, distance to the nearest unfinished
+    agent, team and support cost, distance to the nearest unfinished goal (nominal and reduced)."""
+    sgs, P, pos, unfinished = lay.sgs, lay.P, lay.pos, lay.unfinished
     here_unfinished = np.bincount(pos[unfinished], minlength=P)
-    goal_unfinished = np.bincount(goals[unfinished], minlength=P)
+    goal_unfinished = np.bincount(lay.goals[unfinished], minlength=P)
     if unfinished.any():
-        indices = _cat([sg.graph.indices + o for sg, o in zip(sgs, node_off)])
+        indices = _cat([sg.graph.indices + o for sg, o in zip(sgs, lay.node_off)])
         graph = csr_matrix((_cat([sg.graph.data for sg in sgs]), indices,
                             _joined_csr([sg.graph.indptr for sg in sgs], _offsets([sg.graph.nnz for sg in sgs]),
                                         sum(sg.graph.nnz for sg in sgs))), shape=(P, P))
@@ -224,101 +255,147 @@ def build_batch(instances: list[Instance], positions: list, deadline: float | No
         nearest = np.minimum(nearest, CLIP)
     else:
         nearest = np.full(P, CLIP)
-    table_off = _offsets([sg.dist_nominal.size for sg in sgs])
-    flat_nom = _cat([sg.dist_nominal.ravel() for sg in sgs])
-    flat_red = _cat([sg.dist_reduced.ravel() for sg in sgs])
-    goal_row = _cat([sg.goal_row for sg in sgs])
-    to_goal_nom, to_goal_red = _goal_fields(unfinished, graph_of_agent, goal_row, n_b, node_off, table_off,
-                                            flat_nom, flat_red, P)
-    x = np.stack([here > 0, _log1p(here), _log1p(here_unfinished), _log1p(goal_unfinished),
-                  _cat([sg.is_support_node for sg in sgs]), nearest, (N_b > 1)[graph_of_node],
-                  support_cost[graph_of_node], _log1p(to_goal_nom), _log1p(to_goal_red)], axis=1).astype(np.float32)
+    to_goal_nom, to_goal_red = _goal_fields(unfinished, lay.graph_of_agent, lay.goal_row, lay.n_b, lay.node_off,
+                                            lay.table_off, lay.flat_nom, lay.flat_red, P)
+    g = lay.graph_of_node
+    return np.stack([lay.here > 0, _log1p(lay.here), _log1p(here_unfinished), _log1p(goal_unfinished),
+                     _cat([sg.is_support_node for sg in sgs]), nearest, (lay.N_b > 1)[g],
+                     lay.support_cost[g], _log1p(to_goal_nom), _log1p(to_goal_red)], axis=1).astype(np.float32)
 
-    # edge rows
-    src = _cat([sg.src + o for sg, o in zip(sgs, node_off)])
-    dst = _cat([sg.dst + o for sg, o in zip(sgs, node_off)])
-    rs_row = _cat([sg.row_support[0] + o for sg, o in zip(sgs, row_off)])
-    rs_node = _cat([sg.row_support[1] + o for sg, o in zip(sgs, node_off)])
-    on_support = np.bincount(rs_row, weights=here[rs_node] > 0, minlength=E) > 0
+
+def _edge_rows(lay: _Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(src, dst, edge_attr, base_attr)`` of every directed edge row; ``edge_attr`` adds whether a
+    teammate stands on one of the edge's support nodes."""
+    sgs = lay.sgs
+    src = _cat([sg.src + o for sg, o in zip(sgs, lay.node_off)])
+    dst = _cat([sg.dst + o for sg, o in zip(sgs, lay.node_off)])
+    rs_row = _cat([sg.row_support[0] + o for sg, o in zip(sgs, lay.row_off)])
+    rs_node = _cat([sg.row_support[1] + o for sg, o in zip(sgs, lay.node_off)])
+    on_support = np.bincount(rs_row, weights=lay.here[rs_node] > 0, minlength=lay.E) > 0
     base_attr = _cat([sg.base_attr for sg in sgs])
-    edge_attr = np.concatenate([base_attr, on_support[:, None]], axis=1).astype(np.float32)
+    return src, dst, np.concatenate([base_attr, on_support[:, None]], axis=1).astype(np.float32), base_attr
 
-    # agents: distances to one's own goal, read from each graph's flattened (goals x nodes) table
-    base = table_off[graph_of_agent] + goal_row * n_b[graph_of_agent] - node_off[graph_of_agent]
-    my_nom, my_red = flat_nom[base + pos], flat_red[base + pos]
+
+def _agent_features(lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
+    """``(agent_x, rank)``: arrived, distances to one's own goal, company on one's node (and the rank
+    among agents with one's node and goal), team and support cost; ``rank`` is the index within the team."""
+    K, P, pos, goals, g = lay.K, lay.P, lay.pos, lay.goals, lay.graph_of_agent
     order = np.lexsort((np.arange(K), goals, pos))  # same node and goal: lower index first
     same_before = _rank_in_runs(order, pos[order] * max(P, 1) + goals[order])
     lower_here = _rank_in_runs(np.argsort(pos, kind="stable"), np.sort(pos, kind="stable"))
-    rank = np.arange(K) - agent_off[graph_of_agent]
-    agent_x = np.stack([~unfinished, _log1p(np.minimum(my_nom, 1e6)), _log1p(np.minimum(my_red, 1e6)),
-                        _log1p(here[pos] - 1), _log1p(lower_here), _log1p(same_before), team > 1,
-                        support_cost[graph_of_agent]], axis=1).astype(np.float32)
+    agent_x = np.stack([~lay.unfinished, _log1p(np.minimum(lay.my_nom, 1e6)), _log1p(np.minimum(lay.my_red, 1e6)),
+                        _log1p(lay.here[pos] - 1), _log1p(lower_here), _log1p(same_before), lay.N_b[g] > 1,
+                        lay.support_cost[g]], axis=1).astype(np.float32)
+    return agent_x, np.arange(K) - lay.agent_off[g]
 
-    # options: moves along incident edges (CSR order), stay, support
+
+@dataclass
+class _Moves:
+    """Every agent's moves along its incident edges (CSR order), with the (move, support node) pairs."""
+
+    deg: np.ndarray  # moves per agent
+    dst: np.ndarray
+    row: np.ndarray  # edge row of each move
+    features: np.ndarray  # (moves, 6): cost, reduced cost, risky, progress (nominal, reduced), mates on support
+    pair_move: np.ndarray
+    pair_z: np.ndarray
+    demand: np.ndarray  # per agent: teammates whose useful supported move my support would cover
+    lo: np.ndarray  # coupled agent pairs (see _partners)
+    hi: np.ndarray
+
+
+def _moves(lay: _Layout, base_attr: np.ndarray) -> _Moves:
+    sgs, K, P, pos = lay.sgs, lay.K, lay.P, lay.pos
     edge_off = _offsets([sg.m for sg in sgs])
     pair_off = _offsets([len(sg.sup_node) for sg in sgs])
     indptr = _joined_csr([sg.indptr for sg in sgs], _offsets([len(sg.nbr) for sg in sgs]),
                          sum(len(sg.nbr) for sg in sgs))
-    nbr = _cat([sg.nbr + o for sg, o in zip(sgs, node_off)])
-    nbr_row = _cat([sg.nbr_row + o for sg, o in zip(sgs, row_off)])
+    nbr = _cat([sg.nbr + o for sg, o in zip(sgs, lay.node_off)])
+    nbr_row = _cat([sg.nbr_row + o for sg, o in zip(sgs, lay.row_off)])
     nbr_edge = _cat([sg.nbr_edge + o for sg, o in zip(sgs, edge_off)])
     sup_ptr = _joined_csr([sg.sup_ptr for sg in sgs], pair_off, int(sum(len(sg.sup_node) for sg in sgs)))
-    sup_node = _cat([sg.sup_node + o for sg, o in zip(sgs, node_off)])
+    sup_node = _cat([sg.sup_node + o for sg, o in zip(sgs, lay.node_off)])
     deg = indptr[pos + 1] - indptr[pos]
     nb_idx = ragged_range(indptr[pos], deg)
     move_agent = np.repeat(np.arange(K), deg)
     move_dst, move_row, move_e = nbr[nb_idx], nbr_row[nb_idx], nbr_edge[nb_idx]
     cost, reduced, risky = base_attr[move_row, 0], base_attr[move_row, 1], base_attr[move_row, 2]
-    dst_nom = flat_nom[base[move_agent] + move_dst]
-    dst_red = flat_red[base[move_agent] + move_dst]
-    prog_nom = np.clip(my_nom[move_agent] - dst_nom, -CLIP, CLIP)
-    prog_red = np.clip(my_red[move_agent] - dst_red, -CLIP, CLIP)
+    dst_nom = lay.flat_nom[lay.base[move_agent] + move_dst]
+    dst_red = lay.flat_red[lay.base[move_agent] + move_dst]
+    prog_nom = np.clip(lay.my_nom[move_agent] - dst_nom, -CLIP, CLIP)
+    prog_red = np.clip(lay.my_red[move_agent] - dst_red, -CLIP, CLIP)
     zlen = sup_ptr[move_e + 1] - sup_ptr[move_e]
     pair_move = np.repeat(np.arange(len(move_e)), zlen)
     pair_z = sup_node[ragged_range(sup_ptr[move_e], zlen)]
     mover = move_agent[pair_move]
-    others_at_z = here[pair_z] - (pos[mover] == pair_z)
+    others_at_z = lay.here[pair_z] - (pos[mover] == pair_z)
     mate_on_support = np.bincount(pair_move, weights=others_at_z, minlength=len(move_e))
     # support demand: teammates whose move lies on a reduced-cost shortest path to their goal, at my node
-    useful = (np.abs(reduced[pair_move] - (my_red[mover] - dst_red[pair_move])) < 1e-6) & unfinished[mover]
+    useful = (np.abs(reduced[pair_move] - (lay.my_red[mover] - dst_red[pair_move])) < 1e-6) & lay.unfinished[mover]
     demand = np.bincount(pair_z[useful], minlength=P)[pos] - \
         np.bincount(mover[useful & (pair_z == pos[mover])], minlength=K)
-    lo, hi = _partners(K, pos, pair_z, mover, here)
-    coupled = np.bincount(np.concatenate([lo, hi]), minlength=K) > 0
+    lo, hi = _partners(K, pos, pair_z, mover, lay.here)
+    features = np.stack([cost, reduced, risky, prog_nom, prog_red, _log1p(mate_on_support)], axis=1)
+    return _Moves(deg, move_dst, move_row, features, pair_move, pair_z, demand, lo, hi)
 
+
+def _options(lay: _Layout, moves: _Moves) -> dict[str, np.ndarray]:
+    """Each agent's options in order: its moves, stay, support; their kinds, nodes, edges, features,
+    env actions, the per-agent slot table, and each (move, support node) pair's option."""
+    K, g = lay.K, lay.graph_of_agent
+    deg = moves.deg
     per_agent = deg + 2
     first = np.cumsum(per_agent) - per_agent
     C = int(per_agent.sum())
     move_slot = ragged_range(first, deg)
     stay_slot, support_slot = first + deg, first + deg + 1
     cand_agent = np.repeat(np.arange(K), per_agent)
-    cand_node = pos[cand_agent]
-    cand_node[move_slot] = move_dst
+    cand_node = lay.pos[cand_agent]
+    cand_node[move_slot] = moves.dst
     cand_edge = np.full(C, -1, dtype=np.int64)
-    cand_edge[move_slot] = move_row
+    cand_edge[move_slot] = moves.row
     cand_kind = np.full(C, SUPPORT, dtype=np.int64)
     cand_kind[move_slot] = MOVE
     cand_kind[stay_slot] = STAY
-    cand_action = cand_node - node_off[graph_of_agent[cand_agent]]
-    cand_action[support_slot] = n_b[graph_of_agent]
+    cand_action = cand_node - lay.node_off[g[cand_agent]]
+    cand_action[support_slot] = lay.n_b[g]
     cand_x = np.zeros((C, CAND_DIM), dtype=np.float32)
     cand_x[np.arange(C), cand_kind] = 1.0
-    cand_x[move_slot, 3:9] = np.stack([cost, reduced, risky, prog_nom, prog_red, _log1p(mate_on_support)], axis=1)
-    cand_x[:, 9] = (~unfinished)[cand_agent]
-    cand_x[support_slot, 10] = _log1p(demand)
-    cand_x[stay_slot, 11] = ~unfinished  # staying at one's goal
+    cand_x[move_slot, 3:9] = moves.features
+    cand_x[:, 9] = (~lay.unfinished)[cand_agent]
+    cand_x[support_slot, 10] = _log1p(moves.demand)
+    cand_x[stay_slot, 11] = ~lay.unfinished  # staying at one's goal
     width = int(per_agent.max()) if K else 0
     slots = np.full((K, width), -1, dtype=np.int64)
     slots[cand_agent, np.arange(C) - first[cand_agent]] = np.arange(C)
+    return {"cand_agent": cand_agent, "cand_node": cand_node, "cand_edge": cand_edge, "cand_kind": cand_kind,
+            "cand_x": cand_x, "cand_action": cand_action, "slots": slots, "pair_cand": move_slot[moves.pair_move]}
+
+
+def build_batch(instances: list[Instance], positions: list, deadline: float | None = None) -> StateBatch:
+    """Featurise the team of ``instances[b]`` at ``positions[b]`` for every ``b``, vectorised over the batch.
+
+    Graphs are laid out one after another (node, edge-row, agent and option indices are batch-global),
+    so every feature is a handful of array operations over the whole batch. Once ``deadline`` (a
+    ``time.perf_counter()`` value) has passed, :class:`~gnncoord.solvers.clock.BudgetExceeded` between
+    the passes of :func:`_layers` (hundreds on a team of thousands).
+    """
+    lay = _layout(instances, positions, deadline)
+    x = _node_features(lay)
+    src, dst, edge_attr, base_attr = _edge_rows(lay)
+    agent_x, rank = _agent_features(lay)
+    moves = _moves(lay, base_attr)
+    options = _options(lay, moves)
+    coupled = np.bincount(np.concatenate([moves.lo, moves.hi]), minlength=lay.K) > 0
+    team = lay.N_b[lay.graph_of_agent]
     t = torch.from_numpy
     return StateBatch(
-        x=t(x), node_graph=t(graph_of_node), edge_index=t(np.stack([src, dst])), edge_attr=t(edge_attr),
-        agent_x=t(agent_x), agent_node=t(pos), agent_graph=t(graph_of_agent), rank=t(rank),
-        last=t(rank == team - 1), coupled=t(coupled), layer=t(_layers(K, lo, hi, deadline)),
-        cand_agent=t(cand_agent), cand_node=t(cand_node),
-        cand_edge=t(cand_edge), cand_kind=t(cand_kind), cand_x=t(cand_x), cand_action=t(cand_action), slots=t(slots),
-        pair_cand=t(move_slot[pair_move]), pair_node=t(pair_z), num_graphs=B,
-        counts={"nodes": P, "edges": E, "agents": K, "cands": C, "graphs": B})
+        x=t(x), node_graph=t(lay.graph_of_node), edge_index=t(np.stack([src, dst])), edge_attr=t(edge_attr),
+        agent_x=t(agent_x), agent_node=t(lay.pos), agent_graph=t(lay.graph_of_agent), rank=t(rank),
+        last=t(rank == team - 1), coupled=t(coupled), layer=t(_layers(lay.K, moves.lo, moves.hi, deadline)),
+        **{k: t(v) for k, v in options.items()}, pair_node=t(moves.pair_z), num_graphs=len(lay.sgs),
+        counts={"nodes": lay.P, "edges": lay.E, "agents": lay.K, "cands": len(options["cand_agent"]),
+                "graphs": len(lay.sgs)})
 
 
 def _goal_fields(unfinished, graph_of_agent, goal_row, n_b, node_off, table_off, flat_nom, flat_red, P):
