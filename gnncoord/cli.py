@@ -264,82 +264,98 @@ def cmd_demo(args) -> int:
 
 
 # ---------------------------------------------------------------------- make-eval-set
+#: The kinds of eval set (one flag each; none: the exact cells), their default folders, and the options each
+#: takes beyond --count, --seed, --out-dir and the engine flags. One command with a kind flag rather than
+#: subcommands: every kind shares the output, seed and engine options, and each invocation stays as it was.
+EVAL_SET_KINDS = {
+    "exact": ("data", ("nodes", "agents", "densities")),
+    "hard": ("data/hard", ("nodes", "agents", "resume", "label_budget")),
+    "shifted": ("data/shifted", ("families",)),
+    "seed_distribution": ("data/seeddist", ("nodes", "agents")),
+}
+_KIND_OPTIONS = sorted({option for _, options in EVAL_SET_KINDS.values() for option in options})
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def eval_set_kind(args) -> str:
+    """The kind of eval set ``args`` asks for; an option the kind does not take is a usage error."""
+    kinds = [kind for kind in EVAL_SET_KINDS if kind != "exact" and getattr(args, kind)]
+    if len(kinds) > 1:
+        raise UsageError(f"make-eval-set: choose one of {', '.join(_flag(k) for k in kinds)}")
+    kind = kinds[0] if kinds else "exact"
+    takes = EVAL_SET_KINDS[kind][1]
+    given = [option for option in _KIND_OPTIONS if option not in takes and getattr(args, option)]
+    if given:
+        option = given[0]
+        owners = [("the exact cells" if k == "exact" else _flag(k)) for k, (_, o) in EVAL_SET_KINDS.items()
+                  if option in o]
+        which = "the exact cells" if kind == "exact" else _flag(kind)
+        raise UsageError(f"make-eval-set: {_flag(option)} does not apply to {which} (it is an option of "
+                         f"{' and '.join(owners)})")
+    return kind
+
+
 def cmd_make_eval_set(args) -> int:
-    default_out = ("data/shifted" if args.shifted else "data/seeddist" if args.seed_distribution
-                   else "data/hard" if args.hard else "data")
-    require_writable(args.out_dir or default_out, "--out-dir", folder=True)  # before any labelling work
-    if args.shifted:
-        from .datasets import SHIFTED_COUNT, SHIFTED_SEED_BASE, make_shifted_sets
-
-        given = [flag for flag, value in [("--hard", args.hard), ("--seed-distribution", args.seed_distribution),
-                                          ("--nodes", args.nodes), ("--agents", args.agents),
-                                          ("--densities", args.densities), ("--resume", args.resume),
-                                          ("--label-budget", args.label_budget)] if value]
-        if given:
-            raise UsageError(f"make-eval-set --shifted: {given[0]} does not apply (sizes and options come from "
-                             "gnncoord.datasets.SHIFTED_FAMILIES)")
-        out = Path(args.out_dir or default_out)
-        try:
-            with open_engine(args) as engine:
-                paths = make_shifted_sets(out, count=args.count or SHIFTED_COUNT, engine=engine,
-                                          families=args.families,
-                                          seed_base=SHIFTED_SEED_BASE if args.seed is None else args.seed)
-        except OSError as exc:
-            raise UsageError(f"--out-dir {out}: cannot write ({exc.strerror})") from None
-        for path in paths:
-            print(f"wrote {path}")
-        return 0
-    if args.seed_distribution:
-        from .datasets import SEED_DIST_COUNT, SEED_DIST_NODES, SEED_DIST_SEED_BASE, make_seed_dist_sets
-        from .seed_distribution import SEED_MIN_DISTANCE
-
-        given = [flag for flag, value in [("--hard", args.hard), ("--densities", args.densities),
-                                          ("--resume", args.resume), ("--label-budget", args.label_budget),
-                                          ("--families", args.families)] if value]
-        if given:
-            raise UsageError(f"make-eval-set --seed-distribution: {given[0]} does not apply")
-        nodes = args.nodes or SEED_DIST_NODES
-        if min(nodes) <= SEED_MIN_DISTANCE:
-            raise UsageError(f"make-eval-set --seed-distribution: --nodes must be > {SEED_MIN_DISTANCE} (the goal "
-                             f"lies {SEED_MIN_DISTANCE}+ hops from the start), got {min(nodes)}")
-        agents = args.agents or [2]
+    kind = eval_set_kind(args)
+    out = Path(args.out_dir or EVAL_SET_KINDS[kind][0])
+    require_writable(out, "--out-dir", folder=True)  # before any labelling work
+    make = {"exact": _make_exact_sets, "hard": _make_hard_sets, "shifted": _make_shifted_sets,
+            "seed_distribution": _make_seed_distribution_sets}[kind]
+    try:
         with open_engine(args) as engine:
-            paths = [p for k in agents for p in make_seed_dist_sets(
-                args.out_dir or "data/seeddist", nodes=nodes, count=args.count or SEED_DIST_COUNT, agents=k,
-                engine=engine, seed_base=SEED_DIST_SEED_BASE if args.seed is None else args.seed)]
-        for path in paths:
-            print(f"wrote {path}")
-        return 0
-    if args.families:
-        raise UsageError("make-eval-set: --families needs --shifted")
-    if args.hard:
-        from .families import MIN_NODES
-        from .hard_datasets import DEFAULT_LABEL_BUDGET, HARD_AGENTS, HARD_NODES, PER_FAMILY, make_hard_suite
+            for path in make(args, out, engine):
+                print(f"wrote {path}")
+    except OSError as exc:
+        raise UsageError(f"--out-dir {out}: cannot write ({exc.strerror})") from None
+    return 0
 
-        nodes = args.nodes or HARD_NODES
-        if min(nodes) < MIN_NODES:
-            raise UsageError(f"make-eval-set --hard: --nodes must be >= {MIN_NODES}, got {min(nodes)}")
-        with open_engine(args) as engine:
-            paths = make_hard_suite(args.out_dir or "data/hard", nodes=nodes, agents=args.agents or HARD_AGENTS,
-                                    per_family=args.count or PER_FAMILY,
-                                    budget=args.label_budget or DEFAULT_LABEL_BUDGET, engine=engine,
-                                    resume=args.resume)
-        for path in paths:
-            print(f"wrote {path}")
-        return 0
+
+def _make_exact_sets(args, out: Path, engine):
     from .datasets import EVAL_SEED_BASE, cell_seed, make_eval_set
     from .generator import DENSITIES
 
     if args.nodes is None or args.agents is None:
-        raise UsageError("make-eval-set: --nodes and --agents are required (or give --hard or --shifted)")
-    with open_engine(args) as engine:
-        for n in args.nodes:
-            for k in args.agents:
-                for density in args.densities or DENSITIES:
-                    seed = cell_seed(EVAL_SEED_BASE if args.seed is None else args.seed, n, k, density)
-                    path = make_eval_set(n, k, density, args.count or 50, seed, args.out_dir or "data", engine=engine)
-                    print(f"wrote {path}")
-    return 0
+        raise UsageError("make-eval-set: --nodes and --agents are required (or give --hard, --shifted or "
+                         "--seed-distribution)")
+    for n in args.nodes:
+        for k in args.agents:
+            for density in args.densities or DENSITIES:
+                seed = cell_seed(EVAL_SEED_BASE if args.seed is None else args.seed, n, k, density)
+                yield make_eval_set(n, k, density, args.count or 50, seed, out, engine=engine)
+
+
+def _make_hard_sets(args, out: Path, engine):
+    from .families import MIN_NODES
+    from .hard_datasets import DEFAULT_LABEL_BUDGET, HARD_AGENTS, HARD_NODES, PER_FAMILY, make_hard_suite
+
+    nodes = args.nodes or HARD_NODES
+    if min(nodes) < MIN_NODES:
+        raise UsageError(f"make-eval-set --hard: --nodes must be >= {MIN_NODES}, got {min(nodes)}")
+    yield from make_hard_suite(out, nodes=nodes, agents=args.agents or HARD_AGENTS, per_family=args.count or PER_FAMILY,
+                               budget=args.label_budget or DEFAULT_LABEL_BUDGET, engine=engine, resume=args.resume)
+
+
+def _make_shifted_sets(args, out: Path, engine):
+    from .datasets import SHIFTED_COUNT, SHIFTED_SEED_BASE, make_shifted_sets
+
+    yield from make_shifted_sets(out, count=args.count or SHIFTED_COUNT, engine=engine, families=args.families,
+                                 seed_base=SHIFTED_SEED_BASE if args.seed is None else args.seed)
+
+
+def _make_seed_distribution_sets(args, out: Path, engine):
+    from .datasets import SEED_DIST_COUNT, SEED_DIST_NODES, SEED_DIST_SEED_BASE, make_seed_dist_sets
+    from .seed_distribution import SEED_MIN_DISTANCE
+
+    nodes = args.nodes or SEED_DIST_NODES
+    if min(nodes) <= SEED_MIN_DISTANCE:
+        raise UsageError(f"make-eval-set --seed-distribution: --nodes must be > {SEED_MIN_DISTANCE} (the goal "
+                         f"lies {SEED_MIN_DISTANCE}+ hops from the start), got {min(nodes)}")
+    for k in args.agents or [2]:
+        yield from make_seed_dist_sets(out, nodes=nodes, count=args.count or SEED_DIST_COUNT, agents=k, engine=engine,
+                                       seed_base=SEED_DIST_SEED_BASE if args.seed is None else args.seed)
 
 
 # ---------------------------------------------------------------------- main
