@@ -12,6 +12,7 @@ import json
 import sys
 import types
 import typing
+from pathlib import Path
 
 EXIT_USAGE = 2
 EXIT_BUDGET = 3
@@ -136,6 +137,24 @@ def field_docs(cls) -> dict[str, str]:
                     and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)):
                 docs[stmt.target.id] = " ".join(str(following.value.value).split())
     return docs
+
+
+def read_json_file(path, label: str, what: str = ""):
+    """The JSON value in file ``path`` (duplicate keys refused); a missing, unreadable or invalid file is one
+    :class:`UsageError` starting with ``label`` (e.g. ``--plan x.json``) and naming ``what`` it should hold."""
+    from .instance import InstanceError, decode_json
+
+    what = f" {what}" if what else ""
+    try:
+        return decode_json(Path(path).read_text(encoding="utf-8"), label)
+    except FileNotFoundError:
+        raise UsageError(f"{label}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{label}: cannot read{what} ({getattr(exc, 'strerror', None) or exc})") from None
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{label}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
+    except InstanceError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def json_object(text: str) -> dict:

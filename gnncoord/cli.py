@@ -25,6 +25,7 @@ from .arguments import (
     open_engine,
     positive_float,
     printable,
+    read_json_file,
     require_writable,
 )
 
@@ -184,18 +185,7 @@ def cmd_solve(args) -> int:
 
 # ---------------------------------------------------------------------- render
 def _read_plan(path: str) -> list:
-    from .instance import InstanceError, decode_json
-
-    try:
-        data = decode_json(Path(path).read_text(encoding="utf-8"), f"--plan {path}")
-    except FileNotFoundError:
-        raise UsageError(f"--plan {path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UsageError(f"--plan {path}: cannot read ({exc})") from None
-    except json.JSONDecodeError as exc:
-        raise UsageError(f"--plan {path}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
-    except InstanceError as exc:
-        raise UsageError(str(exc)) from None
+    data = read_json_file(path, f"--plan {path}", "the plan")
     plan = data.get("plan") if isinstance(data, dict) else data
     if not isinstance(plan, list) or not all(
             isinstance(step, list) and all(isinstance(a, int) and not isinstance(a, bool) for a in step)

@@ -6,34 +6,17 @@ from collections.abc import Callable
 
 from .instance import Instance
 from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolveResult, SolverInputError
-
-
-def _solve_gnn(inst: Instance, **options) -> SolveResult:
-    from .policy.solver import solve_gnn  # imported on use: torch must not load for the other methods
-
-    return solve_gnn(inst, **options)
-
-
-def _solve_qlearning(inst: Instance, **options) -> SolveResult:
-    from .seed_learners.qlearning import solve_qlearning  # imported on use: learners are heavier than solvers
-
-    return solve_qlearning(inst, **options)
-
-
-def _solve_ppo_mlp(inst: Instance, **options) -> SolveResult:
-    from .seed_learners.ppo_mlp import solve_ppo_mlp  # imported on use: torch must not load for the other methods
-
-    return solve_ppo_mlp(inst, **options)
-
+from .solvers.base import imported_on_use
 
 #: Every ``--method``: the classical solvers (:data:`gnncoord.solvers.SOLVERS`), the trained policy
 #: (``gnn``) and the seed's single-EG learners, whose ``time_s`` is training plus inference and whose
 #: ``optimal`` is False.
 METHODS: dict[str, Callable[..., SolveResult]] = {
     **SOLVERS,
-    "gnn": _solve_gnn,
-    "qlearning": _solve_qlearning,
-    "ppo-mlp": _solve_ppo_mlp,
+    # imported on use: torch (and the learners) must not load for the other methods
+    "gnn": imported_on_use("gnncoord.policy.solver", "solve_gnn"),
+    "qlearning": imported_on_use("gnncoord.seed_learners.qlearning", "solve_qlearning"),
+    "ppo-mlp": imported_on_use("gnncoord.seed_learners.ppo_mlp", "solve_ppo_mlp"),
 }
 #: Methods that take ``time_limit`` as a budget and return their best plan by then (SPEC section 7).
 ANYTIME_METHODS = (*ANYTIME, "gnn")

@@ -9,7 +9,15 @@ import sys
 import time
 from pathlib import Path
 
-from .arguments import Parser, UsageError, add_dataclass_flags, interrupted, printable, require_writable
+from .arguments import (
+    Parser,
+    UsageError,
+    add_dataclass_flags,
+    interrupted,
+    printable,
+    read_json_file,
+    require_writable,
+)
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
@@ -31,16 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _read_json(path: Path, what: str) -> dict:
-    from .instance import InstanceError, decode_json
-
-    try:
-        values = decode_json(path.read_text(encoding="utf-8"), str(path))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UsageError(f"{path}: cannot read {what} ({getattr(exc, 'strerror', None) or exc})") from None
-    except json.JSONDecodeError as exc:
-        raise UsageError(f"{path}: invalid JSON ({exc.msg} at line {exc.lineno})") from None
-    except InstanceError as exc:
-        raise UsageError(str(exc)) from None
+    values = read_json_file(path, str(path), what)
     if not isinstance(values, dict):
         raise UsageError(f"{path}: {what} must be a JSON object")
     return values

@@ -9,20 +9,13 @@ from collections.abc import Callable
 
 from ..instance import Instance
 from .astar import solve_astar
-from .base import SolveResult, SolverInputError
+from .base import SolveResult, SolverInputError, imported_on_use
 from .cjsg import solve_cjsg
 from .clock import BudgetExceeded
 from .focal import solve_focal
 from .jsg import solve_jsg
 from .naive import solve_naive
 from .subteam import solve_subteam
-
-
-def _solve_mip(inst: Instance, **options) -> SolveResult:
-    from .mip import solve_mip  # imported on use: OR-Tools loads in about a second
-
-    return solve_mip(inst, **options)
-
 
 #: Every classical method by name.
 SOLVERS: dict[str, Callable[..., SolveResult]] = {
@@ -32,7 +25,7 @@ SOLVERS: dict[str, Callable[..., SolveResult]] = {
     "naive": solve_naive,
     "focal": solve_focal,
     "subteam": solve_subteam,
-    "mip": _solve_mip,
+    "mip": imported_on_use("gnncoord.solvers.mip", "solve_mip"),  # OR-Tools loads in about a second
 }
 #: Anytime methods (SPEC section 7): best plan at ``time_limit``, ``lower_bound`` and ``proved_gap``.
 ANYTIME = ("focal", "subteam", "mip")

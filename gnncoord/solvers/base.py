@@ -99,3 +99,17 @@ def walk_plan(paths: list[list[int]]) -> list[list[int]]:
     steps = np.arange(1, int(lengths.max()))
     nodes = np.concatenate(paths).astype(np.int64)
     return nodes[offsets[None, :] + np.minimum(steps[:, None], lengths[None, :] - 1)].tolist()
+
+
+def imported_on_use(module: str, name: str):
+    """The solver function ``module.name``, imported at its first call: for methods whose imports are slow
+    (OR-Tools, torch) and must not load for the other methods."""
+    def solve_on_use(inst: Instance, **options) -> SolveResult:
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(inst, **options)
+
+    solve_on_use.__name__ = solve_on_use.__qualname__ = name
+    solve_on_use.__doc__ = f"``{module}.{name}``, imported on first use."
+    return solve_on_use
+
