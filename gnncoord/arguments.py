@@ -7,12 +7,19 @@ budget through :class:`BudgetError` (exit 3); Ctrl-C through :func:`interrupted`
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
+import inspect
 import json
+import signal
 import sys
 import types
 import typing
 from pathlib import Path
+
+from .executor import ExecutorError, open_executor
+from .files import unwritable_reason
+from .instance import InstanceError, decode_json
 
 EXIT_USAGE = 2
 EXIT_BUDGET = 3
@@ -79,7 +86,6 @@ def printable(text: str) -> str:
 def interrupted(what: str = "") -> int:
     """Ctrl-C: one ``error:`` line and exit 130. Later interrupts are ignored from here on, so one that
     lands while the interpreter joins the process pool's threads at exit prints no second traceback."""
-    import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     print(f"error: interrupted{f' ({what})' if what else ''}", file=sys.stderr)
@@ -88,7 +94,6 @@ def interrupted(what: str = "") -> int:
 
 def require_writable(path, flag: str, folder: bool) -> None:
     """A usage error unless ``path`` can be written (see :func:`gnncoord.files.unwritable_reason`)."""
-    from .files import unwritable_reason
 
     reason = unwritable_reason(path, folder)
     if reason:
@@ -97,7 +102,6 @@ def require_writable(path, flag: str, folder: bool) -> None:
 
 def open_engine(args):
     """The executor that ``--workers`` / ``--ray`` name (:mod:`gnncoord.executor`); bad ones are usage errors."""
-    from .executor import ExecutorError
 
     try:
         return executor_from_args(args)
@@ -118,7 +122,6 @@ def add_engine_arguments(parser, default_workers: int = 2, what: str = "tasks") 
 
 def executor_from_args(args):
     """The engine of parsed :func:`add_engine_arguments` flags; :class:`ExecutorError` on bad ones."""
-    from .executor import open_executor
 
     return open_executor(args.workers, args.ray, getattr(args, "_default_workers", 2))
 
@@ -126,8 +129,6 @@ def executor_from_args(args):
 # ---------------------------------------------------------------------- dataclass options as flags
 def field_docs(cls) -> dict[str, str]:
     """The docstring under each dataclass field (what tyro shows as help), read from the source."""
-    import ast
-    import inspect
 
     docs = {}
     for klass in reversed([k for k in cls.__mro__ if dataclasses.is_dataclass(k)]):
@@ -142,7 +143,6 @@ def field_docs(cls) -> dict[str, str]:
 def read_json_file(path, label: str, what: str = ""):
     """The JSON value in file ``path`` (duplicate keys refused); a missing, unreadable or invalid file is one
     :class:`UsageError` starting with ``label`` (e.g. ``--plan x.json``) and naming ``what`` it should hold."""
-    from .instance import InstanceError, decode_json
 
     what = f" {what}" if what else ""
     try:

@@ -11,6 +11,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .arguments import (
     EXIT_BUDGET,
     EXIT_USAGE,
@@ -28,20 +30,23 @@ from .arguments import (
     read_json_file,
     require_writable,
 )
+from .dynamics import InvalidActionError, replay
+from .families import FAMILIES, MIN_NODES, generate_family
+from .files import atomic_write_text
+from .generator import DENSITIES, SUPPORT_POLICIES, GeneratorConfig, generate
+from .instance import MAX_AGENTS, MAX_NODES, InstanceError, load_instances
+from .render import RENDER_MAX_NODES
+from .seed_distribution import SEED_MIN_DISTANCE
 
 
 # ---------------------------------------------------------------------- generate
 def cmd_generate(args) -> int:
-    import numpy as np
 
-    from .files import atomic_write_text
-    from .instance import InstanceError
 
     if args.out:
         require_writable(args.out, "--out", folder=False)
     rng = np.random.default_rng(args.seed)
     if args.family is not None:
-        from .families import generate_family
 
         where = f"generate --family {args.family}"
         options = {"support_cost": args.support_cost}
@@ -75,7 +80,6 @@ def cmd_generate(args) -> int:
         instances = [inst.with_meta(seed=args.seed, index=i, family=args.family, **extra)
                      for i, inst in enumerate(instances)]
     else:
-        from .generator import GeneratorConfig, generate
 
         if args.density is None:
             raise UsageError("gnncoord generate: the following arguments are required: --density "
@@ -112,7 +116,6 @@ def cmd_generate(args) -> int:
 
 # ---------------------------------------------------------------------- solve
 def _load(path: str):
-    from .instance import InstanceError, load_instances
 
     try:
         return load_instances(path)
@@ -121,6 +124,7 @@ def _load(path: str):
 
 
 def cmd_solve(args) -> int:
+    # imported on use: each command loads only what it runs
     from .methods import ANYTIME_METHODS, METHODS, BudgetExceeded, SolverInputError, solve_job, solve_many
 
     if args.method not in METHODS:
@@ -196,14 +200,12 @@ def _read_plan(path: str) -> list:
 
 
 def cmd_render(args) -> int:
-    from .dynamics import InvalidActionError, replay
 
     instances = _load(args.file)
     if len(instances) != 1:
         raise UsageError(f"{args.file}: render takes one instance, the file holds {len(instances)}")
     inst = instances[0]
     require_writable(args.out, "--out", folder=False)
-    from .render import RENDER_MAX_NODES
 
     if inst.num_nodes > RENDER_MAX_NODES:  # before any solving: the picture could not be drawn
         raise UsageError(f"{args.file}: cannot draw {inst.num_nodes:,} nodes: rendering is limited to "
@@ -218,6 +220,7 @@ def cmd_render(args) -> int:
         except InvalidActionError as exc:
             raise UsageError(f"--plan {args.plan}: {exc}") from None
     elif args.solve:
+        # imported on use: each command loads only what it runs
         from .methods import METHODS, BudgetExceeded, SolverInputError, solve
 
         if args.solve not in METHODS:
@@ -231,6 +234,7 @@ def cmd_render(args) -> int:
         if not result.reached:
             raise BudgetError(f"{args.file}: --solve {args.solve} found no plan to draw within its budget")
         plan = result.plan
+    # imported on use: matplotlib loads only for figures
     from .render import RenderSizeError, render_instance
 
     try:
@@ -245,6 +249,7 @@ def cmd_render(args) -> int:
 
 # ---------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
+    # imported on use: each command loads only what it runs
     from .demo import run_demo
 
     require_writable(args.out, "--out", folder=True)
@@ -304,8 +309,8 @@ def cmd_make_eval_set(args) -> int:
 
 
 def _make_exact_sets(args, out: Path, engine):
+    # imported on use: each command loads only what it runs
     from .datasets import EVAL_SEED_BASE, cell_seed, make_eval_set
-    from .generator import DENSITIES
 
     if args.nodes is None or args.agents is None:
         raise UsageError("make-eval-set: --nodes and --agents are required (or give --hard, --shifted or "
@@ -318,7 +323,7 @@ def _make_exact_sets(args, out: Path, engine):
 
 
 def _make_hard_sets(args, out: Path, engine):
-    from .families import MIN_NODES
+    # imported on use: each command loads only what it runs
     from .hard_datasets import DEFAULT_LABEL_BUDGET, HARD_AGENTS, HARD_NODES, PER_FAMILY, make_hard_suite
 
     nodes = args.nodes or HARD_NODES
@@ -329,6 +334,7 @@ def _make_hard_sets(args, out: Path, engine):
 
 
 def _make_shifted_sets(args, out: Path, engine):
+    # imported on use: each command loads only what it runs
     from .datasets import SHIFTED_COUNT, SHIFTED_SEED_BASE, make_shifted_sets
 
     yield from make_shifted_sets(out, count=args.count or SHIFTED_COUNT, engine=engine, families=args.families,
@@ -336,8 +342,8 @@ def _make_shifted_sets(args, out: Path, engine):
 
 
 def _make_seed_distribution_sets(args, out: Path, engine):
+    # imported on use: each command loads only what it runs
     from .datasets import SEED_DIST_COUNT, SEED_DIST_NODES, SEED_DIST_SEED_BASE, make_seed_dist_sets
-    from .seed_distribution import SEED_MIN_DISTANCE
 
     nodes = args.nodes or SEED_DIST_NODES
     if min(nodes) <= SEED_MIN_DISTANCE:
@@ -350,10 +356,8 @@ def _make_seed_distribution_sets(args, out: Path, engine):
 
 # ---------------------------------------------------------------------- main
 def build_parser() -> Parser:
+    # imported on use: each command loads only what it runs
     from .datasets import SHIFTED_FAMILIES
-    from .families import FAMILIES
-    from .generator import DENSITIES, SUPPORT_POLICIES
-    from .instance import MAX_AGENTS, MAX_NODES
 
     parser = Parser(prog="gnncoord", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)

@@ -17,8 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from .executor import Executor, as_executor
-from .generator import DENSITIES, generate
+from .generator import DENSITIES, generate, generate_grid
 from .instance import Instance, InstanceError, is_finite_number, save_instances
+from .seed_distribution import ENUMERATE_MAX_NODES, ladder_instances, sample_seed_instance, seed_instances
+from .solvers import solve
+from .solvers.bounds import baseline_lower_bound
 
 #: Eval seeds start here; training streams are drawn from ``default_rng(train seed)`` and never use them.
 EVAL_SEED_BASE = 10_000
@@ -33,7 +36,6 @@ LABEL_TOLERANCE = 1e-9
 def check_labels(instances: list[Instance], where: list[str]) -> None:
     """Raise :class:`InstanceError` naming ``where[i]`` for a cost label that is not a finite number >= 0, or an
     ``optimal_cost`` below the instance's proved lower bound (no plan can cost less: the label is wrong)."""
-    from .solvers.bounds import baseline_lower_bound
 
     for inst, place in zip(instances, where):
         for key in COST_LABELS:
@@ -61,7 +63,6 @@ def cell_path(out_dir: str | Path, nodes: int, agents: int, density: str, seed: 
 
 def label(inst: Instance, time_limit: float | None = None) -> Instance:
     """``inst`` with the exact solver's cost and plan in its ``meta``."""
-    from .solvers import solve
 
     result = solve(inst, "astar", time_limit=time_limit)
     return inst.with_meta(optimal_cost=result.cost, optimal_plan=result.plan, solver="astar",
@@ -163,7 +164,6 @@ def shifted_instance(family: str, seed: int, index: int) -> Instance:
     """Instance ``index`` of a family: drawn from ``default_rng([seed, index])`` alone, so each line is
     reproducible on its own. ``meta`` carries ``family``, ``seed``, ``index``, ``density`` (``grid``
     for grids) and ``family_options``, the options it was drawn with."""
-    from .generator import generate_grid
 
     spec = SHIFTED_FAMILIES[family]
     rng = np.random.default_rng([seed, index])
@@ -195,7 +195,6 @@ def shifted_instances(family: str, count: int = SHIFTED_COUNT, seed: int | None 
 
 def with_naive(inst: Instance) -> Instance:
     """``inst`` with ``naive_cost`` and ``naive_time_s`` (SPEC section 3's naive baseline) in its ``meta``."""
-    from .solvers import solve
 
     result = solve(inst, "naive")
     return inst.with_meta(naive_cost=result.cost, naive_time_s=result.time_s)
@@ -237,7 +236,6 @@ def seed_dist_path(out_dir: str | Path, nodes: int, agents: int, count: int, see
 def seed_dist_instances(nodes: int, count: int, seed: int, agents: int = 2) -> list[Instance]:
     """``count`` draws of :mod:`gnncoord.seed_distribution` at ``nodes`` nodes: distinct members of the
     enumeration where it is enumerable (all of it if ``count`` exceeds its size), else samples."""
-    from .seed_distribution import ENUMERATE_MAX_NODES, sample_seed_instance, seed_instances
 
     rng = np.random.default_rng(seed)
     if nodes <= ENUMERATE_MAX_NODES:
@@ -252,7 +250,6 @@ def seed_dist_instances(nodes: int, count: int, seed: int, agents: int = 2) -> l
 def make_ladder_set(out_dir: str | Path = "data/seeddist", agents: int = 2, engine: Executor | int = 2) -> Path:
     """The seed's public 10-node training set (:func:`gnncoord.seed_distribution.ladder_instances`, all
     715), astar-labelled with ``naive_cost``: ``ladder_n10_a{agents}_x715.jsonl``."""
-    from .seed_distribution import ladder_instances
 
     instances = [inst.with_meta(index=i, density="ladder", family="ladder")
                  for i, inst in enumerate(ladder_instances(agents))]

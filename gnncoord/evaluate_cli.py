@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import glob
 import json
 import sys
 from pathlib import Path
@@ -48,7 +49,6 @@ def build_parser():
 def expand_instance_args(items: list[str]) -> list[str]:
     """Files as given; a folder becomes its ``*.jsonl`` files and a pattern with ``*?[`` that names no
     file its matches (both sorted). A folder or pattern that yields nothing is a usage error."""
-    import glob
 
     files = []
     for item in items:
@@ -73,6 +73,7 @@ def run(args) -> dict:
         raise UsageError(f"--train-nodes: MIN {args.train_nodes[0]} is above MAX {args.train_nodes[1]}")
     if not (args.time_limit > 0 and args.time_limit < float("inf")):
         raise UsageError(f"--time-limit: must be a finite number of seconds > 0, got {args.time_limit}")
+    # imported on use: each command loads only what it runs
     from .datasets import check_labels
     from .instance import InstanceError, load_instances
 
@@ -91,6 +92,7 @@ def run(args) -> dict:
     if args.out:
         require_writable(args.out, "--out", folder=True)
 
+    # imported on use: torch loads only on learned paths
     from .evaluation import ensure_labels, evaluate_policy, write_report
     from .policy.checkpoint import CheckpointError, load_checkpoint
     from .policy.device import DeviceError, resolve_device
@@ -127,6 +129,7 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
+        # imported on use: torch loads only on learned paths
         from .evaluation import markdown_table
 
         print(markdown_table(summary), end="")

@@ -10,9 +10,12 @@ from statistics import median
 
 import numpy as np
 
+from .datasets import label_all
 from .files import atomic_write_bytes
 from .instance import Instance
+from .methods import solve_job
 from .policy.decoding import PolicyOutcome, best_of, optimality, run_policy
+from .solvers import solve
 
 
 def ensure_labels(instances: list[Instance], engine=2) -> list[Instance]:
@@ -21,7 +24,6 @@ def ensure_labels(instances: list[Instance], engine=2) -> list[Instance]:
     missing = [i for i, inst in enumerate(instances) if "optimal_cost" not in inst.meta]
     if not missing:
         return instances
-    from .datasets import label_all
 
     labelled = label_all([instances[i] for i in missing], engine, desc="labelling with astar")
     out = list(instances)
@@ -35,7 +37,6 @@ WORSE_TOL = 1e-9
 
 
 def naive_result(inst: Instance):
-    from .solvers import solve
 
     return solve(inst, "naive")
 
@@ -98,6 +99,7 @@ def searched(instances: list[Instance], search: str, checkpoint, time_limit: flo
              device: str = "cpu", engine=None) -> list[PolicyOutcome]:
     """``solve --method gnn --search`` on every instance, as decode outcomes (always a plan that arrives);
     on ``engine``'s workers if given and the device is the CPU (a GPU stays with this process)."""
+    # imported on use: torch loads only on learned paths
     from .policy.solver import solve_gnn_many
 
     options = {"checkpoint": None if checkpoint is None else str(Path(checkpoint).resolve()), "device": device,
@@ -105,7 +107,6 @@ def searched(instances: list[Instance], search: str, checkpoint, time_limit: flo
     if engine is None or engine.slots == 1 or device != "cpu":
         results = solve_gnn_many(instances, **options)
     else:
-        from .methods import solve_job
 
         results = engine.map(solve_job, [(inst.to_dict(), "gnn", options) for inst in instances],
                              desc=f"--decode {search}")
@@ -192,6 +193,7 @@ def write_report(out_dir: str | Path, summary: dict, rows: list[dict], instances
 
     Everything is rendered in memory first (the figures take seconds), then written in one quick pass:
     an interrupt while drawing leaves the folder as it was, not half a report."""
+    # imported on use: matplotlib loads only for figures
     from . import plots
 
     out = Path(out_dir)

@@ -19,10 +19,16 @@ propagates, so callers (whose writes are atomic) leave no partial output.
 from __future__ import annotations
 
 import contextlib
+import heapq
 import os
+import platform
+import signal
 import socket
 import sys
+import tempfile
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 #: Re-runs of a task whose worker died, before the job fails.
@@ -59,6 +65,7 @@ class Executor:
     def imap(self, fn: Callable[[Any], Any], items: Iterable, *, desc: str | None = None,
              progress: bool = True) -> Iterator:
         """``fn(item)`` for every item, yielded in input order as soon as each is available."""
+        # imported on use: progress bars load only for long jobs
         from tqdm import tqdm
 
         items = list(items)
@@ -105,7 +112,6 @@ def warn(message: str) -> None:
 def _ignore_interrupts() -> None:
     """Worker initializer: Ctrl-C is the parent's to handle (it terminates the workers); a worker that
     took it too would print its own traceback for every task it was running."""
-    import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
@@ -135,7 +141,6 @@ class ProcessExecutor(Executor):
 
     def _start(self):
         if self._pool is None:
-            from concurrent.futures import ProcessPoolExecutor
 
             self._pool = ProcessPoolExecutor(max_workers=self._wanted, initializer=_ignore_interrupts)
             self._pool_size = self._wanted
@@ -152,9 +157,6 @@ class ProcessExecutor(Executor):
             self.close()
 
     def _ordered(self, fn, items: list) -> Iterator:
-        import heapq
-        from concurrent.futures import FIRST_COMPLETED, wait
-        from concurrent.futures.process import BrokenProcessPool
 
         self._size_for(len(items))
         attempts = [0] * len(items)
@@ -213,10 +215,11 @@ class ProcessExecutor(Executor):
 # ---------------------------------------------------------------------- Ray
 def _versions() -> dict:
     """What a process runs: compared between the driver and every node of a cluster."""
-    import platform
 
+    # imported on use: Ray loads only under --ray
     import ray
 
+    # imported on use: the package imports this module
     from . import __version__
 
     return {"gnncoord": __version__, "ray": ray.__version__, "python": ".".join(platform.python_version_tuple()[:2])}
@@ -261,7 +264,6 @@ class CapturedStderr:
 @contextlib.contextmanager
 def captured_stderr():
     """File descriptor 2 goes to a temporary file for the block (C++ writes bypass ``sys.stderr``)."""
-    import tempfile
 
     caught = CapturedStderr()
     sys.stderr.flush()
@@ -289,6 +291,7 @@ class RayExecutor(Executor):
         check_address(address)
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
         try:
+            # imported on use: Ray loads only under --ray
             import ray
         except ImportError:
             raise ExecutorError(f"--ray {address}: Ray is not installed (pip install 'gnncoord[ray]')") from None
@@ -327,6 +330,7 @@ class RayExecutor(Executor):
         return f"{where} ({self.slots} CPUs)"
 
     def _check_versions(self) -> None:
+        # imported on use: Ray loads only under --ray
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
         ray = self._ray

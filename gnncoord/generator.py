@@ -149,6 +149,7 @@ _HOPS_CHUNK = 256
 def _far_apart_pair(n: int, neighbours: list[list[int]], rng: np.random.Generator) -> tuple[int, int]:
     """A random pair among those at maximal hop distance (a diameter of the graph); above
     :data:`EXACT_DIAMETER_UP_TO` nodes, the far end of a double BFS sweep from a random node."""
+    # imported on use: scipy loads only for the graphs that need it
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import shortest_path
 

@@ -92,6 +92,7 @@ def roadmap_graph(num_nodes: int, rng: np.random.Generator, k: int = 4) -> tuple
     all but the largest are small (the usual case for ``k >= 3``), else Kruskal over the Delaunay
     edges (which hold every such closest pair); both give the same edges.
     """
+    # imported on use: scipy loads only for the graphs that need it
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
@@ -125,6 +126,7 @@ def _add_edges(edges: np.ndarray, extra: np.ndarray, n: int) -> np.ndarray:
 
 def _kruskal_joins(points: np.ndarray, labels: np.ndarray, count: int) -> np.ndarray:
     """``(j, 2)`` shortest inter-component Delaunay edges that connect the components (Kruskal)."""
+    # imported on use: scipy loads only for the graphs that need it
     from scipy.spatial import Delaunay, QhullError
 
     n = len(points)
@@ -156,6 +158,7 @@ def grid_graph(num_nodes: int, rng: np.random.Generator, obstacle_ratio: float =
     first ``n`` cells of a BFS from a random cell of the largest component, with every grid edge
     between kept cells; nodes are the kept cells in row-major order.
     """
+    # imported on use: scipy loads only for the graphs that need it
     from scipy.sparse.csgraph import breadth_first_order, connected_components
 
     n = num_nodes
@@ -202,6 +205,7 @@ def sorted_unique(keys: np.ndarray) -> np.ndarray:
 
 def adjacency(n: int, edges: np.ndarray):
     """Symmetric sparse adjacency (CSR) of ``edges``."""
+    # imported on use: scipy loads only for the graphs that need it
     from scipy.sparse import coo_matrix
 
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
@@ -213,6 +217,7 @@ def adjacency(n: int, edges: np.ndarray):
 def _closest_outside(points: np.ndarray, tree: cKDTree, labels: np.ndarray, component: int,
                      members: np.ndarray) -> tuple[int, int]:
     """The closest pair ``(p, q)`` with ``p`` in ``members`` (one component) and ``q`` outside it."""
+    # imported on use: scipy loads only for the graphs that need it
     from scipy.spatial import cKDTree
 
     size = len(members)

@@ -22,8 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from .executor import Executor, as_executor
+from .families import generate_family
 from .files import atomic_write_text
-from .instance import Instance
+from .instance import Instance, load_instances
+from .solvers import BudgetExceeded, solve
+from .solvers.bounds import baseline_lower_bound
 
 HARD_NODES = (50, 100, 200, 500)
 HARD_AGENTS = (8, 16, 32, 64)
@@ -50,7 +53,6 @@ def hard_cell_path(out_dir: str | Path, nodes: int, agents: int, seed: int) -> P
 
 def hard_instances(nodes: int, agents: int, seed: int, per_family: int = PER_FAMILY) -> list[Instance]:
     """The cell's unlabelled instances, in family order, tagged with their family and seed."""
-    from .families import generate_family
 
     rng = np.random.default_rng(seed)
     out = []
@@ -63,8 +65,6 @@ def hard_instances(nodes: int, agents: int, seed: int, per_family: int = PER_FAM
 
 def label_hard(inst: Instance, budget: float = DEFAULT_LABEL_BUDGET) -> Instance:
     """``inst`` with the labels of the module docstring, each method run for ``budget`` seconds."""
-    from .solvers import BudgetExceeded, solve
-    from .solvers.bounds import baseline_lower_bound
 
     labels: dict[str, dict] = {}
     bound, bound_method = baseline_lower_bound(inst), "baseline"
@@ -105,7 +105,6 @@ def make_hard_suite(out_dir: str | Path = "data/hard", nodes=HARD_NODES, agents=
     """Generate and label every cell (one task per instance, on ``engine``: an executor or a number of
     local processes), writing each cell's file atomically as soon as its last line is labelled; with
     ``resume``, cells whose files are complete are kept."""
-    from .instance import load_instances
 
     cells = [(n, k, hard_cell_seed(n, k, seed_base)) for n in nodes for k in agents]
     per_cell = per_family * len(HARD_FAMILIES)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .disjoint_sets import DisjointSets
 from .files import atomic_write_text
 
 #: Value of ``ADJ`` / ``SUP`` entries where there is no edge (and on the diagonal).
@@ -240,6 +241,7 @@ class Instance:
     # ------------------------------------------------------------------ conversions
     def to_networkx(self):
         """An undirected ``networkx.Graph`` with edge attributes cost/risky/reduced_cost/support_nodes."""
+        # imported on use: networkx loads only where a graph algorithm needs it
         import networkx as nx
 
         g = nx.Graph(name=self.name, support_cost=self.support_cost,
@@ -483,12 +485,12 @@ def _components(n: int, us: np.ndarray, vs: np.ndarray) -> np.ndarray | list[int
     """Connected-component label of every node: scipy's C code for big graphs (O(n + m)), a
     Python union-find below :data:`_SCIPY_COMPONENTS_FROM` nodes (so small loads need no scipy)."""
     if n >= _SCIPY_COMPONENTS_FROM:
+        # imported on use: scipy loads only for the graphs that need it
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import connected_components
 
         graph = csr_matrix((np.ones(len(us), dtype=np.int8), (us, vs)), shape=(n, n))
         return connected_components(graph, directed=False)[1]
-    from .disjoint_sets import DisjointSets
 
     sets = DisjointSets(n)
     for u, v in zip(us.tolist(), vs.tolist()):

@@ -6,14 +6,13 @@ from collections.abc import Callable
 
 from .instance import Instance
 from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolveResult, SolverInputError
-from .solvers.base import imported_on_use
+from .solvers.base import imported_on_use, registered
 
 #: Every ``--method``: the classical solvers (:data:`gnncoord.solvers.SOLVERS`), the trained policy
 #: (``gnn``) and the seed's single-EG learners, whose ``time_s`` is training plus inference and whose
 #: ``optimal`` is False.
 METHODS: dict[str, Callable[..., SolveResult]] = {
     **SOLVERS,
-    # imported on use: torch (and the learners) must not load for the other methods
     "gnn": imported_on_use("gnncoord.policy.solver", "solve_gnn"),
     "qlearning": imported_on_use("gnncoord.seed_learners.qlearning", "solve_qlearning"),
     "ppo-mlp": imported_on_use("gnncoord.seed_learners.ppo_mlp", "solve_ppo_mlp"),
@@ -24,11 +23,7 @@ ANYTIME_METHODS = (*ANYTIME, "gnn")
 
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     """Solve ``inst`` with ``method`` (see :data:`METHODS`); options go to the method."""
-    try:
-        solver = METHODS[method]
-    except KeyError:
-        raise SolverInputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}") from None
-    return solver(inst, **options)
+    return registered(METHODS, method)(inst, **options)
 
 
 def solve_many(instances: list[Instance], method: str = "astar", **options) -> list[SolveResult]:

@@ -7,12 +7,16 @@ from statistics import median
 
 import numpy as np
 
+from .render import draw, layout
+
 
 def pyplot():
     """matplotlib.pyplot on the Agg backend (no display needed), imported on first use."""
+    # imported on use: matplotlib loads only for figures
     import matplotlib
 
     matplotlib.use("Agg")
+    # imported on use: matplotlib loads only for figures
     import matplotlib.pyplot as plt
 
     return plt
@@ -79,7 +83,6 @@ def optimality_time_figure(rows: list[dict], extra_points: dict | None = None) -
 
 def examples_figure(rows: list[dict], instances, count: int = 3) -> bytes:
     """The worst few instances: the policy's plan (left) beside the optimal plan (right)."""
-    from .render import draw, layout
 
     plt = pyplot()
     chosen = sorted(rows, key=lambda r: (r["optimality"], -r["nodes"]))[:count]

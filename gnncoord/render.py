@@ -30,6 +30,7 @@ def layout(inst: Instance) -> np.ndarray:
     if inst.num_nodes > RENDER_MAX_NODES:
         raise RenderSizeError(f"cannot draw {inst.num_nodes:,} nodes: rendering is limited to {RENDER_MAX_NODES} "
                               "(the layout is O(n^2) in memory and time; docs/sizes.md)")
+    # imported on use: networkx loads only where a graph algorithm needs it
     import networkx as nx
 
     g = nx.Graph()
@@ -86,9 +87,11 @@ def draw(ax, inst: Instance, plan=None, *, xy: np.ndarray | None = None, title: 
 def render_instance(inst: Instance, plan, out_path: str | os.PathLike, title: str | None = None) -> None:
     """Write a PNG of ``inst`` with ``plan``'s paths (arrows; a cross marks a support step)."""
     xy = layout(inst)  # first: an instance too big to draw fails before any figure exists
+    # imported on use: matplotlib loads only for figures
     import matplotlib
 
     matplotlib.use("Agg")
+    # imported on use: matplotlib loads only for figures
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 6))
@@ -104,9 +107,11 @@ def render_instance(inst: Instance, plan, out_path: str | os.PathLike, title: st
 def render_rgb(inst: Instance, positions, size: int = 400) -> np.ndarray:
     """An ``(H, W, 3)`` uint8 picture of the instance with agents at ``positions`` (for envs)."""
     xy = layout(inst)
+    # imported on use: matplotlib loads only for figures
     import matplotlib
 
     matplotlib.use("Agg")
+    # imported on use: matplotlib loads only for figures
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(size / 100, size / 100), dpi=100)

@@ -18,11 +18,13 @@ from .arguments import (
     read_json_file,
     require_writable,
 )
+from .instance import MAX_AGENTS, MAX_NODES, InstanceError
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
 
 def _args_class():
+    # imported on use: torch loads only on learned paths
     from .training.ppo import Args
 
     return Args
@@ -77,7 +79,6 @@ def resolve_args(ns: argparse.Namespace):
     if not ns.resume and (Path(args.run_dir) / "last.pt").exists():
         raise UsageError(f"--run-dir {args.run_dir}: holds a run already (continue it with --resume, "
                          "or pick a new folder)")
-    from .instance import MAX_AGENTS, MAX_NODES
 
     if args.init_from and not Path(args.init_from).exists():
         raise UsageError(f"--init-from: no such checkpoint {args.init_from}")
@@ -92,6 +93,7 @@ def resolve_args(ns: argparse.Namespace):
     if not (2 <= args.min_nodes <= args.max_nodes and 1 <= args.min_agents <= args.max_agents):
         raise UsageError("need 2 <= min_nodes <= max_nodes and 1 <= min_agents <= max_agents")
     try:
+        # imported on use: torch loads only on learned paths
         from .envs import InstanceSampler
         from .training.ppo import generator_options
 
@@ -102,10 +104,12 @@ def resolve_args(ns: argparse.Namespace):
         args.validate()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    # imported on use: torch loads only on learned paths
     from .policy.network import CONV_LAYERS
 
     if args.conv not in CONV_LAYERS:
         raise UsageError(f"--conv: unknown layer {args.conv!r} ({', '.join(CONV_LAYERS)})")
+    # imported on use: torch loads only on learned paths
     from .policy.device import DeviceError, resolve_device
 
     try:
@@ -122,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         if ns.print_args:
             print(json.dumps(dataclasses.asdict(args), indent=2))
             return 0
-        from .instance import InstanceError
+        # imported on use: torch loads only on learned paths
         from .policy.checkpoint import CheckpointError
         from .training.ppo import train
 

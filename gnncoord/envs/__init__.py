@@ -11,6 +11,7 @@ ENV_ID = "gnncoord/TeamCoord-v0"
 
 def to_pyg(obs):
     """A ``torch_geometric.data.Data`` of a graph observation (single or batched); imports torch."""
+    # imported on use: PyG loads only for graph observations
     from .pyg import to_pyg as convert
 
     return convert(obs)

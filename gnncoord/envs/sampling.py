@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ..families import MIN_NODES, generate_family
 from ..generator import GeneratorConfig, generate
 from ..instance import Instance
 
@@ -90,7 +91,6 @@ class InstanceSampler:
         family = self.families[int(rng.integers(len(self.families)))] if len(self.families) > 1 else self.families[0]
         if family == "generator":
             return generate(None, rng, **drawn)
-        from ..families import MIN_NODES, generate_family
 
         options = {"support_cost": drawn["support_cost"]}
         if family in ("random", "grid"):

@@ -331,6 +331,7 @@ class TeamCoordEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
+        # imported on use: matplotlib loads only for figures
         from ..render import render_rgb
 
         return render_rgb(self.instance, self.positions)

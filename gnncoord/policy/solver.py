@@ -45,6 +45,7 @@ _LOADED: dict[tuple[str, str], GNNPolicy] = {}
 def load_policy(checkpoint: str | Path | None = None, device: str = "cpu") -> GNNPolicy:
     """The policy of ``checkpoint`` (default ``models/default``) on ``device``, loaded once per process, with
     ``policy.objective`` its training signal."""
+    # imported on use: torch loads only on learned paths
     from .device import DeviceError, resolve_device
 
     path = str(checkpoint or DEFAULT_CHECKPOINT)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import time
 from dataclasses import dataclass
 
@@ -19,11 +20,13 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from ..arguments import Parser, UsageError, add_dataclass_flags
 from ..dynamics import joint_step, replay
 from ..envs import TeamCoordEnv
-from ..instance import Instance
+from ..instance import Instance, load_instances
 from ..policy.masking import masked_logits
 from ..reward import RewardConfig
+from ..seed_distribution import ladder_instances, training_pool
 from ..solvers.anytime import WRAP_UP_SHARE
 from ..solvers.base import SolveResult, finish
 from ..solvers.clock import BudgetExceeded
@@ -353,7 +356,6 @@ def make_envs(args: Args, instance: Instance | None, rng: np.random.Generator) -
     if args.observation not in ("full", "edges", "local"):
         raise ValueError(f"observation must be full, edges or local, got {args.observation!r}")
     if args.distribution in ("seed", "ladder"):
-        from ..seed_distribution import ladder_instances, training_pool
 
         if args.distribution == "ladder":
             if args.num_nodes != 10:
@@ -589,6 +591,7 @@ def make_writer(args: Args, instance: Instance | None, n: int, N: int):
     """A TensorBoard writer under ``args.log_dir`` named after the env (None without a log dir)."""
     if args.log_dir is None:
         return None
+    # imported on use: torch loads only on learned paths
     from torch.utils.tensorboard import SummaryWriter
 
     family = {"seed": "seeddist", "ladder": "ladder"}.get(args.distribution, args.density)
@@ -731,7 +734,6 @@ def solve_ppo_mlp(inst: Instance, *, time_limit: float | None = None, seed: int 
 
 def parse_args(argv: list[str] | None = None) -> Args:
     """Command-line flags named after :class:`Args`' fields (``--total-timesteps 100000``)."""
-    from ..arguments import Parser, add_dataclass_flags
 
     parser = Parser(prog="python -m gnncoord.seed_learners.ppo_mlp", description=__doc__.splitlines()[0])
     add_dataclass_flags(parser, Args)
@@ -739,10 +741,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 
 def main(argv: list[str] | None = None) -> None:
-    import sys
-
-    from ..arguments import UsageError
-    from ..instance import load_instances
 
     try:
         args = parse_args(argv)

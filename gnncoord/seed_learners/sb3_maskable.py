@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass
 from ..dynamics import replay
 from ..envs import TeamCoordEnv
 from ..instance import Instance
+from ..seed_distribution import training_pool
 
 
 @dataclass
@@ -49,13 +50,13 @@ class Args:
 
 def training_instances(args: Args) -> list[Instance]:
     """The seed's distribution at ``num_nodes`` (:func:`gnncoord.seed_distribution.training_pool`)."""
-    from ..seed_distribution import training_pool
 
     return training_pool(args.num_nodes, args.num_agents, args.seed, args.train_pool)
 
 
 def stop_at(deadline: float):
     """An sb3 callback that ends training at a wall-clock deadline (``time.perf_counter`` seconds)."""
+    # imported on use: torch loads only on learned paths
     from stable_baselines3.common.callbacks import BaseCallback
 
     class StopAtDeadline(BaseCallback):
@@ -67,6 +68,7 @@ def stop_at(deadline: float):
 
 def train(args: Args, instances: list[Instance] | None = None):
     """``(model, stats)``: a ``MaskablePPO`` trained on ``instances`` (default :func:`training_instances`)."""
+    # imported on use: torch loads only on learned paths
     import torch
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.monitor import Monitor

@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 from ..instance import Instance
 from .astar import solve_astar
-from .base import SolveResult, SolverInputError, imported_on_use
+from .base import SolveResult, SolverInputError, imported_on_use, registered
 from .cjsg import solve_cjsg
 from .clock import BudgetExceeded
 from .focal import solve_focal
@@ -33,11 +33,7 @@ ANYTIME = ("focal", "subteam", "mip")
 
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     """Solve ``inst`` with the classical ``method`` (see :data:`SOLVERS`; every method: :mod:`gnncoord.methods`)."""
-    try:
-        solver = SOLVERS[method]
-    except KeyError:
-        raise SolverInputError(f"unknown method {method!r}; choose from {', '.join(SOLVERS)}") from None
-    return solver(inst, **options)
+    return registered(SOLVERS, method)(inst, **options)
 
 
 __all__ = ["SOLVERS", "ANYTIME", "solve", "SolveResult", "BudgetExceeded", "SolverInputError"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -105,11 +106,18 @@ def imported_on_use(module: str, name: str):
     """The solver function ``module.name``, imported at its first call: for methods whose imports are slow
     (OR-Tools, torch) and must not load for the other methods."""
     def solve_on_use(inst: Instance, **options) -> SolveResult:
-        import importlib
 
         return getattr(importlib.import_module(module), name)(inst, **options)
 
     solve_on_use.__name__ = solve_on_use.__qualname__ = name
     solve_on_use.__doc__ = f"``{module}.{name}``, imported on first use."
     return solve_on_use
+
+
+def registered(registry: dict, method: str):
+    """``registry[method]``; an unknown method is a :class:`SolverInputError` listing the known ones."""
+    try:
+        return registry[method]
+    except KeyError:
+        raise SolverInputError(f"unknown method {method!r}; choose from {', '.join(registry)}") from None
 

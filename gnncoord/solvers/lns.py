@@ -285,6 +285,7 @@ def disjoint_pairs(graph, clock: Deadline) -> list[tuple[int, int]]:
     """A maximum-weight matching of ``graph``, component by component (networkx's blossom algorithm is
     cubic in a component's size); once ``clock`` has passed, the other components are matched greedily,
     heaviest pair first."""
+    # imported on use: networkx loads only where a graph algorithm needs it
     import networkx as nx
 
     pairs = []

@@ -176,6 +176,7 @@ class _Model:
     # ------------------------------------------------------------------ building
     def build(self, deadline: float) -> str | None:
         """Build the model (docs/mip_model.md); the reason when it is not built (size, time)."""
+        # imported on use: solve_mip loads OR-Tools once, outside the limit; cached here
         from ortools.sat.python import cp_model
 
         tab, T = self.tab, self.T
@@ -250,6 +251,7 @@ class _Model:
     def _add_step(self, t: int, arcs: list, hops: list, inflow: list[dict], prev_done, deadline: float):
         """Step ``t``'s actions, conservation, support cover and done / non-empty rules: the next inflow
         and ``done[t]``, or None once ``deadline`` passes."""
+        # imported on use: solve_mip loads OR-Tools once, outside the limit; cached here
         from ortools.sat.python import cp_model
 
         tab, model, total = self.tab, self.cp, cp_model.LinearExpr.sum
@@ -307,6 +309,7 @@ class _Model:
 
     def _add_objective(self, inflow: list[dict]) -> None:
         """The forced final positions (exact horizons), the objective and the baseline-bound cut."""
+        # imported on use: solve_mip loads OR-Tools once, outside the limit; cached here
         from ortools.sat.python import cp_model
 
         tab, model, total = self.tab, self.cp, cp_model.LinearExpr.sum

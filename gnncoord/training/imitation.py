@@ -21,6 +21,7 @@ from ..instance import Instance
 from ..policy.features import build_batch
 from ..policy.network import GNNPolicy, evaluate_actions
 from ..reward import RewardConfig
+from ..solvers import solve
 from .cost_signal import CostSignal
 
 Signal = RewardConfig | CostSignal
@@ -41,7 +42,6 @@ TEACHERS = ("astar", "focal", "subteam")
 def expert_plan(inst: Instance, positions: np.ndarray, teacher: str = "astar",
                 time_limit: float = 30.0) -> list[list[int]]:
     """The teacher's plan from ``positions``; ``astar`` is exact (it fails past ``time_limit``)."""
-    from ..solvers import solve
 
     start = dataclasses.replace(inst, starts=tuple(int(p) for p in positions), meta={})
     return solve(start, teacher, time_limit=time_limit).plan

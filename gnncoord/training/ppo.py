@@ -34,7 +34,9 @@ from ..policy.device import resolve_device
 from ..policy.features import build_batch, concat_batches
 from ..policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from ..reward import RewardConfig
+from . import imitation
 from .cost_signal import TRUNCATION_MODES, CostSignal
+from .imitation import TEACHERS
 from .objective import (
     PPOHyperparameters,
     clipped_ppo_loss,
@@ -192,7 +194,6 @@ class Args(PPOHyperparameters):
             raise ValueError(f"objective must be cost or spec, got {self.objective!r}")
         if self.truncation not in TRUNCATION_MODES:
             raise ValueError(f"truncation must be one of {', '.join(TRUNCATION_MODES)}, got {self.truncation!r}")
-        from .imitation import TEACHERS
 
         if self.teacher not in TEACHERS:
             raise ValueError(f"teacher must be one of {', '.join(TEACHERS)}, got {self.teacher!r}")
@@ -271,7 +272,6 @@ def evaluate_sets(policy: GNNPolicy, sets: dict[str, list]) -> dict[str, tuple[f
 def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.Generator,
                generator: torch.Generator, progress) -> None:
     """Behaviour cloning on astar plans, then ``dagger_rounds`` rounds of DAgger (see :mod:`gnncoord.training.imitation`)."""
-    from . import imitation
 
     reward = args.value_signal()
     for group in optimizer.param_groups:
@@ -455,6 +455,7 @@ def load_eval_sets(args: Args) -> dict[str, list]:
 
 def train(args: Args, resume: bool = False) -> Path:
     """Run PPO (after the optional imitation warm start); returns the run directory."""
+    # imported on use: torch loads only on learned paths
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
