@@ -116,7 +116,6 @@ def cmd_generate(args) -> int:
 
 # ---------------------------------------------------------------------- solve
 def _load(path: str):
-
     try:
         return load_instances(path)
     except InstanceError as exc:
@@ -200,7 +199,6 @@ def _read_plan(path: str) -> list:
 
 
 def cmd_render(args) -> int:
-
     instances = _load(args.file)
     if len(instances) != 1:
         raise UsageError(f"{args.file}: render takes one instance, the file holds {len(instances)}")

@@ -37,7 +37,6 @@ WORSE_TOL = 1e-9
 
 
 def naive_result(inst: Instance):
-
     return solve(inst, "naive")
 
 

@@ -157,7 +157,6 @@ class ProcessExecutor(Executor):
             self.close()
 
     def _ordered(self, fn, items: list) -> Iterator:
-
         self._size_for(len(items))
         attempts = [0] * len(items)
         results: dict[int, Any] = {}

@@ -200,7 +200,7 @@ def test_oversized_generate_exits_2_before_allocating(capsys, args, words):
 
 
 def test_out_of_memory_and_undrawable_exit_2(tmp_path, capsys, monkeypatch):
-    import gnncoord.instance as instance_module
+    import gnncoord.cli as cli_module
     import gnncoord.render as render_module
 
     path = _write(tmp_path, "ok.json", json.dumps(VALID))
@@ -211,6 +211,6 @@ def test_out_of_memory_and_undrawable_exit_2(tmp_path, capsys, monkeypatch):
     def no_memory(path):
         raise MemoryError
 
-    monkeypatch.setattr(instance_module, "load_instances", no_memory)
+    monkeypatch.setattr(cli_module, "load_instances", no_memory)  # the name the command calls
     code, _, err = call(capsys, "solve", path)
     assert_one_error_line(code, err, 2, "out of memory")

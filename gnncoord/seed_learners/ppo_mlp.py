@@ -741,7 +741,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
 
 
 def main(argv: list[str] | None = None) -> None:
-
     try:
         args = parse_args(argv)
     except UsageError as exc:
