@@ -1,4 +1,4 @@
-"""The argument layer every command shares: a parser whose errors are one line, number types, engine flags.
+"""The argument layer every command shares: one-line parser errors, number types, JSON files, engine flags.
 
 Bad input leaves a command through :class:`UsageError` (``error: ...``, exit 2); a solver out of
 budget through :class:`BudgetError` (exit 3); Ctrl-C through :func:`interrupted` (exit 130).

@@ -1,1 +1,1 @@
-"""The learned policy: graph features, the GNN actor-critic, and decoding plans from it."""
+"""The learned policy: graph features, the GNN actor-critic, its checkpoints, decoding plans and searching with it."""

@@ -1,4 +1,5 @@
-"""What every solver returns and the checks every answer passes: replayed cost, budgets, errors."""
+"""What every solver returns and the checks every answer passes (replayed cost, proved bound), its errors, and
+the helpers of the method registries."""
 
 from __future__ import annotations
 

@@ -1,5 +1,4 @@
-"""The budgets every method runs under: one wall-clock deadline shared by all its phases, and the
-error a method raises when a budget runs out."""
+"""The budgets every method runs under: one wall-clock deadline shared by its phases, and the error when one runs out."""
 
 from __future__ import annotations
 

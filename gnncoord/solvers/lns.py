@@ -1,5 +1,6 @@
-"""One sub-team large-neighbourhood search: the team as disjoint groups, each with its plan, improved by
-re-planning groups together; what proposes a neighbourhood and what re-plans it are hooks.
+"""One sub-team large-neighbourhood search, its neighbourhood proposals and group re-plans as pluggable hooks.
+
+The team is a set of disjoint groups, each with its plan, improved by re-planning groups together.
 
 :class:`Decomposition` holds the tables (nominal paths, pair scores), the exact group solves and the
 composition of group plans into one team plan; :class:`SubteamLNS` runs the phases (pairs, merges,

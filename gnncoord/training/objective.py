@@ -1,4 +1,4 @@
-"""The clipped PPO objective shared by both PPO trainers (GNN and MLP): surrogate, value and entropy terms."""
+"""What both PPO trainers (GNN and MLP) share: hyperparameters, GAE, the clipped surrogate, value and entropy."""
 
 from __future__ import annotations
 
