@@ -432,7 +432,9 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = load_rows(csv_path)
     bounds = best_bounds(rows, lines)
-    naive = {(r["cell"], str(r["index"])): float(r["cost"]) for r in rows if r["method"] == "naive"}
+    # the naive cost from each data/hard label, or from a naive run where this run made one
+    naive = {k: float(line["naive_cost"]) for k, line in lines.items()}
+    naive.update({(r["cell"], str(r["index"])): float(r["cost"]) for r in rows if r["method"] == "naive"})
     summary = summarise(rows, bounds, naive)
     cells = sorted({r["cell"] for r in rows}, key=lambda c: parse_cell(c))
     from gnncoord.instance import Instance
