@@ -124,12 +124,15 @@ def _load(path: str):
 
 def cmd_solve(args) -> int:
     # imported on use: each command loads only what it runs
-    from .methods import ANYTIME_METHODS, METHODS, BudgetExceeded, SolverInputError, solve_job, solve_many
+    from .methods import ANYTIME_METHODS, METHODS, WORK_UNITS, BudgetExceeded, SolverInputError, solve_job, solve_many
 
     if args.method not in METHODS:
         raise UsageError(f"--method: unknown method {args.method!r}; choose from {', '.join(METHODS)}")
     if args.weight is not None and args.method != "focal":
         raise UsageError(f"--weight: only --method focal takes a weight (got --method {args.method})")
+    if args.work_limit is not None and args.method not in WORK_UNITS:
+        raise UsageError(f"--work-limit: only --method {', '.join(WORK_UNITS)} take a work limit so far "
+                         f"(got --method {args.method})")
     for flag, value in (("--checkpoint", args.checkpoint), ("--device", args.device), ("--search", args.search)):
         if value is not None and args.method != "gnn":
             raise UsageError(f"{flag}: only --method gnn takes it (got --method {args.method})")
@@ -137,6 +140,8 @@ def cmd_solve(args) -> int:
     options = {"time_limit": args.time_limit, "seed": args.seed}
     if args.weight is not None:
         options["weight"] = args.weight
+    if args.work_limit is not None:
+        options["work_limit"] = args.work_limit
     if args.memory_limit is not None:
         options["memory_budget"] = int(args.memory_limit * 2**20)
     if args.method == "gnn":
@@ -396,6 +401,10 @@ def build_parser() -> Parser:
     s.add_argument("--time-limit", type=positive_float, default=None,
                    help="seconds per instance (anytime methods focal, subteam, mip: default 10, best plan then; "
                         "gnn: sampled improvements until then, greedy only without it)")
+    s.add_argument("--work-limit", type=positive_float, default=None,
+                   help="a budget in the method's own unit of work, named in stats (focal: node expansions, "
+                        "subteam: LNS steps, mip: CP-SAT deterministic time); alone, a run is a function of the "
+                        "instance, the seed and the limit, on any machine; with --time-limit, whichever comes first")
     s.add_argument("--memory-limit", type=positive_float, default=None, help="MiB per instance")
     s.add_argument("--seed", type=int_at_least(0), default=0, help="seed of learned and randomised methods")
     s.add_argument("--weight", type=at_least_one, default=None,

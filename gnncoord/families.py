@@ -1,4 +1,4 @@
-"""Seeded hard-regime instance families (SPEC section 7): random graphs, k-NN roadmaps, obstacle grids.
+"""Seeded hard-regime instance families (SPEC section 7): random graphs, k-NN roadmaps, obstacle grids, Voronoi graphs.
 
 Each family builds a connected graph with exactly ``num_nodes`` nodes and then applies one shared
 *hard-regime decoration* (paid support, per-agent goals, costly risky edges with neighbourhood
@@ -22,6 +22,10 @@ grid       4-neighbour grid, ``obstacle_ratio`` (default 0.2,     1.0, times ``U
            component, cut to ``num_nodes`` cells by a BFS from a
            random open cell (so it stays connected); nodes are
            the kept cells in row-major order
+voronoi    ``num_nodes`` uniform points in the unit square, two   as roadmap
+           joined when their Voronoi cells share a ridge (the
+           Delaunay neighbours; the public TCGRE generator's
+           Voronoi graphs): planar, about 3 edges per node
 =========  ====================================================  =======================================
 
 Shared decoration (keyword options of every family, defaults in brackets):
@@ -57,10 +61,10 @@ import math
 import numpy as np
 
 from .arrays import ragged_range
-from .graphs import DENSITIES, adjacency, grid_graph, random_graph, roadmap_graph, sorted_unique
+from .graphs import DENSITIES, adjacency, grid_graph, random_graph, roadmap_graph, sorted_unique, voronoi_graph
 from .instance import Instance, is_finite_number, is_integer
 
-FAMILIES = ("random", "roadmap", "grid")
+FAMILIES = ("random", "roadmap", "grid", "voronoi")
 MIN_NODES = 4
 MAX_OBSTACLE_RATIO = 0.35  # site percolation on the square grid fails near 0.41 blocked
 _MIN_COST = 1e-4  # smallest cost after rounding to 4 decimals: nominal costs must stay > 0
@@ -112,6 +116,19 @@ def roadmap_family(num_nodes: int, num_agents: int, seed: int | np.random.Genera
                      hub_fraction, num_hubs, support_cost)
 
 
+def voronoi_family(num_nodes: int, num_agents: int, seed: int | np.random.Generator = 0, *,
+                   risky_fraction: float = 0.3, support_size: int = 2, hub_fraction: float = 0.5,
+                   num_hubs: int | None = None, support_cost: float = 0.0) -> Instance:
+    """Uniform points joined when their Voronoi cells touch (the public TCGRE generator's Voronoi graphs),
+    Euclidean costs."""
+    _check_common(num_nodes, num_agents, risky_fraction, support_size, hub_fraction, num_hubs, support_cost)
+    rng = _rng(seed)
+    points, edges = voronoi_graph(num_nodes, rng)
+    base = roadmap_base_costs(points, edges)
+    return _decorate("voronoi", num_nodes, num_agents, edges, base, rng, risky_fraction, support_size,
+                     hub_fraction, num_hubs, support_cost)
+
+
 def grid_family(num_nodes: int, num_agents: int, seed: int | np.random.Generator = 0, *,
                 obstacle_ratio: float = 0.2, cost_jitter: float = 0.0, risky_fraction: float = 0.3,
                 support_size: int = 2, hub_fraction: float = 0.5, num_hubs: int | None = None,
@@ -133,6 +150,7 @@ _FAMILY_FUNCS = {
     "random": (random_family, ("density", "cost_jitter", *_COMMON)),
     "roadmap": (roadmap_family, ("k", *_COMMON)),
     "grid": (grid_family, ("obstacle_ratio", "cost_jitter", *_COMMON)),
+    "voronoi": (voronoi_family, _COMMON),
 }
 
 

@@ -1,4 +1,5 @@
-"""Graph shapes shared by the generator and the families: random trees and graphs, k-NN roadmaps, obstacle grids.
+"""Graph shapes shared by the generator and the families: random trees and graphs, k-NN roadmaps, Voronoi
+neighbour graphs, obstacle grids.
 
 Each function returns edge arrays (and node coordinates where the shape has them) drawn from the
 caller's ``numpy.random.Generator``, with no costs, risky edges or team: the seed's generator
@@ -117,6 +118,38 @@ def roadmap_graph(num_nodes: int, rng: np.random.Generator, k: int = 4) -> tuple
                           for c in range(count) if c != largest], dtype=np.int64)
         edges = _add_edges(edges, joins, n)
         count, labels = connected_components(adjacency(n, edges), directed=False)
+    return points, edges
+
+
+def voronoi_graph(num_nodes: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``(points (n, 2), edges (m, 2) with u < v, sorted)``: ``num_nodes`` uniform points in the unit square, two
+    joined when their Voronoi cells share a ridge, as the public TCGRE graph generator builds its Voronoi graphs.
+
+    The cells of two sites share a ridge exactly when the sites are Delaunay neighbours, so the edges are
+    the sides of the Delaunay triangles: a connected planar graph (at most ``3 n - 6`` edges, about ``3 n``
+    on uniform points). Points Qhull cannot place (coincident or, for tiny ``n``, collinear ones, which
+    have probability 0 under a continuous draw) join their nearest other point.
+    """
+    # imported on use: scipy loads only for the graphs that need it
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import Delaunay, QhullError, cKDTree
+
+    n = num_nodes
+    points = rng.random((n, 2))
+    try:
+        triangles = Delaunay(points).simplices
+        src = triangles[:, [0, 1, 2]].ravel()
+        dst = triangles[:, [1, 2, 0]].ravel()
+    except QhullError:  # all points on one line: the Voronoi cells are strips, each touching its neighbours
+        order = np.lexsort((points[:, 1], points[:, 0]))
+        src, dst = order[:-1], order[1:]
+    edges = unique_edges(src, dst, n)
+    count, labels = connected_components(adjacency(n, edges), directed=False)
+    if count > 1:
+        main = np.flatnonzero(labels == np.argmax(np.bincount(labels)))
+        stray = np.flatnonzero(labels != labels[main[0]])
+        _, nearest = cKDTree(points[main]).query(points[stray])
+        edges = _add_edges(edges, np.stack([stray, main[nearest]], axis=1), n)
     return points, edges
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from .instance import Instance
-from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolveResult, SolverInputError
+from .solvers import ANYTIME, SOLVERS, WORK_UNITS, BudgetExceeded, SolveResult, SolverInputError
 from .solvers.base import imported_on_use, registered
 
 #: Every ``--method``: the classical solvers (:data:`gnncoord.solvers.SOLVERS`), the trained policy
@@ -19,6 +19,7 @@ METHODS: dict[str, Callable[..., SolveResult]] = {
 }
 #: Methods that take ``time_limit`` as a budget and return their best plan by then (SPEC section 7).
 ANYTIME_METHODS = (*ANYTIME, "gnn")
+
 
 
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
@@ -45,5 +46,5 @@ def solve_job(job: tuple) -> SolveResult | SolverInputError | BudgetExceeded:
         return exc
 
 
-__all__ = ["METHODS", "ANYTIME_METHODS", "solve", "solve_many", "solve_job", "SolveResult", "BudgetExceeded",
+__all__ = ["METHODS", "ANYTIME_METHODS", "WORK_UNITS", "solve", "solve_many", "solve_job", "SolveResult", "BudgetExceeded",
            "SolverInputError"]

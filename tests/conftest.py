@@ -17,6 +17,18 @@ sys.path.insert(0, str(Path(__file__).parent))
 from gnncoord import Instance  # noqa: E402
 
 
+@pytest.fixture(autouse=True)
+def keep_the_interrupt_handler():
+    """Restore SIGINT's handler after every test: a command run in-process that handles Ctrl-C ignores later
+    interrupts for the rest of its process (``arguments.interrupted``), and a subprocess started by a later
+    test would inherit the ignored signal, so Ctrl-C would no longer reach it (a flaky Ctrl-C test)."""
+    import signal
+
+    before = signal.getsignal(signal.SIGINT)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
 def make(num_nodes, edges, risky=(), support_cost=0.0, starts=(0, 0), goals=None, name="test"):
     """Build an instance from ``(u, v, cost)`` edges and ``(u, v, reduced, support_nodes)`` risky edges."""
     return Instance.from_dict({

@@ -12,7 +12,7 @@ from gnncoord import Instance
 from gnncoord.cli import main
 from gnncoord.families import FAMILIES, default_num_hubs, generate_family, roadmap_base_costs
 from gnncoord.generator import generate
-from gnncoord.graphs import grid_graph, roadmap_graph
+from gnncoord.graphs import grid_graph, roadmap_graph, voronoi_graph
 
 
 def digest(inst: Instance) -> str:
@@ -100,8 +100,9 @@ def test_risky_edges_costs_and_support(family):
     m = inst.num_edges
     assert len(inst.risky_edges) == round(0.3 * m)
     cost = {(u, v): c for u, v, c in inst.edges}
-    if family == "roadmap":
-        points, edges = roadmap_graph(400, np.random.default_rng(1), 4)
+    if family in ("roadmap", "voronoi"):  # Euclidean base costs
+        rng = np.random.default_rng(1)
+        points, edges = roadmap_graph(400, rng, 4) if family == "roadmap" else voronoi_graph(400, rng)
         base = dict(zip(map(tuple, edges.tolist()), roadmap_base_costs(points, edges).tolist()))
     else:
         base = {key: 1.0 for key in cost}
@@ -249,3 +250,28 @@ def test_cli_without_family_is_unchanged(capsys):
                         support="neighbors", support_size=1, cost_jitter=0.3, risky_ratio=0.5,
                         common_endpoints=False)
     assert code == 0 and Instance.from_dict(json.loads(text)) == expected
+
+
+def test_voronoi_edges_are_the_sites_whose_cells_share_a_ridge_and_the_graph_is_planar():
+    import networkx as nx
+    from scipy.spatial import Voronoi
+
+    for seed, n in ((0, 30), (1, 200), (2, 7)):
+        points, edges = voronoi_graph(n, np.random.default_rng(seed))
+        ridges = {tuple(sorted(map(int, p))) for p in Voronoi(points).ridge_points}
+        assert {tuple(e) for e in edges.tolist()} == ridges
+        graph = nx.Graph(edges.tolist())
+        assert nx.is_connected(graph) and graph.number_of_nodes() == n
+        assert nx.check_planarity(graph)[0] and len(edges) <= 3 * n - 6
+
+
+def test_voronoi_graphs_of_degenerate_points_are_still_connected(monkeypatch):
+    class OnALine:  # every point on y = x: Qhull cannot triangulate them
+        def random(self, shape):
+            t = np.linspace(0.0, 1.0, shape[0])[::-1]
+            return np.stack([t, t], axis=1)
+
+    points, edges = voronoi_graph(6, OnALine())
+    assert len(edges) == 5 and sorted(np.bincount(edges.ravel(), minlength=6).tolist()) == [1, 1, 2, 2, 2, 2]
+    twin = generate_family("voronoi", 4, 2, seed=0)
+    assert twin.num_nodes == 4 and twin.name == "voronoi-n4-a2"

@@ -84,11 +84,13 @@ def test_optimal_plan_longer_than_the_first_horizon():
     inst = detour_instance()
     best = solve(inst, "astar").cost
     assert best == pytest.approx(1.16)
-    first = solve_mip(inst, time_limit=20, deepen=False)
+    # work limits (CP-SAT's deterministic time), not wall time: the proof at horizon 20 takes ~4 units (9 s
+    # alone), which a loaded parallel test run did not always give it within 20 s
+    first = solve_mip(inst, work_limit=20, deepen=False)
     assert first.stats["horizons"] == [5]  # T_0 = ceil(1.5 * 2) + 2: too short for the optimal plan
     check_valid(inst, first, best)  # the terminal term keeps the one-horizon bound a proof
     assert not first.optimal
-    result = solve_mip(inst, time_limit=20)
+    result = solve_mip(inst, work_limit=20)
     check_valid(inst, result, best)
     assert result.optimal and result.cost == pytest.approx(best, abs=1e-9)
     assert len(result.stats["horizons"]) > 1 and max(result.stats["horizons"]) >= 17

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..families import MIN_NODES, generate_family
+from ..families import FAMILIES, MIN_NODES, generate_family
 from ..generator import GeneratorConfig, generate
 from ..instance import Instance
 
@@ -17,7 +17,7 @@ _GENERATOR_FIELDS = {f.name: f for f in fields(GeneratorConfig)}
 
 #: ``family`` values: ``generator`` (:func:`gnncoord.generator.generate`) or one of the hard-regime
 #: families of :mod:`gnncoord.families` (per-agent goals with hubs, neighbourhood support).
-SAMPLER_FAMILIES = ("generator", "random", "roadmap", "grid")
+SAMPLER_FAMILIES = ("generator", *FAMILIES)
 
 
 def is_generator_option(name: str) -> bool:

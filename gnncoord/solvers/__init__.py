@@ -8,8 +8,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..instance import Instance
+from . import focal, lns, mip
 from .astar import solve_astar
-from .base import SolveResult, SolverInputError, imported_on_use, registered
+from .base import SolveResult, SolverInputError, registered
 from .cjsg import solve_cjsg
 from .clock import BudgetExceeded
 from .focal import solve_focal
@@ -25,10 +26,12 @@ SOLVERS: dict[str, Callable[..., SolveResult]] = {
     "naive": solve_naive,
     "focal": solve_focal,
     "subteam": solve_subteam,
-    "mip": imported_on_use("gnncoord.solvers.mip", "solve_mip"),  # OR-Tools loads in about a second
+    "mip": mip.solve_mip,  # OR-Tools itself loads inside solve_mip, outside its limit
 }
 #: Anytime methods (SPEC section 7): best plan at ``time_limit``, ``lower_bound`` and ``proved_gap``.
 ANYTIME = ("focal", "subteam", "mip")
+#: Methods that take ``work_limit`` (SPEC section 7), and the unit each counts.
+WORK_UNITS = {"focal": focal.WORK_UNIT, "subteam": lns.WORK_UNIT, "mip": mip.WORK_UNIT}
 
 
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
@@ -36,4 +39,4 @@ def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     return registered(SOLVERS, method)(inst, **options)
 
 
-__all__ = ["SOLVERS", "ANYTIME", "solve", "SolveResult", "BudgetExceeded", "SolverInputError"]
+__all__ = ["SOLVERS", "ANYTIME", "WORK_UNITS", "solve", "SolveResult", "BudgetExceeded", "SolverInputError"]

@@ -1,10 +1,12 @@
-"""The anytime protocol (SPEC section 7): an incumbent plan, a proved bound, a wall-clock limit.
+"""The anytime protocol (SPEC section 7): an incumbent plan, a proved bound, a wall-clock and a work limit.
 
 Every anytime method holds an :class:`Incumbent` from its first plan on: each plan it offers is
 replayed through the dynamics, improved by letting idle agents support (never worse), and
-replayed again before it is kept, so the method can be stopped at any moment with a
-valid answer. The result records the trace of improvements ``(seconds, cost)``, the time the
-returned plan was found and the best bound proved on the way.
+replayed again before it is kept, so the method can be stopped at any moment with a valid answer.
+The result records the trace of improvements ``(seconds, cost)``, the time the returned plan was
+found and the best bound proved on the way. A *work limit* counts the method's own unit
+(:meth:`Incumbent.spend`); under a work limit alone there is no wall clock, and the answer is a
+function of the instance, the seed and the limit.
 """
 
 from __future__ import annotations
@@ -40,14 +42,17 @@ class Incumbent:
     """
 
     def __init__(self, inst: Instance, method: str, time_limit: float | None, started: float | None = None,
-                 improve: bool = True):
+                 improve: bool = True, work_limit: float | None = None, work_unit: str = ""):
         self.inst = inst
         self.improve = improve
         self.method = method
         self.started = time.perf_counter() if started is None else started
-        self.time_limit = DEFAULT_TIME_LIMIT if time_limit is None else float(time_limit)
+        self.work_limit, self.work_unit, self.work_used = work_limit, work_unit, 0.0
+        if time_limit is None:  # a work limit alone: no wall clock at all (SPEC section 7)
+            time_limit = math.inf if work_limit is not None else DEFAULT_TIME_LIMIT
+        self.time_limit = float(time_limit)
         self.deadline = self.started + self.time_limit * (1 - WRAP_UP_SHARE)  # when the work stops
-        self.clock = Deadline(self.time_limit, method, end=self.deadline)
+        self.clock = Deadline(self.time_limit if math.isfinite(self.time_limit) else None, method, end=self.deadline)
         self.plan: list[list[int]] | None = None
         self.replayed: Replay | None = None  # the replay of ``plan``
         self.cost = math.inf
@@ -64,7 +69,20 @@ class Incumbent:
         return self.clock.remaining()
 
     def expired(self) -> bool:
-        return self.clock.expired()
+        """The time limit has passed or the work limit is spent."""
+        return self.clock.expired() or self.work_left() <= 0
+
+    def timed(self) -> bool:
+        """Whether a wall-clock limit applies (not under a work limit alone)."""
+        return math.isfinite(self.time_limit)
+
+    # ------------------------------------------------------------------ work
+    def spend(self, amount: float = 1.0) -> None:
+        """Count ``amount`` units of the method's work against the work limit."""
+        self.work_used += amount
+
+    def work_left(self) -> float:
+        return math.inf if self.work_limit is None else self.work_limit - self.work_used
 
     def replay_seconds(self, plan) -> float:
         """About how long replaying ``plan`` twice takes (time proportional to its steps x agents)."""
@@ -133,11 +151,14 @@ class Incumbent:
     def result(self, stats: dict | None = None) -> SolveResult:
         """The incumbent as a replay-checked result; :class:`BudgetExceeded` if there is none."""
         if self.plan is None:
-            raise BudgetExceeded(f"{self.method}: time budget of {self.time_limit:g} s exceeded before any plan "
-                                 f"was found", lower_bound=self.lower_bound)
+            budget = f"time budget of {self.time_limit:g} s" if self.timed() else f"work budget of {self.work_limit:g}"
+            raise BudgetExceeded(f"{self.method}: {budget} exceeded before any plan was found",
+                                 lower_bound=self.lower_bound)
         self.prove_baseline()
         bound = min(self.lower_bound, self.cost)
-        stats = {**(stats or {}), "trace": self.trace, "time_limit_s": self.time_limit}
+        stats = {**(stats or {}), "trace": self.trace, "time_limit_s": self.time_limit if self.timed() else None}
+        if self.work_limit is not None:
+            stats.update(work_limit=self.work_limit, work_used=self.work_used, work_unit=self.work_unit)
         return finish(self.inst, self.method, self.plan, optimal=self.solved(), started=self.started,
                       claimed_cost=self.cost, stats=stats, lower_bound=bound, time_to_best=self.found_at,
                       baseline=self.baseline, replayed=self.replayed)
@@ -148,3 +169,12 @@ def validate_time_limit(time_limit: float | None) -> float | None:
     if time_limit is not None and not (time_limit > 0 and math.isfinite(time_limit)):
         raise ValueError(f"time_limit must be a finite number > 0, got {time_limit!r}")
     return time_limit
+
+
+def validate_work_limit(work_limit: float | None) -> float | None:
+    """Reject a non-positive or non-finite work limit with a ``ValueError`` naming it."""
+    if work_limit is not None and not (isinstance(work_limit, (int, float)) and not isinstance(work_limit, bool)
+                                       and work_limit > 0 and math.isfinite(work_limit)):
+        raise ValueError(f"work_limit must be a finite number > 0, got {work_limit!r}")
+    return work_limit
+

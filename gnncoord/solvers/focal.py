@@ -22,17 +22,20 @@ from .astar import DEFAULT_MEMORY_BUDGET, SearchModel, best_first_search
 from .base import SolveResult
 from .clock import BudgetExceeded
 
+#: The unit of focal's work limit.
+WORK_UNIT = "node expansions"
 #: Weights of the anytime schedule, largest first; the last, 1, is A*.
 WEIGHT_SCHEDULE = (3.0, 2.0, 1.5, 1.25, 1.1, 1.05, 1.0)
 
 
 def solve_focal(inst: Instance, *, time_limit: float | None = None, weight: float | None = None,
-                memory_budget: int = DEFAULT_MEMORY_BUDGET, **_ignored) -> SolveResult:
-    """Best plan within ``time_limit`` (module docstring); ``weight`` fixes one bounded search."""
+                memory_budget: int = DEFAULT_MEMORY_BUDGET, work_limit: float | None = None, **_ignored) -> SolveResult:
+    """Best plan within ``time_limit`` and ``work_limit`` node expansions (summed over its searches; module
+    docstring); ``weight`` fixes one bounded search."""
     if weight is not None and not (weight >= 1 and math.isfinite(weight)):
         raise ValueError(f"weight must be a finite number >= 1, got {weight!r}")
     started = time.perf_counter()
-    incumbent = Incumbent(inst, "focal", time_limit, started)
+    incumbent = Incumbent(inst, "focal", time_limit, started, work_limit=work_limit, work_unit=WORK_UNIT)
     incumbent.offer_naive()
     schedule = WEIGHT_SCHEDULE if weight is None else (float(weight),)
     runs = []
@@ -44,13 +47,16 @@ def solve_focal(inst: Instance, *, time_limit: float | None = None, weight: floa
     for w in schedule:
         if incumbent.solved() or incumbent.expired():
             break
+        left = incumbent.work_left()
         try:
             found = best_first_search(model, weight=w, deadline=incumbent.deadline, memory_budget=memory_budget,
-                                      upper_bound=incumbent.cost, what=f"focal w={w:g}")
-        except BudgetExceeded as exc:
+                                      upper_bound=incumbent.cost, max_expansions=left, what=f"focal w={w:g}")
+        except BudgetExceeded as exc:  # time, memory, or the work limit's expansions
             incumbent.raise_bound(exc.lower_bound)
+            incumbent.spend(left if math.isfinite(left) else 0)
             runs.append({"weight": w, "outcome": "budget", "message": str(exc)})
             break
+        incumbent.spend(found.stats["expanded"])
         runs.append({"weight": w, "outcome": "plan" if found.chain else "none cheaper",
                      "cost": found.cost, "expanded": found.stats["expanded"]})
         if found.chain is None:

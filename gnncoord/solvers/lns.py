@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import heapq
+import math
 import time
 
 import numpy as np
@@ -50,6 +51,11 @@ GROUP_MEMORY_BUDGET = 512 * 2**20
 SEQUENTIAL_MAX_ENTRIES = 250_000
 #: Agents per chunk of the score tables, with a clock check between chunks.
 AGENT_CHUNK = 256
+#: Under a work limit, the expansions one group search may make (instead of, or besides, its time share):
+#: what makes a run a function of the instance, the seed and the limit. About 0.1 s of A* on data/hard.
+GROUP_EXPANSIONS = 20_000
+#: The unit of an LNS's work limit: one re-plan of a neighbourhood (or one try of another group order).
+WORK_UNIT = "LNS steps"
 
 
 @dataclasses.dataclass
@@ -73,7 +79,10 @@ class Decomposition:
         self.clock: Deadline = incumbent.clock
         self.rng = np.random.default_rng(seed)
         self.heuristic_cache: dict = {}
-        self.budget = min(MAX_GROUP_BUDGET, max(MIN_GROUP_BUDGET, GROUP_SHARE * incumbent.time_limit))
+        # a group solve's time share, or none without a wall clock (a work limit alone)
+        self.budget = (min(MAX_GROUP_BUDGET, max(MIN_GROUP_BUDGET, GROUP_SHARE * incumbent.time_limit))
+                       if incumbent.timed() else math.inf)
+        self.max_expansions = GROUP_EXPANSIONS if incumbent.work_limit is not None else math.inf
         self.solves = self.exact_solves = self.budget_outs = 0
         self.paths = paths
         self.single_cost = paths.costs
@@ -199,7 +208,7 @@ class Decomposition:
         share = min(self.budget, self.incumbent.remaining())
         try:
             model = SearchModel(sub, symmetry=True, prune=True, heuristic_cache=self.heuristic_cache,
-                           clock=Deadline(share, "subteam group"))
+                                clock=Deadline(share if math.isfinite(share) else None, "subteam group"))
         except BudgetExceeded:  # the distance tables of a big graph outlasted the share
             self.budget_outs += 1
             return None
@@ -212,7 +221,7 @@ class Decomposition:
             try:
                 found = best_first_search(model, weight=weight, deadline=time.perf_counter() + min(self.budget, remaining),
                                           memory_budget=GROUP_MEMORY_BUDGET, upper_bound=upper_bound,
-                                          what="subteam group")
+                                          max_expansions=self.max_expansions, what="subteam group")
             except BudgetExceeded:
                 self.budget_outs += 1
                 continue
@@ -386,6 +395,7 @@ class SubteamLNS:
             self.counts["lns_skipped"] += 1
             return False
         self.tried.add(memo)
+        self.incumbent.spend()
         found = self.replanner.replan(union, apart, mode)
         if found is None:
             return False
@@ -423,7 +433,9 @@ class SubteamLNS:
         self.counts["pairs_saving"] = matching.number_of_edges()
         return {**stats, "groups": [list(g.agents) for g in self.current()], "group_solves": work.solves,
                 "exact_group_solves": work.exact_solves, "group_budget_outs": work.budget_outs,
-                "group_budget_s": work.budget, "phase_end_s": self.phase_s, **self.counts}
+                "group_budget_s": work.budget if math.isfinite(work.budget) else None,
+                "group_expansions": work.max_expansions if math.isfinite(work.max_expansions) else None,
+                "phase_end_s": self.phase_s, **self.counts}
 
     def pairs(self, matching) -> None:
         """Each agent's best-scored partners, each pair re-planned alone; a maximum-weight matching on the
@@ -441,6 +453,7 @@ class SubteamLNS:
             if self.done():
                 break
             apart = self.groups[i].cost + self.groups[j].cost
+            self.incumbent.spend()
             found = self.replanner.replan((i, j), apart)
             if found is not None:
                 matching.add_edge(i, j, weight=apart - found.cost)
@@ -483,6 +496,7 @@ class SubteamLNS:
             if len(agents) <= MAX_GROUP_SIZE:
                 self.counts["lns_tries"] += 1
                 if rng.random() < ORDER_TRIES:  # another order of the same groups: who waits (and supports) differs
+                    self.incumbent.spend()
                     order = self.current()
                     rng.shuffle(order)
                     kept = self.work.sequential(order) and self.offer(order)  # side by side, order changes nothing

@@ -36,6 +36,8 @@ BUILD_SECONDS_PER_VARIABLE = 15e-6
 MAX_SCALE_EXPONENT = 6
 #: ``T_0 = ceil(FIRST_HORIZON_FACTOR * H) + 2`` (docs/mip_model.md).
 FIRST_HORIZON_FACTOR = 1.5
+#: The unit of mip's work limit: CP-SAT's deterministic time (about a second of one core's work each).
+WORK_UNIT = "CP-SAT deterministic time"
 #: CP-SAT parameters set on every solve (``cpsat_parameters`` overrides them). ``interleave_search``
 #: runs CP-SAT's portfolio (LNS included) deterministically inside ``num_workers`` threads, so one
 #: worker gets more than the lone default search; ``linearization_level = 2`` puts more of the model
@@ -489,8 +491,9 @@ def _offer(model: _Model, incumbent: Incumbent, solution: np.ndarray) -> bool:
 
 def solve_mip(inst: Instance, *, time_limit: float | None = None, seed: int = 0, workers: int = 1,
               horizon: int | None = None, deepen: bool = True, cpsat_parameters: dict | None = None,
-              **_ignored) -> SolveResult:
-    """Best plan of the time-expanded CP-SAT model within ``time_limit`` (docs/mip_model.md).
+              work_limit: float | None = None, **_ignored) -> SolveResult:
+    """Best plan of the time-expanded CP-SAT model within ``time_limit`` and ``work_limit`` units of CP-SAT's
+    deterministic time, summed over the horizons (docs/mip_model.md).
 
     ``horizon`` overrides the first horizon ``T_0``; ``deepen=False`` solves that one model only.
     Raises :class:`~gnncoord.solvers.base.BudgetExceeded` only when no plan was found at all.
@@ -500,9 +503,9 @@ def solve_mip(inst: Instance, *, time_limit: float | None = None, seed: int = 0,
     from ortools.sat.python import cp_model  # outside the limit (SPEC section 7): about a second the first time
 
     stats: dict = {"solves": [], "import_s": round(time.perf_counter() - imported, 4)}
-    incumbent = Incumbent(inst, "mip", time_limit)
-    limit = incumbent.time_limit
-    margin = 0.02 + 0.005 * limit  # CP-SAT's shutdown and decoding (the incumbent's deadline keeps more back)
+    incumbent = Incumbent(inst, "mip", time_limit, work_limit=work_limit, work_unit=WORK_UNIT)
+    # CP-SAT's shutdown and decoding (the incumbent's deadline keeps more back); none without a wall clock
+    margin = 0.02 + 0.005 * incumbent.time_limit if incumbent.timed() else 0.0
     incumbent.offer_naive()
     if incumbent.solved():
         stats["status"] = "naive meets the baseline bound"
@@ -543,12 +546,15 @@ def solve_mip(inst: Instance, *, time_limit: float | None = None, seed: int = 0,
             break
         record.update(variables=model.num_variables, constraints=model.num_constraints)
         left = deadline - time.perf_counter()
-        if left < 0.01:
-            record["status"] = "no time left"
+        if left < 0.01 or incumbent.work_left() <= 0:
+            record["status"] = "no time left" if left < 0.01 else "no work left"
             break
         solver = cp_model.CpSolver()
-        solver.parameters.max_time_in_seconds = left
-        record["cpsat_limit_s"] = left
+        if math.isfinite(left):
+            solver.parameters.max_time_in_seconds = left
+            record["cpsat_limit_s"] = left
+        if incumbent.work_limit is not None:
+            solver.parameters.max_deterministic_time = incumbent.work_left()
         solver.parameters.num_workers = max(1, int(workers))
         solver.parameters.random_seed = int(seed)
         for key, value in {**DEFAULT_CPSAT_PARAMETERS, **(cpsat_parameters or {})}.items():
@@ -559,7 +565,9 @@ def solve_mip(inst: Instance, *, time_limit: float | None = None, seed: int = 0,
         if errors:
             raise errors[0]
         name = solver.status_name(status)
-        record.update(status=name, solve_s=time.perf_counter() - started, solutions=callback.solutions)
+        incumbent.spend(solver.response_proto.deterministic_time)
+        record.update(status=name, solve_s=time.perf_counter() - started, solutions=callback.solutions,
+                      deterministic_time=solver.response_proto.deterministic_time)
         if status in (cp_model.OPTIMAL, cp_model.FEASIBLE):
             bound = min(solver.best_objective_bound / tab.scale, ub)
             record["bound"] = bound

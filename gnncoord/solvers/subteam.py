@@ -42,16 +42,17 @@ import time
 from ..instance import Instance
 from .anytime import Incumbent
 from .base import SolveResult
-from .lns import EXACT_GROUP_SIZE, MAX_GROUP_SIZE, Decomposition, SubteamLNS
+from .lns import EXACT_GROUP_SIZE, MAX_GROUP_SIZE, WORK_UNIT, Decomposition, SubteamLNS
 
 
-def solve_subteam(inst: Instance, *, time_limit: float | None = None, seed: int = 0, **_ignored) -> SolveResult:
-    """Best composed plan within ``time_limit`` (module docstring)."""
+def solve_subteam(inst: Instance, *, time_limit: float | None = None, seed: int = 0, work_limit: float | None = None,
+                  **_ignored) -> SolveResult:
+    """Best composed plan within ``time_limit`` and ``work_limit`` LNS steps (module docstring)."""
     imported = time.perf_counter()
     import networkx  # noqa: F401  (outside the limit, SPEC section 7, reported as ``import_s``)
 
     started = time.perf_counter()
-    incumbent = Incumbent(inst, "subteam", time_limit, started)
+    incumbent = Incumbent(inst, "subteam", time_limit, started, work_limit=work_limit, work_unit=WORK_UNIT)
     search = SubteamLNS(Decomposition(inst, incumbent, seed, incumbent.offer_naive()))
     stats = {"import_s": round(started - imported, 4), **search.run()}
     return incumbent.result(stats)
