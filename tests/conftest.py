@@ -29,6 +29,16 @@ def keep_the_interrupt_handler():
     signal.signal(signal.SIGINT, before)
 
 
+@pytest.fixture
+def deliverable_ctrl_c():
+    """Let SIGINT reach the subprocesses a test starts: a test run launched as a background job of a shell
+    without job control inherits SIGINT ignored, and a Python started with it ignored never raises
+    KeyboardInterrupt. A handler (unlike SIG_IGN) does not survive exec, so children start with the default."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def make(num_nodes, edges, risky=(), support_cost=0.0, starts=(0, 0), goals=None, name="test"):
     """Build an instance from ``(u, v, cost)`` edges and ``(u, v, reduced, support_nodes)`` risky edges."""
     return Instance.from_dict({

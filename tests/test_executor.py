@@ -290,7 +290,7 @@ def test_evaluate_on_ray_labels_and_summarises_as_local_processes(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("engine", [["--workers", "2"], ["--ray", "local", "--workers", "2"]], ids=["processes", "ray"])
-def test_ctrl_c_leaves_no_partial_output(tmp_path, engine):
+def test_ctrl_c_leaves_no_partial_output(tmp_path, deliverable_ctrl_c, engine):
     out_dir = tmp_path / "out"
     # one cell of 6 instances, each labelled for up to 4 x 2 s: the interrupt comes mid-cell
     proc = subprocess.Popen([*GNNCOORD, "make-eval-set", "--hard", "--nodes", "50", "--agents", "8", "--count", "2",

@@ -279,7 +279,7 @@ def test_evaluate_interrupt_is_one_error_line(capsys, monkeypatch):
 
 
 @pytest.mark.slow
-def test_ctrl_c_during_a_parallel_solve_prints_one_line(tmp_path):
+def test_ctrl_c_during_a_parallel_solve_prints_one_line(tmp_path, deliverable_ctrl_c):
     path = tmp_path / "many.jsonl"
     subprocess.run([sys.executable, "-m", "gnncoord", "generate", "--family", "grid", "--nodes", "100", "--agents",
                     "6", "--seed", "3", "--count", "40", "--out", path], check=True)

@@ -9,7 +9,7 @@ import pytest
 
 from gnncoord.cli import main
 from gnncoord.families import generate_family
-from gnncoord.methods import WORK_UNITS, solve
+from gnncoord.methods import WORK_UNITS, BudgetExceeded, solve
 from gnncoord.solvers.anytime import Incumbent
 
 #: Result fields and stats that measure time; everything else must repeat exactly under a work limit.
@@ -77,8 +77,22 @@ def test_solve_rows_under_a_work_limit_are_the_same_in_one_process_and_on_two(tm
 def test_a_method_without_a_work_unit_refuses_the_flag(tmp_path, capsys, crowd):
     path = tmp_path / "one.json"
     path.write_text(json.dumps(crowd.to_dict()))
-    assert main(["solve", str(path), "--method", "astar", "--work-limit", "10"]) == 2
+    assert main(["solve", str(path), "--method", "jsg", "--work-limit", "10"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and "--work-limit" in err[0]
     assert main(["solve", str(path), "--method", "subteam", "--work-limit", "0"]) == 2
     assert "--work-limit" in capsys.readouterr().err
+
+
+def test_astar_under_a_work_limit_proves_the_same_optimum_or_fails_the_same_way():
+    inst = generate_family("roadmap", 30, 3, seed=5)
+    exact = solve(inst, "astar")
+    assert exact.stats["expanded"] > 50  # enough search for a small limit to stop it
+    roomy = solve(inst, "astar", work_limit=10**7)
+    assert roomy.optimal and roomy.cost == exact.cost and roomy.plan == exact.plan
+    failures = []
+    for _ in range(2):
+        with pytest.raises(BudgetExceeded, match="work budget of 50 node expansions") as caught:
+            solve(inst, "astar", work_limit=50)
+        failures.append(caught.value.lower_bound)
+    assert failures[0] == failures[1] and failures[0] <= exact.cost + 1e-9

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..instance import Instance
-from . import focal, lns, mip
+from . import astar, focal, lns, mip
 from .astar import solve_astar
 from .base import SolveResult, SolverInputError, registered
 from .cjsg import solve_cjsg
@@ -31,7 +31,7 @@ SOLVERS: dict[str, Callable[..., SolveResult]] = {
 #: Anytime methods (SPEC section 7): best plan at ``time_limit``, ``lower_bound`` and ``proved_gap``.
 ANYTIME = ("focal", "subteam", "mip")
 #: Methods that take ``work_limit`` (SPEC section 7), and the unit each counts.
-WORK_UNITS = {"focal": focal.WORK_UNIT, "subteam": lns.WORK_UNIT, "mip": mip.WORK_UNIT}
+WORK_UNITS = {"astar": astar.WORK_UNIT, "focal": focal.WORK_UNIT, "subteam": lns.WORK_UNIT, "mip": mip.WORK_UNIT}
 
 
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:

@@ -423,6 +423,8 @@ SEPARATION_FROM_NODES = 1_000
 INCUMBENT_AFTER_EXPANSIONS = 5_000
 INCUMBENT_WEIGHT = 1.5
 INCUMBENT_SHARE = 0.1
+#: The unit of astar's work limit (its phases together).
+WORK_UNIT = "node expansions"
 
 
 class _ExpansionLimit(BudgetExceeded):
@@ -541,10 +543,12 @@ def best_first_search(model: SearchModel, *, weight: float = 1.0, deadline: floa
 
 def solve_astar(inst: Instance, *, time_limit: float | None = None,
                 memory_budget: int = DEFAULT_MEMORY_BUDGET, node_budget: int | None = None,
-                symmetry: bool = True, prune: bool = True, incumbent: bool = True, **_ignored) -> SolveResult:
+                symmetry: bool = True, prune: bool = True, incumbent: bool = True, work_limit: float | None = None,
+                **_ignored) -> SolveResult:
     """Optimal plan by A* (see the module docstring); raises :class:`BudgetExceeded` when the
-    search outgrows ``time_limit`` seconds, ``memory_budget`` bytes or ``node_budget`` stored
-    states, carrying the lower bound proved by then.
+    search outgrows ``time_limit`` seconds, ``memory_budget`` bytes, ``node_budget`` stored
+    states or ``work_limit`` node expansions (summed over its phases), carrying the lower bound
+    proved by then.
 
     With ``incumbent`` (the default), a search still open after :data:`INCUMBENT_AFTER_EXPANSIONS`
     expansions is restarted behind an upper bound: a weighted-A* plan (``w`` =
@@ -570,17 +574,27 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
     deadline = math.inf if time_limit is None else started + time_limit
     max_states = math.inf if node_budget is None else node_budget
     upper, upper_plan, phases = math.inf, None, []
+    work = {"left": math.inf if work_limit is None else float(work_limit)}  # node expansions left
 
-    def search(**kw):
+    def search(last: bool = False, **kw):
         """The search under the caller's budgets; a budget error names the bound proved (the
-        expansion limit of the first phase passes through as it is)."""
+        expansion limit of the first phase passes through as it is, unless it is the work limit's)."""
+        cap = kw.pop("max_expansions", math.inf)
         try:
-            return best_first_search(model, deadline=deadline, memory_budget=memory_budget, max_states=max_states, **kw)
-        except _ExpansionLimit:
-            raise
+            found = best_first_search(model, deadline=deadline, memory_budget=memory_budget, max_states=max_states,
+                                      max_expansions=min(cap, work["left"]), **kw)
+        except _ExpansionLimit as exc:
+            if cap <= work["left"] and not last:
+                work["left"] -= cap
+                raise
+            bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst), proved_floor)
+            raise BudgetExceeded(f"astar: work budget of {work_limit:g} node expansions exceeded (lower bound "
+                                 f"{bound:.6g})", lower_bound=bound) from None
         except BudgetExceeded as exc:
             bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst), proved_floor)
             raise BudgetExceeded(f"{exc} (lower bound {bound:.6g})", lower_bound=bound) from None
+        work["left"] -= found.stats["expanded"]
+        return found
 
     found = None
     if incumbent and inst.num_agents > 1:
@@ -589,15 +603,18 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
         except _ExpansionLimit:
             phases.append("restarted behind a weighted-A* bound")
             share = deadline if time_limit is None else time.perf_counter() + INCUMBENT_SHARE * time_limit
+            quick_cap = INCUMBENT_SHARE * work["left"]  # the weighted search's share of the work left
             try:
                 quick = best_first_search(model, weight=INCUMBENT_WEIGHT, deadline=min(deadline, share),
-                                          memory_budget=memory_budget, max_states=max_states)
+                                          memory_budget=memory_budget, max_states=max_states, max_expansions=quick_cap)
                 upper, upper_plan = quick.cost, quick.chain
+                work["left"] -= quick.stats["expanded"]
             except BudgetExceeded:
                 phases.append("no weighted-A* plan within its share")
+                work["left"] -= quick_cap if math.isfinite(quick_cap) else 0
             found = None
     if found is None:
-        found = search(upper_bound=upper)
+        found = search(last=True, upper_bound=upper)
     chain, cost = found.chain, found.cost
     if chain is None:  # nothing cheaper than the weighted plan: it is optimal
         chain, cost = upper_plan, upper
