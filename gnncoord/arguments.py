@@ -143,7 +143,6 @@ def field_docs(cls) -> dict[str, str]:
 def read_json_file(path, label: str, what: str = ""):
     """The JSON value in file ``path`` (duplicate keys refused); a missing, unreadable or invalid file is one
     :class:`UsageError` starting with ``label`` (e.g. ``--plan x.json``) and naming ``what`` it should hold."""
-
     what = f" {what}" if what else ""
     try:
         return decode_json(Path(path).read_text(encoding="utf-8"), label)

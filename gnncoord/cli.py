@@ -278,6 +278,10 @@ def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
+def _kind_name(kind: str) -> str:
+    return "the exact cells" if kind == "exact" else _flag(kind)
+
+
 def eval_set_kind(args) -> str:
     """The kind of eval set ``args`` asks for; an option the kind does not take is a usage error."""
     kinds = [kind for kind in EVAL_SET_KINDS if kind != "exact" and getattr(args, kind)]
@@ -288,10 +292,8 @@ def eval_set_kind(args) -> str:
     given = [option for option in _KIND_OPTIONS if option not in takes and getattr(args, option)]
     if given:
         option = given[0]
-        owners = [("the exact cells" if k == "exact" else _flag(k)) for k, (_, o) in EVAL_SET_KINDS.items()
-                  if option in o]
-        which = "the exact cells" if kind == "exact" else _flag(kind)
-        raise UsageError(f"make-eval-set: {_flag(option)} does not apply to {which} (it is an option of "
+        owners = [_kind_name(k) for k, (_, takes_too) in EVAL_SET_KINDS.items() if option in takes_too]
+        raise UsageError(f"make-eval-set: {_flag(option)} does not apply to {_kind_name(kind)} (it is an option of "
                          f"{' and '.join(owners)})")
     return kind
 

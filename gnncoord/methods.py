@@ -21,7 +21,6 @@ METHODS: dict[str, Callable[..., SolveResult]] = {
 ANYTIME_METHODS = (*ANYTIME, "gnn")
 
 
-
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     """Solve ``inst`` with ``method`` (see :data:`METHODS`); options go to the method."""
     return registered(METHODS, method)(inst, **options)

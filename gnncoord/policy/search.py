@@ -65,28 +65,19 @@ def completed_cost(inst: Instance, plan, tables: CostTables) -> tuple[float, boo
 
 # ---------------------------------------------------------------------- the incumbent
 class PolicyIncumbent(Incumbent):
-    """:class:`~gnncoord.solvers.anytime.Incumbent` that remembers which source gave the kept plan.
+    """:class:`~gnncoord.solvers.anytime.Incumbent` of the learned method, which reports the source of its plan
+    (``stats["source"]``) and keeps the naive plan's paths for the LNS.
 
     The learned method never claims optimality (``proves=False``); its bound is the baseline bound.
     """
 
     def __init__(self, inst: Instance, time_limit: float, started: float):
         super().__init__(inst, "gnn", time_limit, started)
-        self.source: str | None = None
         self.paths: AgentPaths | None = None  # the naive plan's, for the LNS
-        #: What a plan offered without a source is credited to (the LNS core offers its compositions plainly).
-        self.offer_source = ""
 
     def offer_naive(self) -> AgentPaths:
         self.paths = super().offer_naive()
-        self.source = "naive"  # the first offer is always kept
         return self.paths
-
-    def offer(self, plan, claimed_cost: float | None = None, source: str = "") -> bool:
-        kept = super().offer(plan, claimed_cost)
-        if kept:
-            self.source = source or self.offer_source
-        return kept
 
     def offer_prefix(self, plan, tables: CostTables, source: str) -> bool:
         """Offer a policy plan, completed naively when it stops short of the goals; skipped unless cheaper."""
@@ -329,8 +320,6 @@ class PolicyReplanner(Replanner):
     """A* as the classical hook, and the policy's greedy and sampled decodes of the sub-team on a share
     :data:`LNS_POLICY_TRIES` of the random-neighbourhood steps and whenever A* runs out of its share."""
 
-    MODES = ("astar", "policy")
-
     def __init__(self, work: Decomposition, proposer: PolicyProposer, policy: GNNPolicy, generator: torch.Generator):
         super().__init__(work)
         self.proposer, self.policy, self.generator = proposer, policy, generator
@@ -392,12 +381,7 @@ def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables:
     if use_policy:
         proposer = PolicyProposer(work, tables.scale, policy_plans)
         replanner = PolicyReplanner(work, proposer, policy, generator)
-    search = SubteamLNS(work, proposer, replanner)
-    best.offer_source = "lns"
-    try:
-        stats = search.run()
-    finally:
-        best.offer_source = ""
+    stats = SubteamLNS(work, proposer, replanner).run()
     interactions_seen = int(proposer.affinity.sum() // 2) if proposer else 0
     counts = replanner.counts if replanner else {"lns_astar": work.solves, "lns_policy": 0, "lns_policy_kept": 0}
     return {**{(k if k.startswith("lns_") else f"lns_{k}"): v for k, v in stats.items()}, **counts,

@@ -57,6 +57,7 @@ class Incumbent:
         self.replayed: Replay | None = None  # the replay of ``plan``
         self.cost = math.inf
         self.found_at: float | None = None
+        self.source: str | None = None  # which step of the method found the kept plan (``offer``'s label)
         self.baseline: float | None = None  # the baseline bound, once proved
         self.lower_bound = 0.0
         self.trace: list[tuple[float, float]] = []  # (seconds since start, cost) per improvement
@@ -94,9 +95,9 @@ class Incumbent:
         return time.perf_counter() + self.replay_seconds(plan) < self.started + self.time_limit
 
     # ------------------------------------------------------------------ plans and bounds
-    def offer(self, plan, claimed_cost: float | None = None) -> bool:
+    def offer(self, plan, claimed_cost: float | None = None, source: str = "") -> bool:
         """Replay ``plan``, let idle agents support (:func:`~.support_pass.improve_support`), and keep
-        the result if it reaches the goals more cheaply. Returns whether it was kept."""
+        the result if it reaches the goals more cheaply, labelled ``source``. Returns whether it was kept."""
         plan = [[int(a) for a in step] for step in plan]
         rep = replay(self.inst, plan)
         if not rep.reached:
@@ -114,6 +115,7 @@ class Incumbent:
                 plan, rep = better, better_rep
         if rep.cost < self.cost - PROOF_TOLERANCE * max(1.0, self.cost if self.cost < math.inf else 1.0):
             self.plan, self.replayed, self.cost, self.found_at = plan, rep, rep.cost, self.elapsed()
+            self.source = source
             self.trace.append((round(self.found_at, 6), rep.cost))
             return True
         return False
@@ -129,7 +131,7 @@ class Incumbent:
             paths = agent_paths(self.inst, self.clock)
         except BudgetExceeded as exc:
             raise BudgetExceeded(f"{exc} before the first plan (the naive one) was built") from None
-        self.offer(paths.plan(), paths.cost)
+        self.offer(paths.plan(), paths.cost, source="naive")
         self.prove_baseline()
         return paths
 
@@ -169,12 +171,3 @@ def validate_time_limit(time_limit: float | None) -> float | None:
     if time_limit is not None and not (time_limit > 0 and math.isfinite(time_limit)):
         raise ValueError(f"time_limit must be a finite number > 0, got {time_limit!r}")
     return time_limit
-
-
-def validate_work_limit(work_limit: float | None) -> float | None:
-    """Reject a non-positive or non-finite work limit with a ``ValueError`` naming it."""
-    if work_limit is not None and not (isinstance(work_limit, (int, float)) and not isinstance(work_limit, bool)
-                                       and work_limit > 0 and math.isfinite(work_limit)):
-        raise ValueError(f"work_limit must be a finite number > 0, got {work_limit!r}")
-    return work_limit
-

@@ -427,8 +427,8 @@ INCUMBENT_SHARE = 0.1
 WORK_UNIT = "node expansions"
 
 
-class _ExpansionLimit(BudgetExceeded):
-    """``max_expansions`` reached (a phase boundary of ``solve_astar``, not a user budget)."""
+class ExpansionLimit(BudgetExceeded):
+    """``max_expansions`` reached: a phase boundary of ``solve_astar``, or a work limit's expansions spent."""
 
 
 @dataclass
@@ -491,7 +491,7 @@ def best_first_search(model: SearchModel, *, weight: float = 1.0, deadline: floa
             break
         expanded += 1
         if expanded > max_expansions:
-            raise _ExpansionLimit(f"{what}: {max_expansions:,} expansions", lower_bound=bound_so_far())
+            raise ExpansionLimit(f"{what}: {max_expansions:,} expansions", lower_bound=bound_so_far())
         if generated >= next_check or not expanded & 255:
             next_check = generated + _CHECK_GENERATED
             peak_open = max(peak_open, len(heap))
@@ -574,18 +574,18 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
     deadline = math.inf if time_limit is None else started + time_limit
     max_states = math.inf if node_budget is None else node_budget
     upper, upper_plan, phases = math.inf, None, []
-    work = {"left": math.inf if work_limit is None else float(work_limit)}  # node expansions left
+    work_left = math.inf if work_limit is None else float(work_limit)  # node expansions
 
-    def search(last: bool = False, **kw):
-        """The search under the caller's budgets; a budget error names the bound proved (the
-        expansion limit of the first phase passes through as it is, unless it is the work limit's)."""
-        cap = kw.pop("max_expansions", math.inf)
+    def search(cap: float = math.inf, **kw):
+        """The search under the caller's budgets, at most ``cap`` expansions; a budget error names the bound
+        proved (the first phase's ``cap`` passes through as it is, the work limit's is a budget error)."""
+        nonlocal work_left
         try:
             found = best_first_search(model, deadline=deadline, memory_budget=memory_budget, max_states=max_states,
-                                      max_expansions=min(cap, work["left"]), **kw)
-        except _ExpansionLimit as exc:
-            if cap <= work["left"] and not last:
-                work["left"] -= cap
+                                      max_expansions=min(cap, work_left), **kw)
+        except ExpansionLimit as exc:
+            if cap <= work_left:
+                work_left -= cap
                 raise
             bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst), proved_floor)
             raise BudgetExceeded(f"astar: work budget of {work_limit:g} node expansions exceeded (lower bound "
@@ -593,28 +593,29 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
         except BudgetExceeded as exc:
             bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst), proved_floor)
             raise BudgetExceeded(f"{exc} (lower bound {bound:.6g})", lower_bound=bound) from None
-        work["left"] -= found.stats["expanded"]
+        work_left -= found.stats["expanded"]
         return found
 
     found = None
     if incumbent and inst.num_agents > 1:
         try:
-            found = search(max_expansions=INCUMBENT_AFTER_EXPANSIONS)
-        except _ExpansionLimit:
+            found = search(cap=INCUMBENT_AFTER_EXPANSIONS)
+        except ExpansionLimit:
             phases.append("restarted behind a weighted-A* bound")
             share = deadline if time_limit is None else time.perf_counter() + INCUMBENT_SHARE * time_limit
-            quick_cap = INCUMBENT_SHARE * work["left"]  # the weighted search's share of the work left
+            quick_cap = INCUMBENT_SHARE * work_left  # the weighted search's share of the work left
             try:
                 quick = best_first_search(model, weight=INCUMBENT_WEIGHT, deadline=min(deadline, share),
                                           memory_budget=memory_budget, max_states=max_states, max_expansions=quick_cap)
                 upper, upper_plan = quick.cost, quick.chain
-                work["left"] -= quick.stats["expanded"]
-            except BudgetExceeded:
+                work_left -= quick.stats["expanded"]
+            except BudgetExceeded as exc:
                 phases.append("no weighted-A* plan within its share")
-                work["left"] -= quick_cap if math.isfinite(quick_cap) else 0
+                if isinstance(exc, ExpansionLimit):  # it spent its share of the work (time or memory: nothing counted)
+                    work_left -= quick_cap
             found = None
     if found is None:
-        found = search(last=True, upper_bound=upper)
+        found = search(upper_bound=upper)
     chain, cost = found.chain, found.cost
     if chain is None:  # nothing cheaper than the weighted plan: it is optimal
         chain, cost = upper_plan, upper

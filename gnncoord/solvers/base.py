@@ -105,7 +105,7 @@ def walk_plan(paths: list[list[int]]) -> list[list[int]]:
 
 def imported_on_use(module: str, name: str):
     """The solver function ``module.name``, imported at its first call: for methods whose imports are slow
-    (OR-Tools, torch) and must not load for the other methods."""
+    (torch, the learners) and must not load for the other methods."""
     def solve_on_use(inst: Instance, **options) -> SolveResult:
         return getattr(importlib.import_module(module), name)(inst, **options)
 

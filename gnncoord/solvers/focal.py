@@ -18,7 +18,7 @@ import time
 
 from ..instance import Instance
 from .anytime import Incumbent
-from .astar import DEFAULT_MEMORY_BUDGET, SearchModel, best_first_search
+from .astar import DEFAULT_MEMORY_BUDGET, ExpansionLimit, SearchModel, best_first_search
 from .base import SolveResult
 from .clock import BudgetExceeded
 
@@ -53,7 +53,8 @@ def solve_focal(inst: Instance, *, time_limit: float | None = None, weight: floa
                                       upper_bound=incumbent.cost, max_expansions=left, what=f"focal w={w:g}")
         except BudgetExceeded as exc:  # time, memory, or the work limit's expansions
             incumbent.raise_bound(exc.lower_bound)
-            incumbent.spend(left if math.isfinite(left) else 0)
+            if isinstance(exc, ExpansionLimit):
+                incumbent.spend(left)
             runs.append({"weight": w, "outcome": "budget", "message": str(exc)})
             break
         incumbent.spend(found.stats["expanded"])

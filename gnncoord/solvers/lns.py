@@ -281,14 +281,13 @@ class Decomposition:
         """Whether :meth:`compose` runs ``groups`` one after another (so that their order matters)."""
         return sum(len(g.plan) for g in groups) * self.inst.num_agents <= SEQUENTIAL_MAX_ENTRIES
 
-
     def offer(self, groups: list[Group]) -> bool:
         """Offer the composition in the given order (the support pass makes the order matter), unless
         too little of the limit is left to replay it."""
         plan, cost = self.compose(groups)
         if not self.incumbent.affords(plan):
             return False
-        return self.incumbent.offer(plan, cost)
+        return self.incumbent.offer(plan, cost, source="lns")
 
 
 def disjoint_pairs(graph, clock: Deadline) -> list[tuple[int, int]]:
@@ -339,9 +338,6 @@ class Proposer:
 class Replanner:
     """How a group is re-planned: the classical hook is :meth:`Decomposition.solve` (exact A* up to
     :data:`EXACT_GROUP_SIZE` agents, weighted A* above, within a share of the budget)."""
-
-    #: The re-plan kinds :meth:`mode` may draw (the tried-neighbourhood memory keeps them apart).
-    MODES = ("astar",)
 
     def __init__(self, work: Decomposition):
         self.work = work
