@@ -105,7 +105,10 @@ def test_anytime_methods_keep_their_time_limit_and_improve_on_naive(method):
     started = time.perf_counter()
     result = solve(inst, method, time_limit=2.0)
     elapsed = time.perf_counter() - started
-    assert elapsed <= 2.2, f"{method} took {elapsed:.2f} s for a 2 s limit"
+    # SPEC section 7: within the limit + 5% + 50 ms of the method's own start, its imports excluded
+    # (the first call in a test process pays networkx's, 0.3 s alone and more on a loaded machine)
+    own = elapsed - result.stats.get("import_s", 0.0)
+    assert own <= 2.0 * 1.05 + 0.05, f"{method} took {own:.2f} s for a 2 s limit"
     assert result.time_to_best_s <= elapsed
     assert result.cost < naive.cost and result.lower_bound <= result.cost
     trace = result.stats["trace"]

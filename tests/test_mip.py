@@ -119,8 +119,8 @@ def test_time_limit_is_honoured_on_a_larger_instance():
     inst = generate(num_nodes=40, num_agents=6, density="dense", seed=1, common_endpoints=False)
     started = time.perf_counter()
     result = solve_mip(inst, time_limit=2)
-    wall = time.perf_counter() - started
-    assert wall <= 2.2
+    wall = time.perf_counter() - started - result.stats["import_s"]  # SPEC section 7 leaves imports out
+    assert wall <= 2 * 1.05 + 0.05
     rep = replay(inst, result.plan)
     assert rep.reached and rep.cost == pytest.approx(result.cost)
     assert result.cost <= solve(inst, "naive").cost + 1e-9
