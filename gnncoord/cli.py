@@ -405,7 +405,7 @@ def build_parser() -> Parser:
                         "gnn: sampled improvements until then, greedy only without it)")
     s.add_argument("--work-limit", type=positive_float, default=None,
                    help="a budget in the method's own unit of work, named in stats (astar and focal: node expansions, "
-                        "subteam: LNS steps, mip: CP-SAT deterministic time); alone, a run is a function of the "
+                        "subteam: LNS steps, mip: CP-SAT deterministic time, gnn: policy decode steps and LNS steps); alone, a run is a function of the "
                         "instance, the seed and the limit, on any machine; with --time-limit, whichever comes first")
     s.add_argument("--memory-limit", type=positive_float, default=None, help="MiB per instance")
     s.add_argument("--seed", type=int_at_least(0), default=0, help="seed of learned and randomised methods")

@@ -5,7 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from .instance import Instance
-from .solvers import ANYTIME, SOLVERS, WORK_UNITS, BudgetExceeded, SolveResult, SolverInputError
+from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolveResult, SolverInputError
+from .solvers import WORK_UNITS as CLASSICAL_WORK_UNITS
 from .solvers.base import imported_on_use, registered
 
 #: Every ``--method``: the classical solvers (:data:`gnncoord.solvers.SOLVERS`), the trained policy
@@ -17,6 +18,8 @@ METHODS: dict[str, Callable[..., SolveResult]] = {
     "qlearning": imported_on_use("gnncoord.seed_learners.qlearning", "solve_qlearning"),
     "ppo-mlp": imported_on_use("gnncoord.seed_learners.ppo_mlp", "solve_ppo_mlp"),
 }
+#: Methods that take ``work_limit`` (SPEC section 7), and the unit each counts: the classical ones and ``gnn``.
+WORK_UNITS = {**CLASSICAL_WORK_UNITS, "gnn": "policy decode steps and LNS steps"}
 #: Methods that take ``time_limit`` as a budget and return their best plan by then (SPEC section 7).
 ANYTIME_METHODS = (*ANYTIME, "gnn")
 

@@ -13,7 +13,8 @@ from gnncoord.methods import WORK_UNITS, BudgetExceeded, solve
 from gnncoord.solvers.anytime import Incumbent
 
 #: Result fields and stats that measure time; everything else must repeat exactly under a work limit.
-TIMING = {"time_s", "time_to_best_s", "trace", "import_s", "phase_end_s", "build_s", "solves", "load_s"}
+TIMING = {"time_s", "time_to_best_s", "trace", "import_s", "phase_end_s", "build_s", "solves", "load_s", "greedy_s",
+          "lns_phase_end_s"}
 
 
 def answer(result) -> dict:
@@ -96,3 +97,20 @@ def test_astar_under_a_work_limit_proves_the_same_optimum_or_fails_the_same_way(
             solve(inst, "astar", work_limit=50)
         failures.append(caught.value.lower_bound)
     assert failures[0] == failures[1] and failures[0] <= exact.cost + 1e-9
+
+
+@pytest.mark.parametrize("search, limit", [("lns", 30), ("sample", 120), ("beam", 200)])
+def test_the_policy_under_a_work_limit_repeats_exactly_and_keeps_it(crowd, search, limit):
+    from gnncoord.policy.solver import WORK_UNIT
+
+    first, second = (solve(crowd, "gnn", search=search, work_limit=limit, seed=1) for _ in range(2))
+    assert answer(first) == answer(second) and first.plan == second.plan
+    assert first.stats["work_unit"] == WORK_UNITS["gnn"] == WORK_UNIT
+    assert 0 < first.stats["work_used"] <= limit
+    assert first.cost <= solve(crowd, "naive").cost + 1e-9
+
+
+def test_a_policy_work_limit_too_small_for_a_decode_step_answers_naively(crowd):
+    # the greedy decode's share of 1 unit buys no step: the answer is the naive plan, found without decoding
+    result = solve(crowd, "gnn", search="lns", work_limit=1)
+    assert result.stats["work_used"] <= 1 and result.cost <= solve(crowd, "naive").cost + 1e-9

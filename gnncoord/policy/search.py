@@ -17,10 +17,13 @@ from ..solvers.clock import BudgetExceeded
 from ..solvers.lns import Decomposition, Group, Proposer, Replanner, SubteamLNS
 from ..solvers.naive import AgentPaths
 from ..solvers.tables import CostTables
-from .decoding import run_policy
+from .decoding import PolicyOutcome, run_policy
 from .features import build_batch, concat_batches
 from .network import GNNPolicy, evaluate_actions, repeat_encoding
 
+#: The unit of the learned method's work limit (SPEC section 7): one per joint step of every team the policy
+#: decodes (a batch of ``k`` sampled copies costs ``k`` a step), and one per LNS step of ``--search lns``.
+WORK_UNIT = "policy decode steps and LNS steps"
 #: ``--search`` values of ``solve --method gnn``; ``greedy`` (one time-boxed greedy decode) and
 #: ``lns-without-policy`` (the same LNS with no greedy seed, no policy proposals or re-plans: the ablation
 #: that measures what the policy adds) serve experiments.
@@ -71,9 +74,25 @@ class PolicyIncumbent(Incumbent):
     The learned method never claims optimality (``proves=False``); its bound is the baseline bound.
     """
 
-    def __init__(self, inst: Instance, time_limit: float, started: float):
-        super().__init__(inst, "gnn", time_limit, started)
+    def __init__(self, inst: Instance, time_limit: float, started: float, work_limit: float | None = None):
+        super().__init__(inst, "gnn", time_limit, started, work_limit=work_limit, work_unit=WORK_UNIT)
         self.paths: AgentPaths | None = None  # the naive plan's, for the LNS
+
+    def decode(self, policy: GNNPolicy, instances: list[Instance], *, greedy: bool, deadline: float,
+               generator: torch.Generator | None = None, share: float = 1.0) -> list[PolicyOutcome] | None:
+        """:func:`~.decoding.run_policy` within the clock (``deadline``) and the work limit: at most ``share``
+        of the work limit and what is left of it, one unit per joint step of each decoded copy. None when
+        the work left does not buy one step of every copy (nothing is decoded)."""
+        if self.work_limit is None:
+            return run_policy(policy, instances, greedy=greedy, generator=generator, deadline=deadline)
+        steps = int(min(self.work_left(), share * self.work_limit) // len(instances))
+        steps = min(steps, max(default_max_steps(inst) for inst in instances))
+        if steps < 1:
+            return None
+        outcomes = run_policy(policy, instances, greedy=greedy, generator=generator, deadline=deadline,
+                              max_steps=steps)
+        self.spend(sum(len(o.plan) for o in outcomes))
+        return outcomes
 
     def offer_naive(self) -> AgentPaths:
         self.paths = super().offer_naive()
@@ -91,6 +110,8 @@ class PolicyIncumbent(Incumbent):
     def result_of_policy(self, stats: dict) -> SolveResult:
         limit = self.time_limit if math.isfinite(self.time_limit) else None  # None: greedy only, no limit
         stats = {**stats, "source": self.source, "trace": self.trace, "time_limit_s": limit}
+        if self.work_limit is not None:
+            stats.update(work_limit=self.work_limit, work_used=self.work_used, work_unit=self.work_unit)
         self.prove_baseline()
         return finish(self.inst, "gnn", self.plan, optimal=False, started=self.started, claimed_cost=self.cost,
                       proves=False, stats=stats, time_to_best=self.found_at, baseline=self.baseline,
@@ -103,8 +124,10 @@ def sample_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tabl
     """Batches of :data:`SAMPLES_PER_ROUND` sampled decodes until the incumbent's deadline."""
     samples = 0
     while not best.expired() and not best.solved():
-        trials = run_policy(policy, [inst] * SAMPLES_PER_ROUND, greedy=False, generator=generator,
-                            deadline=best.deadline)
+        trials = best.decode(policy, [inst] * SAMPLES_PER_ROUND, greedy=False, generator=generator,
+                             deadline=best.deadline)
+        if trials is None:  # the work left buys no step of a round
+            break
         samples += len(trials)
         for t in trials:
             if t.reached and t.cost >= best.cost - _tol(best.cost):
@@ -171,8 +194,11 @@ def _beam_round(policy, inst, best, tables, width, children, generator, score_by
     for _ in range(default_max_steps(inst)):
         if not frontier or best.expired():
             break
-        levels += 1
         P = len(frontier)
+        if best.work_left() < P * children:  # a level decodes a step of each of its P x children copies
+            break
+        best.spend(P * children)
+        levels += 1
         try:  # a level of a team of thousands takes seconds: the clock may stop it (the level is dropped)
             batch = build_batch([inst] * P, [pos[i] for i in frontier], best.deadline).to(device)
             encoded = policy.encode(batch)
@@ -347,10 +373,10 @@ class PolicyReplanner(Replanner):
         share = max(work.budget, LNS_POLICY_SHARE * best.time_limit)
         deadline = time.perf_counter() + min(best.remaining(), share)
         self.counts["lns_policy"] += 1
-        outcomes = run_policy(self.policy, [sub], greedy=True, deadline=deadline)
+        outcomes = best.decode(self.policy, [sub], greedy=True, deadline=deadline, share=LNS_POLICY_SHARE) or []
         if time.perf_counter() < deadline:
-            outcomes += run_policy(self.policy, [sub] * LNS_POLICY_SAMPLES, greedy=False, generator=self.generator,
-                                   deadline=deadline)
+            outcomes += best.decode(self.policy, [sub] * LNS_POLICY_SAMPLES, greedy=False, generator=self.generator,
+                                    deadline=deadline, share=LNS_POLICY_SHARE) or []
         sub_tables = CostTables(sub)
         found = None
         for o in outcomes:

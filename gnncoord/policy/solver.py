@@ -5,6 +5,7 @@ The searches (``--search``: ``sample``, ``beam``, ``lns``) live in :mod:`gnncoor
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -18,12 +19,13 @@ from ..solvers.clock import BudgetExceeded
 from ..solvers.tables import CostTables
 from ..threads import single_thread
 from .checkpoint import CheckpointError, load_checkpoint
-from .decoding import run_policy
+from .decoding import PolicyOutcome, run_policy
 from .network import GNNPolicy
 from .search import (
     BEAM_MAX_WIDTH,
     SAMPLES_PER_ROUND,  # noqa: F401  (re-exported: the sampling batch size)
     SEARCHES,
+    WORK_UNIT,  # noqa: F401  (re-exported: the unit of the work limit)
     PolicyIncumbent,
     beam_search,
     completed_cost,
@@ -40,6 +42,8 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "models" / "default"
 GREEDY_SHARE = {"greedy": 1.0, "sample": 1.0, "beam": 0.5, "lns": 0.1, "lns-without-policy": 0.0}
 
 _LOADED: dict[tuple[str, str], GNNPolicy] = {}
+#: The outcome of a decode the budget left no step for: the empty plan (its naive completion is the naive plan).
+NO_DECODE = PolicyOutcome([], None, False, 0.0)
 
 
 def load_policy(checkpoint: str | Path | None = None, device: str = "cpu") -> GNNPolicy:
@@ -75,7 +79,8 @@ def solve_gnn(inst: Instance, **options) -> SolveResult:
 
 def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None = None, device: str = "cpu",
                    time_limit: float | None = None, seed: int = 0, search: str | None = None,
-                   beam_max_width: int = BEAM_MAX_WIDTH, **_ignored) -> list[SolveResult]:
+                   beam_max_width: int = BEAM_MAX_WIDTH, work_limit: float | None = None,
+                   **_ignored) -> list[SolveResult]:
     """Every instance's best plan: the naive plan, the greedy decode (completed naively if it stops short of
     the goals) and what ``search`` finds within ``time_limit`` seconds per instance.
 
@@ -90,12 +95,18 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     (never worse than naive); ``stats["source"]`` says which step found it, ``greedy_cost`` /
     ``greedy_reached`` / ``greedy_completed_cost`` what the greedy decode did alone. Learned plans never
     claim optimality; the bound is the baseline lower bound.
+
+    ``work_limit`` (SPEC section 7) counts :data:`~.search.WORK_UNIT`: every decode and search step draws
+    on it as on the clock (the greedy decode at most its :data:`GREEDY_SHARE`), so under a work limit
+    alone the answer is a function of the instance, the seed and the limit.
     """
     search = search or "sample"
     if search not in SEARCHES:
         raise SolverInputError(f"--search: unknown search {search!r}; choose from {', '.join(SEARCHES)}")
     try:
         validate_time_limit(time_limit)
+        if work_limit is not None:
+            validate_time_limit(work_limit, "--work-limit")
     except ValueError as exc:
         raise SolverInputError(str(exc)) from None
     loading = time.perf_counter()
@@ -103,16 +114,16 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     load_s = round(time.perf_counter() - loading, 4)
     critic = critic_in_cost_units(policy)
     with single_thread():
-        results = _solve_all(policy, instances, search, time_limit, seed, critic, beam_max_width)
+        results = _solve_all(policy, instances, search, time_limit, work_limit, seed, critic, beam_max_width)
     for result in results:
         result.stats["load_s"] = load_s
     return results
 
 
-def _solve_all(policy, instances: list[Instance], search: str, time_limit: float | None, seed: int, critic: bool,
-               beam_max_width: int) -> list[SolveResult]:
+def _solve_all(policy, instances: list[Instance], search: str, time_limit: float | None, work_limit: float | None,
+               seed: int, critic: bool, beam_max_width: int) -> list[SolveResult]:
     """:func:`solve_gnn_many` with the policy loaded."""
-    if time_limit is None and search in ("sample", "greedy"):
+    if time_limit is None and work_limit is None and search in ("sample", "greedy"):
         started = time.perf_counter()
         greedy = run_policy(policy, instances, greedy=True)
         share = (time.perf_counter() - started) / max(len(instances), 1)
@@ -124,8 +135,11 @@ def _solve_all(policy, instances: list[Instance], search: str, time_limit: float
             results.append(best.result_of_policy({"search": search, **_greedy_stats(inst, first, tables),
                                                   "samples": 0}))
         return results
-    limit = DEFAULT_TIME_LIMIT if time_limit is None else float(time_limit)
-    return [_solve_one(policy, inst, search, limit, seed, critic, beam_max_width) for inst in instances]
+    if time_limit is None:  # a work limit alone runs without a clock
+        limit = math.inf if work_limit is not None else DEFAULT_TIME_LIMIT
+    else:
+        limit = float(time_limit)
+    return [_solve_one(policy, inst, search, limit, work_limit, seed, critic, beam_max_width) for inst in instances]
 
 
 def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
@@ -134,17 +148,19 @@ def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
             "greedy_completed_cost": completed_cost(inst, first.plan, tables)[0]}
 
 
-def _solve_one(policy, inst: Instance, search: str, limit: float, seed: int, critic: bool,
+def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: float | None, seed: int, critic: bool,
                beam_max_width: int) -> SolveResult:
     started = time.perf_counter()
-    best = PolicyIncumbent(inst, limit, started)
+    best = PolicyIncumbent(inst, limit, started, work_limit)
     best.offer_naive()
     stats: dict = {"search": search}
     try:  # on a team of thousands the tables alone may outlast the limit: the naive plan is then the answer
         tables = CostTables(inst, best.clock)
-        greedy_deadline = started + GREEDY_SHARE[search] * (best.deadline - started)
+        share = GREEDY_SHARE[search]
+        greedy_deadline = started + share * (best.deadline - started) if share and best.timed() else \
+            (best.deadline if share else started)
         # a share of 0 (the ablation) decodes no step: the empty prefix's naive completion never beats naive
-        first = run_policy(policy, [inst], greedy=True, deadline=greedy_deadline)[0]
+        first = (best.decode(policy, [inst], greedy=True, deadline=greedy_deadline, share=share) or [NO_DECODE])[0]
         best.offer_prefix(first.plan, tables, "greedy")
         stats.update({**_greedy_stats(inst, first, tables), "greedy_s": round(time.perf_counter() - started, 4)})
         generator = torch.Generator().manual_seed(seed)
@@ -157,9 +173,10 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, seed: int, cri
         if search in ("beam", "lns") and not first.reached and len(first.plan) < default_max_steps(inst) \
                 and not best.expired() and not best.solved():
             # the search left time and the clock had stopped the greedy decode: it runs again with the rest
-            again = run_policy(policy, [inst], greedy=True, deadline=best.deadline)[0]
-            best.offer_prefix(again.plan, tables, "greedy")
-            stats.update({**_greedy_stats(inst, again, tables), "greedy_rerun": True})
+            again = best.decode(policy, [inst], greedy=True, deadline=best.deadline)
+            if again is not None:
+                best.offer_prefix(again[0].plan, tables, "greedy")
+                stats.update({**_greedy_stats(inst, again[0], tables), "greedy_rerun": True})
         if search in ("sample", "lns"):  # sampling, or the time LNS left once out of proposals
             stats.update(sample_search(policy, inst, best, tables, generator))
     except BudgetExceeded as exc:

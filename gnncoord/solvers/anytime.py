@@ -166,8 +166,9 @@ class Incumbent:
                       baseline=self.baseline, replayed=self.replayed)
 
 
-def validate_time_limit(time_limit: float | None) -> float | None:
-    """Reject a non-positive or non-finite limit with a ``ValueError`` naming it."""
+def validate_time_limit(time_limit: float | None, what: str = "time_limit") -> float | None:
+    """Reject a non-positive or non-finite limit (a time or, named by ``what``, a work limit) with a
+    ``ValueError`` naming it."""
     if time_limit is not None and not (time_limit > 0 and math.isfinite(time_limit)):
-        raise ValueError(f"time_limit must be a finite number > 0, got {time_limit!r}")
+        raise ValueError(f"{what} must be a finite number > 0, got {time_limit!r}")
     return time_limit
