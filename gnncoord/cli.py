@@ -270,6 +270,7 @@ EVAL_SET_KINDS = {
     "hard": ("data/hard", ("nodes", "agents", "resume", "label_budget")),
     "shifted": ("data/shifted", ("families",)),
     "seed_distribution": ("data/seeddist", ("nodes", "agents")),
+    "bench": ("data/bench", ("resume",)),
 }
 _KIND_OPTIONS = sorted({option for _, options in EVAL_SET_KINDS.values() for option in options})
 
@@ -303,7 +304,7 @@ def cmd_make_eval_set(args) -> int:
     out = Path(args.out_dir or EVAL_SET_KINDS[kind][0])
     require_writable(out, "--out-dir", folder=True)  # before any labelling work
     make = {"exact": _make_exact_sets, "hard": _make_hard_sets, "shifted": _make_shifted_sets,
-            "seed_distribution": _make_seed_distribution_sets}[kind]
+            "seed_distribution": _make_seed_distribution_sets, "bench": _make_bench_suite}[kind]
     try:
         with open_engine(args) as engine:
             for path in make(args, out, engine):
@@ -359,6 +360,15 @@ def _make_seed_distribution_sets(args, out: Path, engine):
                                        seed_base=SEED_DIST_SEED_BASE if args.seed is None else args.seed)
 
 
+def _make_bench_suite(args, out: Path, engine):
+    # imported on use: each command loads only what it runs
+    from .bench_suite import PER_FAMILY, make_suite
+
+    if args.seed is not None:
+        raise UsageError("make-eval-set --bench: the suite's seeds are fixed by its version; --seed does not apply")
+    yield from make_suite(out, per_family=args.count or PER_FAMILY, engine=engine, resume=args.resume)
+
+
 # ---------------------------------------------------------------------- main
 def build_parser() -> Parser:
     # imported on use: each command loads only what it runs
@@ -405,8 +415,9 @@ def build_parser() -> Parser:
                         "gnn: sampled improvements until then, greedy only without it)")
     s.add_argument("--work-limit", type=positive_float, default=None,
                    help="a budget in the method's own unit of work, named in stats (astar and focal: node expansions, "
-                        "subteam: LNS steps, mip: CP-SAT deterministic time, gnn: policy decode steps and LNS steps); alone, a run is a function of the "
-                        "instance, the seed and the limit, on any machine; with --time-limit, whichever comes first")
+                        "subteam: LNS steps, mip: CP-SAT deterministic time, gnn: policy decode steps and LNS steps); "
+                        "alone, a run is a function of the instance, the seed and the limit, on any machine; with "
+                        "--time-limit, whichever comes first")
     s.add_argument("--memory-limit", type=positive_float, default=None, help="MiB per instance")
     s.add_argument("--seed", type=int_at_least(0), default=0, help="seed of learned and randomised methods")
     s.add_argument("--weight", type=at_least_one, default=None,
@@ -438,6 +449,9 @@ def build_parser() -> Parser:
                                    "gnncoord.hard_datasets (data/hard), labelled with lower bounds and the best "
                                    "plans of naive, astar, focal, subteam and mip within --label-budget each.")
     e.add_argument("--hard", action="store_true", help="build the hard-regime suites (defaults: data/hard's cells)")
+    e.add_argument("--bench", action="store_true",
+                   help="build the benchmark suite of gnncoord.bench_suite (data/bench; --count per family and cell, "
+                        "default 8)")
     e.add_argument("--seed-distribution", action="store_true",
                    help="the seed paper's multi-EG distribution (gnncoord.seed_distribution; data/seeddist): "
                         "--nodes (default 5 10), --agents (default 2), --count (default 200)")
@@ -455,7 +469,7 @@ def build_parser() -> Parser:
                         "family and cell (default 1)")
     e.add_argument("--seed", type=int_at_least(0), default=None,
                    help="base seed, each file's seed is derived (default 10000; --shifted 30000)")
-    e.add_argument("--resume", action="store_true", help="--hard: keep the cells whose files are complete")
+    e.add_argument("--resume", action="store_true", help="--hard, --bench: keep the cells whose files are complete")
     e.add_argument("--label-budget", type=positive_float, default=None,
                    help="--hard: seconds each labelling method gets per instance (default 5)")
     e.add_argument("--out-dir", "--out", dest="out_dir", default=None,

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import os
 import sys
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -15,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .disjoint_sets import DisjointSets
-from .files import atomic_write_text
+from .files import atomic_write_bytes, atomic_write_text
 
 #: Value of ``ADJ`` / ``SUP`` entries where there is no edge (and on the diagonal).
 #: Costs are > 0 and reduced costs >= 0, so -1 can never be mistaken for a real cost.
@@ -503,24 +505,26 @@ _SCIPY_COMPONENTS_FROM = 20_000
 
 # ---------------------------------------------------------------------- files
 def load_instances(path: str | os.PathLike) -> list[Instance]:
-    """Read a ``.json`` file (one instance) or a JSON Lines file (one per line).
+    """Read a ``.json`` file (one instance) or a JSON Lines file (one per line), either gzip-compressed
+    when its name ends in ``.gz`` (``.jsonl.gz``: the benchmark suite's files).
 
     Errors are :class:`InstanceError` whose message starts with the path (and line): also a file
-    over :data:`MAX_FILE_BYTES`, JSON nested deeper than the parser's recursion limit, and numbers
-    Python refuses to convert (integers of more than 4300 digits).
+    over :data:`MAX_FILE_BYTES` (compressed or not), JSON nested deeper than the parser's recursion
+    limit, and numbers Python refuses to convert (integers of more than 4300 digits).
     """
     path = Path(path)
+    compressed = path.suffix == ".gz"
     try:
         size = path.stat().st_size
         if path.is_file() and size > MAX_FILE_BYTES:
             raise InstanceError(f"{path}: file of {size:,} bytes, above the limit of {MAX_FILE_BYTES:,} bytes "
                                 "(docs/sizes.md)")
-        text = path.read_text(encoding="utf-8")
+        text = _read_gzip_text(path) if compressed else path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InstanceError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise InstanceError(f"{path}: is a directory, not an instance file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, EOFError, zlib.error) as exc:
         raise InstanceError(f"{path}: cannot read ({exc})") from None
     except MemoryError:
         raise InstanceError(f"{path}: out of memory reading the file") from None
@@ -528,7 +532,7 @@ def load_instances(path: str | os.PathLike) -> list[Instance]:
     stripped = text.strip()
     if not stripped:
         raise InstanceError(f"{path}: empty file")
-    if path.suffix != ".jsonl":
+    if (path.with_suffix("") if compressed else path).suffix != ".jsonl":
         try:
             whole = decode_json(stripped, f"{path}")
         except json.JSONDecodeError as exc:
@@ -551,6 +555,20 @@ def load_instances(path: str | os.PathLike) -> list[Instance]:
             raise InstanceError(f"{path} line {lineno}: invalid JSON ({exc.msg} at column {exc.colno})") from None
         instances.append(_load_one(d, f"{path} line {lineno}"))
     return instances
+
+
+def _read_gzip_text(path: Path) -> str:
+    """A gzip file's text, refused past :data:`MAX_FILE_BYTES` once decompressed (read in bounded chunks,
+    so a small file that inflates to gigabytes never fills the memory)."""
+    chunks, total = [], 0
+    with gzip.open(path, "rb") as f:
+        while chunk := f.read(2**20):
+            total += len(chunk)
+            if total > MAX_FILE_BYTES:
+                raise InstanceError(f"{path}: over {MAX_FILE_BYTES:,} bytes once decompressed, above the limit "
+                                    "(docs/sizes.md)")
+            chunks.append(chunk)
+    return b"".join(chunks).decode("utf-8")
 
 
 def _unique_keys(pairs: list[tuple[str, Any]]) -> dict:
@@ -610,12 +628,17 @@ def _leading_lines(text: str) -> int:
 
 
 def save_instances(path: str | os.PathLike, instances: Iterable[Instance]) -> None:
-    """Write instances atomically: JSON Lines for ``.jsonl``, else a single pretty JSON object."""
+    """Write instances atomically: JSON Lines for ``.jsonl``, else a single pretty JSON object; a name
+    ending in ``.gz`` (``.jsonl.gz``) is gzip-compressed, byte for byte the same for the same instances."""
     instances = list(instances)
-    if Path(path).suffix == ".jsonl":
+    compressed = Path(path).suffix == ".gz"
+    if (Path(path).with_suffix("") if compressed else Path(path)).suffix == ".jsonl":
         text = "".join(json.dumps(inst.to_dict()) + "\n" for inst in instances)
     else:
         if len(instances) != 1:
             raise ValueError(f"{path}: a .json file holds exactly one instance, got {len(instances)}")
         text = json.dumps(instances[0].to_dict(), indent=2) + "\n"
-    atomic_write_text(path, text)
+    if compressed:  # mtime 0: the file is a function of its content, so a rebuilt suite diffs clean
+        atomic_write_bytes(path, gzip.compress(text.encode("utf-8"), mtime=0))
+    else:
+        atomic_write_text(path, text)

@@ -26,7 +26,8 @@ def layer(module: str) -> int:
         return 0
     if module.startswith("gnncoord.solvers"):
         return 1
-    if module.startswith(("gnncoord.envs", "gnncoord.policy", "gnncoord.datasets", "gnncoord.hard_datasets")):
+    if module.startswith(("gnncoord.envs", "gnncoord.policy", "gnncoord.datasets", "gnncoord.hard_datasets",
+                              "gnncoord.bench_suite")):
         return 2
     if module.startswith(("gnncoord.training", "gnncoord.seed_learners")):
         return 3

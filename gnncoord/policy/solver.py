@@ -12,6 +12,7 @@ from pathlib import Path
 import torch
 
 from ..dynamics import default_max_steps
+from ..families import generate_family
 from ..instance import Instance
 from ..solvers.anytime import DEFAULT_TIME_LIMIT, validate_time_limit
 from ..solvers.base import SolveResult, SolverInputError
@@ -63,7 +64,10 @@ def load_policy(checkpoint: str | Path | None = None, device: str = "cpu") -> GN
             policy, _ = load_checkpoint(path, where)
         except CheckpointError as exc:
             raise SolverInputError(f"--checkpoint {exc}") from None
-        _LOADED[key] = policy.eval()
+        policy = policy.eval()
+        # one decode step of a tiny instance, so that the first timed decode pays no first-call costs
+        run_policy(policy, [generate_family("grid", 9, 2, seed=0)], greedy=True, max_steps=1)
+        _LOADED[key] = policy
     return _LOADED[key]
 
 
@@ -111,6 +115,8 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
         raise SolverInputError(str(exc)) from None
     loading = time.perf_counter()
     policy = load_policy(checkpoint, device)  # outside the time limit (SPEC section 7), reported as ``load_s``
+    if search.startswith("lns"):
+        import networkx  # noqa: F401  (the LNS's matching library, imported outside the limit as subteam does)
     load_s = round(time.perf_counter() - loading, 4)
     critic = critic_in_cost_units(policy)
     with single_thread():
