@@ -26,6 +26,7 @@ from pathlib import Path
 from table1 import current_commit, machine
 
 from gnncoord.arguments import add_engine_arguments, executor_from_args
+from gnncoord.benchmarking import BENCH_METHODS
 from gnncoord.executor import ExecutorError
 from gnncoord.files import atomic_write_text
 from gnncoord.instance import InstanceError, load_instances
@@ -35,11 +36,9 @@ from gnncoord.methods import BudgetExceeded, solve
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data" / "hard"
 OUT = ROOT / "docs" / "results"
-#: The learned policy's methods: ``solve --method gnn`` with this ``search`` (``greedy``: the greedy decode alone).
-GNN_METHODS = {"gnn": "greedy", "gnn-sample": "sample", "gnn-beam": "beam", "gnn-lns": "lns",
-               # gnn-lns's code with the policy switched off (no greedy seed, proposals or re-plans): a classical
-               # method, the ablation that says what the policy adds to gnn-lns
-               "lns-without-policy": "lns-without-policy"}
+#: The learned policy's methods: ``solve --method gnn`` with this ``search`` (``greedy``: the greedy decode alone;
+#: ``lns-without-policy``: the ablation), as the benchmark names them.
+GNN_METHODS = {name: options["search"] for name, (solver, options) in BENCH_METHODS.items() if solver == "gnn"}
 METHODS = ("naive", "astar", "focal", "subteam", "mip", *GNN_METHODS)
 DEFAULT_CHECKPOINT = "models/default"
 #: ``checkpoint`` came last, so a CSV written before it still resumes (rows follow the file's own header).

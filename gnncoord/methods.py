@@ -8,6 +8,7 @@ from .instance import Instance
 from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolveResult, SolverInputError
 from .solvers import WORK_UNITS as CLASSICAL_WORK_UNITS
 from .solvers.base import imported_on_use, registered
+from .solvers.clock import caller_heap_frozen
 
 #: Every ``--method``: the classical solvers (:data:`gnncoord.solvers.SOLVERS`), the trained policy
 #: (``gnn``) and the seed's single-EG learners, whose ``time_s`` is training plus inference and whose
@@ -26,7 +27,9 @@ ANYTIME_METHODS = (*ANYTIME, "gnn")
 
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     """Solve ``inst`` with ``method`` (see :data:`METHODS`); options go to the method."""
-    return registered(METHODS, method)(inst, **options)
+    solver = registered(METHODS, method)
+    with caller_heap_frozen():  # the limit is the method's, not the caller's heap's (clock.caller_heap_frozen)
+        return solver(inst, **options)
 
 
 def solve_many(instances: list[Instance], method: str = "astar", **options) -> list[SolveResult]:
@@ -34,7 +37,8 @@ def solve_many(instances: list[Instance], method: str = "astar", **options) -> l
     if method == "gnn":
         from .policy.solver import solve_gnn_many  # imported on use, as in :data:`METHODS`
 
-        return solve_gnn_many(instances, **options)
+        with caller_heap_frozen():
+            return solve_gnn_many(instances, **options)
     return [solve(inst, method, **options) for inst in instances]
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
 import time
 
@@ -48,8 +50,33 @@ class Deadline:
             raise BudgetExceeded(f"{self.what}: {budget} exceeded")
 
 
+_frozen_depth = 0
+
+
+@contextlib.contextmanager
+def caller_heap_frozen():
+    """Run a method with the caller's objects out of the garbage collector's view (:func:`gc.freeze`).
+
+    A full collection scans every object alive; in a process that has loaded torch and solved for a while
+    that is hundreds of thousands, and one such collection inside a 1 s limit took 0.35-0.45 s (a worker of
+    the benchmark, 1,000 x 64). Frozen, collections scan only what the method itself allocates; the
+    caller's objects are handed back to the collector when it returns. Nested calls freeze once.
+    """
+    global _frozen_depth
+    if _frozen_depth:
+        yield
+        return
+    _frozen_depth += 1
+    gc.freeze()
+    try:
+        yield
+    finally:
+        _frozen_depth -= 1
+        gc.unfreeze()
+
+
 #: A deadline that never passes (the default of helpers that take one).
 NO_DEADLINE = Deadline(None, "unbounded")
 
 
-__all__ = ["BudgetExceeded", "Deadline", "NO_DEADLINE"]
+__all__ = ["BudgetExceeded", "Deadline", "NO_DEADLINE", "caller_heap_frozen"]
