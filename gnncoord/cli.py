@@ -267,7 +267,7 @@ def cmd_demo(args) -> int:
 #: subcommands: every kind shares the output, seed and engine options, and each invocation stays as it was.
 EVAL_SET_KINDS = {
     "exact": ("data", ("nodes", "agents", "densities")),
-    "hard": ("data/hard", ("nodes", "agents", "resume", "label_budget")),
+    "hard": ("data/hard", ("nodes", "agents", "resume", "label_budget", "label_work")),
     "shifted": ("data/shifted", ("families",)),
     "seed_distribution": ("data/seeddist", ("nodes", "agents")),
     "bench": ("data/bench", ("resume",)),
@@ -330,13 +330,22 @@ def _make_exact_sets(args, out: Path, engine):
 
 def _make_hard_sets(args, out: Path, engine):
     # imported on use: each command loads only what it runs
-    from .hard_datasets import DEFAULT_LABEL_BUDGET, HARD_AGENTS, HARD_NODES, PER_FAMILY, make_hard_suite
+    from .hard_datasets import (
+        DEFAULT_LABEL_BUDGET,
+        HARD_AGENTS,
+        HARD_NODES,
+        LABEL_WORK,
+        LABEL_WORK_CAP_S,
+        PER_FAMILY,
+        make_hard_suite,
+    )
 
     nodes = args.nodes or HARD_NODES
     if min(nodes) < MIN_NODES:
         raise UsageError(f"make-eval-set --hard: --nodes must be >= {MIN_NODES}, got {min(nodes)}")
     yield from make_hard_suite(out, nodes=nodes, agents=args.agents or HARD_AGENTS, per_family=args.count or PER_FAMILY,
-                               budget=args.label_budget or DEFAULT_LABEL_BUDGET, engine=engine, resume=args.resume)
+                               budget=args.label_budget or (LABEL_WORK_CAP_S if args.label_work else DEFAULT_LABEL_BUDGET),
+                               engine=engine, resume=args.resume, work=LABEL_WORK if args.label_work else None)
 
 
 def _make_shifted_sets(args, out: Path, engine):
@@ -471,7 +480,11 @@ def build_parser() -> Parser:
                    help="base seed, each file's seed is derived (default 10000; --shifted 30000)")
     e.add_argument("--resume", action="store_true", help="--hard, --bench: keep the cells whose files are complete")
     e.add_argument("--label-budget", type=positive_float, default=None,
-                   help="--hard: seconds each labelling method gets per instance (default 5)")
+                   help="--hard: seconds each labelling method gets per instance (default 5; with --label-work "
+                        "a cap, default 60)")
+    e.add_argument("--label-work", action="store_true",
+                   help="--hard: label under the work limits of gnncoord.hard_datasets.LABEL_WORK (reproducible "
+                        "labels), --label-budget only capping each method's time")
     e.add_argument("--out-dir", "--out", dest="out_dir", default=None,
                    help="output folder (default data, with --hard data/hard, with --shifted data/shifted)")
     add_engine_arguments(e, default_workers=2, what="labelling")

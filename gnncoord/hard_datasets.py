@@ -39,6 +39,11 @@ HARD_FAMILIES: dict[str, tuple[str, dict]] = {
 PER_FAMILY = 1
 HARD_SEED_BASE = 40_000
 DEFAULT_LABEL_BUDGET = 5.0
+#: Work limits of a reproducible labelling (``make-eval-set --hard --label-work``), each in the method's own
+#: unit (SPEC section 7), with ``label_budget_s`` as a time cap only where a method cannot do that work in it.
+LABEL_WORK = {"astar": 200_000, "focal": 200_000, "subteam": 100, "mip": 5.0}
+#: The time cap of a work-limited labelling when none is given.
+LABEL_WORK_CAP_S = 60.0
 #: Methods that label a line, in order; ``astar`` first, since a proof makes the rest unnecessary.
 LABEL_METHODS = ("naive", "astar", "focal", "subteam", "mip")
 
@@ -63,15 +68,19 @@ def hard_instances(nodes: int, agents: int, seed: int, per_family: int = PER_FAM
     return out
 
 
-def label_hard(inst: Instance, budget: float = DEFAULT_LABEL_BUDGET) -> Instance:
-    """``inst`` with the labels of the module docstring, each method run for ``budget`` seconds."""
+def label_hard(inst: Instance, budget: float = DEFAULT_LABEL_BUDGET, work: dict[str, float] | None = None) -> Instance:
+    """``inst`` with the labels of the module docstring, each method run for ``budget`` seconds, or with
+    ``work`` (method -> work limit) under those work limits and ``budget`` as a time cap."""
 
     labels: dict[str, dict] = {}
     bound, bound_method = baseline_lower_bound(inst), "baseline"
     best = None
     for method in LABEL_METHODS:
+        limits = {"time_limit": budget}
+        if work is not None and method in work:
+            limits["work_limit"] = work[method]
         try:
-            result = solve(inst, method, time_limit=budget)
+            result = solve(inst, method, **limits)
         except BudgetExceeded as exc:
             labels[method] = {"cost": None, "lower_bound": exc.lower_bound, "error": str(exc)}
             if exc.lower_bound is not None and exc.lower_bound > bound:
@@ -79,6 +88,8 @@ def label_hard(inst: Instance, budget: float = DEFAULT_LABEL_BUDGET) -> Instance
             continue
         labels[method] = {"cost": result.cost, "lower_bound": result.lower_bound, "optimal": result.optimal,
                           "time_s": round(result.time_s, 4), "time_to_best_s": round(result.time_to_best_s, 4)}
+        if "work_limit" in limits:
+            labels[method].update(work_limit=limits["work_limit"], work_used=result.stats.get("work_used"))
         if result.lower_bound > bound:
             bound, bound_method = result.lower_bound, method
         if best is None or result.cost < best.cost - 1e-9:
@@ -89,19 +100,22 @@ def label_hard(inst: Instance, budget: float = DEFAULT_LABEL_BUDGET) -> Instance
     extra = {"lower_bound": bound, "lower_bound_method": bound_method, "naive_cost": labels["naive"]["cost"],
              "best_cost": best.cost, "best_method": best.method, "best_budget_s": budget,
              "best_plan": best.plan, "label_budget_s": budget, "labels": labels}
+    if work is not None:
+        extra["label_work"] = dict(work)
     if best.cost <= bound * (1 + 1e-9) + 1e-9:
         extra.update(optimal_cost=best.cost, optimal_plan=best.plan, solver=best.method)
     return inst.with_meta(**extra)
 
 
 def label_hard_task(job: tuple[dict, float]) -> dict:
-    """Executor task: ``(instance dict, budget)`` -> the labelled line (:func:`label_hard`)."""
-    return label_hard(Instance.from_dict(job[0]), job[1]).to_dict()
+    """Executor task: ``(instance dict, budget[, work])`` -> the labelled line (:func:`label_hard`)."""
+    return label_hard(Instance.from_dict(job[0]), *job[1:]).to_dict()
 
 
 def make_hard_suite(out_dir: str | Path = "data/hard", nodes=HARD_NODES, agents=HARD_AGENTS,
                     per_family: int = PER_FAMILY, budget: float = DEFAULT_LABEL_BUDGET, engine: Executor | int = 2,
-                    seed_base: int = HARD_SEED_BASE, resume: bool = False) -> list[Path]:
+                    seed_base: int = HARD_SEED_BASE, resume: bool = False,
+                    work: dict[str, float] | None = None) -> list[Path]:
     """Generate and label every cell (one task per instance, on ``engine``: an executor or a number of
     local processes), writing each cell's file atomically as soon as its last line is labelled; with
     ``resume``, cells whose files are complete are kept."""
@@ -114,7 +128,7 @@ def make_hard_suite(out_dir: str | Path = "data/hard", nodes=HARD_NODES, agents=
     jobs, owners = [], []
     for cell in cells:
         for inst in hard_instances(cell[0], cell[1], cell[2], per_family):
-            jobs.append((inst.to_dict(), budget))
+            jobs.append((inst.to_dict(), budget, work))
             owners.append(cell)
     lines: list[dict | None] = [None] * len(jobs)
     left = {cell: per_cell for cell in cells}
@@ -129,6 +143,7 @@ def make_hard_suite(out_dir: str | Path = "data/hard", nodes=HARD_NODES, agents=
 
     with as_executor(engine) as executor:
         for i, line in enumerate(executor.imap(label_hard_task, jobs,
-                                               desc=f"labelling data/hard ({budget:g} s per method)")):
+                                               desc=f"labelling data/hard ({'work limits, ' if work else ''}"
+                                                    f"{budget:g} s per method)")):
             done(i, line)
     return list(paths.values())

@@ -154,9 +154,10 @@ def test_a_leader_is_named_only_when_its_paired_interval_excludes_one():
 @pytest.fixture(scope="module")
 def small_runs():
     lines = [draw(50, 8, i).to_dict() for i in range(3)]
-    budget = Budget("w", "work", work=(("subteam", 15), ("focal", 2000), ("gnn-lns", 15)))
+    work = (("subteam", 15), ("focal", 2000), ("gnn-lns", 15), ("gnn-beam", 60), ("astar", 300), ("mip", 0.3))
+    budget = Budget("w", "work", work=work)
     return [Run(line, "small", i, m, budget, str(ROOT / "models" / "default"), "test", "here")
-            for i, line in enumerate(lines) for m in ("subteam", "focal", "gnn-lns")]
+            for i, line in enumerate(lines) for m, _ in work]
 
 
 def test_rows_under_a_work_budget_repeat_exactly_in_one_process_and_on_two(small_runs):
@@ -164,8 +165,13 @@ def test_rows_under_a_work_budget_repeat_exactly_in_one_process_and_on_two(small
     with as_executor(ProcessExecutor(2)) as engine:
         parallel = engine.map(run_one, small_runs, progress=False)
     assert without_timing(serial) == without_timing(parallel)
-    assert all(r["cost"] is not None and r["work_used"] <= r["work_limit"] for r in serial)
-    assert {r["work_unit"] for r in serial} >= {"LNS steps", "node expansions"}
+    planned = [r for r in serial if r["cost"] is not None]
+    # CP-SAT checks its deterministic time between its own steps: it may pass the limit by a step (0.302 of 0.3)
+    assert all(r["work_used"] <= r["work_limit"] * (1.05 if r["method"] == "mip" else 1) + 1e-9
+               for r in planned if r["work_used"] is not None)
+    assert {r["method"] for r in planned} >= {"subteam", "focal", "gnn-lns", "gnn-beam", "mip"}
+    assert all("work budget of 300 node expansions" in r["error"] for r in serial if r["cost"] is None)
+    assert {r["work_unit"] for r in serial} >= {"LNS steps", "node expansions", "CP-SAT deterministic time"}
 
 
 @pytest.mark.ray

@@ -175,3 +175,17 @@ def test_demo_shows_every_method_with_failures_as_rows(tmp_path, capsys):
     for method in ("focal", "subteam", "mip"):
         assert method in out
     assert (tmp_path / "instance.png").exists() and (tmp_path / "results.json").exists()
+
+
+def test_work_limited_labels_repeat_exactly():
+    inst = generate_family("grid", 30, 5, seed=3)
+    work = {"astar": 300, "focal": 500, "subteam": 8, "mip": 0.3}
+
+    def label_of():
+        line = label_hard(inst, budget=60, work=work).meta
+        return {k: v for k, v in line.items() if k != "labels"}, {
+            m: {k: v for k, v in lab.items() if not k.endswith("_s")} for m, lab in line["labels"].items()}
+
+    first, second = label_of(), label_of()
+    assert first == second and first[0]["label_work"] == work
+    assert all(lab.get("work_limit") == work[m] for m, lab in first[1].items() if m in work and "error" not in lab)

@@ -75,7 +75,8 @@ BYTES_PER_STATE = 130
 BYTES_PER_AGENT = 8
 BYTES_PER_HEAP_ENTRY = 140
 BYTES_PER_CLOSED = 110
-#: Budgets are checked whenever this many more states have been generated (and every 256 pops).
+#: Memory budgets are checked whenever this many more states have been generated (and every 256 pops);
+#: the clock at every expansion.
 _CHECK_GENERATED = 2048
 #: The clock is also checked every this many agents within one expansion (power of two): on a team of
 #: thousands one expansion generates thousands of states of thousands of positions each.
@@ -88,6 +89,11 @@ SECONDS_PER_MOVE_ENTRY = 0.5e-6
 #: Seconds per agent position written into a successor state (a list copy and a tuple; optimistic,
 #: ~6 ns on the dev box): an expansion of N agents writes (sum of degrees) x N of them.
 SECONDS_PER_POSITION = 3e-9
+#: Seconds to free one stored state when the search ends (its tuple, its dict and heap entries), plus per
+#: agent in it: ~1 us at 128 agents on the dev box under load. A search under a clock stops early enough
+#: to free what it holds within the limit (at 2,000 x 128, freeing took 0.07-0.2 s after focal's deadline).
+FREE_SECONDS_PER_STATE = 2e-7
+FREE_SECONDS_PER_STATE_AGENT = 6e-9
 
 
 class SearchModel:
@@ -466,6 +472,7 @@ def best_first_search(model: SearchModel, *, weight: float = 1.0, deadline: floa
         raise BudgetExceeded(f"{what}: time budget exceeded: one expansion of {len(start):,} agents takes longer "
                              f"than the time left")
     succ = model.successor_function(Deadline(None, what, end=deadline), memory_budget, what)
+    free_seconds = FREE_SECONDS_PER_STATE + FREE_SECONDS_PER_STATE_AGENT * len(start)
     prune_at = upper_bound - PROOF_TOLERANCE * max(1.0, abs(upper_bound)) if upper_bound < math.inf else math.inf
 
     h0 = model.h(start)
@@ -492,12 +499,14 @@ def best_first_search(model: SearchModel, *, weight: float = 1.0, deadline: floa
         expanded += 1
         if expanded > max_expansions:
             raise ExpansionLimit(f"{what}: {max_expansions:,} expansions", lower_bound=bound_so_far())
+        # the clock at every expansion (one expansion of a few agents can enumerate thousands of successors
+        # that the bound prunes: 256 of them took 0.66 s at 50 x 8); what the search holds must be freed by then
+        if time.perf_counter() + len(best_g) * free_seconds > deadline:
+            raise BudgetExceeded(f"{what}: time budget exceeded after {expanded:,} expansions",
+                                 lower_bound=bound_so_far())
         if generated >= next_check or not expanded & 255:
             next_check = generated + _CHECK_GENERATED
             peak_open = max(peak_open, len(heap))
-            if time.perf_counter() > deadline:
-                raise BudgetExceeded(f"{what}: time budget exceeded after {expanded:,} expansions",
-                                     lower_bound=bound_so_far())
             held = len(best_g) * state_bytes + len(heap) * BYTES_PER_HEAP_ENTRY + len(closed) * BYTES_PER_CLOSED
             if held > memory_budget:
                 raise BudgetExceeded(f"{what}: memory budget of {memory_budget / 2**20:.0f} MiB exceeded "
