@@ -8,7 +8,7 @@ from .instance import Instance
 from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolveResult, SolverInputError
 from .solvers import WORK_UNITS as CLASSICAL_WORK_UNITS
 from .solvers.base import imported_on_use, registered
-from .solvers.clock import caller_heap_frozen
+from .solvers.clock import collector_paused
 
 #: Every ``--method``: the classical solvers (:data:`gnncoord.solvers.SOLVERS`), the trained policy
 #: (``gnn``) and the seed's single-EG learners, whose ``time_s`` is training plus inference and whose
@@ -28,7 +28,7 @@ ANYTIME_METHODS = (*ANYTIME, "gnn")
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     """Solve ``inst`` with ``method`` (see :data:`METHODS`); options go to the method."""
     solver = registered(METHODS, method)
-    with caller_heap_frozen():  # the limit is the method's, not the caller's heap's (clock.caller_heap_frozen)
+    with collector_paused():  # the limit is the method's, not the collector's (clock.collector_paused)
         return solver(inst, **options)
 
 
@@ -37,7 +37,7 @@ def solve_many(instances: list[Instance], method: str = "astar", **options) -> l
     if method == "gnn":
         from .policy.solver import solve_gnn_many  # imported on use, as in :data:`METHODS`
 
-        with caller_heap_frozen():
+        with collector_paused():
             return solve_gnn_many(instances, **options)
     return [solve(inst, method, **options) for inst in instances]
 

@@ -12,7 +12,7 @@ from . import astar, focal, lns, mip
 from .astar import solve_astar
 from .base import SolveResult, SolverInputError, registered
 from .cjsg import solve_cjsg
-from .clock import BudgetExceeded, caller_heap_frozen
+from .clock import BudgetExceeded, collector_paused
 from .focal import solve_focal
 from .jsg import solve_jsg
 from .naive import solve_naive
@@ -37,7 +37,7 @@ WORK_UNITS = {"astar": astar.WORK_UNIT, "focal": focal.WORK_UNIT, "subteam": lns
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:
     """Solve ``inst`` with the classical ``method`` (see :data:`SOLVERS`; every method: :mod:`gnncoord.methods`)."""
     solver = registered(SOLVERS, method)
-    with caller_heap_frozen():  # the limit is the method's, not the caller's heap's (clock.caller_heap_frozen)
+    with collector_paused():  # the limit is the method's, not the collector's (clock.collector_paused)
         return solver(inst, **options)
 
 

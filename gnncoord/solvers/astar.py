@@ -94,6 +94,9 @@ SECONDS_PER_POSITION = 3e-9
 #: to free what it holds within the limit (at 2,000 x 128, freeing took 0.07-0.2 s after focal's deadline).
 FREE_SECONDS_PER_STATE = 2e-7
 FREE_SECONDS_PER_STATE_AGENT = 6e-9
+#: Seconds to free one entry of the successor tables when the search ends (~0.2 us: 700,000 entries of
+#: 2,000 x 128's tables took 0.145 s).
+FREE_SECONDS_PER_MOVE_ENTRY = 0.25e-6
 
 
 class SearchModel:
@@ -471,6 +474,7 @@ def best_first_search(model: SearchModel, *, weight: float = 1.0, deadline: floa
     if branching * len(start) * SECONDS_PER_POSITION > deadline - time.perf_counter():
         raise BudgetExceeded(f"{what}: time budget exceeded: one expansion of {len(start):,} agents takes longer "
                              f"than the time left")
+    deadline -= model._table_entries() * FREE_SECONDS_PER_MOVE_ENTRY  # the tables, too, are freed by the end
     succ = model.successor_function(Deadline(None, what, end=deadline), memory_budget, what)
     free_seconds = FREE_SECONDS_PER_STATE + FREE_SECONDS_PER_STATE_AGENT * len(start)
     prune_at = upper_bound - PROOF_TOLERANCE * max(1.0, abs(upper_bound)) if upper_bound < math.inf else math.inf

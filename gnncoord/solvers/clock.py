@@ -50,28 +50,34 @@ class Deadline:
             raise BudgetExceeded(f"{self.what}: {budget} exceeded")
 
 
-_frozen_depth = 0
+_paused_depth = 0
 
 
 @contextlib.contextmanager
-def caller_heap_frozen():
-    """Run a method with the caller's objects out of the garbage collector's view (:func:`gc.freeze`).
+def collector_paused():
+    """Run a method with Python's cyclic garbage collector paused, and the caller's objects out of its view.
 
-    A full collection scans every object alive; in a process that has loaded torch and solved for a while
-    that is hundreds of thousands, and one such collection inside a 1 s limit took 0.35-0.45 s (a worker of
-    the benchmark, 1,000 x 64). Frozen, collections scan only what the method itself allocates; the
-    caller's objects are handed back to the collector when it returns. Nested calls freeze once.
+    A full collection scans every object alive. In a benchmark worker that had loaded torch, one took
+    0.35-0.45 s inside a 1 s limit (1,000 x 64); inside a search it rescans the tables and states the
+    method itself built (focal at 2,000 x 128: four collections of 0.02-0.1 s in 1 s). Either breaks the
+    time limit and steals the method's time. The searches' data (tuples, lists, dicts) is freed by
+    reference counting; only cyclic garbage waits, until the method returns and the collector resumes
+    with the caller's objects handed back (:func:`gc.unfreeze`). Nested calls pause once.
     """
-    global _frozen_depth
-    if _frozen_depth:
+    global _paused_depth
+    if _paused_depth:
         yield
         return
-    _frozen_depth += 1
+    _paused_depth += 1
+    was_enabled = gc.isenabled()
     gc.freeze()
+    gc.disable()
     try:
         yield
     finally:
-        _frozen_depth -= 1
+        _paused_depth -= 1
+        if was_enabled:
+            gc.enable()
         gc.unfreeze()
 
 
@@ -79,4 +85,4 @@ def caller_heap_frozen():
 NO_DEADLINE = Deadline(None, "unbounded")
 
 
-__all__ = ["BudgetExceeded", "Deadline", "NO_DEADLINE", "caller_heap_frozen"]
+__all__ = ["BudgetExceeded", "Deadline", "NO_DEADLINE", "collector_paused"]
