@@ -173,7 +173,7 @@ def report(rows, summary, bounds, methods, budgets, cells, header: list[str]) ->
         leaders = []
         for cell in cells:
             shown = [m for m in methods if m == "naive" or b.applies_to(m)]
-            pl = pairs(rows, cell, b.label, shown, {})
+            pl = pairs(rows, cell, b.label, shown)
             for p in pl:
                 text = fmt_interval(p.ratio)
                 text = f"**{text}**" if p.ratio.excludes(1.0) else text

@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
             verdict, ratio, wtl = "", "", ""
             if learned and classical:
                 a, b = learned[0][1], classical[0][1]
-                p = next(p for p in pairs(rows, cell, budget, [a, b], {}) if {p.a, p.b} == {a, b})
+                p = next(p for p in pairs(rows, cell, budget, [a, b]) if {p.a, p.b} == {a, b})
                 est, low, high = p.ratio.estimate, p.ratio.low, p.ratio.high
                 wins, losses = p.wins, p.losses
                 if p.a != a:

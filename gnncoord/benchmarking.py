@@ -225,7 +225,7 @@ class Pair:
     losses: int
 
 
-def pairs(rows: list[dict], cell: str, budget: str, methods: list[str], naive: dict[tuple, float]) -> list[Pair]:
+def pairs(rows: list[dict], cell: str, budget: str, methods: list[str]) -> list[Pair]:
     """Every pair of ``methods`` on ``cell`` at ``budget`` (``naive`` is its one run at any budget)."""
     costs: dict[str, dict[tuple, float]] = {}
     for r in rows:

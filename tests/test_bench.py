@@ -139,14 +139,14 @@ def test_a_leader_is_named_only_when_its_paired_interval_excludes_one():
     bounds = {("s", i): 1.0 for i in range(n)}
     summary = summarise(clear, bounds)
     assert summary[("10x2", "a", "1s")].gap.estimate < summary[("10x2", "b", "1s")].gap.estimate
-    pl = pairs(clear, "10x2", "1s", ["naive", "a", "b"], {})
+    pl = pairs(clear, "10x2", "1s", ["naive", "a", "b"])
     ab = next(p for p in pl if (p.a, p.b) == ("a", "b"))
     assert ab.ratio.high < 1 and (ab.wins, ab.ties, ab.losses) == (n, 0, 0)
     assert leader(summary, pl, "10x2", "1s", ["a", "b"]) == ("a", "clear")
     noisy = rows_of({"a": [1.0 + (0.05 if i % 2 else -0.05) for i in range(n)],
                      "b": [1.0 + (-0.05 if i % 2 else 0.05) for i in range(n)]})
     summary = summarise(noisy, bounds)
-    best, sure = leader(summary, pairs(noisy, "10x2", "1s", ["a", "b"], {}), "10x2", "1s", ["a", "b"])
+    best, sure = leader(summary, pairs(noisy, "10x2", "1s", ["a", "b"]), "10x2", "1s", ["a", "b"])
     assert sure == "tie" and "=" in best
 
 
