@@ -55,30 +55,26 @@ _paused_depth = 0
 
 @contextlib.contextmanager
 def collector_paused():
-    """Run a method with Python's cyclic garbage collector paused, and the caller's objects out of its view.
+    """Run a method with Python's cyclic garbage collector paused.
 
     A full collection scans every object alive. In a benchmark worker that had loaded torch, one took
     0.35-0.45 s inside a 1 s limit (1,000 x 64); inside a search it rescans the tables and states the
     method itself built (focal at 2,000 x 128: four collections of 0.02-0.1 s in 1 s). Either breaks the
     time limit and steals the method's time. The searches' data (tuples, lists, dicts) is freed by
-    reference counting; only cyclic garbage waits, until the method returns and the collector resumes
-    with the caller's objects handed back (:func:`gc.unfreeze`). Nested calls pause once.
+    reference counting; only cyclic garbage waits, and the collector takes it up where it left off when
+    the method returns (no object changes generation, unlike :func:`gc.freeze`). Nested calls pause once.
     """
     global _paused_depth
-    if _paused_depth:
+    if _paused_depth or not gc.isenabled():
         yield
         return
     _paused_depth += 1
-    was_enabled = gc.isenabled()
-    gc.freeze()
     gc.disable()
     try:
         yield
     finally:
         _paused_depth -= 1
-        if was_enabled:
-            gc.enable()
-        gc.unfreeze()
+        gc.enable()
 
 
 #: A deadline that never passes (the default of helpers that take one).
