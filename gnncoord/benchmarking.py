@@ -28,7 +28,7 @@ from .stats import Interval, bootstrap_mean, paired_ratio, primal_integral, win_
 #: ablation that says what the policy adds).
 BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "naive": ("naive", {}), "astar": ("astar", {}), "focal": ("focal", {}), "subteam": ("subteam", {}),
-    "mip": ("mip", {}),
+    "alns": ("alns", {}), "mip": ("mip", {}),
     "gnn": ("gnn", {"search": "greedy"}), "gnn-sample": ("gnn", {"search": "sample"}),
     "gnn-beam": ("gnn", {"search": "beam"}), "gnn-lns": ("gnn", {"search": "lns"}),
     "lns-without-policy": ("gnn", {"search": "lns-without-policy"}),

@@ -420,11 +420,11 @@ def build_parser() -> Parser:
     s.add_argument("file")
     s.add_argument("--method", default="astar", help="solver (default: the fast exact solver)")
     s.add_argument("--time-limit", type=positive_float, default=None,
-                   help="seconds per instance (anytime methods focal, subteam, mip: default 10, best plan then; "
+                   help="seconds per instance (anytime methods focal, subteam, alns, mip: default 10, best plan then; "
                         "gnn: sampled improvements until then, greedy only without it)")
     s.add_argument("--work-limit", type=positive_float, default=None,
                    help="a budget in the method's own unit of work, named in stats (astar and focal: node expansions, "
-                        "subteam: LNS steps, mip: CP-SAT deterministic time, gnn: policy decode steps and LNS steps); "
+                        "subteam and alns: LNS steps, mip: CP-SAT deterministic time, gnn: policy decode steps and LNS steps); "
                         "alone, a run is a function of the instance, the seed and the limit, on any machine; with "
                         "--time-limit, whichever comes first")
     s.add_argument("--memory-limit", type=positive_float, default=None, help="MiB per instance")

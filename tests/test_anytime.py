@@ -134,7 +134,7 @@ def test_incumbent_rejects_plans_that_do_not_arrive(path4):
 
 
 def test_anytime_registry_names_the_new_methods():
-    assert set(ANYTIME) == {"focal", "subteam", "mip"}
+    assert set(ANYTIME) == {"focal", "subteam", "alns", "mip"}
 
 
 def test_bad_weight_is_rejected(path4):

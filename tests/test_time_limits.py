@@ -128,7 +128,7 @@ def test_the_support_pass_keeps_its_choices_with_per_node_gains(seed):
 
 
 # ---------------------------------------------------------------------- anytime methods on a big team
-@pytest.mark.parametrize("method", ["subteam", "focal", "mip"])
+@pytest.mark.parametrize("method", ["subteam", "alns", "focal", "mip"])
 def test_anytime_methods_keep_a_short_limit_on_a_thousand_agents(big_team, method):
     naive = solve(big_team, "naive")
     result, elapsed = timed_solve(big_team, method, 1.0)
@@ -181,7 +181,7 @@ def test_gnn_keeps_a_short_limit_on_a_thousand_agents(big_team):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ["subteam", "focal", "mip", "gnn"])
+@pytest.mark.parametrize("method", ["subteam", "alns", "focal", "mip", "gnn"])
 def test_ten_thousand_agents_answer_or_run_out_within_the_limit(method):
     inst = generate_family("roadmap", 500, 10_000, seed=2)
     if method == "gnn":

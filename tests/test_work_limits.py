@@ -28,7 +28,7 @@ def crowd():
     return generate_family("roadmap", 60, 12, seed=4)
 
 
-@pytest.mark.parametrize("method, limit", [("subteam", 40), ("focal", 3000)])
+@pytest.mark.parametrize("method, limit", [("subteam", 40), ("alns", 40), ("focal", 3000)])
 def test_a_work_limit_alone_gives_the_same_answer_twice_and_is_kept(crowd, method, limit):
     first, second = (solve(crowd, method, work_limit=limit) for _ in range(2))
     assert answer(first) == answer(second)
@@ -36,7 +36,7 @@ def test_a_work_limit_alone_gives_the_same_answer_twice_and_is_kept(crowd, metho
     assert 0 < first.stats["work_used"] <= limit
 
 
-@pytest.mark.parametrize("method, small, large", [("subteam", 10, 60), ("focal", 200, 5000)])
+@pytest.mark.parametrize("method, small, large", [("subteam", 10, 60), ("alns", 130, 200), ("focal", 200, 5000)])
 def test_more_work_never_gives_a_dearer_plan(crowd, method, small, large):
     # the run under the larger limit is the smaller one's run continued: same steps, then more
     assert solve(crowd, method, work_limit=large).cost <= solve(crowd, method, work_limit=small).cost + 1e-9

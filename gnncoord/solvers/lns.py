@@ -246,7 +246,7 @@ class Decomposition:
         """
         if self.sequential(groups):
             return self._one_after_another(groups), sum(g.cost for g in groups)
-        return self._side_by_side(groups), None
+        return self.side_by_side(groups), None
 
     def _one_after_another(self, groups: list[Group]) -> list[list[int]]:
         positions = list(self.inst.starts)
@@ -262,7 +262,8 @@ class Decomposition:
                 plan.append(joint)
         return plan
 
-    def _side_by_side(self, groups: list[Group]) -> list[list[int]]:
+    def side_by_side(self, groups: list[Group]) -> list[list[int]]:
+        """The groups' plans at once from the first step, each group's members staying once done."""
         positions = list(self.inst.starts)
         n = self.inst.num_nodes
         plan = []

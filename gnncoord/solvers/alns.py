@@ -1,0 +1,315 @@
+"""Adaptive large-neighbourhood search: destroy heuristics and neighbourhood sizes chosen online, agents re-planned concurrently.
+
+The method starts from the best of the naive plan and ``subteam`` given :data:`START_SHARE` of the
+budget, and then improves one time-indexed team plan (:class:`~gnncoord.solvers.timeline.Timeline`)
+until the limit. Each step:
+
+1. **Destroy.** A heuristic picks a neighbourhood of agents: ``random``; ``interact`` (a seed agent
+   drawn by its excess cost, with the agents that stand on the support nodes of the risky edges it
+   crosses or cross risky edges whose support nodes it visits); ``region`` (the agents whose plans
+   pass within :data:`REGION_HOPS` hops of a risky crossing of the plan); ``goal`` (the agents whose
+   goals lie nearest a random agent's: a goal hub); ``excess`` (the agents whose cost lies furthest
+   above their own baseline bound ``d_w(s_k, g_k)``).
+2. **Repair**, concurrently with everyone else: the neighbourhood is taken out and its agents are put
+   back one at a time, in random order, each by its best response to the plans of the agents in the
+   plan at that moment (:func:`~gnncoord.solvers.timeline.best_response`: time-indexed support, so an
+   agent can wait for a supporter, be supported by anyone and support anyone). The ``joint`` repair
+   first plans a neighbourhood of up to ``lns.EXACT_GROUP_SIZE`` agents together (``subteam``'s group
+   search), lays that plan over the others from the first step, then lets each member respond.
+3. **Accept** when the team cost, recomputed by the one-step rule, is lower; otherwise the plan is
+   restored. Kept plans are offered to the incumbent (replayed, support pass) and the search carries
+   on from the incumbent's plan.
+
+The **bandit** (adaptive weights, as in Ropke and Pisinger's ALNS): one roulette wheel each over the
+destroy heuristics, the neighbourhood sizes and the repairs; an arm's weight moves by
+:data:`REACTION` towards its last reward, the relative saving of the step per second (under a work
+limit alone, per re-planned agent: a function of the plan, so such a run repeats exactly), and an
+arm is drawn with
+probability proportional to its weight plus :data:`EXPLORATION` of the largest weight. The weights,
+tries, kept steps and savings of every arm are in ``stats["bandit"]``.
+
+The bound reported is the baseline bound. One LNS step (a destroy and its repair, or one
+step of the start's ``subteam``) is the unit of the work limit.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..instance import Instance
+from .anytime import Incumbent
+from .base import SolveResult
+from .clock import BudgetExceeded
+from .lns import EXACT_GROUP_SIZE, WORK_UNIT, Decomposition, SubteamLNS
+from .naive import AgentPaths
+from .tables import CostTables
+from .timeline import COST_TOLERANCE, Geometry, Timeline, best_response
+
+#: Share of the time limit that the start's ``subteam`` gets.
+START_SHARE = 0.25
+#: Under a work limit, the start's ``subteam`` gets this many LNS steps per agent (at most the limit): a
+#: number independent of the limit, so that a larger limit continues the same run and is never dearer.
+START_WORK_PER_AGENT = 10
+#: Neighbourhood sizes the bandit chooses from (capped at the team size).
+SIZES = (1, 2, 4, 8, 16)
+#: Destroy heuristics, by name (module docstring).
+DESTROYS = ("random", "interact", "region", "goal", "excess")
+#: Repairs: everyone re-inserted by best response, or a joint group plan first.
+REPAIRS = ("prioritized", "joint")
+#: How far an arm's weight moves towards its last reward.
+REACTION = 0.2
+#: Share of the largest weight that every arm gets on top of its own (no arm starves).
+EXPLORATION = 0.1
+#: Hops around a risky crossing that make the ``region`` neighbourhood.
+REGION_HOPS = 2
+#: A joint repair's group search: at most this many seconds, or expansions under a work limit (a
+#: step of the loop should cost about as much as a few best responses, ~5 ms each at 500 nodes).
+JOINT_BUDGET_S = 0.05
+JOINT_EXPANSIONS = 2_000
+#: The corridor of a best response, in mean nominal edge costs of detour beyond the agent's shortest path.
+CORRIDOR_EDGES = 4.0
+
+
+class AdaptiveWeights:
+    """A roulette wheel over ``arms`` whose weights follow each arm's rewards (module docstring)."""
+
+    def __init__(self, arms):
+        self.arms = list(arms)
+        self.weight = np.zeros(len(self.arms))
+        self.tries = np.zeros(len(self.arms), dtype=np.int64)
+        self.kept = np.zeros(len(self.arms), dtype=np.int64)
+        self.saving = np.zeros(len(self.arms))
+
+    def choose(self, rng: np.random.Generator):
+        top = float(self.weight.max())
+        p = self.weight + (EXPLORATION * top if top > 0 else 1.0)
+        return self.arms[int(rng.choice(len(self.arms), p=p / p.sum()))]
+
+    def update(self, arm, reward: float, saving: float) -> None:
+        i = self.arms.index(arm)
+        self.tries[i] += 1
+        self.kept[i] += saving > 0
+        self.saving[i] += saving
+        self.weight[i] += REACTION * (reward - self.weight[i])
+
+    def stats(self) -> dict:
+        return {str(a): {"tries": int(t), "kept": int(k), "saving": round(float(s), 6), "weight": float(f"{w:.4g}")}
+                for a, t, k, s, w in zip(self.arms, self.tries, self.kept, self.saving, self.weight)}
+
+
+class AdaptiveLNS:
+    """The search over one :class:`Timeline`, from the incumbent's plan (module docstring)."""
+
+    def __init__(self, inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int, start_plan=None):
+        self.inst = inst
+        self.incumbent = incumbent
+        self.rng = np.random.default_rng([seed, 1])
+        self.tables = CostTables(inst, incumbent.clock)
+        self.geo = Geometry.of(inst, self.tables, paths.dist, paths.row)
+        self.slack = CORRIDOR_EDGES * self.tables.scale
+        self.own_bound = self.tables.bound[np.arange(inst.num_agents), list(inst.starts)]
+        self.groups = Decomposition(inst, incumbent, seed, paths)
+        self.groups.budget = min(self.groups.budget, JOINT_BUDGET_S)
+        self.groups.max_expansions = min(self.groups.max_expansions, JOINT_EXPANSIONS)
+        N = inst.num_agents
+        self.destroys = AdaptiveWeights(DESTROYS)
+        self.sizes = AdaptiveWeights([m for m in SIZES if m <= N] or [1])
+        self.repairs = AdaptiveWeights(REPAIRS)
+        self.adopt(start_plan)
+        self.steps = self.kept = self.stopped_in_repair = 0
+
+    def adopt(self, plan=None) -> None:
+        """Carry on from ``plan``, by default the incumbent's (the support pass may have improved what was offered)."""
+        self.timeline = Timeline.from_plan(self.geo, self.incumbent.plan if plan is None else plan)
+        self.timeline.compact()
+        self.agent_cost = self.timeline.costs()
+        self.cost = float(self.agent_cost.sum())
+
+    # ------------------------------------------------------------------ destroy heuristics
+    def neighbourhood(self, how: str, size: int) -> list[int]:
+        N = self.inst.num_agents
+        if size >= N:
+            return list(range(N))
+        if how == "random":
+            return self.rng.choice(N, size=size, replace=False).tolist()
+        if how == "excess":
+            return self.draw(self.excess(), size)
+        if how == "interact":
+            seed = self.draw(self.excess(), 1)[0]
+            return [seed, *self.draw(self.interaction(seed), size - 1, exclude=seed)]
+        if how == "region":
+            return self.draw(self.region(), size)
+        if how == "goal":
+            k = int(self.rng.integers(N))
+            near = self.tables.naive[k][list(self.inst.goals)]  # d(g_j, g_k)
+            ties = self.rng.random(N)
+            return [int(j) for j in np.lexsort((ties, near))[:size]]
+        raise ValueError(f"unknown destroy heuristic {how!r}")
+
+    def draw(self, weight: np.ndarray, size: int, exclude: int | None = None) -> list[int]:
+        """``size`` agents drawn without replacement by ``weight`` (agents of weight 0 last, at random)."""
+        weight = np.maximum(np.asarray(weight, dtype=np.float64), 0.0) + 1e-12
+        if exclude is not None:
+            weight[exclude] = 0.0
+        size = min(size, int((weight > 0).sum()))
+        return self.rng.choice(len(weight), size=size, replace=False, p=weight / weight.sum()).tolist()
+
+    def excess(self) -> np.ndarray:
+        """Each agent's cost in the plan above its own baseline bound."""
+        return self.agent_cost - self.own_bound
+
+    def interaction(self, k: int) -> np.ndarray:
+        """Per agent: how often it stands on the support nodes of ``k``'s risky edges, and how many of its
+        risky crossings have a support node that ``k`` visits."""
+        timeline = self.timeline
+        helps_k = np.isin(timeline.positions, timeline.support_nodes_needed(k)).sum(axis=0)
+        reachable = np.zeros(len(self.geo.saving), dtype=bool)
+        reachable[self.geo.columns_at(timeline.visited(k))[1]] = True
+        _, agents, columns = timeline.crossings_of_all()
+        helped_by_k = np.bincount(agents[reachable[columns]], minlength=self.inst.num_agents)
+        out = (helps_k + helped_by_k).astype(np.float64)
+        out[k] = 0.0
+        return out
+
+    def region(self) -> np.ndarray:
+        """Agents whose plans pass near one risky crossing of the plan (a random node without one)."""
+        timeline = self.timeline
+        steps, agents, _ = timeline.crossings_of_all()
+        if len(steps):
+            i = int(self.rng.integers(len(steps)))
+            centre = int(timeline.positions[steps[i], agents[i]])
+        else:
+            centre = int(self.rng.integers(self.inst.num_nodes))
+        indptr, neighbour, _ = self.inst.csr
+        near = {centre}
+        frontier = [centre]
+        for _ in range(REGION_HOPS):
+            frontier = [int(u) for v in frontier for u in neighbour[indptr[v]:indptr[v + 1]] if int(u) not in near]
+            near.update(frontier)
+        return np.isin(timeline.positions, list(near)).sum(axis=0).astype(np.float64)
+
+    # ------------------------------------------------------------------ repair
+    def repair(self, agents: list[int], how: str) -> None:
+        """Take ``agents`` out and put them back (module docstring); :class:`BudgetExceeded` on the clock."""
+        timeline = self.timeline
+        for k in agents:
+            timeline.remove(k)
+        order = [agents[i] for i in self.rng.permutation(len(agents))]
+        if how == "joint":
+            group = self.groups.solve(tuple(sorted(agents)), math.inf)
+            if group is not None:
+                self.lay_over(group)
+        for k in order:
+            self.incumbent.clock.check()
+            if timeline.active[k]:
+                timeline.remove(k)
+            answer = best_response(timeline, k, self.slack)
+            timeline.insert(k, answer.positions, answer.supporting)
+        timeline.compact()
+
+    def lay_over(self, group) -> None:
+        """Insert a group's joint plan (its own actions, ``n`` = support) from the first step."""
+        n = self.inst.num_nodes
+        for i, k in enumerate(group.agents):
+            positions = [self.inst.starts[k]]
+            supporting = []
+            for step in group.plan:
+                supporting.append(step[i] == n)
+                positions.append(positions[-1] if step[i] == n else int(step[i]))
+            self.timeline.insert(k, np.array(positions, dtype=np.int64), np.array(supporting, dtype=bool))
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> dict:
+        incumbent = self.incumbent
+        N = self.inst.num_agents
+        while N > 1 and not incumbent.expired() and not incumbent.solved():
+            how, size = self.destroys.choose(self.rng), self.sizes.choose(self.rng)
+            repair = self.repairs.choose(self.rng) if 1 < size <= EXACT_GROUP_SIZE else "prioritized"
+            agents = self.neighbourhood(how, size)
+            before = self.timeline.copy()
+            began = time.perf_counter()
+            incumbent.spend()
+            self.steps += 1
+            try:
+                self.repair(agents, repair)
+            except BudgetExceeded:
+                self.timeline = before
+                self.stopped_in_repair += 1
+                break
+            agent_cost = self.timeline.costs()
+            cost = float(agent_cost.sum())
+            saving = self.cost - cost
+            if saving > COST_TOLERANCE * max(1.0, self.cost):
+                # per second where a clock runs; per re-planned agent under a work limit alone (repeatable)
+                effort = time.perf_counter() - began if incumbent.timed() else len(agents)
+                reward = saving / self.cost / max(effort, 1e-6)
+                self.kept += 1
+                self.timeline_cost(agent_cost, cost)
+            else:
+                reward, saving = 0.0, 0.0
+                self.timeline = before
+            self.destroys.update(how, reward, saving)
+            self.sizes.update(size, reward, saving)
+            if 1 < size <= EXACT_GROUP_SIZE:
+                self.repairs.update(repair, reward, saving)
+        return {"alns_steps": self.steps, "alns_kept": self.kept, "plan_steps": self.timeline.steps,
+                "corridor_slack": round(self.slack, 6), "stopped_in_repair": self.stopped_in_repair,
+                "bandit": {"rule": f"roulette over adaptive weights (reaction {REACTION}, exploration {EXPLORATION}); "
+                                   "reward: relative saving per second (per re-planned agent under a work limit alone)",
+                           "destroy": self.destroys.stats(), "size": self.sizes.stats(),
+                           "repair": self.repairs.stats()}}
+
+    def timeline_cost(self, agent_cost: np.ndarray, cost: float) -> None:
+        """Keep the improved timeline and offer it; carry on from the incumbent's plan when the support pass bettered it."""
+        self.agent_cost, self.cost = agent_cost, cost
+        plan = self.timeline.plan()
+        if self.incumbent.affords(plan) and self.incumbent.offer(plan, cost, source="alns"):
+            if self.incumbent.cost < cost - COST_TOLERANCE * max(1.0, cost):
+                self.adopt()
+
+
+def start_with_subteam(inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int) -> tuple[dict, list]:
+    """``subteam`` on :data:`START_SHARE` of the time limit (:data:`START_WORK_PER_AGENT` under a work limit), its plan offered to ``incumbent``; its stats, and its
+    groups' plans side by side from the first step (the search's start: as short as the longest group's
+    plan, where the composition one after another is as long as all of them)."""
+    time_share = START_SHARE * incumbent.time_limit if incumbent.timed() else None
+    work_share = (None if incumbent.work_limit is None
+                  else float(min(incumbent.work_limit, START_WORK_PER_AGENT * inst.num_agents)))
+    start = Incumbent(inst, "alns start (subteam)", time_share, time.perf_counter(), work_limit=work_share,
+                      work_unit=WORK_UNIT)
+    start.baseline, start.lower_bound = incumbent.baseline, incumbent.lower_bound
+    start.offer(incumbent.plan, incumbent.cost, source="naive")
+    groups = Decomposition(inst, start, seed, paths)
+    search = SubteamLNS(groups)
+    stats = search.run()
+    incumbent.spend(start.work_used)
+    if start.plan is not None and incumbent.affords(start.plan):
+        incumbent.offer(start.plan, start.cost, source="subteam")
+    return {"cost": start.cost, "work_used": start.work_used, "group_solves": stats["group_solves"],
+            "lns_kept": stats["lns_kept"]}, groups.side_by_side(search.current())
+
+
+def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0, work_limit: float | None = None,
+               **_ignored) -> SolveResult:
+    """Best plan within ``time_limit`` and ``work_limit`` LNS steps (module docstring)."""
+    imported = time.perf_counter()
+    import networkx  # noqa: F401  (the start's subteam needs it; outside the limit, SPEC section 7)
+
+    started = time.perf_counter()
+    incumbent = Incumbent(inst, "alns", time_limit, started, work_limit=work_limit, work_unit=WORK_UNIT)
+    paths = incumbent.offer_naive()
+    stats: dict = {"import_s": round(started - imported, 4)}
+    try:
+        if inst.num_agents > 1 and not incumbent.solved():
+            stats["start"], start_plan = start_with_subteam(inst, incumbent, paths, seed)
+            stats["start_source"] = incumbent.source
+            stats.update(AdaptiveLNS(inst, incumbent, paths, seed, start_plan).run())
+    except BudgetExceeded as exc:  # a table of a big team outlasted the limit: the plans so far stand
+        stats["stopped"] = str(exc)
+    return incumbent.result(stats)
+
+
+__all__ = ["solve_alns", "AdaptiveLNS", "AdaptiveWeights", "DESTROYS", "SIZES", "REPAIRS", "START_SHARE"]
