@@ -424,7 +424,8 @@ def build_parser() -> Parser:
                         "gnn: sampled improvements until then, greedy only without it)")
     s.add_argument("--work-limit", type=positive_float, default=None,
                    help="a budget in the method's own unit of work, named in stats (astar and focal: node expansions, "
-                        "subteam and alns: LNS steps, mip: CP-SAT deterministic time, gnn: policy decode steps and LNS steps); "
+                        "subteam and alns: LNS steps, mip: CP-SAT deterministic time, gnn: policy decode steps and LNS "
+                        "steps); "
                         "alone, a run is a function of the instance, the seed and the limit, on any machine; with "
                         "--time-limit, whichever comes first")
     s.add_argument("--memory-limit", type=positive_float, default=None, help="MiB per instance")

@@ -32,7 +32,8 @@ SOLVERS: dict[str, Callable[..., SolveResult]] = {
 #: Anytime methods (SPEC section 7): best plan at ``time_limit``, ``lower_bound`` and ``proved_gap``.
 ANYTIME = ("focal", "subteam", "alns", "mip")
 #: Methods that take ``work_limit`` (SPEC section 7), and the unit each counts.
-WORK_UNITS = {"astar": astar.WORK_UNIT, "focal": focal.WORK_UNIT, "subteam": lns.WORK_UNIT, "alns": lns.WORK_UNIT, "mip": mip.WORK_UNIT}
+WORK_UNITS = {"astar": astar.WORK_UNIT, "focal": focal.WORK_UNIT, "subteam": lns.WORK_UNIT, "alns": lns.WORK_UNIT,
+              "mip": mip.WORK_UNIT}
 
 
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:

@@ -1,4 +1,4 @@
-"""Adaptive large-neighbourhood search: destroy heuristics and neighbourhood sizes chosen online, agents re-planned concurrently.
+"""Adaptive large-neighbourhood search: destroy heuristics and sizes chosen online, agents re-planned concurrently.
 
 The method starts from the best of the naive plan and ``subteam`` given :data:`START_SHARE` of the
 budget, and then improves one time-indexed team plan (:class:`~gnncoord.solvers.timeline.Timeline`)
@@ -272,8 +272,8 @@ class AdaptiveLNS:
 
 
 def start_with_subteam(inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int) -> tuple[dict, list]:
-    """``subteam`` on :data:`START_SHARE` of the time limit (:data:`START_WORK_PER_AGENT` under a work limit), its plan offered to ``incumbent``; its stats, and its
-    groups' plans side by side from the first step (the search's start: as short as the longest group's
+    """``subteam`` on :data:`START_SHARE` of the time limit (:data:`START_WORK_PER_AGENT` under a work limit),
+    its plan offered to ``incumbent``; its stats, and its groups' plans side by side from the first step (the search's start: as short as the longest group's
     plan, where the composition one after another is as long as all of them)."""
     time_share = START_SHARE * incumbent.time_limit if incumbent.timed() else None
     work_share = (None if incumbent.work_limit is None

@@ -202,7 +202,7 @@ def best_response(timeline: Timeline, k: int, slack: float) -> Response:
     nominal cost once support can no longer change anything in the corridor."""
     geo, inst = timeline.geo, timeline.inst
     n, cs = inst.num_nodes, inst.support_cost
-    s, g = inst.starts[k], inst.goals[k]
+    s = inst.starts[k]
     to_goal = geo.tables.naive[k]
     through = geo.start_dist[k] + to_goal
     inside = through <= through[s] + slack + COST_TOLERANCE
