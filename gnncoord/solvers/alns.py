@@ -273,8 +273,9 @@ class AdaptiveLNS:
 
 def start_with_subteam(inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int) -> tuple[dict, list]:
     """``subteam`` on :data:`START_SHARE` of the time limit (:data:`START_WORK_PER_AGENT` under a work limit),
-    its plan offered to ``incumbent``; its stats, and its groups' plans side by side from the first step (the search's start: as short as the longest group's
-    plan, where the composition one after another is as long as all of them)."""
+    its plan offered to ``incumbent``; its stats, and its groups' plans side by side from the first step
+    (the search's start: as long as the longest group's plan, where the composition one after another
+    is as long as all of them together)."""
     time_share = START_SHARE * incumbent.time_limit if incumbent.timed() else None
     work_share = (None if incumbent.work_limit is None
                   else float(min(incumbent.work_limit, START_WORK_PER_AGENT * inst.num_agents)))
