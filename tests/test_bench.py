@@ -42,6 +42,7 @@ from gnncoord.solvers.bounds import baseline_lower_bound
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
 import bench  # noqa: E402
+import budget_pairs  # noqa: E402
 
 
 def without_timing(rows: list[dict]) -> list[dict]:
@@ -219,3 +220,20 @@ def test_every_bench_method_is_a_registered_method():
     from gnncoord.methods import METHODS
 
     assert all(solver in METHODS for solver, _ in BENCH_METHODS.values())
+
+
+def test_budget_pairs_pairs_one_method_across_two_budgets_instance_by_instance(tmp_path, capsys):
+    def row(position, budget, cost, method="alns"):
+        return {"source": "s.jsonl", "position": position, "cell": "50x8", "method": method, "budget": budget,
+                "cost": cost}
+
+    short = [row(i, "10s", 10.0 + i) for i in range(6)] + [row(0, "10s", 1.0, method="subteam")]
+    long = [row(i, "60s", 9.0 + i) for i in range(5)]  # one instance without a long run: left out
+    (tmp_path / "a.jsonl").write_text("".join(json.dumps(r) + "\n" for r in short))
+    (tmp_path / "b.jsonl").write_text("".join(json.dumps(r) + "\n" for r in long))
+    assert budget_pairs.main([str(tmp_path / "a.jsonl"), str(tmp_path / "b.jsonl"), "--method", "alns",
+                              "--budgets", "10s", "60s"]) == 0
+    out = capsys.readouterr().out
+    assert "| 50x8 | 5 | **0." in out and "| 5 / 0 / 0 |" in out
+    assert budget_pairs.main([str(tmp_path / "a.jsonl"), "--method", "alns", "--budgets", "10s", "60s"]) == 2
+    assert capsys.readouterr().err.startswith("error: no instance has alns rows at both 10s and 60s")
