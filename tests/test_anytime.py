@@ -17,7 +17,7 @@ from gnncoord.generator import generate
 from gnncoord.methods import BudgetExceeded, solve
 from gnncoord.solvers import ANYTIME
 from gnncoord.solvers.anytime import Incumbent
-from gnncoord.solvers.bounds import baseline_lower_bound
+from gnncoord.solvers.bounds import baseline_lower_bound, detour_bound
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -37,6 +37,30 @@ def check_answer(inst, result, best):
 @given(tiny_instances())
 def test_baseline_bound_never_exceeds_the_optimum(inst):
     assert baseline_lower_bound(inst) <= brute_force_optimum(inst) + 1e-9
+
+
+@SETTINGS
+@given(tiny_instances())
+def test_the_detour_bound_never_exceeds_the_optimum_and_never_falls_below_the_baseline(inst):
+    bound = detour_bound(inst)
+    assert baseline_lower_bound(inst) - 1e-9 <= bound <= brute_force_optimum(inst) + 1e-9
+
+
+def test_the_detour_bound_proves_naive_optimal_when_the_only_helper_lives_far_away():
+    # agent 0 must cross the risky edge (0, 1) (10, or 1 supported from node 5); agent 1's detour to 5 costs 40
+    inst = make(6, [(0, 1, 10.0), (1, 2, 1.0), (2, 3, 1.0), (3, 4, 1.0), (4, 5, 20.0)], [(0, 1, 1.0, (5,))],
+                starts=(0, 3), goals=(2, 4))
+    assert baseline_lower_bound(inst) == pytest.approx(3.0)
+    assert detour_bound(inst) == pytest.approx(12.0) == brute_force_optimum(inst) == solve(inst, "naive").cost
+    result = solve(inst, "alns", time_limit=1.0)
+    assert result.optimal and result.lower_bound == pytest.approx(12.0)
+
+
+@pytest.mark.parametrize("family, seed", [("grid", 0), ("roadmap", 1), ("voronoi", 2)])
+def test_the_detour_bound_stays_below_every_plan_on_larger_instances(family, seed):
+    inst = generate_family(family, 40, 5, seed=seed)
+    plan = solve(inst, "subteam", work_limit=50, seed=seed)
+    assert baseline_lower_bound(inst) <= detour_bound(inst) <= plan.cost + 1e-9
 
 
 @SETTINGS

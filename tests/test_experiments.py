@@ -14,6 +14,7 @@ from gnncoord.methods import solve
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data"
 sys.path.insert(0, str(ROOT / "experiments"))
+import bound_strength  # noqa: E402
 import general_mlp  # noqa: E402
 import seed_budgets  # noqa: E402
 import table1  # noqa: E402
@@ -82,3 +83,19 @@ def test_general_mlp_scores_every_instance_of_the_set(tmp_path):
     assert row["instances"] == "3" and row["global_step"] == "512"
     assert float(row["naive_optimality"]) == pytest.approx(naive)
     assert 0.0 <= float(row["optimality"]) <= 1.0 and float(row["success"]) in (0.0, 1 / 3, 2 / 3, 1.0)
+
+
+def test_bound_strength_reports_the_detour_bound_against_the_baseline_and_the_optimum(tmp_path, capsys):
+    from gnncoord.families import generate_family
+
+    instances = [generate_family("grid", 16, 2, seed=s) for s in range(3)]
+    labelled = [inst.with_meta(optimal_cost=solve(inst, "astar").cost) for inst in instances]
+    path = tmp_path / "cell.jsonl"
+    save_instances(path, labelled)
+    assert bound_strength.main([str(path)]) == 0
+    row = capsys.readouterr().out.splitlines()[-1].split(" | ")
+    assert row[0] == "| cell.jsonl" and row[1] == "3"
+    ratio, slack_base, slack_detour = float(row[2].split()[0]), float(row[3]), float(row[4])
+    assert ratio >= 1.0 and 0.0 <= slack_detour <= slack_base + 1e-12
+    assert bound_strength.main([str(tmp_path / "missing.jsonl")]) == 2
+    assert capsys.readouterr().err.startswith("error: ")

@@ -28,7 +28,8 @@ arm is drawn with
 probability proportional to its weight plus :data:`EXPLORATION` of the largest weight. The weights,
 tries, kept steps and savings of every arm are in ``stats["bandit"]``.
 
-The bound reported is the baseline bound. One LNS step (a destroy and its repair, or one
+The bound reported is :func:`~gnncoord.solvers.bounds.detour_bound` (the baseline bound with the
+supporters' detours priced), proved within :data:`BOUND_SHARE` of the limit. One LNS step (a destroy and its repair, or one
 step of the start's ``subteam``) is the unit of the work limit.
 """
 
@@ -42,7 +43,8 @@ import numpy as np
 from ..instance import Instance
 from .anytime import Incumbent
 from .base import SolveResult
-from .clock import BudgetExceeded
+from .bounds import detour_bound
+from .clock import BudgetExceeded, Deadline
 from .lns import EXACT_GROUP_SIZE, WORK_UNIT, Decomposition, SubteamLNS
 from .naive import AgentPaths
 from .tables import CostTables
@@ -53,6 +55,9 @@ START_SHARE = 0.25
 #: Under a work limit, the start's ``subteam`` gets this many LNS steps per agent (at most the limit): a
 #: number independent of the limit, so that a larger limit continues the same run and is never dearer.
 START_WORK_PER_AGENT = 10
+#: Share of the time limit that proving :func:`~gnncoord.solvers.bounds.detour_bound` may take (past it, the
+#: baseline bound stands: on large teams the detour bound's Dijkstra rows take a third of a second).
+BOUND_SHARE = 0.05
 #: Neighbourhood sizes the bandit chooses from (capped at the team size).
 SIZES = (1, 2, 4, 8, 16)
 #: Destroy heuristics, by name (module docstring).
@@ -69,6 +74,9 @@ REGION_HOPS = 2
 #: step of the loop should cost about as much as a few best responses, ~5 ms each at 500 nodes).
 JOINT_BUDGET_S = 0.05
 JOINT_EXPANSIONS = 2_000
+#: Seconds per plan entry (a step of one agent) of setting the search up (distance tables, the timeline, its
+#: cost): ~1 us on the dev box, with a margin of three; the search starts only when the time left affords it.
+SETUP_SECONDS_PER_ENTRY = 3e-6
 #: The corridor of a best response, in mean nominal edge costs of detour beyond the agent's shortest path.
 CORRIDOR_EDGES = 4.0
 
@@ -225,7 +233,10 @@ class AdaptiveLNS:
     def run(self) -> dict:
         incumbent = self.incumbent
         N = self.inst.num_agents
+        longest = 0.0  # the longest step so far: a step the time left cannot afford is not started
         while N > 1 and not incumbent.expired() and not incumbent.solved():
+            if incumbent.timed() and incumbent.remaining() < longest:
+                break
             how, size = self.destroys.choose(self.rng), self.sizes.choose(self.rng)
             repair = self.repairs.choose(self.rng) if 1 < size <= EXACT_GROUP_SIZE else "prioritized"
             agents = self.neighbourhood(how, size)
@@ -251,6 +262,7 @@ class AdaptiveLNS:
             else:
                 reward, saving = 0.0, 0.0
                 self.timeline = before
+            longest = max(longest, time.perf_counter() - began)
             self.destroys.update(how, reward, saving)
             self.sizes.update(size, reward, saving)
             if 1 < size <= EXACT_GROUP_SIZE:
@@ -271,6 +283,10 @@ class AdaptiveLNS:
                 self.adopt()
 
 
+def plan_entries(plan, inst: Instance) -> int:
+    return len(plan) * inst.num_agents
+
+
 def start_with_subteam(inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int) -> tuple[dict, list]:
     """``subteam`` on :data:`START_SHARE` of the time limit (:data:`START_WORK_PER_AGENT` under a work limit),
     its plan offered to ``incumbent``; its stats, and its groups' plans side by side from the first step
@@ -281,16 +297,21 @@ def start_with_subteam(inst: Instance, incumbent: Incumbent, paths: AgentPaths, 
                   else float(min(incumbent.work_limit, START_WORK_PER_AGENT * inst.num_agents)))
     start = Incumbent(inst, "alns start (subteam)", time_share, time.perf_counter(), work_limit=work_share,
                       work_unit=WORK_UNIT)
+    start.clock.end = min(start.clock.end, incumbent.clock.end)
+    start.deadline = start.clock.end
+    # the naive plan as the start's first incumbent, as it stands (a team of thousands takes long to replay)
+    start.plan, start.replayed, start.cost, start.source = incumbent.plan, incumbent.replayed, incumbent.cost, "naive"
     start.baseline, start.lower_bound = incumbent.baseline, incumbent.lower_bound
-    start.offer(incumbent.plan, incumbent.cost, source="naive")
     groups = Decomposition(inst, start, seed, paths)
     search = SubteamLNS(groups)
     stats = search.run()
     incumbent.spend(start.work_used)
-    if start.plan is not None and incumbent.affords(start.plan):
+    if start.source != "naive" and incumbent.affords(start.plan):
         incumbent.offer(start.plan, start.cost, source="subteam")
+    grouped = any(len(g.agents) > 1 for g in search.current())
+    plan = groups.side_by_side(search.current()) if grouped and not incumbent.expired() else None
     return {"cost": start.cost, "work_used": start.work_used, "group_solves": stats["group_solves"],
-            "lns_kept": stats["lns_kept"]}, groups.side_by_side(search.current())
+            "lns_kept": stats["lns_kept"]}, plan
 
 
 def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0, work_limit: float | None = None,
@@ -303,11 +324,18 @@ def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0
     incumbent = Incumbent(inst, "alns", time_limit, started, work_limit=work_limit, work_unit=WORK_UNIT)
     paths = incumbent.offer_naive()
     stats: dict = {"import_s": round(started - imported, 4)}
+    bound_clock = (Deadline(BOUND_SHARE * incumbent.time_limit, "alns bound",
+                            end=min(incumbent.deadline, time.perf_counter() + BOUND_SHARE * incumbent.time_limit))
+                   if incumbent.timed() else None)
+    incumbent.raise_bound(detour_bound(inst, bound_clock))
+    stats["detour_bound"] = incumbent.lower_bound
     try:
         if inst.num_agents > 1 and not incumbent.solved():
             stats["start"], start_plan = start_with_subteam(inst, incumbent, paths, seed)
             stats["start_source"] = incumbent.source
-            stats.update(AdaptiveLNS(inst, incumbent, paths, seed, start_plan).run())
+            if not incumbent.expired() and incumbent.remaining() > SETUP_SECONDS_PER_ENTRY * plan_entries(
+                    start_plan or incumbent.plan, inst):
+                stats.update(AdaptiveLNS(inst, incumbent, paths, seed, start_plan).run())
     except BudgetExceeded as exc:  # a table of a big team outlasted the limit: the plans so far stand
         stats["stopped"] = str(exc)
     return incumbent.result(stats)

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from ..instance import Instance
-from .clock import BudgetExceeded, Deadline
+from .clock import NO_DEADLINE, BudgetExceeded, Deadline
 from .tables import (
     SCIPY_FROM_NODES,
     cost_graph,
@@ -146,3 +146,129 @@ def separation_bound(inst: Instance) -> tuple[float, float, list[list[int]]] | N
                 here = cross + from_s[j][z] + to_g[j][z]
                 best = min(best, float(here.min()) + total - alone[i] - alone[j])
     return naive, best, paths
+
+
+#: Thresholds of :func:`detour_bound`'s scan between 0 and the naive cost's excess over the baseline bound.
+DETOUR_THRESHOLDS = 32
+
+
+#: Agents per chunk of :func:`nearest_supporters`, with a clock check between chunks.
+SUPPORTER_CHUNK = 256
+
+
+def nearest_supporters(d_w: np.ndarray, starts: np.ndarray, goals: np.ndarray, own: np.ndarray, node: np.ndarray,
+                       first: np.ndarray, deadline: Deadline | None = None):
+    """Per edge (support entries ``node``, grouped from ``first``): the agent with the least detour to one of its
+    support nodes, that detour, and the least detour of any other agent (a chunk of agents at a time)."""
+    E = len(first)
+    best = np.full(E, np.inf)
+    second = np.full(E, np.inf)
+    who = np.zeros(E, dtype=np.int64)
+    columns = np.arange(E)
+    for lo in range(0, len(starts), SUPPORTER_CHUNK):
+        if deadline is not None:
+            deadline.check()
+        hi = min(len(starts), lo + SUPPORTER_CHUNK)
+        # agent j's detour to each support entry's node, then per edge the least over its nodes
+        detour = d_w[starts[lo:hi]][:, node] + d_w[goals[lo:hi]][:, node] - own[lo:hi, None]
+        per_edge = np.minimum.reduceat(detour, first, axis=1)  # (chunk, E)
+        if hi - lo > 1:
+            two = np.argpartition(per_edge, 1, axis=0)[:2]
+            one = np.where(per_edge[two[0], columns] <= per_edge[two[1], columns], two[0], two[1])
+            other = np.where(one == two[0], two[1], two[0])
+            chunk_best, chunk_second = per_edge[one, columns], per_edge[other, columns]
+        else:
+            one, chunk_best, chunk_second = np.zeros(E, dtype=np.int64), per_edge[0], np.full(E, np.inf)
+        better = chunk_best < best
+        second = np.where(better, np.minimum(best, chunk_second), np.minimum(second, chunk_best))
+        who = np.where(better, one + lo, who)
+        best = np.where(better, chunk_best, best)
+    return who, best, second
+
+
+def detour_bound(inst: Instance, deadline: Deadline | None = None) -> float:
+    """A lower bound that prices what support costs the supporter: its detour to a support node.
+
+    *Proof.* For a risky edge ``e`` and a mover ``k``, let ``D(e, k)`` be the least detour any other agent
+    ``j`` makes to stand on a support node ``z`` of ``e``:
+    ``min_{j != k, z in Z_e} d_w(s_j, z) + d_w(z, g_j) - d_w(s_j, g_j)``. In any plan, let ``tau`` be the
+    largest ``D(e, k)`` over its supported crossings (0 if none). (a) The supporter of that crossing walks
+    through ``z``, so its walk's ``w``-length exceeds ``d_w(s_j, g_j)`` by at least ``tau``; with the
+    baseline bound's argument (module docstring) the plan costs at least ``LB + tau``, ``LB`` the baseline
+    bound. (b) No crossing with ``D(e, k) > tau`` is supported, so by the same argument, with such an edge
+    weighted ``c_e`` for agent ``k`` instead of ``w_e``, the plan costs at least
+    ``L(tau) = sum_k d_{w^tau_k}(s_k, g_k)``, which does not grow with ``tau``. So for ``tau`` in
+    ``[a, b)``, the plan costs at least ``max(LB + a, L(b))``; the optimum is at least the least of these
+    over a partition of ``[0, U - LB)`` (:data:`DETOUR_THRESHOLDS` pieces), and of the naive cost ``U``,
+    which a plan with ``tau >= U - LB`` cannot beat.
+
+    Cost: Dijkstra from every start and goal, then per threshold one Dijkstra per distinct goal and one
+    per agent that is the nearest supporter of some edge; the scan stops at the first piece whose
+    ``L(b)`` is at most ``LB + a`` (on large teams with shared corridors the first). ``deadline.check()``
+    between Dijkstra chunks and thresholds: a bound cut short is 0 (nothing proved; the caller keeps the
+    bound it holds).
+    """
+    N = inst.num_agents
+    w = heuristic_weight_array(inst)
+    cost = inst.edge_cost
+    edge, node = inst.support_index
+    helps = w[edge] < cost[edge]
+    edge, node = edge[helps], node[helps]
+    sources = sorted(set(inst.starts) | set(inst.goals))
+    row = {v: i for i, v in enumerate(sources)}
+    try:
+        d_w, _ = nominal_shortest_paths(inst, w, sources=sources, deadline=deadline or NO_DEADLINE)
+        d_c, _ = nominal_shortest_paths(inst, sources=sources, deadline=deadline or NO_DEADLINE)
+    except BudgetExceeded:
+        return 0.0
+    starts = np.array([row[s] for s in inst.starts])
+    goals = np.array([row[g] for g in inst.goals])
+    own = d_w[starts, list(inst.goals)]
+    baseline, naive = float(own.sum()), float(d_c[starts, list(inst.goals)].sum())
+    if N < 2 or not len(edge) or naive <= baseline:
+        return baseline
+    edges, first = np.unique(edge, return_index=True)
+    try:
+        nearest, nearest_detour, second_detour = nearest_supporters(d_w, starts, goals, own, node, first, deadline)
+    except BudgetExceeded:
+        return 0.0
+    graph_weights = cost.copy()
+
+    def weights(detours: np.ndarray, tau: float) -> np.ndarray:
+        out = graph_weights.copy()
+        supportable = edges[detours <= tau]
+        out[supportable] = w[supportable]
+        return out
+
+    goal_list = list(inst.goals)
+
+    def least_cost(tau: float) -> float:
+        """``L(tau)``: agents that are no edge's nearest supporter share one weighting (one row per goal)."""
+        common = weights(nearest_detour, tau)
+        special = set(nearest[(nearest_detour <= tau) & (second_detour > tau)].tolist())
+        plain = [k for k in range(N) if k not in special]
+        total = 0.0
+        if plain:
+            distinct = sorted({goal_list[k] for k in plain})
+            at = {g: i for i, g in enumerate(distinct)}
+            rows, _ = nominal_shortest_paths(inst, common, sources=distinct)
+            total += float(sum(rows[at[goal_list[k]], inst.starts[k]] for k in plain))
+        for k in sorted(special):
+            mine = np.where(nearest == k, second_detour, nearest_detour)
+            total += float(nominal_shortest_paths(inst, weights(mine, tau), sources=[goal_list[k]])[0][0, inst.starts[k]])
+        return total
+
+    gap = naive - baseline
+    cuts = [gap * i / DETOUR_THRESHOLDS for i in range(DETOUR_THRESHOLDS + 1)]
+    best = naive
+    try:
+        for a, b in zip(cuts, cuts[1:]):
+            if deadline is not None:
+                deadline.check()
+            least = least_cost(b)
+            best = min(best, max(baseline + a, least))
+            if least <= baseline + a:  # every later piece costs at least baseline + its (larger) start
+                break
+    except BudgetExceeded:
+        return 0.0
+    return max(baseline, best)

@@ -78,9 +78,13 @@ class Timeline:
         T, R = len(self.supporting), len(geometry.saving)
         self.crossing = np.zeros((T, R), dtype=np.int32)  # active agents crossing column r at step t
         self.cover = np.zeros((T, R), dtype=np.int32)  # active supporters on a support node of r at step t
-        self.active = np.zeros(self.inst.num_agents, dtype=bool)
-        for k in range(self.inst.num_agents):
-            self.add(k)
+        self.active = np.ones(self.inst.num_agents, dtype=bool)
+        # every agent's crossings and supports at once (a team of thousands: no loop over agents)
+        steps, _, columns = self.crossings_of_all()
+        np.add.at(self.crossing, (steps, columns), 1)
+        steps, agents = np.nonzero(self.supporting)
+        at, columns = geometry.columns_at(self.positions[steps, agents])
+        np.add.at(self.cover, (steps[at], columns), 1)
 
     @classmethod
     def from_plan(cls, geometry: Geometry, plan) -> Timeline:
