@@ -176,7 +176,7 @@ class AdaptiveLNS:
         helps_k = np.isin(timeline.positions, timeline.support_nodes_needed(k)).sum(axis=0)
         reachable = np.zeros(len(self.geo.saving), dtype=bool)
         reachable[self.geo.columns_at(timeline.visited(k))[1]] = True
-        _, agents, columns = timeline.crossings_of_all()
+        _, agents, columns = timeline.crossings()
         helped_by_k = np.bincount(agents[reachable[columns]], minlength=self.inst.num_agents)
         out = (helps_k + helped_by_k).astype(np.float64)
         out[k] = 0.0
@@ -185,7 +185,7 @@ class AdaptiveLNS:
     def region(self) -> np.ndarray:
         """Agents whose plans pass near one risky crossing of the plan (a random node without one)."""
         timeline = self.timeline
-        steps, agents, _ = timeline.crossings_of_all()
+        steps, agents, _ = timeline.crossings()
         if len(steps):
             i = int(self.rng.integers(len(steps)))
             centre = int(timeline.positions[steps[i], agents[i]])
@@ -258,7 +258,7 @@ class AdaptiveLNS:
                 effort = time.perf_counter() - began if incumbent.timed() else len(agents)
                 reward = saving / self.cost / max(effort, 1e-6)
                 self.kept += 1
-                self.timeline_cost(agent_cost, cost)
+                self.keep(agent_cost, cost)
             else:
                 reward, saving = 0.0, 0.0
                 self.timeline = before
@@ -274,7 +274,7 @@ class AdaptiveLNS:
                            "destroy": self.destroys.stats(), "size": self.sizes.stats(),
                            "repair": self.repairs.stats()}}
 
-    def timeline_cost(self, agent_cost: np.ndarray, cost: float) -> None:
+    def keep(self, agent_cost: np.ndarray, cost: float) -> None:
         """Keep the improved timeline and offer it; carry on from the incumbent's plan when the support pass bettered it."""
         self.agent_cost, self.cost = agent_cost, cost
         plan = self.timeline.plan()

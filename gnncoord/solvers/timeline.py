@@ -80,11 +80,10 @@ class Timeline:
         self.cover = np.zeros((T, R), dtype=np.int32)  # active supporters on a support node of r at step t
         self.active = np.ones(self.inst.num_agents, dtype=bool)
         # every agent's crossings and supports at once (a team of thousands: no loop over agents)
-        steps, _, columns = self.crossings_of_all()
+        steps, _, columns = self.crossings()
         np.add.at(self.crossing, (steps, columns), 1)
-        steps, agents = np.nonzero(self.supporting)
-        at, columns = geometry.columns_at(self.positions[steps, agents])
-        np.add.at(self.cover, (steps[at], columns), 1)
+        steps, columns = self.covered()
+        np.add.at(self.cover, (steps, columns), 1)
 
     @classmethod
     def from_plan(cls, geometry: Geometry, plan) -> Timeline:
@@ -121,25 +120,28 @@ class Timeline:
         return joint_step(self.inst, self.positions[:-1], actions).agent_costs.sum(axis=0)
 
     # ------------------------------------------------------------------ the tables
-    def _crossings(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Steps and columns of agent ``k``'s crossings of risky edges."""
-        before, after = self.positions[:-1, k], self.positions[1:, k]
-        steps = np.flatnonzero((before != after) & ~self.supporting[:, k])
-        columns = self.geo.column_of_edge[self.inst.edge_between(before[steps], after[steps])]
+    def crossings(self, agents=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Steps, agents and columns of the risky crossings of ``agents`` (default: all, inactive ones too)."""
+        agents = np.arange(self.inst.num_agents) if agents is None else np.asarray(agents, dtype=np.int64)
+        before, after = self.positions[:-1, agents], self.positions[1:, agents]
+        steps, which = np.nonzero((before != after) & ~self.supporting[:, agents])
+        columns = self.geo.column_of_edge[self.inst.edge_between(before[steps, which], after[steps, which])]
         risky = columns >= 0
-        return steps[risky], columns[risky]
+        return steps[risky], agents[which[risky]], columns[risky]
 
-    def _covered(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Steps and columns covered by agent ``k``'s supports (one entry per support node it stands on)."""
-        steps = np.flatnonzero(self.supporting[:, k])
-        at, columns = self.geo.columns_at(self.positions[steps, k])
+    def covered(self, agents=None) -> tuple[np.ndarray, np.ndarray]:
+        """Steps and columns covered by the supports of ``agents`` (default: all; one entry per support node
+        a supporter stands on)."""
+        agents = np.arange(self.inst.num_agents) if agents is None else np.asarray(agents, dtype=np.int64)
+        steps, which = np.nonzero(self.supporting[:, agents])
+        at, columns = self.geo.columns_at(self.positions[steps, agents[which]])
         return steps[at], columns
 
     def add(self, k: int, sign: int = 1) -> None:
         """Count agent ``k``'s crossings and supports (``sign`` -1: stop counting them)."""
-        steps, columns = self._crossings(k)
+        steps, _, columns = self.crossings([k])
         np.add.at(self.crossing, (steps, columns), sign)
-        steps, columns = self._covered(k)
+        steps, columns = self.covered([k])
         np.add.at(self.cover, (steps, columns), sign)
         self.active[k] = sign > 0
 
@@ -179,15 +181,7 @@ class Timeline:
 
     def support_nodes_needed(self, k: int) -> np.ndarray:
         """The support nodes of the risky edges agent ``k`` crosses."""
-        return self.geo.support_nodes_of(np.unique(self._crossings(k)[1]))
-
-    def crossings_of_all(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Steps, agents and columns of every risky crossing of the plan (inactive agents too)."""
-        before, after = self.positions[:-1], self.positions[1:]
-        steps, agents = np.nonzero((before != after) & ~self.supporting)
-        columns = self.geo.column_of_edge[self.inst.edge_between(before[steps, agents], after[steps, agents])]
-        risky = columns >= 0
-        return steps[risky], agents[risky], columns[risky]
+        return self.geo.support_nodes_of(np.unique(self.crossings([k])[2]))
 
 
 @dataclasses.dataclass
