@@ -1,8 +1,10 @@
 """astar's exact frontier: the share of hard-regime instances it solves to proven optimality within a time limit.
 
-Two variants on the same instances, one instance at a time per worker: ``plain`` (A* with the
-baseline heuristic, the algorithm before issue 14) and ``bounded`` (the default: restarted behind a
-weighted-A* upper bound after a few thousand expansions). The instances are the cell's first
+Variants on the same instances, one instance at a time per worker: ``plain`` (A* with the
+baseline heuristic, the algorithm before issue 14), ``bounded`` (the default: restarted behind a
+weighted-A* upper bound after a few thousand expansions, paid supported steps decomposed one mover
+at a time) and ``whole-steps`` (``bounded`` with every supported step generated whole, as before
+issue 28). The instances are the cell's first
 ``--per-family`` draws of each data/hard family (``gnncoord.hard_datasets.hard_instances`` with the
 cell's data/hard seed: with ``--per-family 1`` exactly data/hard's lines).
 
@@ -26,7 +28,8 @@ from gnncoord.instance import Instance
 from gnncoord.methods import BudgetExceeded, solve
 
 ROOT = Path(__file__).resolve().parents[1]
-VARIANTS = {"plain": {"incumbent": False}, "bounded": {"incumbent": True}}
+VARIANTS = {"plain": {"incumbent": False}, "bounded": {"incumbent": True},
+            "whole-steps": {"incumbent": True, "decompose": False}}
 
 
 def run(job: tuple[dict, str, float]) -> dict:
@@ -56,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         variants = [v for v in args.variants.split(",") if v]
         assert all(v in VARIANTS for v in variants) and args.per_family >= 1 and args.time_limit > 0
     except (ValueError, AssertionError):
-        print("error: --cell is NODESxAGENTS, --variants from plain,bounded, --per-family >= 1, "
+        print("error: --cell is NODESxAGENTS, --variants from plain,bounded,whole-steps, --per-family >= 1, "
               "--time-limit > 0", file=sys.stderr)
         return 2
     lines = [i.to_dict() for i in hard_instances(nodes, agents, hard_cell_seed(nodes, agents), args.per_family)]

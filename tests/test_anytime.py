@@ -52,8 +52,11 @@ def test_the_detour_bound_proves_naive_optimal_when_the_only_helper_lives_far_aw
                 starts=(0, 3), goals=(2, 4))
     assert baseline_lower_bound(inst) == pytest.approx(3.0)
     assert detour_bound(inst) == pytest.approx(12.0) == brute_force_optimum(inst) == solve(inst, "naive").cost
-    result = solve(inst, "alns", time_limit=1.0)
-    assert result.optimal and result.lower_bound == pytest.approx(12.0)
+    for method in ("alns", "focal"):
+        result = solve(inst, method, time_limit=1.0)
+        assert result.optimal and result.lower_bound == pytest.approx(12.0)
+    result = solve(inst, "astar")  # no search: the bound meets the naive cost
+    assert result.optimal and result.cost == pytest.approx(12.0) and result.stats["expanded"] == 0
 
 
 @pytest.mark.parametrize("family, seed", [("grid", 0), ("roadmap", 1), ("voronoi", 2)])
@@ -111,7 +114,7 @@ def test_astar_budget_error_carries_a_bound_below_the_optimum():
         except BudgetExceeded as exc:
             stopped += 1
             assert exc.lower_bound is not None
-            assert baseline_lower_bound(inst) - 1e-9 <= exc.lower_bound <= optimum + 1e-9
+            assert max(baseline_lower_bound(inst), detour_bound(inst)) - 1e-9 <= exc.lower_bound <= optimum + 1e-9
     assert stopped >= 3
 
 

@@ -17,7 +17,7 @@ from gnncoord.cli import main
 from gnncoord.dynamics import action_mask, joint_step
 from gnncoord.generator import generate
 from gnncoord.methods import METHODS, BudgetExceeded, solve
-from gnncoord.solvers.astar import solve_astar
+from gnncoord.solvers.astar import SearchModel, solve_astar
 from gnncoord.solvers.bounds import agent_heuristics, joint_heuristic
 from gnncoord.solvers.jsg import solve_jsg
 from gnncoord.solvers.tables import heuristic_weights, nominal_shortest_paths
@@ -210,3 +210,68 @@ def test_separation_bound_is_a_lower_bound_and_its_shortcut_is_exact(monkeypatch
         assert quick.optimal and quick.cost == pytest.approx(exact.cost, rel=1e-9)
         fired += "agents separated: naive plan proved optimal" in quick.stats["phases"]
     assert fired  # some instances are separated
+
+
+# ---------------------------------------------------------------------- decomposed supported steps
+@SETTINGS
+@given(instances(agents=st.integers(2, 4), max_nodes=6))
+def test_decomposed_supported_steps_are_exact(inst):
+    """One mover at a time reaches the optimum of the whole supported steps, and its plan replays."""
+    decomposed, whole = solve_astar(inst, decompose=True), solve_astar(inst, decompose=False)
+    assert math.isclose(decomposed.cost, whole.cost, rel_tol=1e-9, abs_tol=1e-9)
+    if inst.num_agents <= 3 and inst.num_nodes <= 4:
+        assert math.isclose(decomposed.cost, brute_force_optimum(inst), rel_tol=1e-9, abs_tol=1e-9)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(instances(agents=st.integers(2, 4), max_nodes=7))
+def test_decomposed_heuristic_is_consistent_on_every_part_step(inst):
+    """h(s) <= cost + h(s') on every successor, intermediate states included, of every state a
+    breadth-first sweep reaches, with h of an intermediate state as the module docstring states it;
+    the change of h the search is handed agrees with it."""
+    model = SearchModel(inst, symmetry=True, prune=True, decompose=True)
+    n, share = inst.num_agents, inst.support_cost / max(1, inst.num_agents - 1)
+
+    def h(state):
+        if len(state) == n:
+            return model.h(state)
+        return model.h(state[:n]) - share * (n - 1 - state[n + 2])
+
+    succ = model.successor_function()
+    seen = {model.start_state()}
+    frontier = [model.start_state()]
+    while frontier and len(seen) < 3000:
+        state = frontier.pop(0)
+        for cost, nxt, dh in succ(state):
+            assert cost >= 0
+            assert h(state) <= cost + h(nxt) + 1e-9
+            assert math.isclose(h(state) + dh, h(nxt), rel_tol=1e-9, abs_tol=1e-9)
+            if nxt not in seen:
+                seen.add(nxt)
+                frontier.append(nxt)
+
+
+def crowded_supporter(movers: int, options: int) -> Instance:
+    """A hub whose agent supports ``movers`` agents, each next to ``options`` risky edges it covers."""
+    edges, risky, starts, goals = [], [], [0], [0]
+    node = 1
+    for _ in range(movers):
+        start = node
+        targets = list(range(node + 1, node + 1 + options))
+        node += 1 + options
+        edges += [(0, start, 1.0)] + [(start, t, 10.0) for t in targets] + [(0, t, 1.0) for t in targets]
+        risky += [(start, t, 0.0, (0,)) for t in targets]
+        starts.append(start)
+        goals.append(targets[0])
+    return make(node, edges, risky, support_cost=0.1, starts=starts, goals=goals)
+
+
+def test_decomposition_solves_a_crowded_supporter_the_whole_steps_cannot_enumerate():
+    """Eleven movers with three covered edges each: 4^11 supported steps from the start state, over the
+    enumeration cap; one mover at a time, astar proves the one-step plan (c' = 0.1, every move covered)."""
+    inst = crowded_supporter(movers=11, options=3)
+    with pytest.raises(BudgetExceeded, match="supported steps"):
+        solve_astar(inst, decompose=False, incumbent=False)
+    result = solve_astar(inst, decompose=True)
+    assert result.optimal and math.isclose(result.cost, 0.1, abs_tol=1e-9)
+    assert len(result.plan) == 1

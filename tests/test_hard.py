@@ -76,10 +76,13 @@ def test_paid_support_with_a_crowd_stops_astar_instead_of_exhausting_memory():
     # 64 agents on 50 nodes with paid support: some joint states have astronomically many
     # supported steps. astar must give up cleanly (exit 3), the anytime methods keep their plans.
     inst = hard_instances(50, 64, hard_cell_seed(50, 64))[2]
-    with pytest.raises(BudgetExceeded, match="supported steps"):
-        solve(inst, "astar", time_limit=60)
+    with pytest.raises(BudgetExceeded, match="supported steps"):  # whole steps: too many to enumerate
+        solve(inst, "astar", time_limit=60, decompose=False)
+    with pytest.raises(BudgetExceeded) as stopped:  # one mover at a time: the clock stops it, with a bound
+        solve(inst, "astar", time_limit=3)
     result = solve(inst, "focal", time_limit=2)
     assert result.cost <= solve(inst, "naive").cost + 1e-9
+    assert stopped.value.lower_bound <= result.cost + 1e-9
 
 
 # ---------------------------------------------------------------------- CLI bad input

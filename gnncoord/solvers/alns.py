@@ -29,8 +29,9 @@ probability proportional to its weight plus :data:`EXPLORATION` of the largest w
 tries, kept steps and savings of every arm are in ``stats["bandit"]``.
 
 The bound reported is :func:`~gnncoord.solvers.bounds.detour_bound` (the baseline bound with the
-supporters' detours priced), proved within :data:`BOUND_SHARE` of the limit. One LNS step (a destroy and its repair, or one
-step of the start's ``subteam``) is the unit of the work limit.
+supporters' detours priced), proved within :data:`~gnncoord.solvers.bounds.DETOUR_SHARE` of the limit.
+One LNS step (a destroy and its repair, or one step of the start's ``subteam``) is the unit of the work
+limit.
 """
 
 from __future__ import annotations
@@ -43,8 +44,7 @@ import numpy as np
 from ..instance import Instance
 from .anytime import Incumbent
 from .base import SolveResult
-from .bounds import detour_bound
-from .clock import BudgetExceeded, Deadline
+from .clock import BudgetExceeded
 from .lns import EXACT_GROUP_SIZE, WORK_UNIT, Decomposition, SubteamLNS
 from .naive import AgentPaths
 from .tables import CostTables
@@ -55,9 +55,6 @@ START_SHARE = 0.25
 #: Under a work limit, the start's ``subteam`` gets this many LNS steps per agent (at most the limit): a
 #: number independent of the limit, so that a larger limit continues the same run and is never dearer.
 START_WORK_PER_AGENT = 10
-#: Share of the time limit that proving :func:`~gnncoord.solvers.bounds.detour_bound` may take (past it, the
-#: baseline bound stands: on large teams the detour bound's Dijkstra rows take a third of a second).
-BOUND_SHARE = 0.05
 #: Neighbourhood sizes the bandit chooses from (capped at the team size).
 SIZES = (1, 2, 4, 8, 16)
 #: Destroy heuristics, by name (module docstring).
@@ -324,11 +321,7 @@ def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0
     incumbent = Incumbent(inst, "alns", time_limit, started, work_limit=work_limit, work_unit=WORK_UNIT)
     paths = incumbent.offer_naive()
     stats: dict = {"import_s": round(started - imported, 4)}
-    bound_clock = (Deadline(BOUND_SHARE * incumbent.time_limit, "alns bound",
-                            end=min(incumbent.deadline, time.perf_counter() + BOUND_SHARE * incumbent.time_limit))
-                   if incumbent.timed() else None)
-    incumbent.raise_bound(detour_bound(inst, bound_clock))
-    stats["detour_bound"] = incumbent.lower_bound
+    stats["detour_bound"] = incumbent.prove_detour_bound()
     try:
         if inst.num_agents > 1 and not incumbent.solved():
             stats["start"], start_plan = start_with_subteam(inst, incumbent, paths, seed)

@@ -17,7 +17,7 @@ import time
 from ..dynamics import Replay, replay
 from ..instance import Instance
 from .base import PROOF_TOLERANCE, SolveResult, finish
-from .bounds import baseline_lower_bound
+from .bounds import DETOUR_SHARE, baseline_lower_bound, detour_bound
 from .clock import BudgetExceeded, Deadline
 from .naive import AgentPaths, agent_paths
 from .support_pass import improve_support
@@ -139,6 +139,17 @@ class Incumbent:
         if self.baseline is None:
             self.baseline = baseline_lower_bound(self.inst, self.clock)
             self.raise_bound(self.baseline)
+
+    def prove_detour_bound(self) -> float:
+        """Raise the bound to :func:`~gnncoord.solvers.bounds.detour_bound`, proved within
+        :data:`~gnncoord.solvers.bounds.DETOUR_SHARE` of the time limit (cut short, the bound held stands);
+        returns the bound held."""
+        clock = None
+        if self.timed():
+            share = DETOUR_SHARE * self.time_limit
+            clock = Deadline(share, f"{self.method} bound", end=min(self.deadline, time.perf_counter() + share))
+        self.raise_bound(detour_bound(self.inst, clock))
+        return self.lower_bound
 
     def raise_bound(self, bound: float | None) -> None:
         """Record a proved lower bound (ignored when None or weaker than the one held)."""

@@ -36,6 +36,21 @@ optimum over canonical steps is the true optimum.
   positions are the same. (Splitting the movers of *one* supporter apart is *not* safe: every
   extra step makes that supporter pay ``c'`` again.)
 
+Decomposed supported steps (``decompose=True``, ``c' > 0``)
+----------------------------------------------------------
+A supported step with ``m`` candidate movers has up to ``prod (options + 1)`` outcomes, all generated
+at once by the plain rule: with a few dozen agents next to one supporter that is millions. With
+``decompose`` the step is built one decision at a time (operator decomposition, Standley 2010):
+choosing the supporter (cost ``c'``) enters an *intermediate* state ``(positions, supporter, next
+slot, movers so far)``; each of its successors moves one later slot along an edge the supporter
+covers (cost ``c~_e``), and ``commit`` (cost 0, only after a move) ends the step in the canonical
+state. Every subset of movers with every choice of their edges is reached by exactly one
+sequence, in slot order, so the committed-to-committed costs are exactly the supported steps above
+and the optimum is unchanged. An intermediate state with ``m`` movers so far gets
+``h(positions) - c' (N - 1 - m) / (N - 1)``: the supporter's ``c'`` is charged on entry and paid
+back to ``h`` at ``c' / (N - 1)`` per mover, which keeps ``h`` consistent on every part-step
+(a move lowers ``h(positions)`` by at most ``w_e <= c~_e + c' / (N - 1)``).
+
 Heuristic
 ---------
 ``h = sum_k d_w(v_k, g_k)``, each agent's shortest-path distance to its goal with every risky edge
@@ -62,8 +77,9 @@ from dataclasses import dataclass
 
 from ..instance import Instance
 from .base import PROOF_TOLERANCE, SolveResult, finish, walk_plan
-from .bounds import agent_heuristics, baseline_lower_bound, separation_bound
+from .bounds import DETOUR_SHARE, agent_heuristics, baseline_lower_bound, detour_bound, separation_bound
 from .clock import NO_DEADLINE, BudgetExceeded, Deadline
+from .naive import agent_paths
 from .tables import goal_classes
 
 DEFAULT_MEMORY_BUDGET = 4 * 2**30
@@ -107,7 +123,7 @@ class SearchModel:
     """
 
     def __init__(self, inst: Instance, symmetry: bool, prune: bool, heuristic_cache: dict | None = None,
-                 clock: Deadline = NO_DEADLINE):
+                 clock: Deadline = NO_DEADLINE, decompose: bool = False):
         self.inst = inst
         n = self.n = inst.num_nodes
         self.classes = goal_classes(inst, symmetry)
@@ -140,6 +156,16 @@ class SearchModel:
         if self.support_cost > 0:
             self.risky_moves = [[(j, cr, zs) for j, _, cr, zs in self.moves[v] if zs]
                                 for v in range(n)]
+        # Decomposed supported steps (module docstring): per node, support node -> the moves it covers.
+        self.decompose = decompose and prune and self.support_cost > 0 and inst.num_agents >= 2
+        if self.decompose:
+            self.covered_moves: list[dict[int, tuple[tuple[int, float], ...]]] = []
+            for v in range(n):
+                by_support: dict[int, list[tuple[int, float]]] = {}
+                for j, cr, zs in self.risky_moves[v]:
+                    for z in zs:
+                        by_support.setdefault(z, []).append((j, cr))
+                self.covered_moves.append({z: tuple(options) for z, options in by_support.items()})
         if not prune:  # look-ups of the plain step rule, for the unpruned search only
             self.edge_cost, self.support_nodes = {}, {}
             for u, v, c in inst.edges:
@@ -185,6 +211,8 @@ class SearchModel:
         """
         if self.prune and self.support_cost == 0:
             return self._single_moves_free_support(clock, memory_budget, what)
+        if self.decompose:
+            return self._decomposed_paid_support(clock)
         steps, h = self.steps_with_actions, self.h
         return lambda s: [(c, t, h(t) - h(s)) for c, t, _ in steps(s, clock)]
 
@@ -238,6 +266,80 @@ class SearchModel:
             return out
 
         return succ
+
+    def _decomposed_paid_support(self, clock: Deadline):
+        """``c' > 0`` with decomposed supported steps (module docstring).
+
+        A canonical state (``N`` positions) yields its single unsupported moves and one intermediate
+        state per distinct supporter that covers somebody; an intermediate state is the tuple
+        ``positions + (supporter slot, next slot, movers so far)``, its positions in the canonical
+        parent's slot order.
+        """
+        n_slots, cs = len(self.slot_agent), self.support_cost
+        share = cs / (n_slots - 1)
+        blocks, slot_class, slot_h = self.blocks, self.slot_class, self.slot_h
+        block_of = slot_class
+        first_of_block = [lo for lo, hi in blocks for _ in range(lo, hi)]
+        moves, risky_moves, covered_moves = self.moves, self.risky_moves, self.covered_moves
+        canonical = self.canonical
+        check_mask = _CHECK_AGENTS - 1
+
+        def committed(s):
+            out = []
+            append = out.append
+            covering: dict[int, set[int]] = {}  # support node -> slots with a move it covers
+            for i, v in enumerate(s):
+                if i & check_mask == check_mask:
+                    clock.check()
+                for _, _, zs in risky_moves[v]:
+                    for z in zs:
+                        covering.setdefault(z, set()).add(i)
+                if i and s[i - 1] == v and first_of_block[i] < i:
+                    continue  # identical agents (same class, same node) give the same single moves
+                lo, hi = blocks[block_of[i]]
+                table = slot_h[i]
+                for j, c, _, _ in moves[v]:
+                    lst = list(s)
+                    lst[i] = j
+                    lst[lo:hi] = sorted(lst[lo:hi])
+                    append((c, tuple(lst), table[j] - table[v]))
+            seen = set()
+            for sup, at in enumerate(s):
+                slots = covering.get(at)
+                if not slots or (len(slots) == 1 and sup in slots):
+                    continue
+                key = (slot_class[sup], at)
+                if key in seen:  # identical supporters are interchangeable
+                    continue
+                seen.add(key)
+                append((cs, (*s, sup, 0, 0), -cs))
+            return out
+
+        def partial(s):
+            positions = s[:n_slots]
+            sup, start, moved = s[n_slots], s[n_slots + 1], s[n_slots + 2]
+            at = positions[sup]
+            out = []
+            append = out.append
+            for i in range(start, n_slots):
+                if i & check_mask == check_mask:
+                    clock.check()
+                if i == sup:
+                    continue
+                v = positions[i]
+                options = covered_moves[v].get(at)
+                if options is None:
+                    continue
+                table = slot_h[i]
+                for j, cr in options:
+                    lst = list(positions)
+                    lst[i] = j
+                    append((cr, (*lst, sup, i + 1, moved + 1), table[j] - table[v] + share))
+            if moved:
+                append((0.0, canonical(positions), share * (n_slots - 1 - moved)))
+            return out
+
+        return lambda s: committed(s) if len(s) == n_slots else partial(s)
 
     def free_support_steps(self, s):
         """``c' = 0`` canonical steps with their slot-ordered joint actions (for plan recovery)."""
@@ -392,8 +494,13 @@ class SearchModel:
         n_agents = self.inst.num_agents
         positions = list(self.inst.starts)
         plan = []
-        for (a, ga), (b, gb) in zip(chain, chain[1:]):
+        if self.decompose:
+            chain = self._merge_partial_steps(chain)
+        for (a, ga, *_), (b, gb, *folded) in zip(chain, chain[1:]):
             step = gb - ga
+            if folded:  # a decomposed supported step: its slot-ordered joint action is known
+                self._append_slot_actions(plan, positions, folded[0])
+                continue
             joint = self._single_move_joint(a, b, step, positions)
             if joint is not None:  # the common case, without enumerating every step of ``a``
                 for k in range(n_agents):
@@ -407,17 +514,41 @@ class SearchModel:
                     best = (cost, actions)
             if best is None or not math.isclose(best[0], step, rel_tol=1e-9, abs_tol=1e-9):
                 raise AssertionError(f"astar: no step from {a} to {b} costs {step}")
-            # Slot -> agent: within a class, agents sorted by position fill the sorted slots.
-            joint = [0] * n_agents
-            for (lo, hi), cls in zip(self.blocks, self.classes):
-                for slot, agent in zip(range(lo, hi), sorted(cls, key=lambda k: positions[k])):
-                    act = best[1][slot]
-                    joint[agent] = act
-            for k in range(n_agents):
-                if joint[k] != self.n:
-                    positions[k] = joint[k]
-            plan.append(joint)
+            self._append_slot_actions(plan, positions, best[1])
         return plan
+
+    def _append_slot_actions(self, plan: list[list[int]], positions: list[int], slot_actions) -> None:
+        """Append a canonical state's slot-ordered joint action as an agent-ordered one and advance
+        ``positions``: within a class, agents sorted by position fill the sorted slots."""
+        joint = [0] * self.inst.num_agents
+        for (lo, hi), cls in zip(self.blocks, self.classes):
+            for slot, agent in zip(range(lo, hi), sorted(cls, key=lambda k: positions[k])):
+                joint[agent] = slot_actions[slot]
+        for k, act in enumerate(joint):
+            if act != self.n:
+                positions[k] = act
+        plan.append(joint)
+
+    def _merge_partial_steps(self, chain):
+        """The chain with each run of intermediate states folded into one step ``(state, g, slot
+        actions)`` from the canonical state before it."""
+        n_slots = len(self.slot_agent)
+        merged = [chain[0]]
+        actions = None
+        for state, g in chain[1:]:
+            if len(state) == n_slots:
+                merged.append((state, g) if actions is None else (state, g, actions))
+                actions = None
+                continue
+            positions, sup = state[:n_slots], state[n_slots]
+            if actions is None:
+                actions = list(positions)
+                actions[sup] = self.n
+            else:
+                for i, v in enumerate(positions):
+                    if i != sup:
+                        actions[i] = v
+        return merged
 
 
 #: Most supported steps (paid support) one joint state may generate; beyond, the search stops
@@ -557,7 +688,7 @@ def best_first_search(model: SearchModel, *, weight: float = 1.0, deadline: floa
 def solve_astar(inst: Instance, *, time_limit: float | None = None,
                 memory_budget: int = DEFAULT_MEMORY_BUDGET, node_budget: int | None = None,
                 symmetry: bool = True, prune: bool = True, incumbent: bool = True, work_limit: float | None = None,
-                **_ignored) -> SolveResult:
+                decompose: bool = True, **_ignored) -> SolveResult:
     """Optimal plan by A* (see the module docstring); raises :class:`BudgetExceeded` when the
     search outgrows ``time_limit`` seconds, ``memory_budget`` bytes, ``node_budget`` stored
     states or ``work_limit`` node expansions (summed over its phases), carrying the lower bound
@@ -568,7 +699,11 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
     :data:`INCUMBENT_WEIGHT`, at most :data:`INCUMBENT_SHARE` of the time) whose cost ``U`` prunes
     every state with ``g + h >= U``. Those states cannot lead to a cheaper plan, so the optimum is
     unchanged; the open list shrinks to the states that can, and if it runs dry the weighted plan
-    is the optimum.
+    is the optimum. ``decompose`` builds paid supported steps one mover at a time (module docstring).
+
+    :func:`~gnncoord.solvers.bounds.detour_bound` (within :data:`~gnncoord.solvers.bounds.DETOUR_SHARE` of the
+    limit) is the floor of every bound it reports, and when it meets the naive cost the naive plan is returned,
+    proved optimal, without a search.
     """
     started = time.perf_counter()
     proved_floor = 0.0
@@ -579,11 +714,26 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
             if meeting >= naive * (1 - PROOF_TOLERANCE):  # no meeting can pay off: the naive plan is optimal
                 stats = {"expanded": 0, "generated": 0, "peak_open": 0, "stored": 0, "h_start": None,
                          "symmetry": symmetry, "prune": prune, "upper_bound": naive,
-                         "phases": ["agents separated: naive plan proved optimal"], "meeting_bound": meeting}
+                         "phases": ["agents separated: naive plan proved optimal"], "meeting_bound": meeting,
+                         "time_s": time.perf_counter() - started}
                 return finish(inst, "astar", walk_plan(paths), optimal=True, started=started, claimed_cost=naive,
                               stats=stats)
             proved_floor = min(naive, meeting)
-    model = SearchModel(inst, symmetry, prune)
+    detour = detour_bound(inst, None if time_limit is None else Deadline(DETOUR_SHARE * time_limit, "astar bound"))
+    if detour > proved_floor:
+        try:
+            paths = agent_paths(inst, Deadline(time_limit, "astar", end=None if time_limit is None else started + time_limit))
+        except BudgetExceeded as exc:
+            raise BudgetExceeded(f"{exc} (lower bound {detour:.6g})", lower_bound=detour) from None
+        if detour >= paths.cost * (1 - PROOF_TOLERANCE):  # the supporters' detours cost more than support saves
+            stats = {"expanded": 0, "generated": 0, "peak_open": 0, "stored": 0, "h_start": None,
+                     "symmetry": symmetry, "prune": prune, "upper_bound": paths.cost,
+                     "phases": ["detour bound meets the naive cost: naive plan proved optimal"], "detour_bound": detour,
+                     "time_s": time.perf_counter() - started}
+            return finish(inst, "astar", paths.plan(), optimal=True, started=started, claimed_cost=paths.cost,
+                          stats=stats)
+        proved_floor = detour
+    model = SearchModel(inst, symmetry, prune, decompose=decompose)
     deadline = math.inf if time_limit is None else started + time_limit
     max_states = math.inf if node_budget is None else node_budget
     upper, upper_plan, phases = math.inf, None, []

@@ -150,6 +150,9 @@ def separation_bound(inst: Instance) -> tuple[float, float, list[list[int]]] | N
 
 #: Thresholds of :func:`detour_bound`'s scan between 0 and the naive cost's excess over the baseline bound.
 DETOUR_THRESHOLDS = 32
+#: Share of a method's time limit that proving :func:`detour_bound` may take (past it, the baseline bound
+#: stands: on large teams the detour bound's Dijkstra rows take a third of a second).
+DETOUR_SHARE = 0.05
 
 
 #: Agents per chunk of :func:`nearest_supporters`, with a clock check between chunks.

@@ -37,10 +37,11 @@ def solve_focal(inst: Instance, *, time_limit: float | None = None, weight: floa
     started = time.perf_counter()
     incumbent = Incumbent(inst, "focal", time_limit, started, work_limit=work_limit, work_unit=WORK_UNIT)
     incumbent.offer_naive()
+    incumbent.prove_detour_bound()
     schedule = WEIGHT_SCHEDULE if weight is None else (float(weight),)
     runs = []
     try:  # a big team's distance tables alone can outlast the limit: the naive plan is then the answer
-        model = SearchModel(inst, symmetry=True, prune=True, clock=incumbent.clock)
+        model = SearchModel(inst, symmetry=True, prune=True, clock=incumbent.clock, decompose=True)
     except BudgetExceeded as exc:
         runs.append({"outcome": "budget", "message": f"building the model: {exc}"})
         schedule = ()
