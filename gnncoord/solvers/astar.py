@@ -106,9 +106,10 @@ SECONDS_PER_MOVE_ENTRY = 0.5e-6
 #: ~6 ns on the dev box): an expansion of N agents writes (sum of degrees) x N of them.
 SECONDS_PER_POSITION = 3e-9
 #: Seconds to free one stored state when the search ends (its tuple, its dict and heap entries), plus per
-#: agent in it: ~1 us at 128 agents on the dev box under load. A search under a clock stops early enough
-#: to free what it holds within the limit (at 2,000 x 128, freeing took 0.07-0.2 s after focal's deadline).
-FREE_SECONDS_PER_STATE = 2e-7
+#: agent in it: ~1 us at 128 agents on the dev box under load, ~0.65 us at 8 agents with 1.5 heap entries per
+#: state (2.6 million states of 100 x 8 took 1.7 s). A search under a clock stops early enough to free what it
+#: holds within the limit (at 2,000 x 128, freeing took 0.07-0.2 s after focal's deadline).
+FREE_SECONDS_PER_STATE = 6e-7
 FREE_SECONDS_PER_STATE_AGENT = 6e-9
 #: Seconds to free one entry of the successor tables when the search ends (~0.2 us: 700,000 entries of
 #: 2,000 x 128's tables took 0.145 s).
@@ -622,51 +623,59 @@ def best_first_search(model: SearchModel, *, weight: float = 1.0, deadline: floa
     def bound_so_far() -> float | None:
         return min(proved, upper_bound) if weight == 1.0 else None
 
-    while heap:
-        _, h, s, g, parent = heappop(heap)
-        if s in closed:
-            continue
-        closed[s] = (parent, g)
-        if g + h > proved:
-            proved = g + h
-        if s == goal:
-            break
-        expanded += 1
-        if expanded > max_expansions:
-            raise ExpansionLimit(f"{what}: {max_expansions:,} expansions", lower_bound=bound_so_far())
-        # the clock at every expansion (one expansion of a few agents can enumerate thousands of successors
-        # that the bound prunes: 256 of them took 0.66 s at 50 x 8); what the search holds must be freed by then
-        if time.perf_counter() + len(best_g) * free_seconds > deadline:
-            raise BudgetExceeded(f"{what}: time budget exceeded after {expanded:,} expansions",
-                                 lower_bound=bound_so_far())
-        if generated >= next_check or not expanded & 255:
-            next_check = generated + _CHECK_GENERATED
-            peak_open = max(peak_open, len(heap))
-            held = len(best_g) * state_bytes + len(heap) * BYTES_PER_HEAP_ENTRY + len(closed) * BYTES_PER_CLOSED
-            if held > memory_budget:
-                raise BudgetExceeded(f"{what}: memory budget of {memory_budget / 2**20:.0f} MiB exceeded "
-                                     f"(~{held / 2**20:.0f} MiB held by {len(best_g):,} states)",
+    try:
+        while heap:
+            _, h, s, g, parent = heappop(heap)
+            if s in closed:
+                continue
+            closed[s] = (parent, g)
+            if g + h > proved:
+                proved = g + h
+            if s == goal:
+                break
+            expanded += 1
+            if expanded > max_expansions:
+                raise ExpansionLimit(f"{what}: {max_expansions:,} expansions", lower_bound=bound_so_far())
+            # the clock at every expansion (one expansion of a few agents can enumerate thousands of successors
+            # that the bound prunes: 256 of them took 0.66 s at 50 x 8); what the search holds must be freed by then
+            if time.perf_counter() + len(best_g) * free_seconds > deadline:
+                raise BudgetExceeded(f"{what}: time budget exceeded after {expanded:,} expansions",
                                      lower_bound=bound_so_far())
-            if len(best_g) > max_states:
-                raise BudgetExceeded(f"{what}: node budget of {max_states:,} stored states exceeded",
-                                     lower_bound=bound_so_far())
-        try:
-            successors = succ(s)
-        except BudgetExceeded:
-            if time.perf_counter() <= deadline:
-                raise  # not the clock: e.g. too many supported steps to enumerate
-            # the clock stopped an expansion (thousands of agents)
-            raise BudgetExceeded(f"{what}: time budget exceeded after {expanded:,} expansions",
-                                 lower_bound=bound_so_far()) from None
-        for cost, t, dh in successors:
-            g2 = g + cost
-            if g2 < best_g.get(t, inf):
-                h2 = h + dh
-                if g2 + h2 >= prune_at:
-                    continue
-                best_g[t] = g2
-                generated += 1
-                heappush(heap, (g2 + weight * h2, h2, t, g2, s))
+            if generated >= next_check or not expanded & 255:
+                next_check = generated + _CHECK_GENERATED
+                peak_open = max(peak_open, len(heap))
+                held = len(best_g) * state_bytes + len(heap) * BYTES_PER_HEAP_ENTRY + len(closed) * BYTES_PER_CLOSED
+                if held > memory_budget:
+                    raise BudgetExceeded(f"{what}: memory budget of {memory_budget / 2**20:.0f} MiB exceeded "
+                                         f"(~{held / 2**20:.0f} MiB held by {len(best_g):,} states)",
+                                         lower_bound=bound_so_far())
+                if len(best_g) > max_states:
+                    raise BudgetExceeded(f"{what}: node budget of {max_states:,} stored states exceeded",
+                                         lower_bound=bound_so_far())
+            try:
+                successors = succ(s)
+            except BudgetExceeded:
+                if time.perf_counter() <= deadline:
+                    raise  # not the clock: e.g. too many supported steps to enumerate
+                # the clock stopped an expansion (thousands of agents)
+                raise BudgetExceeded(f"{what}: time budget exceeded after {expanded:,} expansions",
+                                     lower_bound=bound_so_far()) from None
+            for cost, t, dh in successors:
+                g2 = g + cost
+                if g2 < best_g.get(t, inf):
+                    h2 = h + dh
+                    if g2 + h2 >= prune_at:
+                        continue
+                    best_g[t] = g2
+                    generated += 1
+                    heappush(heap, (g2 + weight * h2, h2, t, g2, s))
+    except BudgetExceeded:
+        # Free what the search holds now, within the limit: the exception's frames would keep it alive, and the
+        # collector, enabled again when the method returns, would scan millions of states (3 s at 100 x 8).
+        heap.clear()
+        best_g.clear()
+        closed.clear()
+        raise
     peak_open = max(peak_open, len(heap))
     stats = {"expanded": expanded, "generated": generated, "peak_open": peak_open,
              "stored": len(best_g), "h_start": h0, "weight": weight}
