@@ -32,6 +32,7 @@ from gnncoord.benchmarking import (
     NAIVE_BUDGET,
     Run,
     best_bounds,
+    instance_fingerprint,
     leader,
     pairs,
     parse_work_budget,
@@ -299,6 +300,20 @@ def main(argv: list[str] | None = None) -> int:
     if rows_path.exists() and not args.resume:
         rows_path.unlink()
     kept_rows = read_rows(rows_path)
+    # A kept row measured the instance now at its position only if the problem is the same (the file may have
+    # changed since: instances added, reordered or redrawn); rows older than fingerprints are trusted.
+    fingerprints = {(source, int(position)): instance_fingerprint(line) for source, position, line in lines}
+
+    def stale(row: dict) -> bool:
+        now = fingerprints.get((row["source"], int(row["position"])))
+        return now is not None and "fingerprint" in row and row["fingerprint"] != now
+
+    dropped = sum(map(stale, kept_rows))
+    if dropped:
+        kept_rows = [r for r in kept_rows if not stale(r)]
+        atomic_write_text(rows_path, "".join(json.dumps(r) + "\n" for r in kept_rows))
+        print(f"{dropped} kept rows measured another instance at their position (the file changed): run again",
+              file=sys.stderr)
     done = {run_key(r["source"], r["position"], r["method"], r["budget"]) for r in kept_rows}
     todo = [r for r in runs if r.key() not in done]
     todo.sort(key=lambda r: -(r.budget.seconds or 0))  # longest first: the pool ends with short runs

@@ -14,6 +14,8 @@ cost ratio with its interval and the win / tie / loss counts (:mod:`gnncoord.sta
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 import statistics
 import time
@@ -118,13 +120,23 @@ def run_key(source: str, position, method: str, budget: str) -> tuple:
     return (source, int(position), method, budget)
 
 
+#: The fields of an instance line that make the problem (SPEC section 4); its labels and metadata aside.
+PROBLEM_FIELDS = ("num_nodes", "edges", "risky_edges", "support_cost", "starts", "goals")
+
+
+def instance_fingerprint(line: dict) -> str:
+    """A digest of the problem an instance line states: equal for equal problems, whatever their labels."""
+    problem = {k: line.get(k) for k in PROBLEM_FIELDS}
+    return hashlib.sha1(json.dumps(problem, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def instance_fields(line: dict, source: str, position: int) -> dict:
     """The row fields that say which instance a run measured."""
     nodes, agents = line["num_nodes"], len(line["starts"])
     return {"suite": line.get("suite", ""), "suite_version": line.get("suite_version", ""), "source": source,
             "position": position, "cell": line.get("cell", f"{nodes}x{agents}"), "nodes": nodes, "agents": agents,
             "role": line.get("role", "main"), "family": line.get("family", ""), "index": line.get("index", position),
-            "instance": line.get("name", "")}
+            "instance": line.get("name", ""), "fingerprint": instance_fingerprint(line)}
 
 
 def run_one(run: Run) -> dict:
@@ -275,4 +287,4 @@ def read_instances(path: Path):
 
 __all__ = ["BENCH_METHODS", "TIMING_FIELDS", "Budget", "time_budget", "parse_work_budget", "NAIVE_BUDGET", "Run",
            "run_one", "run_key", "kept_limit", "best_bounds", "summarise", "pairs", "ranking", "leader", "CellStats",
-           "Pair", "instance_key", "read_instances"]
+           "Pair", "instance_key", "read_instances", "instance_fingerprint", "PROBLEM_FIELDS"]

@@ -26,6 +26,7 @@ from gnncoord.benchmarking import (
     TIMING_FIELDS,
     Budget,
     Run,
+    instance_fingerprint,
     kept_limit,
     leader,
     pairs,
@@ -203,6 +204,23 @@ def test_the_runner_scores_any_file_writes_its_report_and_resumes(tmp_path, caps
     again = [json.loads(x) for x in (tmp_path / "out" / "t.jsonl").read_text().splitlines()]
     assert len(again) == len(rows)
     capsys.readouterr()
+
+
+def test_resume_runs_again_where_the_file_now_holds_another_instance(tmp_path, capsys):
+    path = tmp_path / "mine.jsonl"
+    save_instances(path, [draw(50, 8, i) for i in range(2)])
+    flags = ["--instances", str(path), "--methods", "subteam", "--work", "w:subteam=5", "--workers", "1",
+             "--out", str(tmp_path / "out"), "--name", "t", "--budgets"]  # the work budget alone
+    assert bench.main(flags) == 0
+    first = [json.loads(x) for x in (tmp_path / "out" / "t.jsonl").read_text().splitlines()]
+    save_instances(path, [draw(50, 8, 2), draw(50, 8, 1)])  # position 0 redrawn, position 1 the same
+    assert bench.main([*flags, "--resume"]) == 0
+    assert "2 kept rows measured another instance" in capsys.readouterr().err
+    rows = [json.loads(x) for x in (tmp_path / "out" / "t.jsonl").read_text().splitlines()]
+    assert len(rows) == len(first) == 4  # naive and subteam per instance, none doubled
+    at_zero = {r["fingerprint"] for r in rows if r["position"] == 0}
+    assert at_zero == {instance_fingerprint(draw(50, 8, 2).to_dict())}
+    assert [r for r in rows if r["position"] == 1] == [r for r in first if r["position"] == 1]
 
 
 @pytest.mark.parametrize("flags, words", [

@@ -731,7 +731,8 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
     detour = detour_bound(inst, None if time_limit is None else Deadline(DETOUR_SHARE * time_limit, "astar bound"))
     if detour > proved_floor:
         try:
-            paths = agent_paths(inst, Deadline(time_limit, "astar", end=None if time_limit is None else started + time_limit))
+            end = None if time_limit is None else started + time_limit
+            paths = agent_paths(inst, Deadline(time_limit, "astar", end=end))
         except BudgetExceeded as exc:
             raise BudgetExceeded(f"{exc} (lower bound {detour:.6g})", lower_bound=detour) from None
         if detour >= paths.cost * (1 - PROOF_TOLERANCE):  # the supporters' detours cost more than support saves
