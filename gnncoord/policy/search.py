@@ -30,6 +30,10 @@ WORK_UNIT = "policy decode steps and LNS steps"
 SEARCHES = ("sample", "beam", "lns", "greedy", "lns-without-policy")
 #: Sampled decodes per round of ``sample`` (one batch of copies of the instance).
 SAMPLES_PER_ROUND = 8
+#: Seconds per decoded agent of a decode's first step (the static graph encoded, one forward pass): 25-47 us at
+#: 10,000 agents on 500 nodes on the dev box. A step cannot be cut short between its checks, so a decode is not
+#: started when the time left before its deadline cannot pay for one (it overran a 2 s limit by 0.3 s there).
+FIRST_STEP_SECONDS_PER_AGENT = 30e-6
 #: Beam search: first width, children per beam state (the greedy action and ``K - 1`` samples), widest round.
 BEAM_WIDTH = 2
 BEAM_CHILDREN = 4
@@ -82,7 +86,11 @@ class PolicyIncumbent(Incumbent):
                generator: torch.Generator | None = None, share: float = 1.0) -> list[PolicyOutcome] | None:
         """:func:`~.decoding.run_policy` within the clock (``deadline``) and the work limit: at most ``share``
         of the work limit and what is left of it, one unit per joint step of each decoded copy. None when
-        the work left does not buy one step of every copy (nothing is decoded)."""
+        the work left does not buy one step of every copy, or the time left before ``deadline`` one first step
+        (:data:`FIRST_STEP_SECONDS_PER_AGENT`): nothing is decoded."""
+        agents = sum(inst.num_agents for inst in instances)
+        if time.perf_counter() + FIRST_STEP_SECONDS_PER_AGENT * agents > deadline:
+            return None
         if self.work_limit is None:
             return run_policy(policy, instances, greedy=greedy, generator=generator, deadline=deadline)
         steps = int(min(self.work_left(), share * self.work_limit) // len(instances))
