@@ -15,7 +15,7 @@ from gnncoord.dynamics import replay
 from gnncoord.families import generate_family
 from gnncoord.generator import generate
 from gnncoord.methods import BudgetExceeded, solve
-from gnncoord.solvers import ANYTIME
+from gnncoord.solvers import ANYTIME, astar
 from gnncoord.solvers.anytime import Incumbent
 from gnncoord.solvers.bounds import baseline_lower_bound, detour_bound
 
@@ -46,7 +46,7 @@ def test_the_detour_bound_never_exceeds_the_optimum_and_never_falls_below_the_ba
     assert baseline_lower_bound(inst) - 1e-9 <= bound <= brute_force_optimum(inst) + 1e-9
 
 
-def test_the_detour_bound_proves_naive_optimal_when_the_only_helper_lives_far_away():
+def test_the_detour_bound_proves_naive_optimal_when_the_only_helper_lives_far_away(monkeypatch):
     # agent 0 must cross the risky edge (0, 1) (10, or 1 supported from node 5); agent 1's detour to 5 costs 40
     inst = make(6, [(0, 1, 10.0), (1, 2, 1.0), (2, 3, 1.0), (3, 4, 1.0), (4, 5, 20.0)], [(0, 1, 1.0, (5,))],
                 starts=(0, 3), goals=(2, 4))
@@ -55,8 +55,12 @@ def test_the_detour_bound_proves_naive_optimal_when_the_only_helper_lives_far_aw
     for method in ("alns", "focal"):
         result = solve(inst, method, time_limit=1.0)
         assert result.optimal and result.lower_bound == pytest.approx(12.0)
-    result = solve(inst, "astar")  # no search: the bound meets the naive cost
-    assert result.optimal and result.cost == pytest.approx(12.0) and result.stats["expanded"] == 0
+    # astar proves the bound only once its first phase has not settled the instance: with a first phase of one
+    # expansion, the bound meets the naive cost and no later phase runs
+    monkeypatch.setattr(astar, "INCUMBENT_AFTER_EXPANSIONS", 1)
+    result = solve(inst, "astar")
+    assert result.optimal and result.cost == pytest.approx(12.0) and result.stats["expanded"] == 1
+    assert result.stats["phases"] == ["detour bound meets the naive cost: naive plan proved optimal"]
 
 
 @pytest.mark.parametrize("family, seed", [("grid", 0), ("roadmap", 1), ("voronoi", 2)])

@@ -711,40 +711,40 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
     is the optimum. ``decompose`` builds paid supported steps one mover at a time (module docstring).
 
     :func:`~gnncoord.solvers.bounds.detour_bound` (within :data:`~gnncoord.solvers.bounds.DETOUR_SHARE` of the
-    limit) is the floor of every bound it reports, and when it meets the naive cost the naive plan is returned,
-    proved optimal, without a search.
+    limit) is the floor of every bound it reports; it is proved only once the first phase has not settled the
+    instance (small instances pay nothing for it), and when it meets the naive cost the naive plan is returned,
+    proved optimal, without the later phases.
     """
     started = time.perf_counter()
+    deadline = math.inf if time_limit is None else started + time_limit
+
+    def naive_proved_optimal(plan, cost: float, phase: str, expanded: int = 0, **extra) -> SolveResult:
+        stats = {"expanded": expanded, "generated": 0, "peak_open": 0, "stored": 0, "h_start": None,
+                 "symmetry": symmetry, "prune": prune, "upper_bound": cost, "phases": [phase], **extra,
+                 "time_s": time.perf_counter() - started}
+        return finish(inst, "astar", plan, optimal=True, started=started, claimed_cost=cost, stats=stats)
+
     proved_floor = 0.0
     if inst.num_nodes >= SEPARATION_FROM_NODES:
         separation = separation_bound(inst)
         if separation is not None:
             naive, meeting, paths = separation
             if meeting >= naive * (1 - PROOF_TOLERANCE):  # no meeting can pay off: the naive plan is optimal
-                stats = {"expanded": 0, "generated": 0, "peak_open": 0, "stored": 0, "h_start": None,
-                         "symmetry": symmetry, "prune": prune, "upper_bound": naive,
-                         "phases": ["agents separated: naive plan proved optimal"], "meeting_bound": meeting,
-                         "time_s": time.perf_counter() - started}
-                return finish(inst, "astar", walk_plan(paths), optimal=True, started=started, claimed_cost=naive,
-                              stats=stats)
+                return naive_proved_optimal(walk_plan(paths), naive, "agents separated: naive plan proved optimal",
+                                            meeting_bound=meeting)
             proved_floor = min(naive, meeting)
-    detour = detour_bound(inst, None if time_limit is None else Deadline(DETOUR_SHARE * time_limit, "astar bound"))
-    if detour > proved_floor:
-        try:
-            end = None if time_limit is None else started + time_limit
-            paths = agent_paths(inst, Deadline(time_limit, "astar", end=end))
-        except BudgetExceeded as exc:
-            raise BudgetExceeded(f"{exc} (lower bound {detour:.6g})", lower_bound=detour) from None
-        if detour >= paths.cost * (1 - PROOF_TOLERANCE):  # the supporters' detours cost more than support saves
-            stats = {"expanded": 0, "generated": 0, "peak_open": 0, "stored": 0, "h_start": None,
-                     "symmetry": symmetry, "prune": prune, "upper_bound": paths.cost,
-                     "phases": ["detour bound meets the naive cost: naive plan proved optimal"], "detour_bound": detour,
-                     "time_s": time.perf_counter() - started}
-            return finish(inst, "astar", paths.plan(), optimal=True, started=started, claimed_cost=paths.cost,
-                          stats=stats)
-        proved_floor = detour
+    detour = None  # proved when first needed: most instances are settled by the search's first phase alone
+
+    def floor() -> float:
+        """The floor of every bound reported: the detour bound, within its share of the time left."""
+        nonlocal detour
+        if detour is None:
+            share = None if time_limit is None else DETOUR_SHARE * time_limit
+            detour = detour_bound(inst, None if share is None else
+                                  Deadline(share, "astar bound", end=min(deadline, time.perf_counter() + share)))
+        return max(detour, proved_floor)
+
     model = SearchModel(inst, symmetry, prune, decompose=decompose)
-    deadline = math.inf if time_limit is None else started + time_limit
     max_states = math.inf if node_budget is None else node_budget
     upper, upper_plan, phases = math.inf, None, []
     work_left = math.inf if work_limit is None else float(work_limit)  # node expansions
@@ -760,11 +760,11 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
             if cap <= work_left:
                 work_left -= cap
                 raise
-            bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst), proved_floor)
+            bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst), floor())
             raise BudgetExceeded(f"astar: work budget of {work_limit:g} node expansions exceeded (lower bound "
                                  f"{bound:.6g})", lower_bound=bound) from None
         except BudgetExceeded as exc:
-            bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst), proved_floor)
+            bound = max(exc.lower_bound or 0.0, baseline_lower_bound(inst), floor())
             raise BudgetExceeded(f"{exc} (lower bound {bound:.6g})", lower_bound=bound) from None
         work_left -= found.stats["expanded"]
         return found
@@ -774,6 +774,14 @@ def solve_astar(inst: Instance, *, time_limit: float | None = None,
         try:
             found = search(cap=INCUMBENT_AFTER_EXPANSIONS)
         except ExpansionLimit:
+            if floor() > 0:  # a hard instance: does the detour bound meet the naive cost?
+                try:
+                    paths = agent_paths(inst, Deadline(time_limit, "astar", end=deadline))
+                except BudgetExceeded as exc:
+                    raise BudgetExceeded(f"{exc} (lower bound {floor():.6g})", lower_bound=floor()) from None
+                if detour >= paths.cost * (1 - PROOF_TOLERANCE):  # the supporters' detours cost more than support saves
+                    return naive_proved_optimal(paths.plan(), paths.cost, "detour bound meets the naive cost: naive plan "
+                                                "proved optimal", expanded=INCUMBENT_AFTER_EXPANSIONS, detour_bound=detour)
             phases.append("restarted behind a weighted-A* bound")
             share = deadline if time_limit is None else time.perf_counter() + INCUMBENT_SHARE * time_limit
             quick_cap = INCUMBENT_SHARE * work_left  # the weighted search's share of the work left
