@@ -26,12 +26,13 @@ from .methods import WORK_UNITS, BudgetExceeded, SolverInputError, solve
 from .stats import Interval, bootstrap_mean, paired_ratio, primal_integral, win_tie_loss
 
 #: Benchmark method -> (``solve`` method, options): the classical solvers and the learned policy's searches
-#: (``gnn`` = its greedy decode alone; ``lns-without-policy`` = gnn-lns's code with the policy switched off, the
-#: ablation that says what the policy adds).
+#: (``gnn`` = its greedy decode alone; ``gnn-points`` = the same asking only agents at decision points;
+#: ``lns-without-policy`` = gnn-lns's code with the policy switched off, the ablation that says what the policy adds).
 BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "naive": ("naive", {}), "astar": ("astar", {}), "focal": ("focal", {}), "subteam": ("subteam", {}),
     "alns": ("alns", {}), "mip": ("mip", {}),
-    "gnn": ("gnn", {"search": "greedy"}), "gnn-sample": ("gnn", {"search": "sample"}),
+    "gnn": ("gnn", {"search": "greedy"}), "gnn-points": ("gnn", {"search": "greedy", "decisions": "points"}),
+    "gnn-sample": ("gnn", {"search": "sample"}),
     "gnn-beam": ("gnn", {"search": "beam"}), "gnn-lns": ("gnn", {"search": "lns"}),
     "lns-without-policy": ("gnn", {"search": "lns-without-policy"}),
 }

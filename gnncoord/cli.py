@@ -133,7 +133,8 @@ def cmd_solve(args) -> int:
     if args.work_limit is not None and args.method not in WORK_UNITS:
         raise UsageError(f"--work-limit: only --method {', '.join(WORK_UNITS)} take a work limit so far "
                          f"(got --method {args.method})")
-    for flag, value in (("--checkpoint", args.checkpoint), ("--device", args.device), ("--search", args.search)):
+    for flag, value in (("--checkpoint", args.checkpoint), ("--device", args.device), ("--search", args.search),
+                        ("--decisions", args.decisions)):
         if value is not None and args.method != "gnn":
             raise UsageError(f"{flag}: only --method gnn takes it (got --method {args.method})")
     instances = _load(args.file)
@@ -145,7 +146,8 @@ def cmd_solve(args) -> int:
     if args.memory_limit is not None:
         options["memory_budget"] = int(args.memory_limit * 2**20)
     if args.method == "gnn":
-        options.update(checkpoint=args.checkpoint, device=args.device or "cpu", search=args.search or "sample")
+        options.update(checkpoint=args.checkpoint, device=args.device or "cpu", search=args.search or "sample",
+                       decisions=args.decisions or "all")
     if args.ray is not None or (args.workers or 1) > 1:
         if args.method == "gnn" and args.checkpoint:  # the tasks may run in another folder
             options["checkpoint"] = str(Path(args.checkpoint).resolve())
@@ -439,6 +441,10 @@ def build_parser() -> Parser:
     s.add_argument("--search", choices=("sample", "beam", "lns"), default=None,
                    help="--method gnn: what runs after the greedy decode until --time-limit: sampled decodes (default), "
                         "critic-scored beam search, or policy-guided sub-team LNS (beam and lns: 10 s without a limit)")
+    s.add_argument("--decisions", choices=("all", "points"), default=None,
+                   help="--method gnn: who the greedy decode asks the policy for: every agent (all, default) or only "
+                        "agents at decision points (points: a risky edge ahead, or a support node near one; the others "
+                        "walk their shortest paths)")
     s.add_argument("--json", action="store_true", help="one JSON object per instance")
     add_engine_arguments(s, default_workers=1, what="instances of a .jsonl file")
     s.set_defaults(func=cmd_solve)

@@ -275,3 +275,38 @@ def test_a_repeated_encoding_scores_like_re_encoding_the_repeated_batch():
         _, reused, _, value2 = evaluate_actions(policy, big, actions=actions,
                                                 encoded=repeat_encoding(policy.encode(batch), 4))
     assert torch.allclose(fresh, reused, atol=1e-5) and torch.allclose(value, value2, atol=1e-5)
+
+
+def test_plain_torch_gine_layer_and_scatter_equal_torch_geometric():
+    """The inference path's own GINE layer and scatter compute what torch_geometric's do, on the same weights."""
+    pyg_nn = pytest.importorskip("torch_geometric.nn")
+    pyg_utils = pytest.importorskip("torch_geometric.utils")
+    from gnncoord.policy.network import GINELayer, mlp, scatter
+
+    generator = torch.Generator().manual_seed(0)
+    ours = GINELayer(mlp(8, 8, 8))
+    theirs = pyg_nn.GINEConv(mlp(8, 8, 8))
+    theirs.load_state_dict(ours.state_dict())  # the same names: checkpoints load into either
+    x = torch.randn(30, 8, generator=generator)
+    edge_index = torch.randint(0, 30, (2, 200), generator=generator)
+    edge_attr = torch.randn(200, 8, generator=generator)
+    with torch.no_grad():
+        ours.eps.fill_(0.25)
+        theirs.eps.fill_(0.25)
+        assert torch.allclose(ours(x, edge_index, edge_attr), theirs(x, edge_index, edge_attr), atol=1e-5)
+    index = torch.randint(0, 40, (200,), generator=generator)  # some of the 40 groups are empty
+    for reduce in ("sum", "mean", "max"):
+        for values in (edge_attr, edge_attr[:, 0]):
+            assert torch.allclose(scatter(values, index, dim=0, dim_size=40, reduce=reduce),
+                                  pyg_utils.scatter(values, index, dim=0, dim_size=40, reduce=reduce), atol=1e-6)
+
+
+def test_the_policy_does_not_import_torch_geometric():
+    """A GINE policy loads and decodes without torch_geometric (3 s of start-up here)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from gnncoord.policy.solver import load_policy; load_policy(); "
+            "print('torch_geometric' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -13,8 +13,9 @@ from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
 from ..solvers.clock import BudgetExceeded
 from ..threads import single_thread
-from .features import build_batch, concat_batches
-from .network import GNNPolicy, evaluate_actions, repeat_encoding
+from .decision_points import decision_points
+from .features import build_batch, concat_batches, static_graph
+from .network import GNNPolicy, evaluate_actions, option_rows, repeat_encoding
 
 
 @dataclass
@@ -29,12 +30,16 @@ class PolicyOutcome:
 
 #: Sampled joint actions tried at a state where the decoded one would re-enter a visited state.
 ESCAPE_SAMPLES = 16
+#: Who the policy decides for at each joint step: ``all`` (every agent) or ``points`` (only agents at a
+#: decision point, :mod:`gnncoord.policy.decision_points`; the others take their shortest-path default).
+DECISIONS = ("all", "points")
 
 
 @torch.no_grad()
 def run_policy(policy: GNNPolicy, instances: list[Instance], *, greedy: bool = True, max_steps: int | None = None,
                generator: torch.Generator | None = None, chunk: int = 256,
-               break_cycles: bool = True, deadline: float | None = None) -> list[PolicyOutcome]:
+               break_cycles: bool = True, deadline: float | None = None,
+               decisions: str = "all") -> list[PolicyOutcome]:
     """Decode every instance in parallel batches of one size; time is the batch's wall time split evenly.
 
     ``break_cycles``: a team never re-enters a joint state it has visited. Under greedy decoding a
@@ -47,12 +52,18 @@ def run_policy(policy: GNNPolicy, instances: list[Instance], *, greedy: bool = T
     The policy runs on the device of its parameters. At ``deadline`` (a ``time.perf_counter()``
     value) decoding stops, also within a step (a team of thousands takes seconds a step; that step
     is dropped): teams not home by then did not reach their goals.
+
+    ``decisions``: see :data:`DECISIONS`. With ``points``, a joint step in which nobody decides costs no
+    policy call, and a step that would re-enter a visited state is replaced by everyone's default.
     """
+    if decisions not in DECISIONS:
+        raise ValueError(f"decisions must be one of {', '.join(DECISIONS)}, got {decisions!r}")
     with single_thread():
-        return _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles, deadline)
+        return _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles, deadline,
+                           decisions)
 
 
-def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles, deadline):
+def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles, deadline, decisions):
     policy.eval()
     if generator is None and break_cycles:
         generator = torch.Generator().manual_seed(0)
@@ -65,8 +76,9 @@ def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cy
         for lo in range(0, len(members), chunk):
             part = members[lo: lo + chunk]
             started = time.perf_counter()
-            plans = _decode(policy, [instances[i] for i in part], greedy, max_steps, generator, break_cycles,
-                            deadline)
+            decode = _decode if decisions == "all" else _decode_points
+            plans = decode(policy, [instances[i] for i in part], greedy, max_steps, generator, break_cycles,
+                           deadline)
             per_instance = (time.perf_counter() - started) / len(part)
             for i, plan in zip(part, plans):
                 rep = replay(instances[i], plan)
@@ -108,6 +120,51 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadl
             inst = instances[i]
             plans[i].append(chosen[i].tolist())
             positions[i] = following[i]
+            visited[i].add(positions[i].tobytes())
+            if not np.array_equal(positions[i], inst.goals) and len(plans[i]) < horizon[i]:
+                still.append(i)
+        active = still
+    return plans
+
+
+def _decode_points(policy, instances, greedy, max_steps, generator, break_cycles, deadline=None):
+    """:func:`_decode` where only agents at decision points ask the policy (``decisions="points"``)."""
+    positions = [np.array(inst.starts, dtype=np.int64) for inst in instances]
+    visited = [{p.tobytes()} for p in positions]
+    plans: list[list[list[int]]] = [[] for _ in instances]
+    horizon = [max_steps or default_max_steps(inst) for inst in instances]
+    active = [i for i, inst in enumerate(instances) if not np.array_equal(positions[i], inst.goals)]
+    idle = [np.zeros(inst.num_agents, dtype=np.int64) for inst in instances]  # steps since each agent moved
+    device = policy.device
+    while active and (deadline is None or time.perf_counter() < deadline):
+        try:
+            points = {i: decision_points(static_graph(instances[i], deadline), positions[i], idle[i])
+                      for i in active}
+            chosen = {i: points[i].default for i in active}
+            asking = [i for i in active if points[i].deciding.any()]
+            if asking:
+                batch = build_batch([instances[i] for i in asking], [positions[i] for i in asking], deadline)
+                defaults = torch.from_numpy(np.concatenate([points[i].default for i in asking]))
+                deciding = torch.from_numpy(np.concatenate([points[i].deciding for i in asking]))
+                fixed = torch.where(deciding, -1, option_rows(batch, defaults))
+                actions, _, _, _ = evaluate_actions(policy, batch.to(device), greedy=greedy, generator=generator,
+                                                    deadline=deadline, fixed=fixed)
+                actions, offset = actions.cpu().numpy(), 0
+                for i in asking:
+                    chosen[i] = actions[offset: offset + instances[i].num_agents]
+                    offset += instances[i].num_agents
+        except BudgetExceeded:
+            break
+        still = []
+        for i in active:
+            inst = instances[i]
+            following = joint_step(inst, positions[i], chosen[i]).next_positions
+            if break_cycles and following.tobytes() in visited[i]:
+                chosen[i] = points[i].default  # everyone's default moves each unfinished agent closer to its goal
+                following = joint_step(inst, positions[i], chosen[i]).next_positions
+            plans[i].append(np.asarray(chosen[i]).tolist())
+            idle[i] = np.where(following == positions[i], idle[i] + 1, 0)
+            positions[i] = following
             visited[i].add(positions[i].tobytes())
             if not np.array_equal(positions[i], inst.goals) and len(plans[i]) < horizon[i]:
                 still.append(i)

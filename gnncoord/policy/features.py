@@ -80,6 +80,7 @@ class StaticGraph:
     goal_row: np.ndarray  # (N,) row of the agent's goal in the distance tables
     dist_nominal: np.ndarray  # (G, n) d(v, goal) / scale, G distinct goals
     dist_reduced: np.ndarray
+    next_hop: np.ndarray  # (G, n) next node of a nominal shortest path from v to the goal (< 0 at the goal)
     graph: csr_matrix  # nominal costs / scale, for the nearest-agent distances
     support_cost: float  # c' / scale
 
@@ -110,7 +111,8 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
     goals = np.asarray(inst.goals, dtype=np.int64)
     distinct, goal_row = np.unique(goals, return_inverse=True)
     clock = Deadline(None, "policy features", end=deadline)
-    dn, _ = nominal_shortest_paths(inst, sources=distinct.tolist(), deadline=clock)
+    # undirected: v's predecessor in the goal's shortest-path tree is v's next step towards the goal
+    dn, next_hop = nominal_shortest_paths(inst, sources=distinct.tolist(), deadline=clock)
     dr, _ = nominal_shortest_paths(inst, inst.edge_reduced_cost, sources=distinct.tolist(), deadline=clock)
     indptr, nbr, nbr_edge = inst.csr
     graph = cost_graph(inst, inst.edge_cost / scale)
@@ -121,7 +123,7 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
         nbr_row=np.where(inst.edge_u[nbr_edge] == np.repeat(np.arange(n), np.diff(indptr)), nbr_edge, nbr_edge + m),
         sup_ptr=inst.support_indptr, sup_node=z_sup,
         is_support_node=inst.is_support_node.astype(np.float32), goals=goals, goal_row=goal_row.astype(np.int64),
-        dist_nominal=dn / scale, dist_reduced=dr / scale, graph=graph,
+        dist_nominal=dn / scale, dist_reduced=dr / scale, next_hop=next_hop, graph=graph,
         support_cost=inst.support_cost / scale)
     if len(_CACHE) > 20_000:
         _CACHE.clear()

@@ -24,8 +24,6 @@ from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
-from torch_geometric.nn import GATv2Conv, GINEConv, TransformerConv
-from torch_geometric.utils import scatter
 
 from ..solvers.clock import BudgetExceeded
 from .features import AGENT_DIM, CAND_DIM, DYNAMIC_DIM, EDGE_DIM, MOVE, NODE_DIM, SUPPORT, StateBatch
@@ -58,6 +56,46 @@ class PolicyConfig:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         if self.conv not in CONV_LAYERS:
             raise ValueError(f"conv must be one of {', '.join(CONV_LAYERS)}, got {self.conv!r}")
+
+
+def scatter(src: torch.Tensor, index: torch.Tensor, dim: int = 0, dim_size: int | None = None,
+            reduce: str = "sum") -> torch.Tensor:
+    """``torch_geometric.utils.scatter`` along dimension 0 (sum / mean / max; 0 where a group is empty)."""
+    assert dim == 0
+    size = int(index.max()) + 1 if dim_size is None else dim_size
+    shape = (size,) + tuple(src.shape[1:])
+    if reduce == "max":
+        return src.new_zeros(shape).scatter_reduce(0, _expand(index, src), src, "amax", include_self=False)
+    total = src.new_zeros(shape).index_add_(0, index, src)
+    if reduce == "sum":
+        return total
+    if reduce == "mean":
+        count = torch.bincount(index, minlength=size).clamp(min=1).to(src.dtype)
+        return total / count.view((-1,) + (1,) * (src.dim() - 1))
+    raise ValueError(f"unknown reduce {reduce!r}")
+
+
+def _expand(index: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    return index.view((-1,) + (1,) * (like.dim() - 1)).expand_as(like)
+
+
+class GINELayer(nn.Module):
+    """GINE message passing, ``nn((1 + eps) x_i + sum_j relu(x_j + e_ji))`` (Hu et al. 2020), in plain torch.
+
+    The same parameters (``nn``, buffer ``eps``) and arithmetic as ``torch_geometric.nn.GINEConv`` without
+    ``edge_dim`` (tested equal), so that the policy's inference path does not import torch_geometric,
+    which takes about 3 s here (it imports ``torch._dynamo`` and its datasets).
+    """
+
+    def __init__(self, network: nn.Module):
+        super().__init__()
+        self.nn = network
+        self.register_buffer("eps", torch.zeros(1))
+
+    def forward(self, x: torch.Tensor, edge_index: torch.Tensor, edge_attr: torch.Tensor) -> torch.Tensor:
+        messages = (x.index_select(0, edge_index[0]) + edge_attr).relu_()
+        aggregated = torch.zeros_like(x).index_add_(0, edge_index[1], messages)
+        return self.nn(aggregated + (1 + self.eps) * x)
 
 
 def mlp(*sizes: int) -> nn.Sequential:
@@ -93,12 +131,14 @@ class GNNPolicy(nn.Module):
         self.norms = nn.ModuleList()
         for _ in range(config.layers):
             if config.conv == "gine":
-                # edge_dim=None: the edge embedding (width h) is added to messages as it is; a per-layer
+                # no edge projection: the edge embedding (width h) is added to messages as it is; a per-layer
                 # projection of every edge row would cost O(E h^2) per layer, the bulk of the work.
-                conv = GINEConv(mlp(h, h, h))
+                conv = GINELayer(mlp(h, h, h))
             elif config.conv == "gatv2":
+                from torch_geometric.nn import GATv2Conv  # imported on use: 3 s that GINE policies never pay
                 conv = GATv2Conv(h, h // config.heads, heads=config.heads, edge_dim=h)
             elif config.conv == "transformer":
+                from torch_geometric.nn import TransformerConv  # imported on use, as GATv2Conv
                 conv = TransformerConv(h, h // config.heads, heads=config.heads, edge_dim=h)
             else:
                 raise ValueError(f"unknown conv {config.conv!r}: choose gine, gatv2 or transformer")
@@ -202,12 +242,15 @@ def _rounds(batch: StateBatch) -> list[torch.Tensor]:
 
 def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor | None = None,
                      greedy: bool = False, generator: torch.Generator | None = None,
-                     encoded: Encoded | None = None, deadline: float | None = None):
+                     encoded: Encoded | None = None, deadline: float | None = None,
+                     fixed: torch.Tensor | None = None):
     """Decode (greedy or sampled) or score given joint ``actions``: ``(actions, logprob, entropy, value)``.
 
     Actions are SPEC actions per agent (destination node, own node = stay, ``n`` = support);
     log-probabilities and entropies are summed over each team. ``encoded`` reuses an encoding of
-    ``batch`` (e.g. one state's, repeated for several samples). Decoding raises
+    ``batch`` (e.g. one state's, repeated for several samples). When decoding, ``fixed`` holds the
+    option row of every agent whose option is given (-1 where the policy decides): the deciding agents see
+    the given ones as decided teammates, and the sums count only what the policy chose. Decoding raises
     :class:`~gnncoord.solvers.base.BudgetExceeded` between rounds once ``deadline`` (a
     ``time.perf_counter()`` value) has passed: a team of thousands takes hundreds of rounds a step.
     """
@@ -224,9 +267,16 @@ def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor
         agent_entropy = -(logp.exp() * logp).sum(dim=1)
     else:
         chosen = torch.full((num_agents,), -1, dtype=torch.long, device=batch.rank.device)
+        if fixed is not None:
+            chosen = fixed.to(chosen.device).clone()
+        open_ = chosen < 0
         agent_logp = torch.zeros(num_agents, device=batch.rank.device)
         agent_entropy = torch.zeros(num_agents, device=batch.rank.device)
         for who in _rounds(batch):
+            if fixed is not None:
+                who = who & open_
+                if not bool(who.any()):
+                    continue
             if deadline is not None and time.perf_counter() > deadline:
                 raise BudgetExceeded("policy decode: time budget exceeded within a step")
             logits = policy.option_logits(batch, encoded, chosen, who)
@@ -250,6 +300,11 @@ def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor
 def repeat_encoding(encoded: Encoded, times: int) -> Encoded:
     """The encoding of ``concat_batches([batch] * times)`` from that of ``batch``, without re-encoding."""
     return Encoded(encoded.pre.repeat(times, 1), encoded.value.repeat(times))
+
+
+def option_rows(batch: StateBatch, actions: torch.Tensor) -> torch.Tensor:
+    """The option row (candidate index) of each agent's SPEC action."""
+    return batch.slots.gather(1, _slot_of(batch, actions)[:, None]).squeeze(1)
 
 
 def _slot_of(batch: StateBatch, actions: torch.Tensor) -> torch.Tensor:

@@ -83,22 +83,25 @@ class PolicyIncumbent(Incumbent):
         self.paths: AgentPaths | None = None  # the naive plan's, for the LNS
 
     def decode(self, policy: GNNPolicy, instances: list[Instance], *, greedy: bool, deadline: float,
-               generator: torch.Generator | None = None, share: float = 1.0) -> list[PolicyOutcome] | None:
+               generator: torch.Generator | None = None, share: float = 1.0,
+               decisions: str = "all") -> list[PolicyOutcome] | None:
         """:func:`~.decoding.run_policy` within the clock (``deadline``) and the work limit: at most ``share``
-        of the work limit and what is left of it, one unit per joint step of each decoded copy. None when
+        of the work limit and what is left of it, one unit per joint step of each decoded copy (``decisions``:
+        :data:`~.decoding.DECISIONS`). None when
         the work left does not buy one step of every copy, or the time left before ``deadline`` one first step
         (:data:`FIRST_STEP_SECONDS_PER_AGENT`): nothing is decoded."""
         agents = sum(inst.num_agents for inst in instances)
         if time.perf_counter() + FIRST_STEP_SECONDS_PER_AGENT * agents > deadline:
             return None
         if self.work_limit is None:
-            return run_policy(policy, instances, greedy=greedy, generator=generator, deadline=deadline)
+            return run_policy(policy, instances, greedy=greedy, generator=generator, deadline=deadline,
+                              decisions=decisions)
         steps = int(min(self.work_left(), share * self.work_limit) // len(instances))
         steps = min(steps, max(default_max_steps(inst) for inst in instances))
         if steps < 1:
             return None
         outcomes = run_policy(policy, instances, greedy=greedy, generator=generator, deadline=deadline,
-                              max_steps=steps)
+                              max_steps=steps, decisions=decisions)
         self.spend(sum(len(o.plan) for o in outcomes))
         return outcomes
 

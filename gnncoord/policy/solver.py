@@ -20,7 +20,7 @@ from ..solvers.clock import BudgetExceeded
 from ..solvers.tables import CostTables
 from ..threads import single_thread
 from .checkpoint import CheckpointError, load_checkpoint
-from .decoding import PolicyOutcome, run_policy
+from .decoding import DECISIONS, PolicyOutcome, run_policy
 from .network import GNNPolicy
 from .search import (
     BEAM_MAX_WIDTH,
@@ -84,7 +84,7 @@ def solve_gnn(inst: Instance, **options) -> SolveResult:
 def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None = None, device: str = "cpu",
                    time_limit: float | None = None, seed: int = 0, search: str | None = None,
                    beam_max_width: int = BEAM_MAX_WIDTH, work_limit: float | None = None,
-                   **_ignored) -> list[SolveResult]:
+                   decisions: str = "all", **_ignored) -> list[SolveResult]:
     """Every instance's best plan: the naive plan, the greedy decode (completed naively if it stops short of
     the goals) and what ``search`` finds within ``time_limit`` seconds per instance.
 
@@ -103,10 +103,17 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     ``work_limit`` (SPEC section 7) counts :data:`~.search.WORK_UNIT`: every decode and search step draws
     on it as on the clock (the greedy decode at most its :data:`GREEDY_SHARE`), so under a work limit
     alone the answer is a function of the instance, the seed and the limit.
+
+    ``decisions`` (:data:`~.decoding.DECISIONS`): who the greedy decode asks the policy for: every agent
+    (``all``, the default) or only agents at decision points (``points``, :mod:`.decision_points`: complete
+    plans at 1,000+ nodes in seconds, but it loses coordination the policy finds when asked for everyone,
+    docs/decision_points.md); ``stats["decisions"]`` says which.
     """
     search = search or "sample"
     if search not in SEARCHES:
         raise SolverInputError(f"--search: unknown search {search!r}; choose from {', '.join(SEARCHES)}")
+    if decisions not in DECISIONS:
+        raise SolverInputError(f"--decisions: unknown mode {decisions!r}; choose from {', '.join(DECISIONS)}")
     try:
         validate_time_limit(time_limit)
         if work_limit is not None:
@@ -120,18 +127,19 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     load_s = round(time.perf_counter() - loading, 4)
     critic = critic_in_cost_units(policy)
     with single_thread():
-        results = _solve_all(policy, instances, search, time_limit, work_limit, seed, critic, beam_max_width)
+        results = _solve_all(policy, instances, search, time_limit, work_limit, seed, critic, beam_max_width,
+                             decisions)
     for result in results:
         result.stats["load_s"] = load_s
     return results
 
 
 def _solve_all(policy, instances: list[Instance], search: str, time_limit: float | None, work_limit: float | None,
-               seed: int, critic: bool, beam_max_width: int) -> list[SolveResult]:
+               seed: int, critic: bool, beam_max_width: int, decisions: str) -> list[SolveResult]:
     """:func:`solve_gnn_many` with the policy loaded."""
     if time_limit is None and work_limit is None and search in ("sample", "greedy"):
         started = time.perf_counter()
-        greedy = run_policy(policy, instances, greedy=True)
+        greedy = run_policy(policy, instances, greedy=True, decisions=decisions)
         share = (time.perf_counter() - started) / max(len(instances), 1)
         results = []
         for inst, first in zip(instances, greedy):
@@ -139,13 +147,14 @@ def _solve_all(policy, instances: list[Instance], search: str, time_limit: float
             best.offer_naive()
             best.offer_prefix(first.plan, tables, "greedy")
             results.append(best.result_of_policy({"search": search, **_greedy_stats(inst, first, tables),
-                                                  "samples": 0}))
+                                                  "samples": 0, "decisions": decisions}))
         return results
     if time_limit is None:  # a work limit alone runs without a clock
         limit = math.inf if work_limit is not None else DEFAULT_TIME_LIMIT
     else:
         limit = float(time_limit)
-    return [_solve_one(policy, inst, search, limit, work_limit, seed, critic, beam_max_width) for inst in instances]
+    return [_solve_one(policy, inst, search, limit, work_limit, seed, critic, beam_max_width, decisions)
+            for inst in instances]
 
 
 def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
@@ -155,18 +164,19 @@ def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
 
 
 def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: float | None, seed: int, critic: bool,
-               beam_max_width: int) -> SolveResult:
+               beam_max_width: int, decisions: str) -> SolveResult:
     started = time.perf_counter()
     best = PolicyIncumbent(inst, limit, started, work_limit)
     best.offer_naive()
-    stats: dict = {"search": search}
+    stats: dict = {"search": search, "decisions": decisions}
     try:  # on a team of thousands the tables alone may outlast the limit: the naive plan is then the answer
         tables = CostTables(inst, best.clock)
         share = GREEDY_SHARE[search]
         greedy_deadline = started + share * (best.deadline - started) if share and best.timed() else \
             (best.deadline if share else started)
         # a share of 0 (the ablation) decodes no step: the empty prefix's naive completion never beats naive
-        first = (best.decode(policy, [inst], greedy=True, deadline=greedy_deadline, share=share) or [NO_DECODE])[0]
+        first = (best.decode(policy, [inst], greedy=True, deadline=greedy_deadline, share=share,
+                             decisions=decisions) or [NO_DECODE])[0]
         best.offer_prefix(first.plan, tables, "greedy")
         stats.update({**_greedy_stats(inst, first, tables), "greedy_s": round(time.perf_counter() - started, 4)})
         generator = torch.Generator().manual_seed(seed)
@@ -179,7 +189,7 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: fl
         if search in ("beam", "lns") and not first.reached and len(first.plan) < default_max_steps(inst) \
                 and not best.expired() and not best.solved():
             # the search left time and the clock had stopped the greedy decode: it runs again with the rest
-            again = best.decode(policy, [inst], greedy=True, deadline=best.deadline)
+            again = best.decode(policy, [inst], greedy=True, deadline=best.deadline, decisions=decisions)
             if again is not None:
                 best.offer_prefix(again[0].plan, tables, "greedy")
                 stats.update({**_greedy_stats(inst, again[0], tables), "greedy_rerun": True})
