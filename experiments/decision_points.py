@@ -76,7 +76,7 @@ def main() -> None:
     args = parser.parse_args()
     policy = load_policy(args.checkpoint)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    lines = [f"# Decision points: the greedy decode with every agent deciding and with only deciders",
+    lines = ["# Decision points: the greedy decode with every agent deciding and with only deciders",
              "", f"`python experiments/decision_points.py` at commit {commit}, {platform.processor() or 'CPU'}, "
              "one process, one thread.", "",
              "| set | instances | decisions | mean optimality | success | worse than naive | steps | seconds |",
