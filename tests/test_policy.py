@@ -310,3 +310,24 @@ def test_the_policy_does_not_import_torch_geometric():
             "print('torch_geometric' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_kept_edge_embeddings_equal_the_edge_mlp_and_follow_the_weights():
+    """A single large graph decoded without gradients reuses its edge embeddings; they must be the MLP's,
+    for either value of the dynamic column, and a weight update must not see stale ones."""
+    from gnncoord.families import generate_family
+    from gnncoord.policy.network import EDGE_CACHE_MIN_ROWS
+
+    torch.manual_seed(0)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()
+    inst = generate_family("roadmap", 400, 8, seed=0)
+    batch = build_batch([inst], [np.array(inst.starts)])
+    assert batch.edge_attr.shape[0] >= EDGE_CACHE_MIN_ROWS and 0 < float(batch.edge_attr[:, -1].mean()) < 1
+    with torch.no_grad():
+        direct = policy.edge_in(batch.edge_attr)
+        assert torch.allclose(policy.edge_embedding(batch), direct, atol=1e-6)
+        assert torch.allclose(policy.edge_embedding(batch), direct, atol=1e-6)  # from the kept embeddings
+        assert len(policy._edge_cache) == 1
+        policy.edge_in[0].bias.add_(1.0)
+        assert torch.allclose(policy.edge_embedding(batch), policy.edge_in(batch.edge_attr), atol=1e-6)
+    assert not torch.allclose(policy.edge_in(batch.edge_attr), direct)

@@ -19,6 +19,7 @@ deciding one by one, in ``1 + (longest chain)`` cheap rounds over cached encodin
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import asdict, dataclass
 
@@ -30,6 +31,9 @@ from .features import AGENT_DIM, CAND_DIM, DYNAMIC_DIM, EDGE_DIM, MOVE, NODE_DIM
 from .masking import masked_logits
 
 _NO_RANK = 1 << 30
+#: Edge rows from which a single-graph decode keeps its edge embeddings between steps (see
+#: :meth:`GNNPolicy.edge_embedding`); below it the MLP costs less than the key.
+EDGE_CACHE_MIN_ROWS = 2_000
 
 
 #: Message-passing layer types, all taking ``edge_dim``.
@@ -151,10 +155,11 @@ class GNNPolicy(nn.Module):
         self.option_dynamic = nn.Linear(DYNAMIC_DIM, h, bias=False)
         self.option_out = mlp(h, h, 1)
         self.value_head = mlp(h, h, 1)
+        self._edge_cache: dict = {}
 
     def encode(self, batch: StateBatch) -> Encoded:
         h = self.node_in(batch.x)
-        e = self.edge_in(batch.edge_attr)
+        e = self.edge_embedding(batch)
         for conv, norm in zip(self.convs, self.norms):
             h = norm(h + conv(h, batch.edge_index, e))
         context = scatter(h, batch.node_graph, dim=0, dim_size=batch.num_graphs, reduce="mean")
@@ -164,6 +169,23 @@ class GNNPolicy(nn.Module):
         value = scatter(self.value_head(agent).squeeze(1), batch.agent_graph, dim=0, dim_size=batch.num_graphs,
                         reduce="sum")
         return Encoded(pre, value)
+
+    def edge_embedding(self, batch: StateBatch) -> torch.Tensor:
+        """``edge_in`` of every edge row. Only the last column (an agent on a support node) changes during an
+        episode, so when decoding one large graph without gradients both embeddings of every row are kept
+        and the step picks one per row (the edge MLP was about a tenth of a step at 1,000 nodes)."""
+        attr = batch.edge_attr
+        if self.training or torch.is_grad_enabled() or batch.num_graphs != 1 or attr.shape[0] < EDGE_CACHE_MIN_ROWS:
+            return self.edge_in(attr)
+        static = attr[:, :-1].contiguous()
+        key = (hashlib.blake2b(static.cpu().numpy().tobytes(), digest_size=16).digest(), str(static.device),
+               tuple(p._version for p in self.edge_in.parameters()))
+        both = self._edge_cache.get(key)
+        if both is None:
+            zeros, ones = static.new_zeros(len(static), 1), static.new_ones(len(static), 1)
+            both = self.edge_in(torch.cat([torch.cat([static, zeros], 1), torch.cat([static, ones], 1)]))
+            self._edge_cache = {key: both}  # one graph at a time: a decode's steps share it
+        return torch.where(attr[:, -1:] > 0.5, both[len(static):], both[:len(static)])
 
     def option_logits(self, batch: StateBatch, encoded: Encoded, chosen: torch.Tensor, who: torch.Tensor):
         """``(len(who), D)`` logits over the option slots of agents ``who`` given the ``chosen`` options
