@@ -120,14 +120,18 @@ def plain_only(policy, agents: int, nodes: int, count: int, plain_steps: int) ->
             "plain_ms_per_step": plain_ms_per_step(policy, cell_instances(agents, nodes, count), plain_steps)}
 
 
-def training_sps(iterations: int) -> float:
-    """Environment steps per second of PPO on the quick preset's distribution (after one warm-up iteration)."""
+def training_sps(iterations: int, agents: int | None = None, nodes: int | None = None) -> float:
+    """Environment steps per second of PPO on the quick preset's distribution (after one warm-up iteration),
+    or at one team and graph size (then 16 envs x 8 steps an iteration: a large graph steps slowly)."""
     import tempfile
 
     from gnncoord.training.ppo import Args, train
 
     preset = json.loads((ROOT / "configs" / "quick.json").read_text())
     preset.update(imitation_steps=0, dagger_rounds=0, eval_sets=[])
+    if nodes is not None:
+        preset.update(min_nodes=nodes, max_nodes=nodes, min_agents=agents, max_agents=agents, curriculum=[],
+                      num_envs=16, num_steps=8)
 
     def seconds(iters: int) -> tuple[float, int]:
         with tempfile.TemporaryDirectory() as tmp:
@@ -153,12 +157,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only-plain", action="store_true", help="time only the plain greedy steps (no full decodes)")
     parser.add_argument("--sps", action="store_true", help="also time PPO training throughput")
     parser.add_argument("--sps-iterations", type=int, default=4)
+    parser.add_argument("--sps-cells", default="", help="AGENTSxNODES,...: also time PPO at these sizes")
     parser.add_argument("--label", default="", help="name of this code version in the table (e.g. before, after)")
     parser.add_argument("--out", default="", help="write the markdown table here (and JSON beside it)")
     args = parser.parse_args(argv)
     try:
         cells = [tuple(int(x) for x in c.lower().split("x")) for c in args.cells.split(",") if c]
         assert cells and all(len(c) == 2 and c[0] >= 1 and c[1] >= 4 for c in cells)
+        sps_cells = [tuple(int(x) for x in c.lower().split("x")) for c in args.sps_cells.split(",") if c]
+        assert all(len(c) == 2 and c[0] >= 1 and c[1] >= 4 for c in sps_cells)
         assert args.instances >= 1 and args.cap > 0 and args.sps_iterations >= 1
     except (ValueError, AssertionError):
         print("error: --cells is AGENTSxNODES,... (nodes >= 4), --instances >= 1, --cap > 0", file=sys.stderr)
@@ -180,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         print(json.dumps(row), flush=True)
     sps = training_sps(args.sps_iterations) if args.sps else None
+    sized_sps = {f"{a}x{n}": training_sps(args.sps_iterations, a, n) for a, n in sps_cells}
     label = args.label or "this version"
     lines = [f"Greedy decoding with `{Path(args.checkpoint).name}` ({label}), roadmap instances, "
              f"{args.instances} per cell, cap {args.cap:g} s per decode, one torch thread; "
@@ -206,11 +214,15 @@ def main(argv: list[str] | None = None) -> int:
     if sps is not None:
         lines += ["", f"PPO training throughput on the quick preset's distribution: **{sps:,.0f} env steps/s** "
                       f"({args.sps_iterations} iterations of 2,048 steps)."]
+    for cell, rate in sized_sps.items():
+        lines.append(f"PPO training throughput at {cell.replace('x', ' agents x ')} nodes (random graphs, 16 envs x 8 "
+                     f"steps an iteration): **{rate:,.0f} env steps/s** ({args.sps_iterations} iterations).")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:
         atomic_write_text(args.out, text)
-        atomic_write_text(Path(args.out).with_suffix(".json"), json.dumps({"rows": rows, "sps": sps}, indent=2) + "\n")
+        atomic_write_text(Path(args.out).with_suffix(".json"),
+                          json.dumps({"rows": rows, "sps": sps, "sized_sps": sized_sps}, indent=2) + "\n")
     return 0
 
 

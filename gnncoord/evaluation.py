@@ -56,7 +56,7 @@ def worse_than_naive(policy_cost: float | None, naive_cost: float) -> bool:
 
 def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy", samples: int = 1,
                     seed: int = 0, sets: list[str] | None = None, checkpoint=None,
-                    time_limit: float = 1.0, engine=None) -> tuple[dict, list[dict]]:
+                    time_limit: float = 1.0, engine=None, decisions: str = "all") -> tuple[dict, list[dict]]:
     """``(summary, rows)``: SPEC section 6's summary keys plus per-group detail, one row per instance.
 
     ``decode``: ``greedy`` (the policy alone), ``sample`` (best of ``samples``), or ``beam`` / ``lns``:
@@ -64,11 +64,14 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
     (the search starts from the naive plan, so it is never worse than naive by construction), one
     task per instance on ``engine`` (an executor; None: this process) when the policy is on the CPU.
     ``sets`` names the set (file) of every instance; with it, the summary also has ``sets``, one
-    summary per set in order of first appearance."""
+    summary per set in order of first appearance. ``decisions`` (greedy only): who the decode asks the
+    policy for, :data:`~gnncoord.policy.decoding.DECISIONS`."""
     if sets is not None and len(sets) != len(instances):
         raise ValueError(f"sets: {len(sets)} names for {len(instances)} instances")
+    if decisions != "all" and decode != "greedy":
+        raise ValueError(f"decisions={decisions!r} applies to the greedy decode only (got decode={decode!r})")
     if decode == "greedy":
-        outcomes = run_policy(policy, instances)
+        outcomes = run_policy(policy, instances, decisions=decisions)
     elif decode in ("beam", "lns"):
         outcomes = searched(instances, decode, checkpoint, time_limit, seed, str(policy.device), engine)
     else:
@@ -91,6 +94,7 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
         })
     summary = summarise(rows, by_set=sets is not None, decode=decode, samples=samples)
     summary["time_limit_s"] = time_limit if decode in ("beam", "lns") else None
+    summary["decisions"] = decisions
     return summary, rows
 
 

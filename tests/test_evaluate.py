@@ -106,6 +106,9 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, checkpoint, instances):
         (["--checkpoint", checkpoint, "--instances", good, "--decode", "bogus"], "--decode"),
         (["--checkpoint", checkpoint, "--instances", good, "--decode", "lns", "--time-limit", "0"], "--time-limit"),
         (["--checkpoint", checkpoint, "--instances", good, "--samples", "0"], "--samples"),
+        (["--checkpoint", checkpoint, "--instances", good, "--decode", "sample", "--decisions", "points"],
+         "--decisions"),
+        (["--checkpoint", checkpoint, "--instances", good, "--decisions", "some"], "--decisions"),
     ]
     for args, words in cases:
         result = evaluate(*args, "--out", out)
@@ -144,3 +147,12 @@ def test_greedy_decoding_breaks_cycles():
     assert sum(o.reached for o in broken) >= sum(o.reached for o in plain)
     again = run_policy(policy, insts)  # the escape samples are seeded: same plans every time
     assert [o.plan for o in again] == [o.plan for o in broken]
+
+
+def test_the_points_decode_is_evaluated_and_named_in_the_summary(tmp_path, checkpoint, instances):
+    labelled = tmp_path / "set.jsonl"
+    save_instances(labelled, [i.with_meta(optimal_cost=solve(i, "jsg").cost) for i in instances])
+    result = evaluate("--checkpoint", checkpoint, "--instances", labelled, "--json", "--decisions", "points")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["decisions"] == "points" and summary["success_rate"] == 1.0

@@ -179,7 +179,7 @@ class GNNPolicy(nn.Module):
             return self.edge_in(attr)
         static = attr[:, :-1].contiguous()
         key = (hashlib.blake2b(static.cpu().numpy().tobytes(), digest_size=16).digest(), str(static.device),
-               tuple(p._version for p in self.edge_in.parameters()))
+               tuple(p._version for p in self.edge_in.parameters()))  # bumped by every in-place update
         both = self._edge_cache.get(key)
         if both is None:
             zeros, ones = static.new_zeros(len(static), 1), static.new_ones(len(static), 1)
