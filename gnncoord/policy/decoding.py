@@ -86,14 +86,36 @@ def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cy
     return outcomes
 
 
+class _Teams:
+    """A decode's teams: positions, visited joint states, plans so far, horizons, and those still under way."""
+
+    def __init__(self, instances: list[Instance], max_steps: int | None):
+        self.instances = instances
+        self.positions = [np.array(inst.starts, dtype=np.int64) for inst in instances]
+        self.visited = [{p.tobytes()} for p in self.positions]
+        self.plans: list[list[list[int]]] = [[] for _ in instances]
+        self.horizon = [max_steps or default_max_steps(inst) for inst in instances]
+        self.active = [i for i, inst in enumerate(instances) if not np.array_equal(self.positions[i], inst.goals)]
+
+    def advance(self, chosen: dict, following: dict) -> None:
+        """Every active team takes its joint action ``chosen[i]`` to ``following[i]``; teams home or out of
+        steps stop."""
+        still = []
+        for i in self.active:
+            self.plans[i].append(np.asarray(chosen[i]).tolist())
+            self.positions[i] = following[i]
+            self.visited[i].add(following[i].tobytes())
+            if not np.array_equal(following[i], self.instances[i].goals) and len(self.plans[i]) < self.horizon[i]:
+                still.append(i)
+        self.active = still
+
+
 def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadline=None):
-    positions = [np.array(inst.starts, dtype=np.int64) for inst in instances]
-    visited = [{p.tobytes()} for p in positions]
-    plans: list[list[list[int]]] = [[] for _ in instances]
-    horizon = [max_steps or default_max_steps(inst) for inst in instances]
-    active = [i for i, inst in enumerate(instances) if not np.array_equal(positions[i], inst.goals)]
+    teams = _Teams(instances, max_steps)
+    positions, visited = teams.positions, teams.visited
     device = policy.device
-    while active and (deadline is None or time.perf_counter() < deadline):
+    while teams.active and (deadline is None or time.perf_counter() < deadline):
+        active = teams.active
         try:
             batch = build_batch([instances[i] for i in active], [positions[i] for i in active], deadline).to(device)
             actions, _, _, _ = evaluate_actions(policy, batch, greedy=greedy, generator=generator, deadline=deadline)
@@ -115,28 +137,18 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadl
                 for i, act in escapes.items():
                     chosen[i] = act
                     following[i] = joint_step(instances[i], positions[i], act).next_positions
-        still = []
-        for i in active:
-            inst = instances[i]
-            plans[i].append(chosen[i].tolist())
-            positions[i] = following[i]
-            visited[i].add(positions[i].tobytes())
-            if not np.array_equal(positions[i], inst.goals) and len(plans[i]) < horizon[i]:
-                still.append(i)
-        active = still
-    return plans
+        teams.advance(chosen, following)
+    return teams.plans
 
 
 def _decode_points(policy, instances, greedy, max_steps, generator, break_cycles, deadline=None):
     """:func:`_decode` where only agents at decision points ask the policy (``decisions="points"``)."""
-    positions = [np.array(inst.starts, dtype=np.int64) for inst in instances]
-    visited = [{p.tobytes()} for p in positions]
-    plans: list[list[list[int]]] = [[] for _ in instances]
-    horizon = [max_steps or default_max_steps(inst) for inst in instances]
-    active = [i for i, inst in enumerate(instances) if not np.array_equal(positions[i], inst.goals)]
+    teams = _Teams(instances, max_steps)
+    positions = teams.positions
     idle = [np.zeros(inst.num_agents, dtype=np.int64) for inst in instances]  # steps since each agent moved
     device = policy.device
-    while active and (deadline is None or time.perf_counter() < deadline):
+    while teams.active and (deadline is None or time.perf_counter() < deadline):
+        active = teams.active
         try:
             points = {i: decision_points(static_graph(instances[i], deadline), positions[i], idle[i])
                       for i in active}
@@ -155,21 +167,15 @@ def _decode_points(policy, instances, greedy, max_steps, generator, break_cycles
                     offset += instances[i].num_agents
         except BudgetExceeded:
             break
-        still = []
+        following = {}
         for i in active:
-            inst = instances[i]
-            following = joint_step(inst, positions[i], chosen[i]).next_positions
-            if break_cycles and following.tobytes() in visited[i]:
+            following[i] = joint_step(instances[i], positions[i], chosen[i]).next_positions
+            if break_cycles and following[i].tobytes() in teams.visited[i]:
                 chosen[i] = points[i].default  # everyone's default moves each unfinished agent closer to its goal
-                following = joint_step(inst, positions[i], chosen[i]).next_positions
-            plans[i].append(np.asarray(chosen[i]).tolist())
-            idle[i] = np.where(following == positions[i], idle[i] + 1, 0)
-            positions[i] = following
-            visited[i].add(positions[i].tobytes())
-            if not np.array_equal(positions[i], inst.goals) and len(plans[i]) < horizon[i]:
-                still.append(i)
-        active = still
-    return plans
+                following[i] = joint_step(instances[i], positions[i], chosen[i]).next_positions
+            idle[i] = np.where(following[i] == positions[i], idle[i] + 1, 0)
+        teams.advance(chosen, following)
+    return teams.plans
 
 
 def _escapes(policy, instances, positions, visited, looping, generator, deadline=None) -> dict[int, np.ndarray]:
