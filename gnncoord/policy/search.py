@@ -86,10 +86,9 @@ class PolicyIncumbent(Incumbent):
                generator: torch.Generator | None = None, share: float = 1.0,
                decisions: str = "all") -> list[PolicyOutcome] | None:
         """:func:`~.decoding.run_policy` within the clock (``deadline``) and the work limit: at most ``share``
-        of the work limit and what is left of it, one unit per joint step of each decoded copy (``decisions``:
-        :data:`~.decoding.DECISIONS`). None when
+        of the work limit and what is left of it, one unit per joint step of each decoded copy. None when
         the work left does not buy one step of every copy, or the time left before ``deadline`` one first step
-        (:data:`FIRST_STEP_SECONDS_PER_AGENT`): nothing is decoded."""
+        (:data:`FIRST_STEP_SECONDS_PER_AGENT`): nothing is decoded. ``decisions``: :data:`~.decoding.DECISIONS`."""
         agents = sum(inst.num_agents for inst in instances)
         if time.perf_counter() + FIRST_STEP_SECONDS_PER_AGENT * agents > deadline:
             return None
