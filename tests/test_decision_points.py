@@ -87,7 +87,6 @@ def test_the_points_decoder_asks_only_deciders_and_reaches_the_goals():
     for inst, out in zip(instances, outcomes):
         assert out.reached and replay(inst, out.plan).cost == pytest.approx(out.cost)
         sg, positions, idle = static_graph(inst), np.array(inst.starts), np.zeros(inst.num_agents, dtype=int)
-        seen = {positions.tobytes()}
         for action in out.plan:
             points = decision_points(sg, positions, idle)
             action = np.array(action)
@@ -95,7 +94,6 @@ def test_the_points_decoder_asks_only_deciders_and_reaches_the_goals():
             assert np.array_equal(action[~points.deciding], points.default[~points.deciding])
             idle = np.where(after == positions, idle + 1, 0)
             positions = after
-            seen.add(positions.tobytes())
 
 
 def test_an_unknown_decisions_mode_is_refused():

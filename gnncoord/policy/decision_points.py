@@ -1,7 +1,7 @@
 """Which agents have a decision to make at a joint step; the others walk on along their shortest paths.
 
 In a large team most agents, at most steps, have nothing to decide: their next edge is not risky and
-nobody nearby needs them. The rule (``decode="points"`` of :func:`gnncoord.policy.decoding.run_policy`):
+nobody nearby needs them. The rule (``decisions="points"`` of :func:`gnncoord.policy.decoding.run_policy`):
 
 - Every agent has a *default*: an unfinished agent takes the next edge of a nominal shortest path to its
   goal (the goal's shortest-path tree, so ties fall one fixed way); an agent at its goal stays.

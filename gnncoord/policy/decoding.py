@@ -72,11 +72,11 @@ def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cy
     for i, inst in enumerate(instances):
         by_size.setdefault((inst.num_nodes, inst.num_agents), []).append(i)
     outcomes: list[PolicyOutcome | None] = [None] * len(instances)
+    decode = _decode if decisions == "all" else _decode_points
     for members in by_size.values():
         for lo in range(0, len(members), chunk):
             part = members[lo: lo + chunk]
             started = time.perf_counter()
-            decode = _decode if decisions == "all" else _decode_points
             plans = decode(policy, [instances[i] for i in part], greedy, max_steps, generator, break_cycles,
                            deadline)
             per_instance = (time.perf_counter() - started) / len(part)
@@ -84,6 +84,12 @@ def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cy
                 rep = replay(instances[i], plan)
                 outcomes[i] = PolicyOutcome(plan, rep.cost if rep.reached else None, rep.reached, per_instance)
     return outcomes
+
+
+def _per_team(actions: np.ndarray, instances: list[Instance], members: list[int]) -> dict[int, np.ndarray]:
+    """A batch's agent-by-agent actions cut into the joint action of each team of ``members`` (in batch order)."""
+    bounds = np.cumsum([0] + [instances[i].num_agents for i in members])
+    return {i: actions[lo:hi] for i, lo, hi in zip(members, bounds[:-1], bounds[1:])}
 
 
 class _Teams:
@@ -121,11 +127,7 @@ def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadl
             actions, _, _, _ = evaluate_actions(policy, batch, greedy=greedy, generator=generator, deadline=deadline)
         except BudgetExceeded:
             break
-        actions = actions.cpu().numpy()
-        chosen, offset = {}, 0
-        for i in active:
-            chosen[i] = actions[offset: offset + instances[i].num_agents]
-            offset += instances[i].num_agents
+        chosen = _per_team(actions.cpu().numpy(), instances, active)
         following = {i: joint_step(instances[i], positions[i], chosen[i]).next_positions for i in active}
         if break_cycles:
             looping = [i for i in active if following[i].tobytes() in visited[i]]
@@ -161,10 +163,7 @@ def _decode_points(policy, instances, greedy, max_steps, generator, break_cycles
                 fixed = torch.where(deciding, -1, option_rows(batch, defaults))
                 actions, _, _, _ = evaluate_actions(policy, batch.to(device), greedy=greedy, generator=generator,
                                                     deadline=deadline, fixed=fixed)
-                actions, offset = actions.cpu().numpy(), 0
-                for i in asking:
-                    chosen[i] = actions[offset: offset + instances[i].num_agents]
-                    offset += instances[i].num_agents
+                chosen.update(_per_team(actions.cpu().numpy(), instances, asking))
         except BudgetExceeded:
             break
         following = {}
