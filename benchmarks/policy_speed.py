@@ -11,7 +11,9 @@ strongest classical method of the hard regime at that budget) on the same instan
 size of the first step's feature batch (the memory the policy's inputs take).
 
 ``--sps`` also times PPO (no imitation, no evaluation) on the ``quick`` preset's distribution:
-environment steps per second over ``--sps-iterations`` iterations after one warm-up iteration.
+environment steps per second over ``--sps-iterations`` iterations after one warm-up iteration, with each
+``--sps-workers`` count of rollout worker processes (``Args.rollout_workers``), in one run, so the speed-up
+per added worker is measured against one worker on the same machine at the same time.
 
     python benchmarks/policy_speed.py --checkpoint models/default --out docs/results/policy_speed.md
 """
@@ -120,30 +122,41 @@ def plain_only(policy, agents: int, nodes: int, count: int, plain_steps: int) ->
             "plain_ms_per_step": plain_ms_per_step(policy, cell_instances(agents, nodes, count), plain_steps)}
 
 
-def training_sps(iterations: int, agents: int | None = None, nodes: int | None = None) -> float:
+def training_sps(iterations: int, agents: int | None = None, nodes: int | None = None, workers: int = 1) -> float:
     """Environment steps per second of PPO on the quick preset's distribution (after one warm-up iteration),
-    or at one team and graph size (then 16 envs x 8 steps an iteration: a large graph steps slowly)."""
+    or at one team and graph size (then 16 envs x 8 steps an iteration: a large graph steps slowly), with
+    ``workers`` rollout processes."""
     import tempfile
 
     from gnncoord.training.ppo import Args, train
 
     preset = json.loads((ROOT / "configs" / "quick.json").read_text())
-    preset.update(imitation_steps=0, dagger_rounds=0, eval_sets=[])
+    preset.update(imitation_steps=0, dagger_rounds=0, eval_sets=[], rollout_workers=workers)
     if nodes is not None:
         preset.update(min_nodes=nodes, max_nodes=nodes, min_agents=agents, max_agents=agents, curriculum=[],
                       num_envs=16, num_steps=8)
 
     def seconds(iters: int) -> tuple[float, int]:
+        """The run's own training seconds (its iterations, not its start-up: imports, worker processes)."""
+        from gnncoord.policy.checkpoint import load_checkpoint
+
         with tempfile.TemporaryDirectory() as tmp:
             args = Args(**{**preset, "run_dir": tmp})
             args.total_timesteps = args.batch_size * iters
-            started = time.perf_counter()
             train(args)
-            return time.perf_counter() - started, args.total_timesteps
+            _, state = load_checkpoint(Path(tmp) / "last.pt")
+            return float(state["train_seconds"]), args.total_timesteps
 
     seconds(1)  # warm-up: imports, first allocations
     elapsed, steps = seconds(iterations)
     return steps / elapsed
+
+
+def throughput(rates: dict[int, float]) -> str:
+    """``rates`` (workers -> env steps/s) as text, each count's speed-up over the first."""
+    base = next(iter(rates.values()))
+    return "; ".join(f"**{rate:,.0f} env steps/s** with {w} rollout worker{'s' if w > 1 else ''}"
+                     + (f" ({rate / base:.2f} x)" if rate is not base else "") for w, rate in rates.items())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -158,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sps", action="store_true", help="also time PPO training throughput")
     parser.add_argument("--sps-iterations", type=int, default=4)
     parser.add_argument("--sps-cells", default="", help="AGENTSxNODES,...: also time PPO at these sizes")
+    parser.add_argument("--sps-workers", default="1", help="N,...: rollout worker counts to time PPO with (e.g. 1,2)")
     parser.add_argument("--label", default="", help="name of this code version in the table (e.g. before, after)")
     parser.add_argument("--out", default="", help="write the markdown table here (and JSON beside it)")
     args = parser.parse_args(argv)
@@ -167,8 +181,11 @@ def main(argv: list[str] | None = None) -> int:
         sps_cells = [tuple(int(x) for x in c.lower().split("x")) for c in args.sps_cells.split(",") if c]
         assert all(len(c) == 2 and c[0] >= 1 and c[1] >= 4 for c in sps_cells)
         assert args.instances >= 1 and args.cap > 0 and args.sps_iterations >= 1
+        worker_counts = [int(w) for w in args.sps_workers.split(",") if w]
+        assert worker_counts and all(w >= 1 for w in worker_counts)
     except (ValueError, AssertionError):
-        print("error: --cells is AGENTSxNODES,... (nodes >= 4), --instances >= 1, --cap > 0", file=sys.stderr)
+        print("error: --cells is AGENTSxNODES,... (nodes >= 4), --instances >= 1, --cap > 0, --sps-workers N,... "
+              "(each >= 1)", file=sys.stderr)
         return 2
     from gnncoord.policy.checkpoint import CheckpointError, load_checkpoint
 
@@ -186,8 +203,9 @@ def main(argv: list[str] | None = None) -> int:
             row = cell_rows(policy, agents, nodes, args.instances, args.cap, args.plain_steps)
         rows.append(row)
         print(json.dumps(row), flush=True)
-    sps = training_sps(args.sps_iterations) if args.sps else None
-    sized_sps = {f"{a}x{n}": training_sps(args.sps_iterations, a, n) for a, n in sps_cells}
+    sps = {w: training_sps(args.sps_iterations, workers=w) for w in worker_counts} if args.sps else None
+    sized_sps = {f"{a}x{n}": {w: training_sps(args.sps_iterations, a, n, workers=w) for w in worker_counts}
+                 for a, n in sps_cells}
     label = args.label or "this version"
     lines = [f"Greedy decoding with `{Path(args.checkpoint).name}` ({label}), roadmap instances, "
              f"{args.instances} per cell, cap {args.cap:g} s per decode, one torch thread; "
@@ -212,11 +230,11 @@ def main(argv: list[str] | None = None) -> int:
                      f"{r['reached']:.0%} | {gap_text} | {r['naive_gap']:.3f} | {r['rival_gap']:.3f} | "
                      f"{r['batch_mb']:.2f} |")
     if sps is not None:
-        lines += ["", f"PPO training throughput on the quick preset's distribution: **{sps:,.0f} env steps/s** "
-                      f"({args.sps_iterations} iterations of 2,048 steps)."]
-    for cell, rate in sized_sps.items():
+        lines += ["", f"PPO training throughput on the quick preset's distribution ({args.sps_iterations} iterations "
+                      f"of 2,048 steps): {throughput(sps)}."]
+    for cell, rates in sized_sps.items():
         lines.append(f"PPO training throughput at {cell.replace('x', ' agents x ')} nodes (random graphs, 16 envs x 8 "
-                     f"steps an iteration): **{rate:,.0f} env steps/s** ({args.sps_iterations} iterations).")
+                     f"steps an iteration, {args.sps_iterations} iterations): {throughput(rates)}.")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:

@@ -26,7 +26,8 @@ from .methods import WORK_UNITS, BudgetExceeded, SolverInputError, solve
 from .stats import Interval, bootstrap_mean, paired_ratio, primal_integral, win_tie_loss
 
 #: Benchmark method -> (``solve`` method, options): the classical solvers and the learned policy's searches
-#: (``gnn`` = its greedy decode alone; ``gnn-points`` = the same asking only agents at decision points;
+#: (``gnn`` = its greedy decode alone; ``gnn-points`` = the same asking only agents at decision points; ``gnn-alns`` =
+#: the adaptive LNS with the policy's plan as a start and its decodes as a repair arm, decisions at points;
 #: ``lns-without-policy`` = gnn-lns's code with the policy switched off, the ablation that says what the policy adds).
 BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "naive": ("naive", {}), "astar": ("astar", {}), "focal": ("focal", {}), "subteam": ("subteam", {}),
@@ -34,6 +35,7 @@ BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "gnn": ("gnn", {"search": "greedy"}), "gnn-points": ("gnn", {"search": "greedy", "decisions": "points"}),
     "gnn-sample": ("gnn", {"search": "sample"}),
     "gnn-beam": ("gnn", {"search": "beam"}), "gnn-lns": ("gnn", {"search": "lns"}),
+    "gnn-alns": ("gnn", {"search": "alns", "decisions": "points"}),
     "lns-without-policy": ("gnn", {"search": "lns-without-policy"}),
 }
 #: Row fields that measure time (or the machine): everything else repeats exactly under a work budget.

@@ -438,9 +438,10 @@ def build_parser() -> Parser:
     s.add_argument("--checkpoint", default=None,
                    help="--method gnn: a checkpoint file or folder (default: models/default)")
     s.add_argument("--device", default=None, help="--method gnn: torch device, cpu (default), cuda[:N] or auto")
-    s.add_argument("--search", choices=("sample", "beam", "lns"), default=None,
+    s.add_argument("--search", choices=("sample", "beam", "lns", "alns"), default=None,
                    help="--method gnn: what runs after the greedy decode until --time-limit: sampled decodes (default), "
-                        "critic-scored beam search, or policy-guided sub-team LNS (beam and lns: 10 s without a limit)")
+                        "critic-scored beam search, policy-guided sub-team LNS, or the adaptive LNS with the policy's "
+                        "decodes as a repair arm (beam, lns and alns: 10 s without a limit)")
     s.add_argument("--decisions", choices=("all", "points"), default=None,
                    help="--method gnn: who the greedy decode asks the policy for: every agent (all, default) or only "
                         "agents at decision points (points: a risky edge ahead, or a support node near one; the others "

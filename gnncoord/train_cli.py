@@ -95,7 +95,7 @@ def resolve_args(ns: argparse.Namespace):
     try:
         # imported on use: torch loads only on learned paths
         from .envs import InstanceSampler
-        from .training.ppo import generator_options
+        from .training.rollout import generator_options
 
         InstanceSampler(**generator_options(args))
     except (TypeError, ValueError) as exc:

@@ -211,3 +211,24 @@ def test_every_step_count_is_a_real_loop_step():
     assert starts + result.stats["alns_steps"] == result.stats["work_used"] <= 120
     assert list(itertools.accumulate(c for _, c in result.stats["trace"]))  # a trace of improvements
     assert all(b < a for (_, a), (_, b) in zip(result.stats["trace"], result.stats["trace"][1:]))
+
+
+def test_a_plugged_group_planner_is_one_more_bandit_arm_and_a_useless_one_costs_nothing():
+    from gnncoord.solvers.alns import AdaptiveLNS
+    from gnncoord.solvers.anytime import Incumbent
+
+    inst = generate_family("roadmap", 60, 8, seed=2)
+    calls = []
+
+    def planner(agents):
+        calls.append(agents)
+        return None  # a repair arm that never has a plan: the members still respond to the others
+
+    incumbent = Incumbent(inst, "alns", math.inf, 0.0, work_limit=120)
+    paths = incumbent.offer_naive()
+    stats = AdaptiveLNS(inst, incumbent, paths, 0, group_planners={"never": planner}).run()
+    arms = stats["bandit"]["repair"]
+    assert set(arms) == {*REPAIRS, "never"} and arms["never"]["tries"] == len(calls) > 0
+    assert all(len(c) > 1 and list(c) == sorted(c) for c in calls)
+    assert incumbent.cost <= solve(inst, "naive").cost + 1e-9
+    assert replay(inst, incumbent.plan).cost == pytest.approx(incumbent.cost)

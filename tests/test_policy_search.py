@@ -76,7 +76,8 @@ CASES = [SPARSE[6], SPARSE[17], hard_small()]
 
 
 # sampling is the unchanged baseline: one instance is enough
-@pytest.mark.parametrize(("search", "index"), [("sample", 0), *((s, i) for s in ("beam", "lns") for i in range(3))])
+@pytest.mark.parametrize(("search", "index"), [("sample", 0), *((s, i) for s in ("beam", "lns") for i in range(3)),
+                                               ("alns", 1), ("alns", 2)])
 def test_every_search_returns_a_replayed_plan_no_worse_than_naive_or_greedy(search, index):
     inst = CASES[index]
     result = solve(inst, "gnn", search=search, time_limit=2.0 if search != "sample" else 1.0, seed=0)
@@ -90,6 +91,19 @@ def test_every_search_returns_a_replayed_plan_no_worse_than_naive_or_greedy(sear
     if search != "sample":  # no worse than the greedy decode run alone, completed naively
         greedy = solve(inst, "gnn")
         assert result.cost <= greedy.stats["greedy_completed_cost"] + 1e-9
+
+
+def test_the_policy_is_a_repair_arm_of_the_adaptive_lns_and_a_work_limit_repeats_the_run():
+    inst = generate_family("roadmap", 60, 10, seed=3)
+    runs = [solve(inst, "gnn", search="alns", decisions="points", work_limit=300, seed=2) for _ in range(2)]
+    first = runs[0]
+    assert first.plan == runs[1].plan and first.stats["bandit"] == runs[1].stats["bandit"]
+    rep = replay(inst, first.plan)
+    assert rep.reached and rep.cost == pytest.approx(first.cost) and first.cost <= solve(inst, "naive").cost + 1e-9
+    arm = first.stats["bandit"]["repair"]["policy"]
+    assert arm["tries"] == first.stats["alns_policy_decodes"] > 0
+    assert first.stats["alns_policy_plans"] <= arm["tries"] and first.stats["work_used"] <= 300
+    assert first.stats["alns_start_source"]  # which plan the search started from
 
 
 def test_beam_search_is_deterministic_with_a_seed():

@@ -11,6 +11,7 @@ import torch
 from ..disjoint_sets import DisjointSets
 from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
+from ..solvers.alns import JOINT_BUDGET_S, SETUP_SECONDS_PER_ENTRY, AdaptiveLNS, plan_entries, start_with_subteam
 from ..solvers.anytime import Incumbent
 from ..solvers.base import PROOF_TOLERANCE, SolveResult, finish, walk_plan
 from ..solvers.clock import BudgetExceeded
@@ -27,7 +28,7 @@ WORK_UNIT = "policy decode steps and LNS steps"
 #: ``--search`` values of ``solve --method gnn``; ``greedy`` (one time-boxed greedy decode) and
 #: ``lns-without-policy`` (the same LNS with no greedy seed, no policy proposals or re-plans: the ablation
 #: that measures what the policy adds) serve experiments.
-SEARCHES = ("sample", "beam", "lns", "greedy", "lns-without-policy")
+SEARCHES = ("sample", "beam", "lns", "alns", "greedy", "lns-without-policy")
 #: Sampled decodes per round of ``sample`` (one batch of copies of the instance).
 SAMPLES_PER_ROUND = 8
 #: Seconds per decoded agent of a decode's first step (the static graph encoded, one forward pass): 25-47 us at
@@ -45,6 +46,9 @@ LNS_POLICY_TRIES = 0.2
 LNS_AFFINITY_WEIGHT = 1.0
 #: LNS: a policy re-plan of a sub-team may take this share of the time limit (at least an A* group's share).
 LNS_POLICY_SHARE = 0.05
+#: ALNS: a policy repair's decode of the neighbourhood may take this share of the time limit (at least the
+#: ``joint`` repair's group search budget).
+ALNS_POLICY_SHARE = 0.02
 
 
 def _tol(x: float) -> float:
@@ -422,3 +426,60 @@ def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables:
     counts = replanner.counts if replanner else {"lns_astar": work.solves, "lns_policy": 0, "lns_policy_kept": 0}
     return {**{(k if k.startswith("lns_") else f"lns_{k}"): v for k, v in stats.items()}, **counts,
             "lns_interactions": interactions_seen}
+
+
+# ---------------------------------------------------------------------- the policy inside the adaptive LNS
+class PolicyRepair:
+    """The ``policy`` repair arm of :class:`~gnncoord.solvers.alns.AdaptiveLNS`: the policy decodes the
+    neighbourhood alone (greedy the first time a group is drawn, sampled after), completed naively; the
+    search lays it over the others and lets each member respond, as for its ``joint`` arm."""
+
+    def __init__(self, policy: GNNPolicy, best: PolicyIncumbent, generator: torch.Generator, decisions: str):
+        self.policy, self.best, self.generator, self.decisions = policy, best, generator, decisions
+        self.seen: set[tuple[int, ...]] = set()
+        self.search: AdaptiveLNS | None = None
+        self.decodes = self.plans = 0
+
+    def __call__(self, agents: tuple[int, ...]) -> Group | None:
+        best = self.best
+        sub = self.search.groups.sub_instance(agents)
+        share = max(JOINT_BUDGET_S, ALNS_POLICY_SHARE * best.time_limit) if best.timed() else math.inf
+        deadline = min(best.deadline, time.perf_counter() + share)
+        greedy = agents not in self.seen
+        self.seen.add(agents)
+        self.decodes += 1
+        outcomes = best.decode(self.policy, [sub], greedy=greedy, deadline=deadline, share=ALNS_POLICY_SHARE,
+                               generator=None if greedy else self.generator, decisions=self.decisions)
+        if not outcomes:
+            return None
+        tables = CostTables(sub)
+        cost, reached = completed_cost(sub, outcomes[0].plan, tables)
+        self.plans += 1
+        return Group(agents, cost, outcomes[0].plan if reached else complete_naively(sub, outcomes[0].plan, tables))
+
+
+def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, seed: int = 0,
+                generator: torch.Generator | None = None, decisions: str = "all") -> dict:
+    """``alns`` with the policy in it, after the greedy decode: the same ``subteam`` start
+    (:func:`~gnncoord.solvers.alns.start_with_subteam`), then the adaptive search from the cheaper of the
+    start's plan and the incumbent's (the greedy plan where it won), with the policy's decode of a
+    neighbourhood (:class:`PolicyRepair`) as one more repair arm. The bandit weighs that arm by the savings
+    it brings per second like every other, so the policy is trusted as far as it pays; without its greedy
+    plan and its arm this is ``alns`` itself."""
+    if inst.num_agents < 2 or best.expired() or best.solved():
+        return {}
+    stats: dict = {}
+    before = best.cost
+    stats["alns_start"], start_plan = start_with_subteam(inst, best, best.paths, seed)
+    if best.cost < before - _tol(before) and best.source == "subteam":
+        plan = start_plan  # the start's groups side by side (shorter than its composition)
+    else:
+        plan = None  # the incumbent: the greedy plan, or the naive one
+    stats["alns_start_source"] = best.source
+    if best.expired() or best.remaining() <= SETUP_SECONDS_PER_ENTRY * plan_entries(plan or best.plan, inst):
+        return stats
+    repair = PolicyRepair(policy, best, generator or torch.Generator().manual_seed(seed), decisions)
+    repair.search = search = AdaptiveLNS(inst, best, best.paths, seed, plan, group_planners={"policy": repair})
+    stats.update(search.run())
+    stats.update({"alns_policy_decodes": repair.decodes, "alns_policy_plans": repair.plans})
+    return stats

@@ -1,6 +1,6 @@
 """The trained GNN policy as an anytime solver (``solve --method gnn``): naive and greedy first, then a search.
 
-The searches (``--search``: ``sample``, ``beam``, ``lns``) live in :mod:`gnncoord.policy.search`.
+The searches (``--search``: ``sample``, ``beam``, ``lns``, ``alns``) live in :mod:`gnncoord.policy.search`.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from .search import (
     SEARCHES,
     WORK_UNIT,  # noqa: F401  (re-exported: the unit of the work limit)
     PolicyIncumbent,
+    alns_search,
     beam_search,
     completed_cost,
     lns_search,
@@ -40,7 +41,7 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "models" / "default"
 #: run to the end; beam and LNS keep time back. On data/hard the team's greedy decode rarely finishes in
 #: time and LNS's exact sub-team solves matter more (1 s on 100x16 and 200x32: mean gap 1.141 with 0.1,
 #: 1.167 with 0.3).
-GREEDY_SHARE = {"greedy": 1.0, "sample": 1.0, "beam": 0.5, "lns": 0.1, "lns-without-policy": 0.0}
+GREEDY_SHARE = {"greedy": 1.0, "sample": 1.0, "beam": 0.5, "lns": 0.1, "alns": 0.0, "lns-without-policy": 0.0}
 
 _LOADED: dict[tuple[str, str], GNNPolicy] = {}
 #: The outcome of a decode the budget left no step for: the empty plan (its naive completion is the naive plan).
@@ -89,7 +90,8 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     the goals) and what ``search`` finds within ``time_limit`` seconds per instance.
 
     ``search``: ``sample`` (default; sampled decodes), ``beam`` (critic-scored beam search), ``lns``
-    (policy-guided sub-team LNS), or ``greedy`` (the greedy decode alone, stopped at ``time_limit``);
+    (policy-guided sub-team LNS), ``alns`` (the adaptive LNS with the policy's decodes as a repair arm), or
+    ``greedy`` (the greedy decode alone, stopped at ``time_limit``);
     see :mod:`gnncoord.policy.search`. The greedy decode first gets :data:`GREEDY_SHARE` of the time.
     Time a search leaves (beam past its widest round, LNS out of proposals) goes to the greedy decode
     again if the clock had stopped it, then (LNS) to sampling; beam ends there, so a seed gives one
@@ -122,7 +124,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
         raise SolverInputError(str(exc)) from None
     loading = time.perf_counter()
     policy = load_policy(checkpoint, device)  # outside the time limit (SPEC section 7), reported as ``load_s``
-    if search.startswith("lns"):
+    if search.startswith("lns") or search == "alns":
         import networkx  # noqa: F401  (the LNS's matching library, imported outside the limit as subteam does)
     load_s = round(time.perf_counter() - loading, 4)
     critic = critic_in_cost_units(policy)
@@ -186,6 +188,8 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: fl
         elif search in ("lns", "lns-without-policy"):
             stats.update(lns_search(policy, inst, best, tables, seed=seed, policy_plans=[first.plan],
                                     generator=generator, use_policy=search == "lns"))
+        elif search == "alns":
+            stats.update(alns_search(policy, inst, best, seed=seed, generator=generator, decisions=decisions))
         if search in ("beam", "lns") and not first.reached and len(first.plan) < default_max_steps(inst) \
                 and not best.expired() and not best.solved():
             # the search left time and the clock had stopped the greedy decode: it runs again with the rest

@@ -59,7 +59,7 @@ START_WORK_PER_AGENT = 10
 SIZES = (1, 2, 4, 8, 16)
 #: Destroy heuristics, by name (module docstring).
 DESTROYS = ("random", "interact", "region", "goal", "excess")
-#: Repairs: everyone re-inserted by best response, or a joint group plan first.
+#: Repairs: everyone re-inserted by best response, or a joint group plan first (more with ``group_planners``).
 REPAIRS = ("prioritized", "joint")
 #: How far an arm's weight moves towards its last reward.
 REACTION = 0.2
@@ -108,7 +108,8 @@ class AdaptiveWeights:
 class AdaptiveLNS:
     """The search over one :class:`Timeline`, from the incumbent's plan (module docstring)."""
 
-    def __init__(self, inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int, start_plan=None):
+    def __init__(self, inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int, start_plan=None,
+                 group_planners=None):
         self.inst = inst
         self.incumbent = incumbent
         self.rng = np.random.default_rng([seed, 1])
@@ -122,7 +123,9 @@ class AdaptiveLNS:
         N = inst.num_agents
         self.destroys = AdaptiveWeights(DESTROYS)
         self.sizes = AdaptiveWeights([m for m in SIZES if m <= N] or [1])
-        self.repairs = AdaptiveWeights(REPAIRS)
+        #: repair name -> agents -> a joint plan of the group (:class:`~gnncoord.solvers.lns.Group`) or None
+        self.group_planners = {"joint": lambda agents: self.groups.solve(agents, math.inf), **(group_planners or {})}
+        self.repairs = AdaptiveWeights(("prioritized", *self.group_planners))
         self.adopt(start_plan)
         self.steps = self.kept = self.stopped_in_repair = 0
 
@@ -203,8 +206,8 @@ class AdaptiveLNS:
         for k in agents:
             timeline.remove(k)
         order = [agents[i] for i in self.rng.permutation(len(agents))]
-        if how == "joint":
-            group = self.groups.solve(tuple(sorted(agents)), math.inf)
+        if how != "prioritized":
+            group = self.group_planners[how](tuple(sorted(agents)))
             if group is not None:
                 self.lay_over(group)
         for k in order:

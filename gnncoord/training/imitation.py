@@ -1,4 +1,4 @@
-"""Imitation warm start from the exact solver: behaviour cloning on astar plans, then DAgger rounds.
+"""Imitation warm start from a teacher (astar, or an anytime search): behaviour cloning on its plans, then DAgger.
 
 Behaviour cloning fits the policy's masked logits to astar's joint actions along optimal plans and the
 value head to the return those plans earn under the training signal (the cost signal of
@@ -6,6 +6,10 @@ value head to the return those plans earn under the training signal (the cost si
 roll the policy out on fresh training EGs, label every state it visits with astar's first action from
 that joint state (the instance with ``starts`` replaced by the current positions), and refit on the
 growing data set: the policy learns to recover from its own mistakes, which cloning alone never shows.
+
+Past astar's reach the teacher is an anytime method, the strongest being ``alns`` (expert iteration
+with the strongest classical search); under a teacher work limit it runs without a clock, so its labels,
+and the run, repeat exactly.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..dynamics import joint_step
+from ..dynamics import joint_step, replay
 from ..instance import Instance
 from ..policy.features import build_batch
 from ..policy.network import GNNPolicy, evaluate_actions
@@ -35,26 +39,37 @@ class Sample:
     value: float  # discounted return of the expert from this state
 
 
-#: Teachers: exact where it is fast, then issue 8's anytime methods (their best plan in the time limit).
-TEACHERS = ("astar", "focal", "subteam")
+#: Teachers: exact where it is fast, then the anytime methods (their best plan in the time or work limit).
+TEACHERS = ("astar", "focal", "subteam", "alns")
+#: Teachers whose plans lose their free waits before they are imitated (:func:`eager_plan`); astar's labels,
+#: those of the shipped recipe, are left as they were.
+EAGER_TEACHERS = ("focal", "subteam", "alns")
 
 
 def expert_plan(inst: Instance, positions: np.ndarray, teacher: str = "astar",
-                time_limit: float = 30.0) -> list[list[int]]:
-    """The teacher's plan from ``positions``; ``astar`` is exact (it fails past ``time_limit``)."""
+                time_limit: float = 30.0, work_limit: float | None = None) -> list[list[int]]:
+    """The teacher's plan from ``positions``; ``astar`` is exact (it fails past ``time_limit``). With
+    ``work_limit`` the teacher runs on that work budget alone (SPEC section 7): no clock, repeatable."""
 
     start = dataclasses.replace(inst, starts=tuple(int(p) for p in positions), meta={})
+    if work_limit is not None:
+        return solve(start, teacher, work_limit=work_limit, seed=0).plan
     return solve(start, teacher, time_limit=time_limit).plan
 
 
 def plan_samples(inst: Instance, positions: np.ndarray, plan: list[list[int]], reward: Signal,
-                 first_only: bool = False) -> list[Sample]:
-    """Samples along ``plan`` from ``positions``, with returns-to-go under ``reward``."""
+                 first_only: bool = False, eager: bool = False) -> list[Sample]:
+    """Samples along ``plan`` from ``positions``, with returns-to-go under ``reward`` (free waits dropped
+    first with ``eager``: :func:`eager_plan`)."""
     if not plan:  # already home: no decision to learn
         return []
     pos = np.asarray(positions)
     states, rewards, costs = [], [], []
     plan = canonical_plan(inst, pos, plan)
+    if eager:
+        plan = eager_plan(dataclasses.replace(inst, starts=tuple(int(p) for p in pos), meta={}), plan)
+        if not plan:
+            return []
     for actions in plan:
         out = joint_step(inst, pos, np.asarray(actions))
         at_goal = bool(np.array_equal(out.next_positions, inst.goals))
@@ -98,19 +113,54 @@ def canonical_plan(inst: Instance, positions: np.ndarray, plan: list[list[int]])
     return out
 
 
+def eager_plan(inst: Instance, plan: list[list[int]]) -> list[list[int]]:
+    """The same plan with every wait pushed as late as the cost allows: a wait swaps places with the agent's
+    next action wherever the replayed team cost does not rise, so it ends just before a crossing that needs
+    it (a supporter still on its way) or after the agent's arrival, where it is no wait at all; steps in which
+    nobody moves or supports are dropped. ``inst``'s starts are the plan's start.
+
+    Waiting is free, so an anytime teacher's plans are full of arbitrary waits (43-60% of ``alns``'s
+    off-goal labels at 150 nodes): imitated as they stand, they teach the policy to stay put where nothing
+    is gained, while a wait beside a risky edge, for a supporter in sight, is a decision it can learn."""
+    if not plan:
+        return plan
+    steps = np.asarray(plan, dtype=np.int64)
+    goals = np.asarray(inst.goals)
+    rep = replay(inst, steps)
+    cost, positions = rep.cost, rep.positions
+    tolerance = 1e-9 * max(1.0, abs(cost))
+    for k in range(inst.num_agents):
+        for start in range(len(steps) - 2, -1, -1):  # the last waits first: earlier ones then bubble up to them
+            t = start
+            while t + 1 < len(steps):
+                here = positions[t, k]
+                if steps[t, k] != here or here == goals[k] or steps[t + 1, k] == positions[t + 1, k]:
+                    break  # not a wait, or the next action is a wait too
+                trial = steps.copy()
+                trial[t, k], trial[t + 1, k] = steps[t + 1, k], positions[t + 2, k]
+                out = replay(inst, trial, strict=False)
+                if out.invalid or not out.reached or out.cost > cost + tolerance:
+                    break
+                steps, positions = trial, out.positions
+                t += 1
+    idle = (steps == positions[:-1]).all(axis=1)  # nobody moves or supports: a step that changes nothing
+    return steps[~idle].tolist()
+
+
 def expert_samples(instances: list[Instance], reward: Signal, teacher: str = "astar",
-                   time_limit: float = 30.0) -> list[Sample]:
+                   time_limit: float = 30.0, work_limit: float | None = None) -> list[Sample]:
     samples = []
     for inst in instances:
         start = np.asarray(inst.starts)
-        samples += plan_samples(inst, start, expert_plan(inst, start, teacher, time_limit), reward)
+        samples += plan_samples(inst, start, expert_plan(inst, start, teacher, time_limit, work_limit), reward,
+                                eager=teacher in EAGER_TEACHERS)
     return samples
 
 
 @torch.no_grad()
 def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: Signal,
                    generator: torch.Generator, max_steps_per_node: int = 3, teacher: str = "astar",
-                   time_limit: float = 30.0) -> list[Sample]:
+                   time_limit: float = 30.0, work_limit: float | None = None) -> list[Sample]:
     """States the (sampling) policy visits, each labelled with astar's first action from there."""
     policy.eval()
     positions = [np.asarray(i.starts) for i in instances]
@@ -127,8 +177,9 @@ def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: Signal,
             inst = instances[i]
             act = actions[offset: offset + inst.num_agents]
             offset += inst.num_agents
-            plan = expert_plan(inst, positions[i], teacher, time_limit)
-            samples += plan_samples(inst, positions[i], plan, reward, first_only=True)
+            plan = expert_plan(inst, positions[i], teacher, time_limit, work_limit)
+            samples += plan_samples(inst, positions[i], plan, reward, first_only=True,
+                                    eager=teacher in EAGER_TEACHERS)
             positions[i] = joint_step(inst, positions[i], act).next_positions
             if not np.array_equal(positions[i], inst.goals):
                 still.append(i)
@@ -162,4 +213,4 @@ def fit(policy: GNNPolicy, optimizer, samples: list[Sample], steps: int, batch_s
     return loss_value
 
 
-__all__ = ["Sample", "expert_samples", "dagger_samples", "fit"]
+__all__ = ["Sample", "expert_samples", "dagger_samples", "eager_plan", "fit"]

@@ -14,6 +14,7 @@ discounted reward (the seed's, kept for comparison).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -25,13 +26,13 @@ import numpy as np
 import torch
 
 from ..datasets import check_labels
-from ..envs import BatchedTeamCoordEnv, InstanceSampler
+from ..envs import InstanceSampler
 from ..generator import DENSITIES
 from ..instance import load_instances
 from ..policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ..policy.decoding import optimality, run_policy
 from ..policy.device import resolve_device
-from ..policy.features import build_batch, concat_batches
+from ..policy.features import concat_batches
 from ..policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from ..reward import RewardConfig
 from . import imitation
@@ -44,6 +45,8 @@ from .objective import (
     generalised_advantages,
     gradient_step,
 )
+from .rollout import InProcessRollouts, Rollout, generator_options
+from .rollout_workers import RolloutWorkers
 
 #: What a curriculum stage may change: the training distribution, nothing else.
 CURRICULUM_KEYS = ("min_nodes", "max_nodes", "min_agents", "max_agents", "densities", "generator_options")
@@ -55,13 +58,14 @@ OPTION_RANGES = {
     "update_epochs": (1, math.inf, False), "clip_coef": (0.0, math.inf, True), "ent_coef": (0.0, math.inf, False),
     "vf_coef": (0.0, math.inf, False), "max_grad_norm": (0.0, math.inf, True), "target_kl": (0.0, math.inf, True),
     "seed": (0, math.inf, False), "torch_threads": (1, 1024, False), "total_timesteps": (1, math.inf, False),
-    "num_envs": (1, math.inf, False), "num_steps": (1, math.inf, False), "learning_rate": (0.0, math.inf, False),
+    "num_envs": (1, math.inf, False), "num_steps": (1, math.inf, False), "rollout_workers": (1, 1024, False),
+    "learning_rate": (0.0, math.inf, False),
     "goal_bonus": (0.0, math.inf, False), "hidden": (1, math.inf, False), "layers": (1, math.inf, False),
     "imitation_steps": (0, math.inf, False), "imitation_instances": (1, math.inf, False),
     "imitation_batch": (1, math.inf, False), "imitation_learning_rate": (0.0, math.inf, False),
     "dagger_rounds": (0, math.inf, False), "dagger_instances": (1, math.inf, False),
-    "teacher_time_limit": (0.0, math.inf, True), "eval_instances": (1, math.inf, False),
-    "eval_every": (1, math.inf, False),
+    "teacher_time_limit": (0.0, math.inf, True), "teacher_work_limit": (0.0, math.inf, False),
+    "eval_instances": (1, math.inf, False), "eval_every": (1, math.inf, False),
 }
 
 
@@ -84,6 +88,9 @@ class Args(PPOHyperparameters):
     """Parallel episodes in the batched environment."""
     num_steps: int = 32
     """Rollout length per environment and iteration."""
+    rollout_workers: int = 1
+    """Local processes that step the environments, each a shard of num_envs with its own copy of the policy
+    (gnncoord.training.rollout_workers); 1: in this process. A run repeats exactly for a given count."""
     learning_rate: float = 3e-4
     """Adam step size (annealed linearly to 0 when anneal_lr)."""
     anneal_lr: bool = True
@@ -116,21 +123,25 @@ class Args(PPOHyperparameters):
     conv: str = "gine"
     """gine | gatv2 | transformer."""
     imitation_steps: int = 0
-    """Gradient steps of behaviour cloning on astar plans before PPO, and per DAgger round (0: PPO only)."""
+    """Gradient steps of behaviour cloning on the teacher's plans before PPO, and per DAgger round (0: PPO only)."""
     imitation_instances: int = 1000
-    """Training-like instances solved by astar for behaviour cloning."""
+    """Training-like instances solved by the teacher for behaviour cloning."""
     imitation_batch: int = 256
     """States per imitation gradient step."""
     imitation_learning_rate: float = 1e-3
     """Adam step size during the imitation warm start (PPO then uses learning_rate)."""
     dagger_rounds: int = 0
-    """DAgger rounds after cloning: roll out, label visited states with astar, refit."""
+    """DAgger rounds after cloning: roll out, label visited states with the teacher, refit."""
     dagger_instances: int = 300
     """Fresh instances rolled out per DAgger round."""
     teacher: str = "astar"
-    """Who labels imitation states: astar (exact), or an anytime method (focal, subteam) where astar is too slow."""
+    """Who labels imitation states: astar (exact), or an anytime method (focal, subteam, alns) where astar is too
+    slow; alns is the strongest (expert iteration at 200+ nodes)."""
     teacher_time_limit: float = 30.0
     """Seconds the teacher gets per labelled state."""
+    teacher_work_limit: float = 0.0
+    """With it (> 0), the teacher's work budget per labelled state instead of its time (SPEC section 7's units:
+    LNS steps for subteam and alns): no clock, so the labels and the run repeat exactly."""
     curriculum: list[dict] = field(default_factory=list)
     """PPO stages, in order: each a JSON object with "timesteps" and any of min_nodes, max_nodes, min_agents,
     max_agents, densities, generator_options (overriding the run's). Empty: one stage of total_timesteps on
@@ -195,6 +206,10 @@ class Args(PPOHyperparameters):
         if self.truncation not in TRUNCATION_MODES:
             raise ValueError(f"truncation must be one of {', '.join(TRUNCATION_MODES)}, got {self.truncation!r}")
 
+        if self.rollout_workers > self.num_envs:
+            raise ValueError(f"--rollout-workers: at most --num-envs ({self.num_envs}), got {self.rollout_workers}")
+        if self.rollout_workers > 1 and resolve_device(self.device).type != "cpu":
+            raise ValueError("--rollout-workers: the workers run on the CPU; use 1 with a GPU device")
         if self.teacher not in TEACHERS:
             raise ValueError(f"teacher must be one of {', '.join(TEACHERS)}, got {self.teacher!r}")
         allowed = set(CURRICULUM_KEYS) | {"timesteps"}
@@ -216,34 +231,6 @@ class Args(PPOHyperparameters):
 
 
 # ---------------------------------------------------------------------- helpers
-def generator_options(args: Args) -> dict:
-    """The training distribution as InstanceSampler options (a tuple = range, a list = choices)."""
-    options = {key: (list(value) if isinstance(value, list) else value)
-               for key, value in args.generator_options.items()}
-    return {"num_nodes": (args.min_nodes, args.max_nodes), "num_agents": (args.min_agents, args.max_agents),
-            "density": list(args.densities), **options}
-
-
-def make_env(args: Args, seed: int) -> BatchedTeamCoordEnv:
-    env = BatchedTeamCoordEnv(args.num_envs, seed=seed, reward=RewardConfig(goal_bonus=args.goal_bonus, gamma=args.gamma),
-                              **generator_options(args))
-    env.reset()
-    return env
-
-
-def team_positions(env: BatchedTeamCoordEnv) -> list[np.ndarray]:
-    return [env.positions[b, : env.num_agents[b]] for b in range(env.num_envs)]
-
-
-def to_env_actions(env: BatchedTeamCoordEnv, actions: torch.Tensor) -> np.ndarray:
-    """Per-agent actions (agent copies in batch order) into the env's ``(B, A)`` array."""
-    out = np.zeros(env.positions.shape, dtype=np.int64)
-    rows = np.repeat(np.arange(env.num_envs), env.num_agents)
-    cols = np.concatenate([np.arange(k) for k in env.num_agents])
-    out[rows, cols] = actions.numpy()
-    return out
-
-
 def eval_tag(path: str) -> str:
     """``data/n10_a3_dense_s1001.jsonl`` -> ``n10_a3_dense``."""
     stem = Path(path).stem
@@ -271,14 +258,16 @@ def evaluate_sets(policy: GNNPolicy, sets: dict[str, list]) -> dict[str, tuple[f
 
 def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.Generator,
                generator: torch.Generator, progress) -> None:
-    """Behaviour cloning on astar plans, then ``dagger_rounds`` rounds of DAgger (see :mod:`gnncoord.training.imitation`)."""
+    """Behaviour cloning on the teacher's plans, then ``dagger_rounds`` rounds of DAgger (:mod:`.imitation`)."""
 
     reward = args.value_signal()
     for group in optimizer.param_groups:
         group["lr"] = args.imitation_learning_rate
     sampler = InstanceSampler(**generator_options(args))
     draw = lambda count: [sampler.sample(rng) for _ in range(count)]
-    samples = imitation.expert_samples(draw(args.imitation_instances), reward, args.teacher, args.teacher_time_limit)
+    work_limit = args.teacher_work_limit or None
+    samples = imitation.expert_samples(draw(args.imitation_instances), reward, args.teacher, args.teacher_time_limit,
+                                       work_limit)
     step_offset = 0
 
     def log(step, loss, phase):
@@ -292,23 +281,11 @@ def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.
     for round_ in range(args.dagger_rounds):
         fresh = draw(args.dagger_instances)
         samples += imitation.dagger_samples(policy, fresh, reward, generator, teacher=args.teacher,
-                                            time_limit=args.teacher_time_limit)
+                                            time_limit=args.teacher_time_limit, work_limit=work_limit)
         imitation.fit(policy, optimizer, samples, args.imitation_steps, args.imitation_batch, rng,
                       args.max_grad_norm, on_step=lambda s, loss, r=round_: log(s, loss, f"dagger {r + 1}"))
         step_offset += args.imitation_steps
     writer.add_scalar("charts/imitation_states", len(samples), 0)
-
-
-@torch.no_grad()
-def final_values(policy: GNNPolicy, instances: list, final_positions: np.ndarray, truncated: np.ndarray,
-                 device) -> np.ndarray:
-    """The critic's value of each truncated slot's last state (0 elsewhere): the bootstrap at a time limit."""
-    rows = np.flatnonzero(truncated)
-    batch = build_batch([instances[b] for b in rows],
-                        [final_positions[b, : instances[b].num_agents] for b in rows])
-    out = np.zeros(len(instances))
-    out[rows] = policy(batch.to(device)).cpu().numpy()
-    return out
 
 
 # ---------------------------------------------------------------------- the PPO objective
@@ -324,61 +301,6 @@ def minibatch_loss(policy: GNNPolicy, args: Args, batches, actions, old_logprob,
 
 
 # ---------------------------------------------------------------------- training
-@dataclass
-class Rollout:
-    """One rollout of ``num_steps`` x ``num_envs``: the state batches, the actions taken, their
-    log-probabilities and values, the training signal's rewards, where episodes ended, and the
-    episodes that finished in it."""
-
-    batches: list
-    actions: list
-    logprobs: torch.Tensor
-    values: torch.Tensor
-    rewards: torch.Tensor
-    dones: torch.Tensor
-    next_value: torch.Tensor
-    episode_returns: list = field(default_factory=list)
-    episode_costs: list = field(default_factory=list)
-    episode_success: list = field(default_factory=list)
-
-
-def collect_rollout(policy: GNNPolicy, env: BatchedTeamCoordEnv, args: Args, signal: CostSignal | None,
-                    episode_return: np.ndarray, generator: torch.Generator, device) -> Rollout:
-    """Step every env ``num_steps`` times with sampled actions (``episode_return`` carries the open
-    episodes' returns across rollouts)."""
-    shape = (args.num_steps, args.num_envs)
-    out = Rollout([], [], torch.zeros(shape), torch.zeros(shape), torch.zeros(shape), torch.zeros(shape),
-                  torch.zeros(args.num_envs))
-    policy.eval()
-    for t in range(args.num_steps):
-        batch = build_batch(env.instances, team_positions(env))
-        with torch.no_grad():
-            action, logprob, _, value = evaluate_actions(policy, batch.to(device), generator=generator)
-        out.batches.append(batch)
-        out.actions.append(action.cpu())
-        out.logprobs[t], out.values[t] = logprob.cpu(), value.cpu()
-        instances, before = list(env.instances), env.positions.copy()
-        _, reward, terminated, truncated, info = env.step(to_env_actions(env, action.cpu()))
-        completion = np.zeros(args.num_envs)
-        if signal is not None:
-            reward, completion = signal.step_rewards(instances, before, info["final_positions"],
-                                                     info["team_cost"], terminated, truncated)
-            if args.truncation == "bootstrap" and truncated.any():
-                reward = reward + final_values(policy, instances, info["final_positions"], truncated, device)
-        out.rewards[t] = torch.from_numpy(reward.astype(np.float32))
-        done = terminated | truncated
-        out.dones[t] = torch.from_numpy(done.astype(np.float32))
-        episode_return += reward
-        for b in np.flatnonzero(done):
-            out.episode_returns.append(episode_return[b])
-            out.episode_costs.append(info["episode_team_cost"][b] + completion[b])
-            out.episode_success.append(bool(terminated[b]))
-            episode_return[b] = 0.0
-    with torch.no_grad():
-        out.next_value = policy(build_batch(env.instances, team_positions(env)).to(device)).cpu()
-    return out
-
-
 def ppo_update(policy: GNNPolicy, optimizer, args: Args, rollout: Rollout, advantages: torch.Tensor,
                returns: torch.Tensor, generator: torch.Generator, device) -> dict:
     """``update_epochs`` passes of clipped PPO over the rollout's steps in random minibatches (early stop at
@@ -507,43 +429,44 @@ def train(args: Args, resume: bool = False) -> Path:
 
     # The env is re-seeded per iteration block on resume: only the interrupted iteration is lost.
     stage_index, stage_args = args.stage(state["iteration"] + 1)
-    env = make_env(stage_args, seed=int(rng.integers(2**31)))
-    signal = CostSignal(args.truncation) if args.objective == "cost" else None
-    episode_return = np.zeros(args.num_envs)  # the training signal's return (the env's is SPEC's reward)
-    started = time.perf_counter()
-    iter_started_step = state["global_step"]
-    while state["iteration"] < args.num_iterations:
-        iteration = state["iteration"] + 1
-        if args.stage(iteration)[0] != stage_index:
-            stage_index, stage_args = args.stage(iteration)
-            env = make_env(stage_args, seed=int(rng.integers(2**31)))
-        if args.anneal_lr:
-            optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (iteration - 1) / args.num_iterations)
-
-        rollout = collect_rollout(policy, env, args, signal, episode_return, sample_gen, device)
-        state["global_step"] += args.batch_size
-        advantages, returns = generalised_advantages(rollout.rewards, rollout.values, rollout.next_value,
-                                                     rollout.dones, args.discount, args.gae_lambda)
-        update = ppo_update(policy, optimizer, args, rollout, advantages, returns, sample_gen, device)
-
-        explained_var = explained_variance(rollout.values.reshape(-1).numpy(), returns.reshape(-1).numpy())
-        elapsed = time.perf_counter() - started
-        sps = int((state["global_step"] - iter_started_step) / max(elapsed, 1e-9))
-        step = state["global_step"]
-        log_iteration(writer, step, optimizer, stage_index, rollout, update, explained_var, sps)
-
-        state["iteration"] = iteration
-        state["train_seconds"] += time.perf_counter() - started
+    rollouts = RolloutWorkers(policy, args.num_envs, args.rollout_workers, args.torch_threads) \
+        if args.rollout_workers > 1 else InProcessRollouts(sample_gen, device)
+    with contextlib.closing(rollouts):  # the workers stop however the loop ends
+        rollouts.reset(stage_args, rng)
         started = time.perf_counter()
         iter_started_step = state["global_step"]
-        success = np.mean(rollout.episode_success) if rollout.episode_success else float("nan")
-        postfix = f"SPS {sps} success {success:.2f}"
-        if eval_sets and (iteration % args.eval_every == 0 or iteration == args.num_iterations):
-            postfix += f" eval-opt {evaluate_and_keep_best(step):.3f}"
-            started = time.perf_counter()  # evaluation is not training time
-        progress.set_postfix_str(postfix)
-        progress.update(1)
-        checkpoint("last.pt")
+        while state["iteration"] < args.num_iterations:
+            iteration = state["iteration"] + 1
+            if args.stage(iteration)[0] != stage_index:
+                stage_index, stage_args = args.stage(iteration)
+                rollouts.reset(stage_args, rng)
+            if args.anneal_lr:
+                optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (iteration - 1) / args.num_iterations)
+
+            rollout = rollouts.collect(policy, rng)
+            state["global_step"] += args.batch_size
+            advantages, returns = generalised_advantages(rollout.rewards, rollout.values, rollout.next_value,
+                                                         rollout.dones, args.discount, args.gae_lambda)
+            update = ppo_update(policy, optimizer, args, rollout, advantages, returns, sample_gen, device)
+
+            explained_var = explained_variance(rollout.values.reshape(-1).numpy(), returns.reshape(-1).numpy())
+            elapsed = time.perf_counter() - started
+            sps = int((state["global_step"] - iter_started_step) / max(elapsed, 1e-9))
+            step = state["global_step"]
+            log_iteration(writer, step, optimizer, stage_index, rollout, update, explained_var, sps)
+
+            state["iteration"] = iteration
+            state["train_seconds"] += time.perf_counter() - started
+            started = time.perf_counter()
+            iter_started_step = state["global_step"]
+            success = np.mean(rollout.episode_success) if rollout.episode_success else float("nan")
+            postfix = f"SPS {sps} success {success:.2f}"
+            if eval_sets and (iteration % args.eval_every == 0 or iteration == args.num_iterations):
+                postfix += f" eval-opt {evaluate_and_keep_best(step):.3f}"
+                started = time.perf_counter()  # evaluation is not training time
+            progress.set_postfix_str(postfix)
+            progress.update(1)
+            checkpoint("last.pt")
     progress.close()
     writer.close()
     if not (run_dir / "best.pt").exists():

@@ -1,0 +1,75 @@
+"""PPO rollouts on worker processes: shards merge in order, a run repeats exactly, bad counts are refused."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from gnncoord.policy.checkpoint import load_checkpoint
+from gnncoord.policy.network import GNNPolicy, PolicyConfig, evaluate_actions
+from gnncoord.training.ppo import Args
+from gnncoord.training.rollout import InProcessRollouts
+from gnncoord.training.rollout_workers import RolloutWorkers, merge_rollouts, shard_sizes
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def test_shards_cover_every_environment_once():
+    assert shard_sizes(10, 3) == [4, 3, 3] and shard_sizes(4, 4) == [1, 1, 1, 1] and shard_sizes(5, 1) == [5]
+    for bad in (0, 6):
+        with pytest.raises(ValueError, match="rollout_workers"):
+            shard_sizes(5, bad)
+
+
+def test_merged_parts_line_up_states_actions_and_log_probabilities():
+    torch.manual_seed(0)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2))
+    parts = []
+    for envs, seed in ((3, 1), (2, 2)):
+        source = InProcessRollouts(torch.Generator().manual_seed(seed), torch.device("cpu"))
+        source.reset(Args(num_envs=envs, num_steps=6, max_nodes=8), np.random.default_rng(seed))
+        parts.append(source.collect(policy, np.random.default_rng(seed)))
+    merged = merge_rollouts(parts)
+    assert merged.logprobs.shape == merged.rewards.shape == (6, 5) and merged.next_value.shape == (5,)
+    for t in range(6):  # re-scoring the merged step's stored actions gives back both parts' log-probabilities
+        _, logprob, _, value = evaluate_actions(policy, merged.batches[t], actions=merged.actions[t])
+        assert torch.allclose(logprob, merged.logprobs[t], atol=1e-5)
+        assert torch.allclose(value, merged.values[t], atol=1e-5)
+    assert len(merged.episode_costs) == sum(len(p.episode_costs) for p in parts)
+
+
+def test_workers_collect_what_the_policy_would_and_a_failure_is_reported():
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2))
+    args = Args(num_envs=3, num_steps=4, max_nodes=8)
+    with RolloutWorkers(policy, 3, 2) as workers:
+        workers.reset(args, np.random.default_rng(0))
+        rollout = workers.collect(policy, np.random.default_rng(1))
+        assert rollout.logprobs.shape == (4, 3)
+        _, logprob, _, _ = evaluate_actions(policy, rollout.batches[2], actions=rollout.actions[2])
+        assert torch.allclose(logprob, rollout.logprobs[2], atol=1e-5)  # the workers ran these very weights
+        with pytest.raises(RuntimeError, match="rollout worker 0 failed"):
+            workers._ask([("bogus", None), ("collect", ({}, 0))])  # noqa: SLF001
+
+
+def train(*args):
+    return subprocess.run([sys.executable, str(REPO / "train.py"), *map(str, args)], capture_output=True, text=True,
+                          cwd=REPO, env={"GNNCOORD_NO_PROGRESS": "1", "PATH": "/usr/bin:/bin"})
+
+
+@pytest.mark.slow
+def test_a_run_with_two_workers_repeats_exactly(tmp_path):
+    options = ("--preset", "smoke", "--total-timesteps", 512, "--imitation-steps", 0, "--rollout-workers", 2,
+               "--eval-every", 100)
+    runs = [tmp_path / "a", tmp_path / "b"]
+    for run in runs:
+        result = train(*options, "--run-dir", run)
+        assert result.returncode == 0, result.stderr
+    (a, data), (b, _) = (load_checkpoint(run / "last.pt") for run in runs)
+    assert data["global_step"] == 512
+    for (name, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert torch.equal(x, y), name
+    bad = train("--preset", "smoke", "--num-envs", 2, "--rollout-workers", 3, "--run-dir", tmp_path / "c")
+    assert bad.returncode == 2 and bad.stderr.strip() == "error: --rollout-workers: at most --num-envs (2), got 3"
