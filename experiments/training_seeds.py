@@ -1,0 +1,173 @@
+"""Training recipes over several seeds: train each (preset, seed), then score every run's best.pt alike.
+
+Each run is ``python train.py --preset P --seed S --run-dir RUNS/P_sS`` (``--parallel`` at a time, each
+single-threaded); a run with a ``last.pt`` continues with ``--resume``, a finished one is kept. Then the
+greedy policy of every run's ``best.pt`` is scored on each ``--eval`` group of labelled files: mean
+optimality against the labels, success, and the share of instances worse than naive. The table gives
+every seed's values and each recipe's mean, standard deviation and range, so a difference between
+recipes can be read against the spread of one recipe.
+
+    python experiments/training_seeds.py --presets default ppo_only --seeds 1 2 3 \\
+        --out docs/results/training_seeds.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+EVAL_GROUPS = {"data/": "data/n*_a*.jsonl", "data/shifted/": "data/shifted/*.jsonl"}
+
+
+def run_dir(runs: Path, preset: str, seed: int) -> Path:
+    return runs / f"{preset}_s{seed}"
+
+
+def finished(path: Path) -> bool:
+    """A run this script saw end well (it writes ``done`` beside the checkpoints)."""
+    return (path / "done").exists()
+
+
+def train_all(jobs: list[tuple[str, int]], runs: Path, parallel: int) -> None:
+    """Train (or continue) every unfinished run, ``parallel`` at a time; each run then scores its best.pt in
+    its own slot (``score.json``), so scoring overlaps the other runs' training."""
+    pending = [(p, s) for p, s in jobs if not finished(run_dir(runs, p, s))]
+    running: list[tuple[subprocess.Popen, str]] = []
+    env = {**os.environ, "GNNCOORD_NO_PROGRESS": "1"}
+    while pending or running:
+        while pending and len(running) < parallel:
+            preset, seed = pending.pop(0)
+            path = run_dir(runs, preset, seed)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            command = [sys.executable, str(ROOT / "train.py"), "--run-dir", str(path)]
+            command += ["--resume"] if (path / "last.pt").exists() else ["--preset", preset, "--seed", str(seed)]
+            scoring = [sys.executable, str(Path(__file__).resolve()), "--score-run", str(path)]
+            shell = f"{subprocess.list2cmdline(command)} && {subprocess.list2cmdline(scoring)}"
+            log = open(path.parent / f"{path.name}.log", "a")  # noqa: SIM115  (closed when the run ends)
+            print(f"training {path.name}: {' '.join(command[2:])}", flush=True)
+            running.append((subprocess.Popen(shell, shell=True, cwd=ROOT, env=env, stdout=log, stderr=log), path.name))
+        time.sleep(5)
+        for process, name in list(running):
+            if process.poll() is not None:
+                running.remove((process, name))
+                print(f"{name}: exit {process.returncode}", flush=True)
+                if process.returncode != 0:
+                    raise SystemExit(f"error: training {name} failed (see {runs / (name + '.log')})")
+                (runs / name / "done").write_text("")
+
+
+def score(checkpoint: Path) -> dict:
+    from gnncoord.instance import load_instances
+    from gnncoord.policy.checkpoint import load_checkpoint
+    from gnncoord.policy.decoding import optimality, run_policy
+    from gnncoord.solvers.naive import solve_naive
+
+    policy, data = load_checkpoint(checkpoint, "cpu")
+    out = {"train_seconds": data.get("train_seconds"), "best_step": data.get("best_step")}
+    for group, pattern in EVAL_GROUPS.items():
+        instances = [inst for path in sorted(glob.glob(str(ROOT / pattern))) for inst in load_instances(path)]
+        outcomes = run_policy(policy, instances, greedy=True)
+        ratios = [optimality(inst.meta["optimal_cost"], o.cost) for inst, o in zip(instances, outcomes)]
+        worse = [(o.cost if o.reached else np.inf) > solve_naive(inst).cost + 1e-9 for inst, o in zip(instances, outcomes)]
+        out[group] = {"instances": len(instances), "optimality": float(np.mean(ratios)),
+                      "success": float(np.mean([o.reached for o in outcomes])), "worse_than_naive": float(np.mean(worse))}
+    return out
+
+
+def spread(values: list[float]) -> str:
+    v = np.asarray(values)
+    return f"{v.mean():.4f} +- {v.std(ddof=1) if len(v) > 1 else 0.0:.4f} [{v.min():.4f}, {v.max():.4f}]"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--presets", nargs="+", default=["default", "ppo_only"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
+    parser.add_argument("--parallel", type=int, default=2, help="training runs at a time")
+    parser.add_argument("--runs", default="runs/seeds", help="folder of the runs")
+    parser.add_argument("--skip-training", action="store_true", help="score the runs that are there")
+    parser.add_argument("--also", nargs="*", default=[],
+                        help="RECIPE:SEED=CHECKPOINT: a checkpoint trained elsewhere that counts as that recipe's seed "
+                             "(e.g. default:1=models/default/best.pt, the shipped model)")
+    parser.add_argument("--score-run", default="", help=argparse.SUPPRESS)  # one run's best.pt -> its score.json
+    parser.add_argument("--out", default="")
+    args = parser.parse_args(argv)
+    if args.score_run:
+        from gnncoord.files import atomic_write_text
+
+        atomic_write_text(Path(args.score_run) / "score.json", json.dumps(score(Path(args.score_run) / "best.pt")))
+        return 0
+    if args.parallel < 1 or not args.seeds:
+        print("error: --parallel must be >= 1 and --seeds non-empty", file=sys.stderr)
+        return 2
+    runs = ROOT / args.runs
+    jobs = [(p, s) for p in args.presets for s in args.seeds]
+    started = time.perf_counter()
+    if not args.skip_training:
+        train_all(jobs, runs, args.parallel)
+    wall = time.perf_counter() - started
+    scored: dict[str, dict[int, dict]] = {}
+    for preset, seed in jobs:
+        path = run_dir(runs, preset, seed)
+        if (path / "score.json").exists():
+            scored.setdefault(preset, {})[seed] = json.loads((path / "score.json").read_text())
+        elif (path / "best.pt").exists():
+            scored.setdefault(preset, {})[seed] = score(path / "best.pt")
+            print(preset, seed, json.dumps(scored[preset][seed]), flush=True)
+    shipped = set()
+    for spec in args.also:
+        name, sep, path = spec.partition("=")
+        recipe, colon, seed = name.partition(":")
+        if not sep or not colon or not seed.isdigit():
+            print(f"error: --also {spec!r}: expected RECIPE:SEED=CHECKPOINT", file=sys.stderr)
+            return 2
+        scored.setdefault(recipe, {})[int(seed)] = score(ROOT / path)
+        shipped.add((recipe, int(seed)))
+    scored = {recipe: dict(sorted(by_seed.items())) for recipe, by_seed in scored.items()}
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=ROOT).stdout.strip()
+    groups = list(EVAL_GROUPS)
+    lines = [f"Generated by `python experiments/training_seeds.py {' '.join(argv or sys.argv[1:])}` at commit {commit}; "
+             f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, {args.parallel} runs at a time "
+             f"({wall / 60:.0f} min of training wall time in this call). Greedy decoding of each run's best.pt; "
+             "optimality = optimum / cost (0 when not home), worse = share of instances costlier than naive.", "",
+             "| recipe | seed | " + " | ".join(f"{g} optimality | {g} worse" for g in groups) + " | train s |",
+             "|---|---|" + "---|---|" * len(groups) + "---|"]
+    for preset, by_seed in scored.items():
+        for seed, r in by_seed.items():
+            label = f"{seed} (--also)" if (preset, seed) in shipped else str(seed)
+            lines.append(f"| {preset} | {label} | " + " | ".join(
+                f"{r[g]['optimality']:.4f} | {r[g]['worse_than_naive']:.3f}" for g in groups)
+                + (f" | {r['train_seconds']:.0f} |" if r.get('train_seconds') is not None else " | - |"))
+    lines += ["", "Per recipe: mean +- standard deviation [min, max] over its seeds.", "",
+              "| recipe | seeds | " + " | ".join(f"{g} optimality | {g} worse" for g in groups) + " |",
+              "|---|---|" + "---|---|" * len(groups)]
+    for preset, by_seed in scored.items():
+        rs = list(by_seed.values())
+        lines.append(f"| {preset} | {len(rs)} | " + " | ".join(
+            f"{spread([r[g]['optimality'] for r in rs])} | {spread([r[g]['worse_than_naive'] for r in rs])}"
+            for g in groups) + " |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out:
+        from gnncoord.files import atomic_write_text
+
+        atomic_write_text(ROOT / args.out, text)
+        atomic_write_text((ROOT / args.out).with_suffix(".json"),
+                          json.dumps({"runs": {p: {str(s): r for s, r in b.items()} for p, b in scored.items()},
+                                      "also": sorted(f"{p}:{s}" for p, s in shipped)}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
