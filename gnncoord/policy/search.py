@@ -460,12 +460,14 @@ class PolicyRepair:
 
 def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, seed: int = 0,
                 generator: torch.Generator | None = None, decisions: str = "all") -> dict:
-    """``alns`` with the policy in it, after the greedy decode: the same ``subteam`` start
-    (:func:`~gnncoord.solvers.alns.start_with_subteam`), then the adaptive search from the cheaper of the
-    start's plan and the incumbent's (the greedy plan where it won), with the policy's decode of a
-    neighbourhood (:class:`PolicyRepair`) as one more repair arm. The bandit weighs that arm by the savings
-    it brings per second like every other, so the policy is trusted as far as it pays; without its greedy
-    plan and its arm this is ``alns`` itself."""
+    """``alns`` with the policy in it: the same ``subteam`` start (:func:`~gnncoord.solvers.alns.start_with_subteam`),
+    then the adaptive search from the cheaper of the start's plan and the incumbent's (a greedy plan, where
+    the solver's greedy share gave it time and it won), with the policy's decode of a neighbourhood
+    (:class:`PolicyRepair`) as one more repair arm. The bandit weighs that arm by the savings it brings per
+    second like every other, so the policy is trusted as far as it pays; without the arm this is ``alns``
+    itself. ``solve --method gnn --search alns`` gives the greedy decode no time (``GREEDY_SHARE``): on a
+    few 500 x 64 instances a greedy start that beat ``subteam``'s ended the search above ``alns``
+    (docs/learning_from_search.md)."""
     if inst.num_agents < 2 or best.expired() or best.solved():
         return {}
     stats: dict = {}

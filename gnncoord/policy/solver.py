@@ -40,7 +40,7 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "models" / "default"
 #: naively where the clock stops it, and run again if the search leaves time). Sampling and greedy let it
 #: run to the end; beam and LNS keep time back. On data/hard the team's greedy decode rarely finishes in
 #: time and LNS's exact sub-team solves matter more (1 s on 100x16 and 200x32: mean gap 1.141 with 0.1,
-#: 1.167 with 0.3).
+#: 1.167 with 0.3). ``alns`` gives it none (docs/learning_from_search.md).
 GREEDY_SHARE = {"greedy": 1.0, "sample": 1.0, "beam": 0.5, "lns": 0.1, "alns": 0.0, "lns-without-policy": 0.0}
 
 _LOADED: dict[tuple[str, str], GNNPolicy] = {}
