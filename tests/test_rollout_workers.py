@@ -12,7 +12,7 @@ from gnncoord.policy.checkpoint import load_checkpoint
 from gnncoord.policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from gnncoord.training.ppo import Args
 from gnncoord.training.rollout import InProcessRollouts
-from gnncoord.training.rollout_workers import RolloutWorkers, merge_rollouts, shard_sizes
+from gnncoord.training.rollout_workers import RolloutWorkerError, RolloutWorkers, merge_rollouts, shard_sizes
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -41,7 +41,7 @@ def test_merged_parts_line_up_states_actions_and_log_probabilities():
     assert len(merged.episode_costs) == sum(len(p.episode_costs) for p in parts)
 
 
-def test_workers_collect_what_the_policy_would_and_a_failure_is_reported():
+def test_workers_collect_what_the_policy_would_and_a_lost_worker_is_reported():
     policy = GNNPolicy(PolicyConfig(hidden=16, layers=2))
     args = Args(num_envs=3, num_steps=4, max_nodes=8)
     with RolloutWorkers(policy, 3, 2) as workers:
@@ -50,8 +50,10 @@ def test_workers_collect_what_the_policy_would_and_a_failure_is_reported():
         assert rollout.logprobs.shape == (4, 3)
         _, logprob, _, _ = evaluate_actions(policy, rollout.batches[2], actions=rollout.actions[2])
         assert torch.allclose(logprob, rollout.logprobs[2], atol=1e-5)  # the workers ran these very weights
-        with pytest.raises(RuntimeError, match="rollout worker 0 failed"):
-            workers._ask([("bogus", None), ("collect", ({}, 0))])  # noqa: SLF001
+        workers.processes[1].kill()  # a worker lost (out of memory, killed): the learner says so, no hang
+        workers.processes[1].join()
+        with pytest.raises(RolloutWorkerError, match="rollout worker 1 died"):
+            workers.collect(policy, np.random.default_rng(2))
 
 
 def train(*args):

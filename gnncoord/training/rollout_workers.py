@@ -87,18 +87,25 @@ class RolloutWorkers:
             self.processes.append(process)
 
     def _ask(self, messages: list) -> list:
-        for conn, message in zip(self.conns, messages):
-            conn.send_bytes(pickle.dumps(message))
+        for w, (conn, message) in enumerate(zip(self.conns, messages)):
+            try:
+                conn.send_bytes(pickle.dumps(message))
+            except (BrokenPipeError, ConnectionError, OSError):
+                raise self._lost(w) from None
         replies = []
         for w, conn in enumerate(self.conns):
             try:
                 status, reply = pickle.loads(conn.recv_bytes())
-            except (EOFError, ConnectionError):
-                raise RolloutWorkerError(f"rollout worker {w} died (exit code {self.processes[w].exitcode})") from None
+            except (EOFError, ConnectionError, OSError):
+                raise self._lost(w) from None
             if status != "ok":
                 raise RolloutWorkerError(f"rollout worker {w} failed:\n{reply}")
             replies.append(reply)
         return replies
+
+    def _lost(self, w: int) -> RolloutWorkerError:
+        self.processes[w].join(timeout=1)
+        return RolloutWorkerError(f"rollout worker {w} died (exit code {self.processes[w].exitcode})")
 
     def reset(self, args, rng: np.random.Generator) -> None:
         """New environments for ``args``'s distribution (a new stage), one seed per shard from ``rng``."""
