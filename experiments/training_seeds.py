@@ -117,14 +117,16 @@ def main(argv: list[str] | None = None) -> int:
         train_all(jobs, runs, args.parallel)
     wall = time.perf_counter() - started
     scored: dict[str, dict[int, dict]] = {}
+    shipped = set()
     for preset, seed in jobs:
         path = run_dir(runs, preset, seed)
         if (path / "score.json").exists():
             scored.setdefault(preset, {})[seed] = json.loads((path / "score.json").read_text())
+            if (path / "from.txt").exists():  # a checkpoint trained elsewhere, copied here (``--also`` scored anew)
+                shipped.add((preset, seed))
         elif (path / "best.pt").exists():
             scored.setdefault(preset, {})[seed] = score(path / "best.pt")
             print(preset, seed, json.dumps(scored[preset][seed]), flush=True)
-    shipped = set()
     for spec in args.also:
         name, sep, path = spec.partition("=")
         recipe, colon, seed = name.partition(":")
@@ -145,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
              "|---|---|" + "---|---|" * len(groups) + "---|"]
     for preset, by_seed in scored.items():
         for seed, r in by_seed.items():
-            label = f"{seed} (--also)" if (preset, seed) in shipped else str(seed)
+            label = f"{seed} (shipped)" if (preset, seed) in shipped else str(seed)
             lines.append(f"| {preset} | {label} | " + " | ".join(
                 f"{r[g]['optimality']:.4f} | {r[g]['worse_than_naive']:.3f}" for g in groups)
                 + (f" | {r['train_seconds']:.0f} |" if r.get('train_seconds') is not None else " | - |"))
