@@ -22,10 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from gnncoord.evaluation import evaluate_policy
 from gnncoord.files import atomic_write_text
 from gnncoord.instance import load_instances
 from gnncoord.policy.checkpoint import CheckpointError, load_checkpoint
-from gnncoord.policy.decoding import optimality, run_policy
+from gnncoord.policy.decoding import run_policy
 from gnncoord.solvers.naive import solve_naive
 from gnncoord.stats import paired_ratio
 
@@ -59,9 +60,8 @@ def small_rows(policies: dict, pattern: str, per_file: int) -> list[str]:
         instances += load_instances(path)[:per_file]
     rows = []
     for name, policy in policies.items():
-        outcomes = run_policy(policy, instances, greedy=True)
-        score = np.mean([optimality(inst.meta["optimal_cost"], o.cost) for inst, o in zip(instances, outcomes)])
-        rows.append(f"| {name} | {len(instances)} | {score:.4f} | {np.mean([o.reached for o in outcomes]):.3f} |")
+        summary, _ = evaluate_policy(policy, instances)
+        rows.append(f"| {name} | {len(instances)} | {summary['mean_optimality']:.4f} | {summary['success_rate']:.3f} |")
     return rows
 
 

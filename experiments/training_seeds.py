@@ -67,20 +67,18 @@ def train_all(jobs: list[tuple[str, int]], runs: Path, parallel: int) -> None:
 
 
 def score(checkpoint: Path) -> dict:
+    """``checkpoint``'s greedy summary on every eval group (:func:`gnncoord.evaluation.evaluate_policy`)."""
+    from gnncoord.evaluation import evaluate_policy
     from gnncoord.instance import load_instances
     from gnncoord.policy.checkpoint import load_checkpoint
-    from gnncoord.policy.decoding import optimality, run_policy
-    from gnncoord.solvers.naive import solve_naive
 
     policy, data = load_checkpoint(checkpoint, "cpu")
     out = {"train_seconds": data.get("train_seconds"), "best_step": data.get("best_step")}
     for group, pattern in EVAL_GROUPS.items():
         instances = [inst for path in sorted(glob.glob(str(ROOT / pattern))) for inst in load_instances(path)]
-        outcomes = run_policy(policy, instances, greedy=True)
-        ratios = [optimality(inst.meta["optimal_cost"], o.cost) for inst, o in zip(instances, outcomes)]
-        worse = [(o.cost if o.reached else np.inf) > solve_naive(inst).cost + 1e-9 for inst, o in zip(instances, outcomes)]
-        out[group] = {"instances": len(instances), "optimality": float(np.mean(ratios)),
-                      "success": float(np.mean([o.reached for o in outcomes])), "worse_than_naive": float(np.mean(worse))}
+        summary, _ = evaluate_policy(policy, instances)
+        out[group] = {"instances": summary["n_instances"], "optimality": summary["mean_optimality"],
+                      "success": summary["success_rate"], "worse_than_naive": summary["worse_than_naive_rate"]}
     return out
 
 

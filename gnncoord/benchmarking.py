@@ -27,7 +27,7 @@ from .stats import Interval, bootstrap_mean, paired_ratio, primal_integral, win_
 
 #: Benchmark method -> (``solve`` method, options): the classical solvers and the learned policy's searches
 #: (``gnn`` = its greedy decode alone; ``gnn-points`` = the same asking only agents at decision points; ``gnn-alns`` =
-#: the adaptive LNS with the policy's plan as a start and its decodes as a repair arm, decisions at points;
+#: ``alns`` with the policy's decodes of a neighbourhood as one more repair arm, decisions at points;
 #: ``lns-without-policy`` = gnn-lns's code with the policy switched off, the ablation that says what the policy adds).
 BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "naive": ("naive", {}), "astar": ("astar", {}), "focal": ("focal", {}), "subteam": ("subteam", {}),

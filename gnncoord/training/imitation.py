@@ -46,12 +46,17 @@ TEACHERS = ("astar", "focal", "subteam", "alns")
 EAGER_TEACHERS = ("focal", "subteam", "alns")
 
 
+def started_at(inst: Instance, positions: np.ndarray) -> Instance:
+    """``inst`` with the team starting from ``positions`` (a labelled state as an instance of its own)."""
+    return dataclasses.replace(inst, starts=tuple(int(p) for p in positions), meta={})
+
+
 def expert_plan(inst: Instance, positions: np.ndarray, teacher: str = "astar",
                 time_limit: float = 30.0, work_limit: float | None = None) -> list[list[int]]:
     """The teacher's plan from ``positions``; ``astar`` is exact (it fails past ``time_limit``). With
     ``work_limit`` the teacher runs on that work budget alone (SPEC section 7): no clock, repeatable."""
 
-    start = dataclasses.replace(inst, starts=tuple(int(p) for p in positions), meta={})
+    start = started_at(inst, positions)
     if work_limit is not None:
         return solve(start, teacher, work_limit=work_limit, seed=0).plan
     return solve(start, teacher, time_limit=time_limit).plan
@@ -67,7 +72,7 @@ def plan_samples(inst: Instance, positions: np.ndarray, plan: list[list[int]], r
     states, rewards, costs = [], [], []
     plan = canonical_plan(inst, pos, plan)
     if eager:
-        plan = eager_plan(dataclasses.replace(inst, starts=tuple(int(p) for p in pos), meta={}), plan)
+        plan = eager_plan(started_at(inst, pos), plan)
         if not plan:
             return []
     for actions in plan:

@@ -127,6 +127,7 @@ class InProcessRollouts:
         self.episode_return = np.zeros(args.num_envs)  # the training signal's return (the env's is SPEC's reward)
 
     def collect(self, policy: GNNPolicy, rng: np.random.Generator) -> Rollout:
+        """One rollout; ``rng`` is not drawn from (the run's own generator samples, as before workers existed)."""
         return collect_rollout(policy, self.env, self.args, self.signal, self.episode_return, self.generator,
                                self.device)
 
