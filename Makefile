@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run demo test test-fast lint bench clean
+.PHONY: run demo test test-fast lint docs bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,10 @@ test-fast: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check gnncoord tests benchmarks experiments train.py evaluate.py
+
+# The documentation site (mkdocs.yml): strict, so a broken link, anchor or API reference fails; the site goes to runs/site/.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir runs/site
 
 bench: $(STAMP)
 	$(PY) benchmarks/solvers.py

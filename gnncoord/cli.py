@@ -35,7 +35,6 @@ from .families import FAMILIES, MIN_NODES, generate_family
 from .files import atomic_write_text
 from .generator import DENSITIES, SUPPORT_POLICIES, GeneratorConfig, generate
 from .instance import MAX_AGENTS, MAX_NODES, InstanceError, load_instances
-from .render import RENDER_MAX_NODES
 from .seed_distribution import SEED_MIN_DISTANCE
 
 
@@ -205,46 +204,102 @@ def _read_plan(path: str) -> list:
     return plan
 
 
-def cmd_render(args) -> int:
-    instances = _load(args.file)
-    if len(instances) != 1:
-        raise UsageError(f"{args.file}: render takes one instance, the file holds {len(instances)}")
-    inst = instances[0]
-    require_writable(args.out, "--out", folder=False)
-
-    if inst.num_nodes > RENDER_MAX_NODES:  # before any solving: the picture could not be drawn
-        raise UsageError(f"{args.file}: cannot draw {inst.num_nodes:,} nodes: rendering is limited to "
-                         f"{RENDER_MAX_NODES} (docs/sizes.md)")
-    plan = None
-    if args.plan:
-        plan = _read_plan(args.plan)
+def _render_plans(args, inst) -> list[tuple[str, list]]:
+    """The ``(label, plan)`` pairs ``render`` draws: each ``--plan`` file, then each ``--solve`` method's plan.
+    Every plan is replayed: one for another team, with an action not allowed here or (without
+    ``--partial``) that leaves an agent off its goal is a usage error naming it."""
+    panels = []
+    for path in args.plan or []:
+        plan = _read_plan(path)
         if any(len(step) != inst.num_agents for step in plan):
-            raise UsageError(f"--plan {args.plan}: every joint action needs {inst.num_agents} entries")
-        try:
-            replay(inst, plan)
-        except InvalidActionError as exc:
-            raise UsageError(f"--plan {args.plan}: {exc}") from None
-    elif args.solve:
+            raise UsageError(f"--plan {path}: every joint action needs {inst.num_agents} entries "
+                             "(a plan for another instance?)")
+        panels.append((Path(path).stem, plan, f"--plan {path}"))
+    if args.solve:
         # imported on use: each command loads only what it runs
         from .methods import METHODS, BudgetExceeded, SolverInputError, solve
 
-        if args.solve not in METHODS:
-            raise UsageError(f"--solve: unknown method {args.solve!r}; choose from {', '.join(METHODS)}")
+        for method in args.solve:
+            if method not in METHODS:
+                raise UsageError(f"--solve: unknown method {method!r}; choose from {', '.join(METHODS)}")
+        for method in args.solve:
+            try:
+                result = solve(inst, method, **({} if args.time_limit is None else {"time_limit": args.time_limit}))
+            except SolverInputError as exc:
+                raise UsageError(f"{args.file}: {exc}") from None
+            except BudgetExceeded as exc:
+                raise BudgetError(f"{args.file}: {exc}") from None
+            if not result.reached:
+                raise BudgetError(f"{args.file}: --solve {method} found no plan to draw within its budget")
+            panels.append((method, result.plan, f"--solve {method}"))
+    for _, plan, where in panels:
         try:
-            result = solve(inst, args.solve)
-        except SolverInputError as exc:
-            raise UsageError(f"{args.file}: {exc}") from None
-        except BudgetExceeded as exc:
-            raise BudgetError(f"{args.file}: {exc}") from None
-        if not result.reached:
-            raise BudgetError(f"{args.file}: --solve {args.solve} found no plan to draw within its budget")
-        plan = result.plan
-    # imported on use: matplotlib loads only for figures
-    from .render import RenderSizeError, render_instance
+            reached = replay(inst, plan).reached
+        except InvalidActionError as exc:
+            raise UsageError(f"{where}: {exc} (a plan for another instance?)") from None
+        if not reached and not args.partial:
+            raise UsageError(f"{where}: the plan leaves an agent off its goal (a plan for another instance? "
+                             "--partial draws it anyway)")
+    if args.labels:
+        labels = [label.strip() for label in args.labels.split(",")]
+        if len(labels) != len(panels):
+            raise UsageError(f"--labels: {len(labels)} labels for {len(panels)} plans")
+        panels = [(label, plan, where) for label, (_, plan, where) in zip(labels, panels)]
+    return [(label, plan) for label, plan, _ in panels]
 
+
+def cmd_render(args) -> int:
+    instances = _load(args.file)
+    if args.index is None and len(instances) != 1:
+        raise UsageError(f"{args.file}: render takes one instance, the file holds {len(instances)} "
+                         "(--index K picks one)")
+    if args.index is not None and not 0 <= args.index < len(instances):
+        raise UsageError(f"--index {args.index}: {args.file} holds {len(instances)} instances (0 to "
+                         f"{len(instances) - 1})")
+    inst = instances[args.index or 0]
+    require_writable(args.out, "--out", folder=False)
+    count = len(args.plan or []) + len(args.solve or [])
+    # imported on use: matplotlib loads only for figures
+    from . import render
+
+    # before any solving: a picture that cannot be drawn is known from the instance and the flags alone
+    if args.animate:
+        from .animate import MAX_ANIMATION_AGENTS, MAX_PANELS, AnimationError, animation_format
+
+        try:
+            animation_format(args.out)
+        except AnimationError as exc:
+            raise UsageError(f"--out {exc}") from None
+        if inst.num_agents > MAX_ANIMATION_AGENTS:
+            raise UsageError(f"{args.file}: cannot animate {inst.num_agents} agents: at most {MAX_ANIMATION_AGENTS} "
+                             "can be told apart")
+        if count > MAX_PANELS:
+            raise UsageError(f"{count} plans side by side: at most {MAX_PANELS} fit")
     try:
-        render_instance(inst, plan, args.out, title=args.title)
-    except RenderSizeError as exc:
+        render.check_drawable(inst)
+    except render.RenderSizeError as exc:
+        raise UsageError(f"{args.file}: {exc}") from None
+    if args.animate and not count:
+        raise UsageError("--animate needs a plan: --plan FILE or --solve METHOD (repeat either for side by side)")
+    if not args.animate:
+        if count > 1:
+            raise UsageError("a still picture draws one plan: add --animate to show several side by side")
+        if Path(args.out).suffix.lower() != ".png":
+            raise UsageError(f"--out {args.out}: a still picture is a .png (--animate writes .gif, .mp4, .svg or "
+                             ".html)")
+    if args.fps is not None and not args.animate:
+        raise UsageError("--fps applies to --animate only")
+    panels = _render_plans(args, inst)
+    try:
+        if args.animate:
+            from .animate import Panel, animate, timeline
+
+            frames = animate(inst, [Panel(label, timeline(inst, plan)) for label, plan in panels], args.out,
+                             fps=2.0 if args.fps is None else args.fps, title=args.title)
+            print(f"wrote {args.out} ({frames} frames)")
+            return 0
+        render.render_instance(inst, panels[0][1] if panels else None, args.out, title=args.title)
+    except ValueError as exc:  # RenderSizeError, AnimationError
         raise UsageError(f"{args.file}: {exc}") from None
     except OSError as exc:
         raise UsageError(f"--out {args.out}: cannot write ({exc.strerror})") from None
@@ -450,11 +505,25 @@ def build_parser() -> Parser:
     add_engine_arguments(s, default_workers=1, what="instances of a .jsonl file")
     s.set_defaults(func=cmd_solve)
 
-    r = sub.add_parser("render", help="draw an instance and optionally a plan to PNG")
-    r.add_argument("file")
-    r.add_argument("--plan", help="JSON plan file (a list of joint actions or a solve --json output)")
-    r.add_argument("--solve", metavar="METHOD", help="solve with METHOD and draw its plan")
-    r.add_argument("--out", required=True, help="PNG file to write")
+    r = sub.add_parser("render", help="draw an instance and a plan to PNG, or animate plans side by side "
+                                      "(GIF, MP4, SVG, HTML)")
+    r.add_argument("file", help="instance file (.json, or .jsonl with --index)")
+    r.add_argument("--index", type=int_at_least(0), default=None, help="which instance of a .jsonl file (0-based)")
+    r.add_argument("--plan", action="append", metavar="PLAN",
+                   help="JSON plan file (a list of joint actions or a solve --json output); repeat to animate "
+                        "several side by side")
+    r.add_argument("--solve", action="append", metavar="METHOD",
+                   help="solve with METHOD and draw its plan (after any --plan); repeatable")
+    r.add_argument("--time-limit", type=positive_float, default=None, help="--solve: the method's time limit (s)")
+    r.add_argument("--animate", action="store_true",
+                   help="animate the plans step by step; the format comes from --out's extension "
+                        "(.gif, .svg, .html; .mp4 with the video extra)")
+    r.add_argument("--fps", type=positive_float, default=None, help="--animate: steps per second [2]")
+    r.add_argument("--labels", default=None, help="comma-separated panel labels, one per plan (default: the plan "
+                                                  "file's name or the method)")
+    r.add_argument("--partial", action="store_true", help="draw a plan that leaves agents off their goals "
+                                                          "(otherwise refused as a plan for another instance)")
+    r.add_argument("--out", required=True, help="file to write: .png, or with --animate .gif/.mp4/.svg/.html")
     r.add_argument("--title", default=None)
     r.set_defaults(func=cmd_render)
 

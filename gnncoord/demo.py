@@ -1,16 +1,21 @@
-"""The demo job: generate a few instances, solve each with every method, print a table, draw one."""
+"""The demo job: generate a few instances, solve each with every method, print a table, draw one, animate two plans."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+from .families import generate_family
 from .files import atomic_write_text
 from .generator import generate
 from .methods import METHODS, BudgetExceeded, SolverInputError, solve
 from .render import render_instance
 
 DEMO_CELLS = [(5, 2, "sparse"), (8, 2, "moderate"), (10, 3, "dense"), (15, 2, "dense"), (15, 3, "moderate")]
+#: The animated instance: a roadmap (it has a map to draw) with four agents, half heading for one goal hub.
+ANIMATION_CELL = ("roadmap", 24, 4)
+#: The methods animated side by side: the naive plan beside the shipped policy's greedy plan.
+ANIMATION_METHODS = ("naive", "gnn")
 
 
 def _row(name: str, method: str, result=None, error: str | None = None, best: float | None = None) -> dict:
@@ -71,5 +76,22 @@ def run_demo(out_dir: str | Path = "runs/demo", seed: int = 0, time_limit: float
             print(f"{row['instance']:<28} {row['method']:<9} {row['cost']:>7.3g} {row['steps']:>5} "
                   f"{ratio:>10} {row['time_s']:>9.4f}")
     atomic_write_text(out_dir / "results.json", json.dumps(rows, indent=1) + "\n")
-    print(f"\nwrote {out_dir / 'results.json'} and {out_dir / 'instance.png'}")
+    animation = out_dir / "side_by_side.gif"
+    caption = animate_methods(animation, seed=seed)
+    print(f"\n{caption}")
+    print(f"\nwrote {out_dir / 'results.json'}, {out_dir / 'instance.png'} and {animation}")
     return rows
+
+
+def animate_methods(out_path: str | Path, seed: int = 0, methods=ANIMATION_METHODS, size: int = 420) -> str:
+    """Animate :data:`ANIMATION_CELL`'s instance of ``seed`` under ``methods`` side by side; returns a caption."""
+    # imported on use: the animation loads matplotlib and Pillow
+    from .animate import Panel, animate, timeline
+
+    family, nodes, agents = ANIMATION_CELL
+    inst = generate_family(family, nodes, agents, seed)
+    results = [solve(inst, method) for method in methods]
+    panels = [Panel(f"{r.method}: cost {r.cost:.2f}", timeline(inst, r.plan)) for r in results]
+    frames = animate(inst, panels, out_path, fps=1.5, title=f"{inst.name}, seed {seed}", size=size)
+    return (f"animated {inst.name} (seed {seed}): " + ", ".join(f"{r.method} cost {r.cost:.2f} in {r.steps} steps"
+                                                                 for r in results) + f"; {frames} frames")

@@ -28,6 +28,9 @@ voronoi    ``num_nodes`` uniform points in the unit square, two   as roadmap
            Voronoi graphs): planar, about 3 edges per node
 =========  ====================================================  =======================================
 
+Roadmap and Voronoi instances carry their points as ``positions`` (rounded to 4 decimals), grid
+instances their cells (``x`` = column, ``y`` = minus the row); random graphs have none (SPEC section 4).
+
 Shared decoration (keyword options of every family, defaults in brackets):
 
 =================  ==========================================================================================
@@ -113,7 +116,7 @@ def roadmap_family(num_nodes: int, num_agents: int, seed: int | np.random.Genera
     points, edges = roadmap_graph(num_nodes, rng, min(int(k), num_nodes - 1))
     base = roadmap_base_costs(points, edges)
     return _decorate("roadmap", num_nodes, num_agents, edges, base, rng, risky_fraction, support_size,
-                     hub_fraction, num_hubs, support_cost)
+                     hub_fraction, num_hubs, support_cost, positions=_map_positions(points))
 
 
 def voronoi_family(num_nodes: int, num_agents: int, seed: int | np.random.Generator = 0, *,
@@ -126,7 +129,7 @@ def voronoi_family(num_nodes: int, num_agents: int, seed: int | np.random.Genera
     points, edges = voronoi_graph(num_nodes, rng)
     base = roadmap_base_costs(points, edges)
     return _decorate("voronoi", num_nodes, num_agents, edges, base, rng, risky_fraction, support_size,
-                     hub_fraction, num_hubs, support_cost)
+                     hub_fraction, num_hubs, support_cost, positions=_map_positions(points))
 
 
 def grid_family(num_nodes: int, num_agents: int, seed: int | np.random.Generator = 0, *,
@@ -139,10 +142,12 @@ def grid_family(num_nodes: int, num_agents: int, seed: int | np.random.Generator
         raise ValueError(f"obstacle_ratio must be in [0, {MAX_OBSTACLE_RATIO}], got {obstacle_ratio!r}")
     _check_jitter(cost_jitter)
     rng = _rng(seed)
-    _, edges = grid_graph(num_nodes, rng, obstacle_ratio)
+    cells, edges = grid_graph(num_nodes, rng, obstacle_ratio)
     base = _jittered_unit_costs(len(edges), cost_jitter, rng)
+    # x = column, y = -row: the picture shows the map the way round its rows are printed
+    positions = np.stack([cells[:, 1], -cells[:, 0]], axis=1).astype(np.float64)
     return _decorate("grid", num_nodes, num_agents, edges, base, rng, risky_fraction, support_size,
-                     hub_fraction, num_hubs, support_cost)
+                     hub_fraction, num_hubs, support_cost, positions=positions)
 
 
 _COMMON = ("risky_fraction", "support_size", "hub_fraction", "num_hubs", "support_cost")
@@ -154,8 +159,10 @@ _FAMILY_FUNCS = {
 }
 
 
-# ---------------------------------------------------------------------- graphs
-# ---------------------------------------------------------------------- costs
+# ---------------------------------------------------------------------- positions and costs
+def _map_positions(points: np.ndarray) -> np.ndarray:
+    """Node coordinates of a point-based map, rounded to 4 decimals (pictures need no more; files stay small)."""
+    return np.round(points, 4) + 0.0  # + 0.0 turns a rounded -0.0 into 0.0
 def roadmap_base_costs(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Euclidean edge lengths scaled to mean 1, rounded to 4 decimals, at least 1e-4."""
     length = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
@@ -167,7 +174,7 @@ def roadmap_base_costs(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------- the shared decoration
 def _decorate(family: str, n: int, num_agents: int, edges: np.ndarray, base: np.ndarray,
               rng: np.random.Generator, risky_fraction: float, support_size: int, hub_fraction: float,
-              num_hubs: int | None, support_cost: float) -> Instance:
+              num_hubs: int | None, support_cost: float, positions: np.ndarray | None = None) -> Instance:
     m = len(edges)
     num_risky = min(m, max(1, int(round(risky_fraction * m)))) if risky_fraction > 0 else 0
     risky = np.sort(rng.choice(m, size=num_risky, replace=False)) if num_risky else np.empty(0, dtype=np.int64)
@@ -180,7 +187,9 @@ def _decorate(family: str, n: int, num_agents: int, edges: np.ndarray, base: np.
 
     us, vs = edges[:, 0].tolist(), edges[:, 1].tolist()
     risky_u, risky_v = edges[risky, 0].tolist(), edges[risky, 1].tolist()
+    placed = {} if positions is None else {"positions": positions.tolist()}
     return Instance.from_dict({
+        **placed,
         "num_nodes": n,
         "edges": [{"u": u, "v": v, "cost": c} for u, v, c in zip(us, vs, cost.tolist())],
         "risky_edges": [{"u": u, "v": v, "reduced_cost": r, "support_nodes": z}

@@ -66,7 +66,9 @@ class Instance:
 
     ``edges`` holds ``(u, v, cost)`` with ``u < v`` in file order. ``meta`` keeps every key of the
     source dictionary that is not part of the instance itself (``optimal_cost``, ``density``...),
-    so labelled eval-set lines survive a load/save round trip.
+    so labelled eval-set lines survive a load/save round trip. ``positions`` is the optional
+    ``(n, 2)`` read-only array of node coordinates (SPEC section 4): pictures use it, solvers never
+    do, and it takes no part in equality.
     """
 
     num_nodes: int
@@ -77,6 +79,7 @@ class Instance:
     goals: tuple[int, ...]
     name: str = ""
     meta: dict = field(default_factory=dict, compare=False, hash=False, repr=False)
+    positions: np.ndarray | None = field(default=None, compare=False, hash=False, repr=False)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -99,6 +102,8 @@ class Instance:
         }
         if self.name:
             d["name"] = self.name
+        if self.positions is not None:
+            d["positions"] = self.positions.tolist()
         for k, v in self.meta.items():
             d.setdefault(k, v)
         return d
@@ -107,8 +112,13 @@ class Instance:
         """A copy whose ``meta`` is updated with ``extra`` (e.g. exact-solver labels)."""
         return Instance(
             self.num_nodes, self.edges, self.risky_edges, self.support_cost,
-            self.starts, self.goals, self.name, {**self.meta, **extra},
+            self.starts, self.goals, self.name, {**self.meta, **extra}, self.positions,
         )
+
+    def with_positions(self, positions) -> Instance:
+        """A copy with node coordinates ``positions`` (``(n, 2)`` finite numbers), validated as a file's."""
+        return Instance(self.num_nodes, self.edges, self.risky_edges, self.support_cost, self.starts, self.goals,
+                        self.name, dict(self.meta), _parse_positions(positions, self.num_nodes))
 
     # ------------------------------------------------------------------ basic facts
     @property
@@ -248,7 +258,10 @@ class Instance:
 
         g = nx.Graph(name=self.name, support_cost=self.support_cost,
                      starts=list(self.starts), goals=list(self.goals))
-        g.add_nodes_from(range(self.num_nodes))
+        if self.positions is None:
+            g.add_nodes_from(range(self.num_nodes))
+        else:  # networkx's drawing functions read node positions from the "pos" attribute
+            g.add_nodes_from((i, {"pos": tuple(p)}) for i, p in enumerate(self.positions.tolist()))
         risky = {(r.u, r.v): r for r in self.risky_edges}
         for u, v, c in self.edges:
             r = risky.get((u, v))
@@ -260,14 +273,18 @@ class Instance:
     @classmethod
     def from_networkx(cls, g, starts: Iterable[int] | None = None, goals: Iterable[int] | None = None,
                       support_cost: float | None = None, name: str | None = None) -> Instance:
-        """Inverse of :meth:`to_networkx`; graph attributes supply whatever is not given."""
+        """Inverse of :meth:`to_networkx`; graph attributes supply whatever is not given, and node
+        attributes ``pos`` (on every node) the positions."""
         edges, risky = [], []
         for u, v, a in g.edges(data=True):
             edges.append({"u": u, "v": v, "cost": a.get("cost", 1.0)})
             if a.get("risky"):
                 risky.append({"u": u, "v": v, "reduced_cost": a["reduced_cost"],
                               "support_nodes": list(a["support_nodes"])})
+        pos = [g.nodes[i].get("pos") for i in range(g.number_of_nodes())]
+        placed = {"positions": [list(p) for p in pos]} if all(p is not None for p in pos) else {}
         return cls.from_dict({
+            **placed,
             "num_nodes": g.number_of_nodes(),
             "edges": edges,
             "risky_edges": risky,
@@ -279,7 +296,7 @@ class Instance:
 
 
 # ---------------------------------------------------------------------- validation
-_INSTANCE_KEYS = {"num_nodes", "edges", "risky_edges", "support_cost", "starts", "goals", "name"}
+_INSTANCE_KEYS = {"num_nodes", "edges", "risky_edges", "support_cost", "starts", "goals", "name", "positions"}
 
 
 def is_integer(x: Any) -> bool:
@@ -354,6 +371,7 @@ def _parse(d: Any) -> Instance:
     support_cost = _number(d.get("support_cost", 0.0), "support_cost")
     starts, goals = _parse_team(d, n)
     name = _parse_name(d)
+    positions = _parse_positions(d["positions"], n) if "positions" in d else None
     _check_cost_range(costs, len(starts), support_cost)
     component = _components(n, us, vs)
     for k, (s, g) in enumerate(zip(starts, goals)):
@@ -362,7 +380,7 @@ def _parse(d: Any) -> Instance:
 
     meta = {k: v for k, v in d.items() if k not in _INSTANCE_KEYS}
     edges = tuple(zip(us.tolist(), vs.tolist(), costs.tolist()))
-    inst = Instance(n, edges, tuple(risky), support_cost, starts, goals, name, meta)
+    inst = Instance(n, edges, tuple(risky), support_cost, starts, goals, name, meta, positions)
     # The arrays just built are the cached views (cached_property reads the instance __dict__).
     inst.__dict__.update(edge_u=us, edge_v=vs, edge_cost=costs, _edge_keys=(sorted_keys, order.astype(np.int64)))
     return inst
@@ -444,6 +462,25 @@ def _parse_risky_edges(d: dict, n: int, costs: np.ndarray, sorted_keys: np.ndarr
         parsed.append((lo, hi, reduced, tuple(nodes)))
     _sorted_keys(risky_keys, raw_risky, "risky_edges", "risky edge")
     return [RiskyEdge(*p) for p in parsed]
+
+
+def _parse_positions(raw: Any, n: int) -> np.ndarray:
+    """``(n, 2)`` float64 node coordinates, read-only: one finite ``[x, y]`` pair per node."""
+    if isinstance(raw, np.ndarray):
+        raw = raw.tolist()
+    if not isinstance(raw, (list, tuple)):
+        raise InstanceError(f"positions: must be a list of [x, y] pairs, got {type(raw).__name__}")
+    if len(raw) != n:
+        raise InstanceError(f"positions: {len(raw)} pairs for {n} nodes (one [x, y] per node)")
+    for i, pair in enumerate(raw):
+        if not isinstance(pair, (list, tuple)) or len(pair) != 2:
+            raise InstanceError(f"positions[{i}]: must be a pair [x, y], got {_short(pair)}")
+        for j, x in enumerate(pair):
+            if not is_finite_number(x):
+                raise InstanceError(f"positions[{i}][{j}]: must be a finite number, got {_short(x)}")
+    out = np.array(raw, dtype=np.float64).reshape(n, 2)
+    out.setflags(write=False)
+    return out
 
 
 def _parse_team(d: dict, n: int) -> tuple[tuple[int, ...], tuple[int, ...]]:

@@ -85,6 +85,31 @@ def test_general_mlp_scores_every_instance_of_the_set(tmp_path):
     assert 0.0 <= float(row["optimality"]) <= 1.0 and float(row["success"]) in (0.0, 1 / 3, 2 / 3, 1.0)
 
 
+@pytest.mark.slow
+def test_general_mlp_compare_over_seeds_reports_mean_spread_and_every_seed(tmp_path):
+    seeddist = tmp_path / "seeddist"
+    seeddist.mkdir()
+    lines = (DATA / "seeddist" / "seeddist_n5_a2_x200_s50005.jsonl").read_text().splitlines()[:4]
+    (seeddist / "seeddist_n5_a2_x4_s1.jsonl").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    argv = ["--compare", "--nodes", "5", "--learners", "ppo-mlp", "--train-seconds", "2", "--seeds", "0", "1",
+            "--jobs", "1", "--seeddist", str(seeddist), "--data", str(tmp_path / "none"), "--out", str(out),
+            "--name", "g"]
+    assert general_mlp.main(argv) == 0
+    rows = [r for r in csv.DictReader(open(out / "g.csv")) if r["method"] == "ppo-mlp"]
+    assert sorted(r["seed"] for r in rows) == ["0", "1"]
+    values = [float(r["optimality"]) for r in sorted(rows, key=lambda r: r["seed"])]
+    mean = sum(values) / 2
+    report = (out / "g.md").read_text()
+    assert "2 training seeds (0, 1)" in report
+    assert f"{mean:.3f} ± {abs(values[0] - values[1]) / 2 ** 0.5:.3f} ({values[0]:.3f}, {values[1]:.3f})" in report
+    assert general_mlp.main(["--summarize", "g=two seeds", "--summary-nodes", "5", "--out", str(out),
+                             "--name", "h"]) == 0
+    table = (out / "h.md").read_text()
+    assert "| two seeds | [g](g.md) | 2 |" in table and f"{values[0]:.3f}, {values[1]:.3f}" in table
+    assert general_mlp.main(["--seeds", "0", "1", "--nodes", "5"]) == 2
+
+
 def test_bound_strength_reports_the_detour_bound_against_the_baseline_and_the_optimum(tmp_path, capsys):
     from gnncoord.families import generate_family
 

@@ -1,0 +1,170 @@
+# The documentation site: `make docs` builds it with --strict (every warning is an error) into runs/site/.
+site_name: gnncoord
+site_description: "Team Coordination on Graphs with Risky Edges: exact solvers, RL environments and size-generalising GNN policies"
+docs_dir: docs
+site_dir: runs/site
+# the build hook below is code for MkDocs, not a page; the results' raw data files stay downloadable
+exclude_docs: |
+  hooks.py
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.indexes
+    - navigation.top
+    - content.code.copy
+    - search.suggest
+  palette:
+    - scheme: default
+      toggle:
+        icon: material/brightness-7
+        name: Dark mode
+    - scheme: slate
+      toggle:
+        icon: material/brightness-4
+        name: Light mode
+
+hooks:
+  - docs/hooks.py
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.highlight
+  - pymdownx.inlinehilite
+  - pymdownx.details
+
+plugins:
+  - search
+  - autorefs
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: ["."]
+          options:
+            docstring_style: sphinx
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_root_toc_entry: true
+            heading_level: 2
+            members_order: source
+            show_signature_annotations: true
+            separate_signature: true
+            show_if_no_docstring: true
+            merge_init_into_class: true
+            filters: ["!^_"]
+
+# Broken references fail the build: a missing page, file or anchor is a warning, and strict makes it an error.
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+nav:
+  - Home: index.md
+  - The problem (SPEC): problem.md
+  - Tutorials:
+      - Train a policy: tutorials/train.md
+      - Evaluate a policy: tutorials/evaluate.md
+      - Add a solver: tutorials/add_solver.md
+      - Run the benchmark on Ray: tutorials/ray_benchmark.md
+  - Guides:
+      - Training the GNN policy: training.md
+      - The benchmark protocol: benchmark.md
+      - Solver and environment benchmarks: benchmarks.md
+      - "alns: adaptive LNS": alns.md
+      - The mip model: mip_model.md
+      - Decision points: decision_points.md
+      - Learning from search: learning_from_search.md
+      - "Scale-out: local processes and Ray": scale_out.md
+      - Size limits and memory: sizes.md
+      - Animating plans: animation.md
+  - Results:
+      - results/index.md
+      - The benchmark suite:
+          - "1 s budget (bench_1s)": results/bench_1s.md
+          - "10 s budget (bench_10s)": results/bench_10s.md
+          - "alns at 10 s (bench_alns_10s)": results/bench_alns_10s.md
+          - "alns at 60 s (bench_alns_60s)": results/bench_alns_60s.md
+          - "The policy as an alns arm (bench_alns_arm_10s)": results/bench_alns_arm_10s.md
+          - "focal at 10 s (bench_focal_10s)": results/bench_focal_10s.md
+          - "Decision points at 1 s (bench_points_1s)": results/bench_points_1s.md
+          - "Decision points at 10 s (bench_points_10s)": results/bench_points_10s.md
+          - "Unseen instances at 10 s (unseen_10s)": results/unseen_10s.md
+          - "Work budget, run A (bench_work_a)": results/bench_work_a.md
+          - "Work budget, run B (bench_work_b)": results/bench_work_b.md
+          - "Work budget on Ray (bench_work_ray)": results/bench_work_ray.md
+      - The hard regime:
+          - "Every method at 1, 10, 60 s (hard_regime)": results/hard_regime.md
+          - "With the policy (hard_regime_policy)": results/hard_regime_policy.md
+          - "With the policy, repeat": results/hard_regime_policy_repeat.md
+          - "One LNS core (hard_regime_lns_core)": results/hard_regime_lns_core.md
+          - "Before one LNS core": results/hard_regime_lns_core_before.md
+          - "LNS core before and after": results/hard_regime_lns_core_compare.md
+          - "astar's exact frontier": results/astar_frontier.md
+          - "mip on small instances": results/mip_small.md
+      - The GNN policy:
+          - Generalisation study: results/generalization.md
+          - "Generalisation: broad model": results/broad/generalization.md
+          - "Generalisation: wide model": results/wide/generalization.md
+          - "Wide model on grids, best of 16": results/wide/grid_best_of_16.md
+          - "Evaluation on data/": results/eval_data/table.md
+          - "Evaluation on data/ (wide model)": results/eval_data_wide/table.md
+          - "Evaluation on data/shifted/": results/eval_shifted/table.md
+          - "Evaluation on data/shifted/ with LNS": results/eval_shifted_lns/table.md
+          - "Evaluation of models/ppo_only": results/eval_ppo_only/table.md
+          - Decision points: results/decision_points.md
+          - Training seeds: results/training_seeds.md
+          - Expert iteration: results/expert_iteration.md
+          - Rollout workers: results/rollout_workers.md
+          - "Policy speed": results/policy_speed.md
+          - "Policy speed: default, after": results/policy_speed_default_plain.md
+          - "Policy speed: default, before": results/policy_speed_before_default.md
+          - "Policy speed: wide, before": results/policy_speed_before_wide.md
+          - "Policy speed: wide, before (plain)": results/policy_speed_before_plain.md
+      - The seed paper:
+          - Table I: results/table1.md
+          - "Table I: flat Q-learning start": results/ablation_qlearning_flat/table1.md
+          - "Table I: seed budgets, JSG": results/table1_seed_budgets_jsg.md
+          - "Table I: seed budgets, PPO-MLP": results/table1_seed_budgets_ppo-mlp.md
+          - "Table I: seed budgets, Q-learning": results/table1_seed_budgets_qlearning.md
+          - Seed learners: results/seed_learners.md
+          - "Seed learners: seeds 50000+": results/seed_learners_dev_50000.md
+          - "Seed learners: independent heads": results/seed_learners_independent_heads.md
+          - "Seed learners: no exploring starts": results/seed_learners_without_exploring_starts.md
+          - "Seed learners: no self-imitation": results/seed_learners_without_self_imitation.md
+          - "General MLP on the seed's distribution": results/general_mlp_seed.md
+          - "General MLP: hypotheses": results/general_mlp_hypotheses.md
+          - "General MLP: hypotheses (sb3)": results/general_mlp_hypotheses_sb3.md
+          - "General MLP: 6,600 s": results/general_mlp_seed_hours.md
+          - "General MLP: edges": results/general_mlp_seed_h_edges.md
+          - "General MLP: edges + entropy": results/general_mlp_seed_h_edges_entropy.md
+          - "General MLP: edges + entropy, 30 min": results/general_mlp_seed_h_edges_entropy_30min.md
+          - "General MLP: entropy": results/general_mlp_seed_h_entropy.md
+          - "General MLP: exploring starts": results/general_mlp_seed_h_exploring.md
+          - "General MLP: ladder set": results/general_mlp_seed_h_ladder.md
+          - "General MLP: local": results/general_mlp_seed_h_local.md
+          - "General MLP: local + entropy": results/general_mlp_seed_h_local_entropy.md
+          - "General MLP: sb3 with entropy": results/general_mlp_seed_sb3_entropy.md
+          - "General MLP on data/'s sets": results/general_mlp.md
+          - "General MLP on data/'s sets, 20 min": results/general_mlp_20min.md
+      - Scale-out:
+          - "Local processes against Ray, 5 s": results/scale_out.md
+          - "Local processes against Ray, 0.5 s": results/scale_out_short.md
+  - API reference:
+      - reference/index.md
+      - Core: reference/core.md
+      - Solvers: reference/solvers.md
+      - Environments: reference/envs.md
+      - The GNN policy: reference/policy.md
+      - Training: reference/training.md
+      - The seed's learners: reference/seed_learners.md
+      - Registry, evaluation and commands: reference/evaluation.md
