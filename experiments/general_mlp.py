@@ -107,8 +107,10 @@ def train_and_score(job) -> list[dict]:
             model, stats = sb3_maskable.train(sb3_maskable.Args(**{
                 "num_nodes": nodes, "num_agents": agents, "seed": seed, "total_timesteps": 10**9,
                 "time_limit": seconds, "log_dir": log_dir, **overrides.get("sb3", {})}))
+            observation = overrides.get("sb3", {}).get("observation", "full")
+
             def solve_one(inst):
-                return sb3_maskable.greedy_cost(model, inst)
+                return sb3_maskable.greedy_cost(model, inst, observation)
         else:
             config = ppo_mlp.Args(**{
                 "num_nodes": nodes, "num_agents": agents, "seed": seed, "distribution": "seed",

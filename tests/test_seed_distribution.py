@@ -120,6 +120,23 @@ def test_the_sb3_baseline_trains_a_few_steps_and_plays_valid_plans():
     assert 1 <= len(plan) <= 4 * inst.num_nodes and reached == replay(inst, plan).reached
 
 
+def test_the_sb3_baseline_takes_the_local_observation_and_refuses_a_non_flat_one():
+    pytest.importorskip("sb3_contrib")
+    from gnncoord.seed_learners.sb3_maskable import Args, greedy_cost, greedy_plan, train
+
+    model, _ = train(Args(total_timesteps=128, n_steps=64, batch_size=32, observation="local"))
+    assert model.observation_space.shape != train(Args(total_timesteps=64, n_steps=64, batch_size=32))[0] \
+        .observation_space.shape
+    inst = seed_instances(5)[7]
+    plan, reached = greedy_plan(model, inst, observation="local")
+    assert reached == replay(inst, plan).reached
+    assert (greedy_cost(model, inst, "local") is None) == (not reached)
+    with pytest.raises(ValueError):  # a local-trained model cannot read full observations
+        greedy_plan(model, inst)
+    with pytest.raises(ValueError, match="observation"):
+        train(Args(total_timesteps=64, observation="graph"))
+
+
 def test_ppo_mlp_trains_on_the_seed_distribution():
     from gnncoord.seed_learners import ppo_mlp
 

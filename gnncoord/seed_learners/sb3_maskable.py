@@ -1,7 +1,7 @@
 """The seed's own library as a baseline: sb3-contrib ``MaskablePPO`` with a 128x128 MLP on ``TeamCoordEnv``.
 
 The seed trains its general policy with sb3-contrib's ``MaskablePPO`` on flat observations. This is
-that recipe on the project's environment in ``full`` observation mode (one-hot positions and goals,
+that recipe on the project's environment, by default in ``full`` observation mode (one-hot positions and goals,
 ADJ, SUP, the support cost), with the environment's own boolean masks, SPEC's reward, and a new EG
 from ``instances`` (or the seed's distribution) at every reset. Beside ``ppo_mlp`` (the CleanRL-style
 learner), a gap between the two is a library or recipe difference, not a model difference.
@@ -44,6 +44,8 @@ class Args:
     """Entropy bonus (sb3's default 0; one of the hypotheses)."""
     hidden: int = 128
     """Width of the two hidden layers of the actor and the critic (the seed's 128x128)."""
+    observation: str = "full"
+    """``TeamCoordEnv`` observation mode: the seed's ``full``, or ``edges`` / ``local`` (:mod:`gnncoord.envs.team_coord`)."""
     log_dir: str | None = None
     """TensorBoard folder (sb3's own tags: ``rollout/``, ``train/``), or None."""
 
@@ -73,10 +75,13 @@ def train(args: Args, instances: list[Instance] | None = None):
     from sb3_contrib import MaskablePPO
     from stable_baselines3.common.monitor import Monitor
 
+    if args.observation not in ("full", "edges", "local"):
+        # the flat MLP needs one fixed-size vector per state
+        raise ValueError(f"observation must be full, edges or local, got {args.observation!r}")
     torch.manual_seed(args.seed)
     pool = instances if instances is not None else training_instances(args)
     # Monitor: sb3 logs episode returns, lengths and rollout/success_rate (the env's is_success) from it
-    env = Monitor(TeamCoordEnv(observation="full", instances=pool), info_keywords=("is_success",))
+    env = Monitor(TeamCoordEnv(observation=args.observation, instances=pool), info_keywords=("is_success",))
     env.reset(seed=args.seed)
     model = MaskablePPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size,
                         learning_rate=args.learning_rate, ent_coef=args.ent_coef, seed=args.seed, verbose=0,
@@ -89,9 +94,13 @@ def train(args: Args, instances: list[Instance] | None = None):
                    "train_instances": len(pool), "args": asdict(args)}
 
 
-def greedy_plan(model, inst: Instance, max_steps: int | None = None) -> tuple[list, bool]:
-    """The deterministic (masked argmax) rollout on ``inst``: ``(plan, reached the goals)``."""
-    env = TeamCoordEnv(inst, "full", max_steps=max_steps)
+def greedy_plan(model, inst: Instance, max_steps: int | None = None,
+                observation: str = "full") -> tuple[list, bool]:
+    """The deterministic (masked argmax) rollout on ``inst``: ``(plan, reached the goals)``.
+
+    ``observation`` must be the mode the model was trained with (its input size depends on it).
+    """
+    env = TeamCoordEnv(inst, observation, max_steps=max_steps)
     obs, _ = env.reset(seed=0)
     plan, done, truncated = [], False, False
     while not (done or truncated):
@@ -101,7 +110,7 @@ def greedy_plan(model, inst: Instance, max_steps: int | None = None) -> tuple[li
     return plan, bool(done)
 
 
-def greedy_cost(model, inst: Instance) -> float | None:
+def greedy_cost(model, inst: Instance, observation: str = "full") -> float | None:
     """The replayed cost of :func:`greedy_plan`, or None if the rollout never reached the goals."""
-    plan, reached = greedy_plan(model, inst)
+    plan, reached = greedy_plan(model, inst, observation=observation)
     return replay(inst, plan).cost if reached else None
