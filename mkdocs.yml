@@ -144,6 +144,7 @@ nav:
           - "General MLP on the seed's distribution": results/general_mlp_seed.md
           - "General MLP: hypotheses": results/general_mlp_hypotheses.md
           - "General MLP: hypotheses (sb3)": results/general_mlp_hypotheses_sb3.md
+          - "General MLP: hypotheses at 5 nodes": results/general_mlp_hypotheses_n5.md
           - "General MLP: 6,600 s": results/general_mlp_seed_hours.md
           - "General MLP: edges": results/general_mlp_seed_h_edges.md
           - "General MLP: edges + entropy": results/general_mlp_seed_h_edges_entropy.md
@@ -152,7 +153,11 @@ nav:
           - "General MLP: exploring starts": results/general_mlp_seed_h_exploring.md
           - "General MLP: ladder set": results/general_mlp_seed_h_ladder.md
           - "General MLP: local": results/general_mlp_seed_h_local.md
+          - "General MLP: local, 3 seeds": results/general_mlp_seed_h_local_3seeds.md
           - "General MLP: local + entropy": results/general_mlp_seed_h_local_entropy.md
+          - "General MLP: local, hidden 256": results/general_mlp_seed_h_local_wide.md
+          - "General MLP: 5 nodes, 3 seeds": results/general_mlp_seed_n5_3seeds.md
+          - "General MLP: sb3 on local": results/general_mlp_seed_sb3_local.md
           - "General MLP: sb3 with entropy": results/general_mlp_seed_sb3_entropy.md
           - "General MLP on data/'s sets": results/general_mlp.md
           - "General MLP on data/'s sets, 20 min": results/general_mlp_20min.md

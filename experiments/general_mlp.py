@@ -363,9 +363,11 @@ def run_summarize(args, given: list[str]) -> int:
         seed_cells = ("", "", "") if agg is None else (
             f"{agg['mean']:.3f} ({100 * agg['success']:.0f}%)", f"{agg['spread']:.3f}" if count > 1 else "-",
             ", ".join(f"{v:.3f}" for v in agg["values"]))
-        lines.append(f"| {label} | [{name}]({name}.md) | {count} | {float(first['train_s']):.0f} | "
-                     f"{int(first['train_steps']):,} | " + " | ".join(seed_cells) + f" | {change} | "
-                     f"{entry(cells, sets[1])} | " + (f"{statistics.fmean(data):.3f}" if data else "") + " |")
+        steps = sorted({int(r["train_steps"]) for r in cells.get(sets[0], [first])})
+        steps_cell = f"{steps[0]:,}" if len(steps) == 1 else f"{steps[0]:,}-{steps[-1]:,}"
+        lines.append(f"| {label} | [{name}]({name}.md) | {count} | {float(first['train_s']):.0f} | {steps_cell} | "
+                     + " | ".join(seed_cells) + f" | {change} | {entry(cells, sets[1])} | "
+                     + (f"{statistics.fmean(data):.3f}" if data else "") + " |")
     lines += ["", "Commands:", ""] + [f"- {label}: `{command}`"
                                         for _, label, command, _ in runs] + [""]
     out = Path(args.out) / f"{args.name}.md"

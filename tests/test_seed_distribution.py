@@ -226,16 +226,21 @@ def test_general_mlp_summarize_tabulates_hypotheses_against_the_baseline(tmp_pat
     import general_mlp
     from table1 import write_csv
 
-    for name, score in (("base", 0.4), ("edges", 0.55)):
-        rows = [{"set": s, "nodes": 10, "method": "ppo-mlp", "instances": 10, "optimality": score, "success": 1.0,
-                 "time_s": 0.003, "train_s": 1080.0, "train_steps": 1000} for s in ("seeddist n10", "data n10 dense")]
+    runs = {"base": [(0, 0.4, 1000)], "edges": [(0, 0.55, 1000)], "seeded": [(0, 0.6, 900), (1, 0.7, 1000), (2, 0.8, 1100)]}
+    for name, seeds in runs.items():
+        rows = [{"set": s, "nodes": 10, "method": "ppo-mlp", "seed": seed, "instances": 10, "optimality": score,
+                 "success": 1.0, "time_s": 0.003, "train_s": 1080.0, "train_steps": steps}
+                for seed, score, steps in seeds for s in ("seeddist n10", "data n10 dense")]
         rows.append({**rows[0], "method": "naive", "optimality": 0.5})
         write_csv(tmp_path / f"{name}.csv", rows, general_mlp.COMPARE_FIELDS)
         (tmp_path / f"{name}.md").write_text(f"# x\n\n- Command: `python experiments/general_mlp.py --name {name}` (c)\n")
-    assert general_mlp.main(["--summarize", "base=baseline", "edges=edge lists", "--out", str(tmp_path),
-                             "--name", "hyp"]) == 0
+    assert general_mlp.main(["--summarize", "base=baseline", "edges=edge lists", "seeded=three seeds",
+                             "--out", str(tmp_path), "--name", "hyp"]) == 0
     text = (tmp_path / "hyp.md").read_text()
-    assert "| edge lists | [edges](edges.md) | 1080 | 1,000 | 0.550 (100%) | +0.150 |  | 0.550 |" in text
+    assert "| edge lists | [edges](edges.md) | 1 | 1080 | 1,000 | 0.550 (100%) | - | 0.550 | +0.150 |  | 0.550 |" in text
+    # several seeds: the mean, the sample standard deviation, every seed in order, the range of steps
+    assert ("| three seeds | [seeded](seeded.md) | 3 | 1080 | 900-1,100 | 0.700 (100%) | 0.100 | "
+            "0.600, 0.700, 0.800 | +0.300 |  | 0.700 |") in text
     assert "- baseline: `python experiments/general_mlp.py --name base`" in text
     capsys.readouterr()
     assert general_mlp.main(["--summarize", "absent", "--out", str(tmp_path)]) == 2
