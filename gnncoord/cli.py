@@ -264,6 +264,7 @@ def cmd_render(args) -> int:
 
     # before any solving: a picture that cannot be drawn is known from the instance and the flags alone
     if args.animate:
+        # imported on use, like render: the animation writers load only for --animate
         from .animate import MAX_ANIMATION_AGENTS, MAX_PANELS, AnimationError, animation_format
 
         try:
@@ -292,7 +293,7 @@ def cmd_render(args) -> int:
     panels = _render_plans(args, inst)
     try:
         if args.animate:
-            from .animate import Panel, animate, timeline
+            from .animate import Panel, animate, timeline  # imported on use, as above
 
             frames = animate(inst, [Panel(label, timeline(inst, plan)) for label, plan in panels], args.out,
                              fps=2.0 if args.fps is None else args.fps, title=args.title)
