@@ -72,8 +72,8 @@ def timeline(inst: Instance, plan) -> Timeline:
     actions = np.asarray(plan, dtype=np.int64).reshape(-1, num_agents)
     before, after = rep.positions[:-1], rep.positions[1:]
     steps = len(actions)
-    step_cost = joint_step(inst, before, actions).team_cost if steps else np.zeros(0)
-    cost = np.concatenate([[0.0], np.cumsum(step_cost)])
+    step = joint_step(inst, before, actions)  # the dynamics' own costs and supported crossings
+    cost = np.concatenate([[0.0], np.cumsum(step.team_cost)])
 
     risky_ids = np.flatnonzero(inst.edge_risky)
     slot = np.full(inst.num_edges, -1, dtype=np.int64)
@@ -88,13 +88,12 @@ def timeline(inst: Instance, plan) -> Timeline:
         edges = inst.edge_between(before[t, movers], after[t, movers])
         risky = inst.edge_risky[edges]
         crossers, crossed = movers[risky], edges[risky]
+        supported = step.supported[t, crossers]
+        # the links: which supporter stands on a node of Z_e of which crossed edge e (SPEC section 1)
         helpers = np.flatnonzero(actions[t] == n)
-        # a crossing of e is supported when some other agent supports from a node of Z_e (SPEC section 1);
-        # a mover never supports in the same step, so "other" holds by construction
         keys = crossed[None, :] * n + before[t, helpers][:, None]
         at = np.clip(np.searchsorted(support_keys, keys), 0, max(len(support_keys) - 1, 0))
         covers = (support_keys[at] == keys) if len(support_keys) else np.zeros(keys.shape, dtype=bool)
-        supported = covers.any(axis=0)
         state[t + 1, slot[crossed]] = np.where(supported, SUPPORTED, UNSUPPORTED)
         crossings.append(np.stack([crossers, crossed, supported.astype(np.int64)], axis=1))
         h, c = np.nonzero(covers)

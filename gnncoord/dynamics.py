@@ -36,6 +36,7 @@ class StepOutcome:
     cc: np.ndarray  # (...) int: supported risky traversals
     rc: np.ndarray  # (...) int: unsupported risky traversals
     invalid: np.ndarray  # (..., N) bool: actions that were not allowed (agent stayed, paid 0)
+    supported: np.ndarray  # (..., N) bool: risky moves some teammate supported (they paid the reduced cost)
 
     @property
     def team_cost(self) -> np.ndarray:
@@ -110,7 +111,8 @@ def joint_step(inst: Instance, positions: np.ndarray, actions: np.ndarray) -> St
         support_cost=np.full(rows, inst.support_cost), agent_valid=np.ones(flat_pos.shape, dtype=bool))
     return StepOutcome(
         next_positions=out.next_positions.reshape(shape), agent_costs=out.agent_costs.reshape(shape),
-        cc=out.cc.reshape(shape[:-1]), rc=out.rc.reshape(shape[:-1]), invalid=out.invalid.reshape(shape))
+        cc=out.cc.reshape(shape[:-1]), rc=out.rc.reshape(shape[:-1]), invalid=out.invalid.reshape(shape),
+        supported=out.supported.reshape(shape))
 
 
 def joint_step_batched(positions: np.ndarray, actions: np.ndarray, *, num_nodes: np.ndarray,
@@ -163,6 +165,7 @@ def joint_step_batched(positions: np.ndarray, actions: np.ndarray, *, num_nodes:
         cc=supported.sum(axis=-1),
         rc=(risky_move & ~supported).sum(axis=-1),
         invalid=invalid,
+        supported=supported,
     )
 
 

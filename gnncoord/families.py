@@ -163,6 +163,8 @@ _FAMILY_FUNCS = {
 def _map_positions(points: np.ndarray) -> np.ndarray:
     """Node coordinates of a point-based map, rounded to 4 decimals (pictures need no more; files stay small)."""
     return np.round(points, 4) + 0.0  # + 0.0 turns a rounded -0.0 into 0.0
+
+
 def roadmap_base_costs(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Euclidean edge lengths scaled to mean 1, rounded to 4 decimals, at least 1e-4."""
     length = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)

@@ -198,8 +198,9 @@ def render_rgb(inst: Instance, positions, size: int = 400) -> np.ndarray:
     fig, ax = plt.subplots(figsize=(size / 100, size / 100), dpi=100)
     draw(ax, inst, xy=xy)
     colors = agent_colors(len(positions))
+    spacing = edge_spacing(inst, xy)
     for k, v in enumerate(np.asarray(positions)):
-        ax.scatter(*(xy[v] + (k - (len(positions) - 1) / 2) * 0.08 * edge_spacing(inst, xy)), s=60,
+        ax.scatter(*(xy[v] + (k - (len(positions) - 1) / 2) * 0.08 * spacing), s=60,
                    color=colors[k], zorder=7)
     fig.canvas.draw()
     img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()

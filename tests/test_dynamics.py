@@ -50,6 +50,14 @@ def test_one_supporter_covers_two_movers():
     assert (nxt, costs, cc, rc) == ([1, 2, 3], [1.0, 1.0, 0.0], 2, 0)
 
 
+def test_supported_flags_name_the_movers_that_paid_the_reduced_cost(path4):
+    out = joint_step(star(), np.array([[0, 0, 3], [0, 0, 3]]), np.array([[1, 2, 5], [1, 0, 3]]))
+    # row 0: agent 2 supports from node 3 and covers both crossings; row 1: nobody supports
+    assert out.supported.tolist() == [[True, True, False], [False, False, False]]
+    assert out.supported.sum(axis=-1).tolist() == out.cc.tolist() == [2, 0] and out.rc.tolist() == [0, 1]
+    assert not joint_step(path4, np.array([1, 1]), np.array([0, 4])).supported.any()  # a plain move
+
+
 def test_two_supporters_for_one_mover_pay_both_support_costs():
     inst = make(3, [(0, 1, 2.0), (1, 2, 1.0)], [(0, 1, 0.5, (0, 2))], support_cost=0.3,
                 starts=(0, 0, 2), goals=(2, 2, 2))
