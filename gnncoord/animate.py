@@ -127,17 +127,24 @@ def animation_format(path: str | os.PathLike) -> str:
     return ext
 
 
-def check_animatable(inst: Instance, panels: list[Panel]) -> None:
-    """Raise :class:`gnncoord.render.RenderSizeError` or :class:`AnimationError` where no readable
-    animation can be made."""
+def check_animation_size(inst: Instance, num_panels: int) -> None:
+    """Raise :class:`gnncoord.render.RenderSizeError` or :class:`AnimationError` where ``num_panels``
+    plans of ``inst`` cannot be animated readably, whatever the plans (so before any is solved)."""
     check_drawable(inst)
-    if not panels:
-        raise AnimationError("nothing to animate: give at least one plan")
-    if len(panels) > MAX_PANELS:
-        raise AnimationError(f"{len(panels)} plans side by side: at most {MAX_PANELS} fit")
+    if num_panels > MAX_PANELS:
+        raise AnimationError(f"{num_panels} plans side by side: at most {MAX_PANELS} fit")
     if inst.num_agents > MAX_ANIMATION_AGENTS:
         raise AnimationError(f"cannot animate {inst.num_agents} agents: at most {MAX_ANIMATION_AGENTS} can be told "
                              "apart")
+
+
+def check_animatable(inst: Instance, panels: list[Panel]) -> None:
+    """Raise :class:`gnncoord.render.RenderSizeError` or :class:`AnimationError` where no readable
+    animation of ``panels`` can be made."""
+    if not panels:
+        check_drawable(inst)
+        raise AnimationError("nothing to animate: give at least one plan")
+    check_animation_size(inst, len(panels))
     for panel in panels:
         if panel.timeline.steps > MAX_ANIMATION_STEPS:
             raise AnimationError(f"{panel.label}: {panel.timeline.steps:,} steps, above the {MAX_ANIMATION_STEPS:,} "
@@ -462,5 +469,5 @@ def _html_page(svg: str, title: str) -> str:
 
 
 __all__ = ["ANIMATION_FORMATS", "MAX_ANIMATION_AGENTS", "MAX_ANIMATION_STEPS", "MAX_PANELS", "AnimationError",
-           "Timeline", "timeline", "Panel", "animation_format", "check_animatable", "animate", "RasterScene",
-           "svg_animation"]
+           "Timeline", "timeline", "Panel", "animation_format", "check_animation_size", "check_animatable", "animate",
+           "RasterScene", "svg_animation"]

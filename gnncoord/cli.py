@@ -265,20 +265,18 @@ def cmd_render(args) -> int:
     # before any solving: a picture that cannot be drawn is known from the instance and the flags alone
     if args.animate:
         # imported on use, like render: the animation writers load only for --animate
-        from .animate import MAX_ANIMATION_AGENTS, MAX_PANELS, AnimationError, animation_format
+        from .animate import AnimationError, animation_format, check_animation_size
 
         try:
             animation_format(args.out)
         except AnimationError as exc:
             raise UsageError(f"--out {exc}") from None
-        if inst.num_agents > MAX_ANIMATION_AGENTS:
-            raise UsageError(f"{args.file}: cannot animate {inst.num_agents} agents: at most {MAX_ANIMATION_AGENTS} "
-                             "can be told apart")
-        if count > MAX_PANELS:
-            raise UsageError(f"{count} plans side by side: at most {MAX_PANELS} fit")
     try:
-        render.check_drawable(inst)
-    except render.RenderSizeError as exc:
+        if args.animate:
+            check_animation_size(inst, count)
+        else:
+            render.check_drawable(inst)
+    except ValueError as exc:  # RenderSizeError, AnimationError
         raise UsageError(f"{args.file}: {exc}") from None
     if args.animate and not count:
         raise UsageError("--animate needs a plan: --plan FILE or --solve METHOD (repeat either for side by side)")

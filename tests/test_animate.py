@@ -194,6 +194,18 @@ def test_render_bad_input_exits_2_with_one_error_line(tmp_path, capsys):
     assert code == 0, err
 
 
+def test_render_refuses_unreadable_animations_before_solving(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "i.json"
+    save_instances(path, [Instance.from_dict(VALID)])
+    five = [a for _ in range(5) for a in ("--solve", "naive")]
+    code, _, err = call(capsys, "render", path, *five, "--animate", "--out", tmp_path / "x.gif")
+    assert_one_error_line(code, err, 2, "5 plans side by side", "at most 4")
+    monkeypatch.setattr(animate_module, "MAX_ANIMATION_AGENTS", 1)
+    code, _, err = call(capsys, "render", path, "--solve", "naive", "--animate", "--out", tmp_path / "x.gif")
+    assert_one_error_line(code, err, 2, str(path), "cannot animate 2 agents", "told apart")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["i.json"]
+
+
 def test_render_animation_labels_and_svg(tmp_path, capsys):
     path = tmp_path / "i.json"
     save_instances(path, [Instance.from_dict(VALID)])
