@@ -12,6 +12,7 @@ are left as they are. Running it again changes nothing.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from pathlib import Path
 
@@ -21,12 +22,17 @@ from gnncoord.hard_datasets import hard_instances
 from gnncoord.instance import load_instances, save_instances
 
 
-def redraw(path: Path, line: dict):
-    """The instance ``line`` of ``path`` as the generator draws it now."""
+@functools.cache
+def hard_set(nodes: int, agents: int, seed: int) -> tuple:
+    """One data/hard set as the generator draws it now, drawn once for all of its lines."""
+    return tuple(hard_instances(nodes, agents, seed))
+
+
+def redraw(line: dict):
+    """The instance of ``line`` as the generator draws it now."""
     if "suite" in line:  # data/bench: one seed per instance
         return draw_bench_instance(line["num_nodes"], len(line["starts"]), line["index"], line.get("attempt", 0))
-    drawn = hard_instances(line["nodes"], line["agents"], line["seed"])
-    return drawn[line["index"]]
+    return hard_set(line["nodes"], line["agents"], line["seed"])[line["index"]]
 
 
 def add_positions(path: Path) -> int:
@@ -35,7 +41,7 @@ def add_positions(path: Path) -> int:
     out, added = [], 0
     for i, inst in enumerate(instances):
         line = inst.to_dict()
-        fresh = redraw(path, line)
+        fresh = redraw(line)
         if instance_fingerprint(fresh.to_dict()) != instance_fingerprint(line):
             raise SystemExit(f"error: {path} line {i + 1}: the generator no longer draws this instance")
         if inst.positions is None and fresh.positions is not None:

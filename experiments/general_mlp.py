@@ -140,7 +140,7 @@ def over_seeds(rows: list[dict]) -> dict:
     rows = sorted(rows, key=lambda r: int(r["seed"]) if str(r.get("seed", "")).strip() else 0)
     values = [float(r["optimality"]) for r in rows]
     return {"mean": statistics.fmean(values), "spread": statistics.stdev(values) if len(values) > 1 else 0.0,
-            "values": values, "seeds": [r.get("seed", "") for r in rows],
+            "values": values,
             "success": statistics.fmean(float(r["success"]) for r in rows),
             "time_s": statistics.median(float(r["time_s"]) for r in rows)}
 
