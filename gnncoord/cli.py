@@ -133,7 +133,7 @@ def cmd_solve(args) -> int:
         raise UsageError(f"--work-limit: only --method {', '.join(WORK_UNITS)} take a work limit so far "
                          f"(got --method {args.method})")
     for flag, value in (("--checkpoint", args.checkpoint), ("--device", args.device), ("--search", args.search),
-                        ("--decisions", args.decisions)):
+                        ("--decisions", args.decisions), ("--inference", args.inference)):
         if value is not None and args.method != "gnn":
             raise UsageError(f"{flag}: only --method gnn takes it (got --method {args.method})")
     instances = _load(args.file)
@@ -146,7 +146,7 @@ def cmd_solve(args) -> int:
         options["memory_budget"] = int(args.memory_limit * 2**20)
     if args.method == "gnn":
         options.update(checkpoint=args.checkpoint, device=args.device or "cpu", search=args.search or "sample",
-                       decisions=args.decisions or "all")
+                       decisions=args.decisions or "all", inference=args.inference or "auto")
     if args.ray is not None or (args.workers or 1) > 1:
         if args.method == "gnn" and args.checkpoint:  # the tasks may run in another folder
             options["checkpoint"] = str(Path(args.checkpoint).resolve())
@@ -500,6 +500,10 @@ def build_parser() -> Parser:
                    help="--method gnn: who the greedy decode asks the policy for: every agent (all, default) or only "
                         "agents at decision points (points: a risky edge ahead, or a support node near one; the others "
                         "walk their shortest paths)")
+    s.add_argument("--inference", choices=("auto", "torch", "numpy"), default=None,
+                   help="--method gnn: which implementation of the policy's weights decides: numpy (greedy, GINE "
+                        "layers, CPU; starts about 2 s sooner, no torch import), torch, or auto (default: numpy for "
+                        "a greedy decode without --time-limit or --work-limit on the CPU, else torch)")
     s.add_argument("--json", action="store_true", help="one JSON object per instance")
     add_engine_arguments(s, default_workers=1, what="instances of a .jsonl file")
     s.set_defaults(func=cmd_solve)

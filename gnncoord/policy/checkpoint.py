@@ -15,8 +15,8 @@ import torch
 from ..files import atomic_write_bytes, atomic_write_text
 from ..instance import decode_json
 from .network import GNNPolicy, PolicyConfig
+from .weights import CHECKPOINT_FORMAT
 
-CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/2"
 #: Checkpoints of the per-agent-copy architecture (before the shared encoding), which cannot be loaded.
 OLD_FORMATS = ("gnncoord-gnn-ppo/1",)
 

@@ -7,15 +7,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
 from ..solvers.clock import BudgetExceeded
-from ..threads import single_thread
 from .decision_points import decision_points
-from .features import build_batch, concat_batches, static_graph
-from .network import GNNPolicy, evaluate_actions, option_rows, repeat_encoding
+from .features import static_graph
+from .numpy_policy import NumpyPolicy
 
 
 @dataclass
@@ -28,45 +26,49 @@ class PolicyOutcome:
     time_s: float
 
 
-#: Sampled joint actions tried at a state where the decoded one would re-enter a visited state.
-ESCAPE_SAMPLES = 16
 #: Who the policy decides for at each joint step: ``all`` (every agent) or ``points`` (only agents at a
 #: decision point, :mod:`gnncoord.policy.decision_points`; the others take their shortest-path default).
 DECISIONS = ("all", "points")
 
 
-@torch.no_grad()
-def run_policy(policy: GNNPolicy, instances: list[Instance], *, greedy: bool = True, max_steps: int | None = None,
-               generator: torch.Generator | None = None, chunk: int = 256,
-               break_cycles: bool = True, deadline: float | None = None,
+def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_steps: int | None = None,
+               generator=None, chunk: int = 256, break_cycles: bool = True, deadline: float | None = None,
                decisions: str = "all") -> list[PolicyOutcome]:
     """Decode every instance in parallel batches of one size; time is the batch's wall time split evenly.
+
+    ``policy`` is a :class:`~.network.GNNPolicy` (torch: greedy or sampled, on the device of its parameters)
+    or a :class:`~.numpy_policy.NumpyPolicy` (numpy: greedy only, without importing torch until a cycle
+    needs escaping).
 
     ``break_cycles``: a team never re-enters a joint state it has visited. Under greedy decoding a
     revisit means the plan loops until it times out (the policy is deterministic and the state
     Markov), and no optimal plan needs one (cutting a cycle out never raises the cost). At such a
-    step the most probable of :data:`ESCAPE_SAMPLES` sampled joint actions that leads somewhere new
-    is taken instead; if none does, the decoded action stands. The samples come from ``generator``
-    (default: seeded with 0), so decoding stays reproducible.
+    step the most probable of :data:`~.torch_decider.ESCAPE_SAMPLES` sampled joint actions that leads
+    somewhere new is taken instead; if none does, the decoded action stands. The samples come from
+    ``generator`` (a ``torch.Generator``, which also draws a sampled decode's choices) or, without one, from
+    ``numpy.random.default_rng(0)`` by Gumbel-max in either engine, so decoding stays reproducible and the
+    engines' greedy plans agree.
 
-    The policy runs on the device of its parameters. At ``deadline`` (a ``time.perf_counter()``
-    value) decoding stops, also within a step (a team of thousands takes seconds a step; that step
-    is dropped): teams not home by then did not reach their goals.
+    At ``deadline`` (a ``time.perf_counter()`` value) decoding stops, also within a step (a team of
+    thousands takes seconds a step; that step is dropped): teams not home by then did not reach their goals.
 
     ``decisions``: see :data:`DECISIONS`. With ``points``, a joint step in which nobody decides costs no
     policy call, and a step that would re-enter a visited state is replaced by everyone's default.
     """
     if decisions not in DECISIONS:
         raise ValueError(f"decisions must be one of {', '.join(DECISIONS)}, got {decisions!r}")
-    with single_thread():
-        return _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles, deadline,
-                           decisions)
+    if isinstance(policy, NumpyPolicy):
+        if not greedy or generator is not None:
+            raise ValueError("the numpy policy decodes greedily only: sample with the torch policy")
+        decider = policy.decider()
+    else:
+        from .torch_decider import TorchDecider  # imported on use: the numpy engine decodes without torch
+        decider = TorchDecider(policy, generator)
+    with decider.session():
+        return _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions)
 
 
-def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cycles, deadline, decisions):
-    policy.eval()
-    if generator is None and break_cycles:
-        generator = torch.Generator().manual_seed(0)
+def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions):
     # Batches hold one (nodes, agents) size each, so a batch's time split evenly is that size's time.
     by_size: dict[tuple[int, int], list[int]] = {}
     for i, inst in enumerate(instances):
@@ -77,8 +79,7 @@ def _run_policy(policy, instances, greedy, max_steps, generator, chunk, break_cy
         for lo in range(0, len(members), chunk):
             part = members[lo: lo + chunk]
             started = time.perf_counter()
-            plans = decode(policy, [instances[i] for i in part], greedy, max_steps, generator, break_cycles,
-                           deadline)
+            plans = decode(decider, [instances[i] for i in part], greedy, max_steps, break_cycles, deadline)
             per_instance = (time.perf_counter() - started) / len(part)
             for i, plan in zip(part, plans):
                 rep = replay(instances[i], plan)
@@ -116,39 +117,39 @@ class _Teams:
         self.active = still
 
 
-def _decode(policy, instances, greedy, max_steps, generator, break_cycles, deadline=None):
+def _decode(decider, instances, greedy, max_steps, break_cycles, deadline=None):
     teams = _Teams(instances, max_steps)
     positions, visited = teams.positions, teams.visited
-    device = policy.device
     while teams.active and (deadline is None or time.perf_counter() < deadline):
         active = teams.active
         try:
-            batch = build_batch([instances[i] for i in active], [positions[i] for i in active], deadline).to(device)
-            actions, _, _, _ = evaluate_actions(policy, batch, greedy=greedy, generator=generator, deadline=deadline)
+            actions = decider.decide([instances[i] for i in active], [positions[i] for i in active], greedy=greedy,
+                                     deadline=deadline)
         except BudgetExceeded:
             break
-        chosen = _per_team(actions.cpu().numpy(), instances, active)
+        chosen = _per_team(actions, instances, active)
         following = {i: joint_step(instances[i], positions[i], chosen[i]).next_positions for i in active}
         if break_cycles:
             looping = [i for i in active if following[i].tobytes() in visited[i]]
             if looping:
                 try:
-                    escapes = _escapes(policy, instances, positions, visited, looping, generator, deadline)
+                    escapes = decider.escapes([instances[i] for i in looping], [positions[i] for i in looping],
+                                              [visited[i] for i in looping], deadline)
                 except BudgetExceeded:
                     break
-                for i, act in escapes.items():
+                for j, act in escapes.items():
+                    i = looping[j]
                     chosen[i] = act
                     following[i] = joint_step(instances[i], positions[i], act).next_positions
         teams.advance(chosen, following)
     return teams.plans
 
 
-def _decode_points(policy, instances, greedy, max_steps, generator, break_cycles, deadline=None):
+def _decode_points(decider, instances, greedy, max_steps, break_cycles, deadline=None):
     """:func:`_decode` where only agents at decision points ask the policy (``decisions="points"``)."""
     teams = _Teams(instances, max_steps)
     positions = teams.positions
     idle = [np.zeros(inst.num_agents, dtype=np.int64) for inst in instances]  # steps since each agent moved
-    device = policy.device
     while teams.active and (deadline is None or time.perf_counter() < deadline):
         active = teams.active
         try:
@@ -157,13 +158,11 @@ def _decode_points(policy, instances, greedy, max_steps, generator, break_cycles
             chosen = {i: points[i].default for i in active}
             asking = [i for i in active if points[i].deciding.any()]
             if asking:
-                batch = build_batch([instances[i] for i in asking], [positions[i] for i in asking], deadline)
-                defaults = torch.from_numpy(np.concatenate([points[i].default for i in asking]))
-                deciding = torch.from_numpy(np.concatenate([points[i].deciding for i in asking]))
-                fixed = torch.where(deciding, -1, option_rows(batch, defaults))
-                actions, _, _, _ = evaluate_actions(policy, batch.to(device), greedy=greedy, generator=generator,
-                                                    deadline=deadline, fixed=fixed)
-                chosen.update(_per_team(actions.cpu().numpy(), instances, asking))
+                actions = decider.decide([instances[i] for i in asking], [positions[i] for i in asking],
+                                         greedy=greedy, deadline=deadline,
+                                         defaults=np.concatenate([points[i].default for i in asking]),
+                                         deciding=np.concatenate([points[i].deciding for i in asking]))
+                chosen.update(_per_team(actions, instances, asking))
         except BudgetExceeded:
             break
         following = {}
@@ -177,25 +176,6 @@ def _decode_points(policy, instances, greedy, max_steps, generator, break_cycles
     return teams.plans
 
 
-def _escapes(policy, instances, positions, visited, looping, generator, deadline=None) -> dict[int, np.ndarray]:
-    """For each looping team, the most probable sampled joint action leading to an unvisited state."""
-    # one featurisation and one encoding of the looping states, repeated for the samples
-    batch = build_batch([instances[i] for i in looping], [positions[i] for i in looping], deadline).to(policy.device)
-    encoded = repeat_encoding(policy.encode(batch), ESCAPE_SAMPLES)
-    copies = [i for _ in range(ESCAPE_SAMPLES) for i in looping]
-    actions, logprob, _, _ = evaluate_actions(policy, concat_batches([batch] * ESCAPE_SAMPLES), greedy=False,
-                                              generator=generator, encoded=encoded, deadline=deadline)
-    actions, logprob = actions.cpu().numpy(), logprob.cpu().numpy()
-    escapes, offset = {}, 0
-    for copy, i in enumerate(copies):
-        act = actions[offset: offset + instances[i].num_agents]
-        offset += instances[i].num_agents
-        fresh = joint_step(instances[i], positions[i], act).next_positions.tobytes() not in visited[i]
-        if fresh and (i not in escapes or logprob[copy] > escapes[i][1]):
-            escapes[i] = (act, logprob[copy])
-    return {i: act for i, (act, _) in escapes.items()}
-
-
 def optimality(optimal_cost: float, achieved: float | None) -> float:
     """SPEC section 3: ``optimal / achieved`` in [0, 1]; 1 when both are 0; 0 on failure."""
     if achieved is None or not math.isfinite(achieved):
@@ -205,9 +185,10 @@ def optimality(optimal_cost: float, achieved: float | None) -> float:
     return float(min(1.0, optimal_cost / achieved))
 
 
-def best_of(policy: GNNPolicy, instances: list[Instance], samples: int, seed: int = 0,
+def best_of(policy, instances: list[Instance], samples: int, seed: int = 0,
             max_steps: int | None = None) -> list[PolicyOutcome]:
-    """Greedy plus ``samples - 1`` sampled decodes per instance; keeps the cheapest that reached."""
+    """Greedy plus ``samples - 1`` sampled decodes per instance (a torch policy); keeps the cheapest that reached."""
+    import torch  # imported on use: sampling needs the torch policy, greedy decoding does not
     generator = torch.Generator().manual_seed(seed)
     best = run_policy(policy, instances, greedy=True, max_steps=max_steps)
     for _ in range(samples - 1):

@@ -38,9 +38,9 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -48,6 +48,9 @@ from ..arrays import ragged_range
 from ..instance import Instance
 from ..solvers.clock import BudgetExceeded, Deadline
 from ..solvers.tables import cost_graph, nominal_shortest_paths
+
+if TYPE_CHECKING:  # annotations only: featurising needs no torch
+    import torch
 
 NODE_DIM = 10
 EDGE_DIM = 5
@@ -144,7 +147,11 @@ INDEX_OF = {
 
 @dataclass
 class StateBatch:
-    """Tensors of one batch of team states (see the module docstring); indices are batch-global."""
+    """Arrays of one batch of team states (see the module docstring); indices are batch-global.
+
+    :func:`build_batch` fills it with torch tensors (training, sampling, search); :func:`build_state_arrays`
+    with the same values as numpy arrays (the torch-free greedy engine, :mod:`gnncoord.policy.numpy_policy`).
+    """
 
     x: torch.Tensor  # (P, NODE_DIM)
     node_graph: torch.Tensor  # (P,) graph of each node
@@ -170,6 +177,7 @@ class StateBatch:
     counts: dict  # nodes / edges / agents / cands / graphs in this batch
 
     def to(self, device) -> StateBatch:
+        import torch  # imported on use: a numpy batch never needs it
         return StateBatch(**{k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in vars(self).items()})
 
 
@@ -375,6 +383,13 @@ def _options(lay: _Layout, moves: _Moves) -> dict[str, np.ndarray]:
 
 
 def build_batch(instances: list[Instance], positions: list, deadline: float | None = None) -> StateBatch:
+    """:func:`build_state_arrays` as torch tensors (sharing their memory)."""
+    import torch  # imported on use: the numpy engine featurises without it
+    arrays = build_state_arrays(instances, positions, deadline)
+    return StateBatch(**{k: (torch.from_numpy(v) if isinstance(v, np.ndarray) else v) for k, v in vars(arrays).items()})
+
+
+def build_state_arrays(instances: list[Instance], positions: list, deadline: float | None = None) -> StateBatch:
     """Featurise the team of ``instances[b]`` at ``positions[b]`` for every ``b``, vectorised over the batch.
 
     Graphs are laid out one after another (node, edge-row, agent and option indices are batch-global),
@@ -390,12 +405,11 @@ def build_batch(instances: list[Instance], positions: list, deadline: float | No
     options = _options(lay, moves)
     coupled = np.bincount(np.concatenate([moves.lo, moves.hi]), minlength=lay.K) > 0
     team = lay.N_b[lay.graph_of_agent]
-    t = torch.from_numpy
     return StateBatch(
-        x=t(x), node_graph=t(lay.graph_of_node), edge_index=t(np.stack([src, dst])), edge_attr=t(edge_attr),
-        agent_x=t(agent_x), agent_node=t(lay.pos), agent_graph=t(lay.graph_of_agent), rank=t(rank),
-        last=t(rank == team - 1), coupled=t(coupled), layer=t(_layers(lay.K, moves.lo, moves.hi, deadline)),
-        **{k: t(v) for k, v in options.items()}, pair_node=t(moves.pair_z), num_graphs=len(lay.sgs),
+        x=x, node_graph=lay.graph_of_node, edge_index=np.stack([src, dst]), edge_attr=edge_attr,
+        agent_x=agent_x, agent_node=lay.pos, agent_graph=lay.graph_of_agent, rank=rank,
+        last=rank == team - 1, coupled=coupled, layer=_layers(lay.K, moves.lo, moves.hi, deadline),
+        **options, pair_node=moves.pair_z, num_graphs=len(lay.sgs),
         counts={"nodes": lay.P, "edges": lay.E, "agents": lay.K, "cands": len(options["cand_agent"]),
                 "graphs": len(lay.sgs)})
 
@@ -461,24 +475,35 @@ def _rank_in_runs(order: np.ndarray, sorted_keys: np.ndarray) -> np.ndarray:
 
 
 def concat_batches(batches: list[StateBatch]) -> StateBatch:
-    """One :class:`StateBatch` holding every graph of ``batches`` (indices shifted, as PyG's ``Batch``)."""
+    """One :class:`StateBatch` holding every graph of ``batches`` (indices shifted, as PyG's ``Batch``); torch
+    batches give a torch batch, numpy batches a numpy one."""
     if len(batches) == 1:
         return batches[0]
+    if isinstance(batches[0].x, np.ndarray):
+        where, cat = np.where, np.concatenate
+
+        def pad(value, width):
+            return np.pad(value, ((0, 0), (0, width - value.shape[1])), constant_values=-1)
+    else:
+        import torch  # imported on use, as in build_batch
+        where, cat = torch.where, torch.cat
+
+        def pad(value, width):
+            return torch.nn.functional.pad(value, (0, width - value.shape[1]), value=-1)
     offsets = {k: 0 for k in batches[0].counts}
     width = max(b.slots.shape[1] for b in batches)
-    parts: dict[str, list[torch.Tensor]] = {k: [] for k in INDEX_OF}
+    parts: dict[str, list] = {k: [] for k in INDEX_OF}
     for b in batches:
         for key, kind in INDEX_OF.items():
             value = getattr(b, key)
             if key == "slots":
-                value = torch.nn.functional.pad(torch.where(value >= 0, value + offsets["cands"], -1),
-                                                (0, width - value.shape[1]), value=-1)
+                value = pad(where(value >= 0, value + offsets["cands"], -1), width)
             elif key == "cand_edge":
-                value = torch.where(value >= 0, value + offsets["edges"], -1)
+                value = where(value >= 0, value + offsets["edges"], -1)
             elif kind:
                 value = value + offsets[kind]
             parts[key].append(value)
         for k in offsets:
             offsets[k] += b.counts[k]
-    return StateBatch(**{k: torch.cat(v, dim=1 if k == "edge_index" else 0) for k, v in parts.items()},
+    return StateBatch(**{k: cat(v, 1 if k == "edge_index" else 0) for k, v in parts.items()},
                       num_graphs=offsets["graphs"], counts=dict(offsets))

@@ -23,6 +23,7 @@ import hashlib
 import time
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -270,7 +271,9 @@ def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor
 
     Actions are SPEC actions per agent (destination node, own node = stay, ``n`` = support);
     log-probabilities and entropies are summed over each team. ``encoded`` reuses an encoding of
-    ``batch`` (e.g. one state's, repeated for several samples). When decoding, ``fixed`` holds the
+    ``batch`` (e.g. one state's, repeated for several samples). Samples come from ``generator``: a
+    ``torch.Generator`` (multinomial draws) or a ``numpy.random.Generator`` (Gumbel-max, as the numpy engine
+    draws). When decoding, ``fixed`` holds the
     option row of every agent whose option is given (-1 where the policy decides): the deciding agents see
     the given ones as decided teammates, and the sums count only what the policy chose. Decoding raises
     :class:`~gnncoord.solvers.base.BudgetExceeded` between rounds once ``deadline`` (a
@@ -305,6 +308,11 @@ def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor
             logp = torch.log_softmax(logits, dim=1)
             if greedy:
                 pick = logits.argmax(dim=1)
+            elif isinstance(generator, np.random.Generator):
+                # Gumbel-max with numpy's draws: the numpy engine draws the same noise in the same order, so both
+                # engines sample alike (the greedy decode's cycle escapes, :mod:`.torch_decider`)
+                noise = torch.from_numpy(generator.gumbel(size=tuple(logp.shape)).astype(np.float32))
+                pick = (logp + noise.to(logp.device)).argmax(dim=1)
             else:
                 # drawn on the generator's device (the CPU by default), so a seed gives one plan on any device
                 probs = logp.exp()

@@ -12,29 +12,15 @@ from ..disjoint_sets import DisjointSets
 from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
 from ..solvers.alns import JOINT_BUDGET_S, SETUP_SECONDS_PER_ENTRY, AdaptiveLNS, plan_entries, start_with_subteam
-from ..solvers.anytime import Incumbent
-from ..solvers.base import PROOF_TOLERANCE, SolveResult, finish, walk_plan
 from ..solvers.clock import BudgetExceeded
 from ..solvers.lns import Decomposition, Group, Proposer, Replanner, SubteamLNS
-from ..solvers.naive import AgentPaths
 from ..solvers.tables import CostTables
-from .decoding import PolicyOutcome, run_policy
 from .features import build_batch, concat_batches
+from .incumbent import PolicyIncumbent, complete_naively, completed_cost, cost_tolerance
 from .network import GNNPolicy, evaluate_actions, repeat_encoding
 
-#: The unit of the learned method's work limit (SPEC section 7): one per joint step of every team the policy
-#: decodes (a batch of ``k`` sampled copies costs ``k`` a step), and one per LNS step of ``--search lns``.
-WORK_UNIT = "policy decode steps and LNS steps"
-#: ``--search`` values of ``solve --method gnn``; ``greedy`` (one time-boxed greedy decode) and
-#: ``lns-without-policy`` (the same LNS with no greedy seed, no policy proposals or re-plans: the ablation
-#: that measures what the policy adds) serve experiments.
-SEARCHES = ("sample", "beam", "lns", "alns", "greedy", "lns-without-policy")
 #: Sampled decodes per round of ``sample`` (one batch of copies of the instance).
 SAMPLES_PER_ROUND = 8
-#: Seconds per decoded agent of a decode's first step (the static graph encoded, one forward pass): 25-47 us at
-#: 10,000 agents on 500 nodes on the dev box. A step cannot be cut short between its checks, so a decode is not
-#: started when the time left before its deadline cannot pay for one (it overran a 2 s limit by 0.3 s there).
-FIRST_STEP_SECONDS_PER_AGENT = 30e-6
 #: Beam search: first width, children per beam state (the greedy action and ``K - 1`` samples), widest round.
 BEAM_WIDTH = 2
 BEAM_CHILDREN = 4
@@ -51,87 +37,6 @@ LNS_POLICY_SHARE = 0.05
 ALNS_POLICY_SHARE = 0.02
 
 
-def _tol(x: float) -> float:
-    return PROOF_TOLERANCE * max(1.0, abs(x) if math.isfinite(x) else 1.0)
-
-
-# ---------------------------------------------------------------------- completion
-def complete_naively(inst: Instance, plan, tables: CostTables | None = None) -> list[list[int]]:
-    """``plan`` followed by every agent not on its goal walking its nominal shortest path home (all at
-    once, nobody supporting): its replayed cost is the plan's plus the sum of those nominal distances."""
-    tables = tables or CostTables(inst)
-    plan = [[int(a) for a in step] for step in plan]
-    final = replay(inst, plan).positions[-1]
-    paths = [tables.path_home(k, v) for k, v in enumerate(final)]
-    return plan + (walk_plan(paths) if any(len(p) > 1 for p in paths) else [])
-
-
-def completed_cost(inst: Instance, plan, tables: CostTables) -> tuple[float, bool]:
-    """The replayed cost of ``plan`` once completed naively, and whether it reached the goals by itself."""
-    rep = replay(inst, plan)
-    if rep.reached:
-        return rep.cost, True
-    return rep.cost + float(tables.naive_to_go(rep.positions[-1])), False
-
-
-# ---------------------------------------------------------------------- the incumbent
-class PolicyIncumbent(Incumbent):
-    """:class:`~gnncoord.solvers.anytime.Incumbent` of the learned method, which reports the source of its plan
-    (``stats["source"]``) and keeps the naive plan's paths for the LNS.
-
-    The learned method never claims optimality (``proves=False``); its bound is the baseline bound.
-    """
-
-    def __init__(self, inst: Instance, time_limit: float, started: float, work_limit: float | None = None):
-        super().__init__(inst, "gnn", time_limit, started, work_limit=work_limit, work_unit=WORK_UNIT)
-        self.paths: AgentPaths | None = None  # the naive plan's, for the LNS
-
-    def decode(self, policy: GNNPolicy, instances: list[Instance], *, greedy: bool, deadline: float,
-               generator: torch.Generator | None = None, share: float = 1.0,
-               decisions: str = "all") -> list[PolicyOutcome] | None:
-        """:func:`~.decoding.run_policy` within the clock (``deadline``) and the work limit: at most ``share``
-        of the work limit and what is left of it, one unit per joint step of each decoded copy. None when
-        the work left does not buy one step of every copy, or the time left before ``deadline`` one first step
-        (:data:`FIRST_STEP_SECONDS_PER_AGENT`): nothing is decoded. ``decisions``: :data:`~.decoding.DECISIONS`."""
-        agents = sum(inst.num_agents for inst in instances)
-        if time.perf_counter() + FIRST_STEP_SECONDS_PER_AGENT * agents > deadline:
-            return None
-        if self.work_limit is None:
-            return run_policy(policy, instances, greedy=greedy, generator=generator, deadline=deadline,
-                              decisions=decisions)
-        steps = int(min(self.work_left(), share * self.work_limit) // len(instances))
-        steps = min(steps, max(default_max_steps(inst) for inst in instances))
-        if steps < 1:
-            return None
-        outcomes = run_policy(policy, instances, greedy=greedy, generator=generator, deadline=deadline,
-                              max_steps=steps, decisions=decisions)
-        self.spend(sum(len(o.plan) for o in outcomes))
-        return outcomes
-
-    def offer_naive(self) -> AgentPaths:
-        self.paths = super().offer_naive()
-        return self.paths
-
-    def offer_prefix(self, plan, tables: CostTables, source: str) -> bool:
-        """Offer a policy plan, completed naively when it stops short of the goals; skipped unless cheaper."""
-        cost, reached = completed_cost(self.inst, plan, tables)
-        if cost >= self.cost - _tol(self.cost):
-            return False
-        if not reached:
-            plan, source = complete_naively(self.inst, plan, tables), f"{source}+naive-completion"
-        return self.offer(plan, cost, source)
-
-    def result_of_policy(self, stats: dict) -> SolveResult:
-        limit = self.time_limit if math.isfinite(self.time_limit) else None  # None: greedy only, no limit
-        stats = {**stats, "source": self.source, "trace": self.trace, "time_limit_s": limit}
-        if self.work_limit is not None:
-            stats.update(work_limit=self.work_limit, work_used=self.work_used, work_unit=self.work_unit)
-        self.prove_baseline()
-        return finish(self.inst, "gnn", self.plan, optimal=False, started=self.started, claimed_cost=self.cost,
-                      proves=False, stats=stats, time_to_best=self.found_at, baseline=self.baseline,
-                      replayed=self.replayed)
-
-
 # ---------------------------------------------------------------------- sample
 def sample_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables: CostTables,
                   generator: torch.Generator) -> dict:
@@ -144,7 +49,7 @@ def sample_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tabl
             break
         samples += len(trials)
         for t in trials:
-            if t.reached and t.cost >= best.cost - _tol(best.cost):
+            if t.reached and t.cost >= best.cost - cost_tolerance(best.cost):
                 continue
             best.offer_prefix(t.plan, tables, "sample")
     return {"samples": samples}
@@ -234,9 +139,9 @@ def _beam_round(policy, inst, best, tables, width, children, generator, score_by
         pick: dict[bytes, int] = {}
         for r in range(len(par)):
             key = after[r].tobytes()
-            if child_g[r] >= seen.get(key, math.inf) - _tol(child_g[r]):
+            if child_g[r] >= seen.get(key, math.inf) - cost_tolerance(child_g[r]):
                 continue
-            if bound[r] >= best.cost - _tol(best.cost):
+            if bound[r] >= best.cost - cost_tolerance(best.cost):
                 continue  # admissible: cannot lead below the incumbent
             if key not in pick or child_g[r] < child_g[pick[key]]:
                 pick[key] = r
@@ -250,12 +155,12 @@ def _beam_round(policy, inst, best, tables, width, children, generator, score_by
             pos.append(after[r])
             if np.array_equal(after[r], goals):
                 finished += 1
-                if child_g[r] < best.cost - _tol(best.cost):
+                if child_g[r] < best.cost - cost_tolerance(best.cost):
                     best.offer(prefix(node), float(child_g[r]), source="beam")
                 continue
             live.append(node)
             home = g[node] + float(tables.naive_to_go(after[r]))
-            if home < upper - _tol(upper):
+            if home < upper - cost_tolerance(upper):
                 upper, upper_node = home, node
         if not live:
             break
@@ -277,7 +182,7 @@ def _beam_round(policy, inst, best, tables, width, children, generator, score_by
         for node in live:
             seen[pos[node].tobytes()] = g[node]
         frontier = live
-    if upper < best.cost - _tol(best.cost):
+    if upper < best.cost - cost_tolerance(best.cost):
         best.offer(complete_naively(inst, prefix(upper_node), tables), upper, source="beam+naive-completion")
     return {"width": width, "levels": levels, "nodes": len(parent), "finished": finished}
 
@@ -377,7 +282,7 @@ class PolicyReplanner(Replanner):
             settled = found is not None or self.work.budget_outs == outs  # a plan, or none cheaper than apart
         if not settled:  # the policy's turn, or a search that ran out of its share
             found = self.policy_plan(agents, apart)
-        return found if found is not None and found.cost < apart - _tol(apart) else None
+        return found if found is not None and found.cost < apart - cost_tolerance(apart) else None
 
     def policy_plan(self, agents: tuple[int, ...], apart: float) -> Group | None:
         """The cheapest of the policy's greedy and sampled decodes of the sub-team (completed naively),
@@ -396,7 +301,7 @@ class PolicyReplanner(Replanner):
         for o in outcomes:
             self.proposer.observe(o.plan, agents, sub)
             cost, reached = completed_cost(sub, o.plan, sub_tables)
-            if cost < apart - _tol(apart) and (found is None or cost < found[0]):
+            if cost < apart - cost_tolerance(apart) and (found is None or cost < found[0]):
                 found = (cost, o.plan if reached else complete_naively(sub, o.plan, sub_tables))
         if found is None:
             return None
@@ -473,7 +378,7 @@ def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, see
     stats: dict = {}
     before = best.cost
     stats["alns_start"], start_plan = start_with_subteam(inst, best, best.paths, seed)
-    if best.cost < before - _tol(before) and best.source == "subteam":
+    if best.cost < before - cost_tolerance(before) and best.source == "subteam":
         plan = start_plan  # the start's groups side by side (shorter than its composition)
     else:
         plan = None  # the incumbent: the greedy plan, or the naive one

@@ -5,11 +5,10 @@ The searches (``--search``: ``sample``, ``beam``, ``lns``, ``alns``) live in :mo
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from pathlib import Path
-
-import torch
 
 from ..dynamics import default_max_steps
 from ..families import generate_family
@@ -18,22 +17,19 @@ from ..solvers.anytime import DEFAULT_TIME_LIMIT, validate_time_limit
 from ..solvers.base import SolveResult, SolverInputError
 from ..solvers.clock import BudgetExceeded
 from ..solvers.tables import CostTables
-from ..threads import single_thread
-from .checkpoint import CheckpointError, load_checkpoint
 from .decoding import DECISIONS, PolicyOutcome, run_policy
-from .network import GNNPolicy
-from .search import (
-    BEAM_MAX_WIDTH,
-    SAMPLES_PER_ROUND,  # noqa: F401  (re-exported: the sampling batch size)
-    SEARCHES,
-    WORK_UNIT,  # noqa: F401  (re-exported: the unit of the work limit)
-    PolicyIncumbent,
-    alns_search,
-    beam_search,
-    completed_cost,
-    lns_search,
-    sample_search,
-)
+from .incumbent import WORK_UNIT, PolicyIncumbent, completed_cost  # noqa: F401  (WORK_UNIT re-exported)
+from .numpy_policy import NumpyPolicy
+from .weights import WeightsUnreadable
+
+#: ``--search`` values of ``solve --method gnn``; ``greedy`` (one time-boxed greedy decode) and
+#: ``lns-without-policy`` (the same LNS with no greedy seed, no policy proposals or re-plans: the ablation
+#: that measures what the policy adds) serve experiments.
+SEARCHES = ("sample", "beam", "lns", "alns", "greedy", "lns-without-policy")
+#: ``--inference`` values: ``torch`` runs :class:`~.network.GNNPolicy`; ``numpy`` the same weights in
+#: :class:`~.numpy_policy.NumpyPolicy` (greedy, GINE, CPU; no torch import, about 2 s less start-up);
+#: ``auto`` takes numpy where it can run the whole job (no time or work limit, ``sample`` / ``greedy``, CPU).
+INFERENCE = ("auto", "torch", "numpy")
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "models" / "default"
 #: Share of the time limit the first greedy decode may take before the search starts (it is completed
@@ -43,15 +39,16 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "models" / "default"
 #: 1.167 with 0.3). ``alns`` gives it none (docs/learning_from_search.md).
 GREEDY_SHARE = {"greedy": 1.0, "sample": 1.0, "beam": 0.5, "lns": 0.1, "alns": 0.0, "lns-without-policy": 0.0}
 
-_LOADED: dict[tuple[str, str], GNNPolicy] = {}
+_LOADED: dict[tuple[str, str], object] = {}
 #: The outcome of a decode the budget left no step for: the empty plan (its naive completion is the naive plan).
 NO_DECODE = PolicyOutcome([], None, False, 0.0)
 
 
-def load_policy(checkpoint: str | Path | None = None, device: str = "cpu") -> GNNPolicy:
-    """The policy of ``checkpoint`` (default ``models/default``) on ``device``, loaded once per process, with
-    ``policy.objective`` its training signal."""
-    # imported on use: torch loads only on learned paths
+def load_policy(checkpoint: str | Path | None = None, device: str = "cpu"):
+    """The torch :class:`~.network.GNNPolicy` of ``checkpoint`` (default ``models/default``) on ``device``, loaded
+    once per process, with ``policy.objective`` its training signal."""
+    # imported on use: torch loads only where the torch engine runs
+    from .checkpoint import CheckpointError, load_checkpoint
     from .device import DeviceError, resolve_device
 
     path = str(checkpoint or DEFAULT_CHECKPOINT)
@@ -65,14 +62,36 @@ def load_policy(checkpoint: str | Path | None = None, device: str = "cpu") -> GN
             policy, _ = load_checkpoint(path, where)
         except CheckpointError as exc:
             raise SolverInputError(f"--checkpoint {exc}") from None
-        policy = policy.eval()
-        # one decode step of a tiny instance, so that the first timed decode pays no first-call costs
-        run_policy(policy, [generate_family("grid", 9, 2, seed=0)], greedy=True, max_steps=1)
-        _LOADED[key] = policy
+        _LOADED[key] = _warmed(policy.eval())
     return _LOADED[key]
 
 
-def critic_in_cost_units(policy: GNNPolicy) -> bool:
+def load_numpy_policy(checkpoint: str | Path | None = None) -> NumpyPolicy | None:
+    """The :class:`~.numpy_policy.NumpyPolicy` of ``checkpoint`` (loaded once per process), or None where the
+    numpy engine cannot run it (another layer type, a file it cannot read: :func:`load_policy` then says why)."""
+    path = str(checkpoint or DEFAULT_CHECKPOINT)
+    key = (str(Path(path).resolve()), "numpy")
+    if key not in _LOADED:
+        try:
+            policy = NumpyPolicy.from_checkpoint(path)
+        except WeightsUnreadable:
+            return None
+        _LOADED[key] = _warmed(policy)
+    return _LOADED[key]
+
+
+def _warmed(policy):
+    """``policy`` after one decode step of a tiny instance, so that the first timed decode pays no first-call costs."""
+    run_policy(policy, [generate_family("grid", 9, 2, seed=0)], greedy=True, max_steps=1)
+    return policy
+
+
+def numpy_runs_it(time_limit: float | None, work_limit: float | None, search: str, device: str) -> bool:
+    """Whether ``--inference auto`` can take the numpy engine: one greedy decode per instance, on the CPU."""
+    return time_limit is None and work_limit is None and search in ("sample", "greedy") and device == "cpu"
+
+
+def critic_in_cost_units(policy) -> bool:
     """Whether the policy's critic estimates ``-(cost to go - LB) / scale`` (trained with the cost signal)."""
     return getattr(policy, "objective", "spec") == "cost"
 
@@ -84,8 +103,8 @@ def solve_gnn(inst: Instance, **options) -> SolveResult:
 
 def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None = None, device: str = "cpu",
                    time_limit: float | None = None, seed: int = 0, search: str | None = None,
-                   beam_max_width: int = BEAM_MAX_WIDTH, work_limit: float | None = None,
-                   decisions: str = "all", **_ignored) -> list[SolveResult]:
+                   beam_max_width: int | None = None, work_limit: float | None = None,
+                   decisions: str = "all", inference: str = "auto", **_ignored) -> list[SolveResult]:
     """Every instance's best plan: the naive plan, the greedy decode (completed naively if it stops short of
     the goals) and what ``search`` finds within ``time_limit`` seconds per instance.
 
@@ -110,34 +129,60 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     (``all``, the default) or only agents at decision points (``points``, :mod:`.decision_points`: complete
     plans at 1,000+ nodes in seconds, but it loses coordination the policy finds when asked for everyone,
     docs/decision_points.md); ``stats["decisions"]`` says which.
+
+    ``inference`` (:data:`INFERENCE`): which implementation of the same weights decides; ``stats["inference"]``
+    says which ran. ``auto`` (the default) takes numpy for the greedy decode without limits on the CPU
+    (:func:`numpy_runs_it`): the same plans as torch except where two options' scores tie to float rounding
+    (docs/decision_points.md, "Start-up"), and no torch import.
     """
     search = search or "sample"
     if search not in SEARCHES:
         raise SolverInputError(f"--search: unknown search {search!r}; choose from {', '.join(SEARCHES)}")
     if decisions not in DECISIONS:
         raise SolverInputError(f"--decisions: unknown mode {decisions!r}; choose from {', '.join(DECISIONS)}")
+    if inference not in INFERENCE:
+        raise SolverInputError(f"--inference: unknown engine {inference!r}; choose from {', '.join(INFERENCE)}")
     try:
         validate_time_limit(time_limit)
         if work_limit is not None:
             validate_time_limit(work_limit, "--work-limit")
     except ValueError as exc:
         raise SolverInputError(str(exc)) from None
-    loading = time.perf_counter()
-    policy = load_policy(checkpoint, device)  # outside the time limit (SPEC section 7), reported as ``load_s``
+    fits_numpy = numpy_runs_it(time_limit, work_limit, search, device)
+    if inference == "numpy" and not fits_numpy:
+        raise SolverInputError("--inference numpy: the numpy engine runs one greedy decode on the CPU; drop "
+                               "--time-limit, --work-limit and --device, and use --search sample or greedy")
+    loading = time.perf_counter()  # outside the time limit (SPEC section 7), reported as ``load_s``
+    policy = load_numpy_policy(checkpoint) if inference != "torch" and fits_numpy else None
+    if policy is None and inference == "numpy":
+        # the torch loader names what is wrong with the file; a file it reads has a layer numpy lacks
+        conv = load_policy(checkpoint, device).config.conv
+        why = f"its layers are {conv}, and numpy runs gine only" if conv != "gine" else \
+            "its file holds data the numpy reader does not take"
+        raise SolverInputError(f"--inference numpy: cannot run {checkpoint or DEFAULT_CHECKPOINT} without torch: {why}")
+    policy = policy or load_policy(checkpoint, device)
     if search.startswith("lns") or search == "alns":
         import networkx  # noqa: F401  (the LNS's matching library, imported outside the limit as subteam does)
     load_s = round(time.perf_counter() - loading, 4)
     critic = critic_in_cost_units(policy)
-    with single_thread():
+    with _torch_threads(policy):
         results = _solve_all(policy, instances, search, time_limit, work_limit, seed, critic, beam_max_width,
                              decisions)
     for result in results:
-        result.stats["load_s"] = load_s
+        result.stats.update(load_s=load_s, inference="numpy" if isinstance(policy, NumpyPolicy) else "torch")
     return results
 
 
+def _torch_threads(policy):
+    """One torch thread around a torch policy's work (:func:`gnncoord.threads.single_thread`); nothing for numpy."""
+    if isinstance(policy, NumpyPolicy):
+        return contextlib.nullcontext()
+    from ..threads import single_thread  # imported on use: it imports torch
+    return single_thread()
+
+
 def _solve_all(policy, instances: list[Instance], search: str, time_limit: float | None, work_limit: float | None,
-               seed: int, critic: bool, beam_max_width: int, decisions: str) -> list[SolveResult]:
+               seed: int, critic: bool, beam_max_width: int | None, decisions: str) -> list[SolveResult]:
     """:func:`solve_gnn_many` with the policy loaded."""
     if time_limit is None and work_limit is None and search in ("sample", "greedy"):
         started = time.perf_counter()
@@ -166,7 +211,12 @@ def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
 
 
 def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: float | None, seed: int, critic: bool,
-               beam_max_width: int, decisions: str) -> SolveResult:
+               beam_max_width: int | None, decisions: str) -> SolveResult:
+    # imported on use: the searches sample with torch, the greedy decode without limits needs none of them
+    import torch
+
+    from .search import alns_search, beam_search, lns_search, sample_search
+
     started = time.perf_counter()
     best = PolicyIncumbent(inst, limit, started, work_limit)
     best.offer_naive()
@@ -183,8 +233,9 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: fl
         stats.update({**_greedy_stats(inst, first, tables), "greedy_s": round(time.perf_counter() - started, 4)})
         generator = torch.Generator().manual_seed(seed)
         if search == "beam":
+            width = {} if beam_max_width is None else {"max_width": beam_max_width}
             stats.update(beam_search(policy, inst, best, tables, seed=seed, score="critic" if critic else "naive",
-                                     max_width=beam_max_width))
+                                     **width))
         elif search in ("lns", "lns-without-policy"):
             stats.update(lns_search(policy, inst, best, tables, seed=seed, policy_plans=[first.plan],
                                     generator=generator, use_policy=search == "lns"))
