@@ -54,7 +54,7 @@ def agreement(torch_policy, numpy_policy, pattern: str) -> dict:
     for name, policy in (("torch", torch_policy), ("numpy", numpy_policy)):
         started = time.perf_counter()
         summary, rows = evaluate_policy(policy, instances)
-        out[name] = {"optimality": summary["mean_optimality"], "worse": summary["worse_than_naive"],
+        out[name] = {"optimality": summary["mean_optimality"], "worse": summary["worse_than_naive_rate"],
                      "seconds": time.perf_counter() - started}
         plans[name] = [r["plan"] for r in rows]
     out["differ"] = sum(a != b for a, b in zip(plans["torch"], plans["numpy"]))

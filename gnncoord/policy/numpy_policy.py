@@ -12,6 +12,7 @@ argmax where it was (``tests/test_numpy_policy.py``).
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import time
 from pathlib import Path
 
@@ -27,6 +28,8 @@ from .weights import WeightsUnreadable, read_checkpoint
 #: Logit of a forbidden option, as :data:`gnncoord.policy.masking.MASKED_LOGIT`.
 MASKED_LOGIT = np.float32(-1e9)
 _NO_RANK = 1 << 30
+#: Edge rows from which a single-graph decode keeps its edge embeddings (:data:`.network.EDGE_CACHE_MIN_ROWS`).
+EDGE_CACHE_MIN_ROWS = 2_000
 _LAYER_NORM_EPS = 1e-5
 
 
@@ -68,6 +71,7 @@ class NumpyPolicy:
             raise WeightsUnreadable(f"a {config.get('conv')} policy: only GINE layers run without torch")
         state = {k: np.asarray(v, dtype=np.float32) for k, v in state.items()}
         self.checkpoint, self.objective, self.config = checkpoint, objective, dict(config)
+        self._edge_cache: dict = {}
         self.node_in, self.edge_in = _MLP(state, "node_in."), _MLP(state, "edge_in.")
         self.convs = []
         for layer in range(int(config.get("layers", 0))):
@@ -108,23 +112,42 @@ class NumpyPolicy:
     def encode(self, b: StateBatch) -> np.ndarray:
         """``(C, h)``: the option scorer's first layer without its dynamic term (:meth:`.network.GNNPolicy.encode`)."""
         h = self.node_in(b.x)
-        e = self.edge_in(b.edge_attr)
-        src, dst = b.edge_index
-        rows = len(src)
-        gather_sum = csr_matrix((np.ones(rows, dtype=np.float32), (dst, np.arange(rows))), shape=(len(h), rows))
+        e, gather_sum = self.edge_embedding(b)
+        src = b.edge_index[0]
         for nn, eps, weight, bias in self.convs:
-            messages = np.maximum(h[src] + e, 0.0)
+            messages = np.take(h, src, axis=0)
+            messages += e
+            np.maximum(messages, 0.0, out=messages)
             h = h + nn(gather_sum @ messages + (1.0 + eps) * h)
             mean = h.mean(axis=1, keepdims=True)
             var = ((h - mean) ** 2).mean(axis=1, keepdims=True)
             h = (h - mean) / np.sqrt(var + _LAYER_NORM_EPS) * weight + bias
-        counts = np.bincount(b.node_graph, minlength=b.num_graphs).clip(min=1).astype(np.float32)
-        context = np.zeros((b.num_graphs, h.shape[1]), dtype=np.float32)
-        np.add.at(context, b.node_graph, h)
-        context /= counts[:, None]
+        counts = np.bincount(b.node_graph, minlength=b.num_graphs)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        # nodes lie graph after graph, and every graph has >= 2 nodes (SPEC section 1), so no run is empty
+        context = np.add.reduceat(h, starts, axis=0) / counts[:, None].astype(np.float32)
         agent = self.agent_in(np.concatenate([b.agent_x, h[b.agent_node], context[b.agent_graph]], axis=1))
         edge = np.where((b.cand_edge >= 0)[:, None], e[np.maximum(b.cand_edge, 0)], self.no_edge)
         return self.option_static(np.concatenate([agent[b.cand_agent], h[b.cand_node], edge, b.cand_x], axis=1))
+
+    def edge_embedding(self, b: StateBatch) -> tuple[np.ndarray, csr_matrix]:
+        """``edge_in`` of every edge row, and the sparse matrix that sums messages into their destination nodes.
+
+        Both are kept per graph as :meth:`.network.GNNPolicy.edge_embedding` keeps the embeddings: only the last
+        column of an edge row changes during an episode, so both embeddings of every row are computed once."""
+        attr, dst = b.edge_attr, b.edge_index[1]
+        if b.num_graphs != 1 or len(attr) < EDGE_CACHE_MIN_ROWS:
+            return self.edge_in(attr), _gather_sum(dst, len(b.x))
+        static = np.ascontiguousarray(attr[:, :-1])
+        key = hashlib.blake2b(static.tobytes() + b.edge_index.tobytes(), digest_size=16).digest()
+        cached = self._edge_cache.get(key)
+        if cached is None:
+            zeros, ones = np.zeros((len(static), 1), np.float32), np.ones((len(static), 1), np.float32)
+            both = self.edge_in(np.concatenate([np.concatenate([static, zeros], 1), np.concatenate([static, ones], 1)]))
+            cached = both, _gather_sum(dst, len(b.x))
+            self._edge_cache = {key: cached}  # one graph at a time: a decode's steps share it
+        both, gather_sum = cached
+        return np.where(attr[:, -1:] > 0.5, both[len(static):], both[:len(static)]), gather_sum
 
     def option_logits(self, b: StateBatch, pre: np.ndarray, chosen: np.ndarray, who: np.ndarray) -> np.ndarray:
         """:meth:`.network.GNNPolicy.option_logits`: masked logits of agents ``who`` given teammates' ``chosen``."""
@@ -212,6 +235,12 @@ def option_rows(b: StateBatch, actions: np.ndarray) -> np.ndarray:
         bad = int(np.flatnonzero(~match.any(axis=1))[0])
         raise ValueError(f"agent row {bad}: action {int(actions[bad])} is not one of its options")
     return b.slots[np.arange(len(b.slots)), match.argmax(axis=1)]
+
+
+def _gather_sum(dst: np.ndarray, nodes: int) -> csr_matrix:
+    """``(nodes, rows)``: a product with it sums every edge row's message into the row's destination node."""
+    rows = len(dst)
+    return csr_matrix((np.ones(rows, dtype=np.float32), (dst, np.arange(rows))), shape=(nodes, rows))
 
 
 def decision_rounds(b: StateBatch) -> list[np.ndarray]:
