@@ -122,6 +122,7 @@ nav:
           - "Evaluation on data/shifted/ with LNS": results/eval_shifted_lns/table.md
           - "Evaluation of models/ppo_only": results/eval_ppo_only/table.md
           - Decision points: results/decision_points.md
+          - "Inference engines: torch and numpy": results/inference_engines.md
           - Training seeds: results/training_seeds.md
           - Expert iteration: results/expert_iteration.md
           - Rollout workers: results/rollout_workers.md
