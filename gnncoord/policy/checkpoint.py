@@ -15,7 +15,7 @@ import torch
 from ..files import atomic_write_bytes, atomic_write_text
 from ..instance import decode_json
 from .network import GNNPolicy, PolicyConfig
-from .weights import CHECKPOINT_FORMAT
+from .weights import CHECKPOINT_FORMAT, checkpoint_file
 
 #: Checkpoints of the per-agent-copy architecture (before the shared encoding), which cannot be loaded.
 OLD_FORMATS = ("gnncoord-gnn-ppo/1",)
@@ -45,9 +45,7 @@ def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[GNNPo
     The file is read with ``torch.load(weights_only=True)``: tensors and plain containers only, so a
     shared checkpoint cannot run code when opened (a pickle that names any other callable is refused
     before anything in it is built)."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "best.pt" if (path / "best.pt").exists() else path / "last.pt"
+    path = checkpoint_file(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
     try:

@@ -23,7 +23,7 @@ from ..instance import Instance
 from ..solvers.clock import BudgetExceeded
 from .escapes import ESCAPE_SAMPLES, pick_escapes
 from .features import MOVE, SUPPORT, StateBatch, build_state_arrays, concat_batches
-from .weights import WeightsUnreadable, read_checkpoint
+from .weights import WeightsUnreadable, checkpoint_file, read_checkpoint
 
 #: Logit of a forbidden option, as :data:`gnncoord.policy.masking.MASKED_LOGIT`.
 MASKED_LOGIT = np.float32(-1e9)
@@ -87,9 +87,7 @@ class NumpyPolicy:
     def from_checkpoint(cls, path: str | Path) -> NumpyPolicy:
         """The policy of checkpoint ``path`` (a file, or a run folder with ``best.pt`` or ``last.pt``);
         :class:`~.weights.WeightsUnreadable` when this engine cannot run it (the torch loader then decides)."""
-        path = Path(path)
-        if path.is_dir():
-            path = path / "best.pt" if (path / "best.pt").exists() else path / "last.pt"
+        path = checkpoint_file(path)
         if not path.is_file():
             raise WeightsUnreadable(f"{path}: no such file")
         data = read_checkpoint(path)

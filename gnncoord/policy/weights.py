@@ -62,6 +62,14 @@ class _Reader(pickle.Unpickler):
         return self.loaded[key]
 
 
+def checkpoint_file(path: str | Path) -> Path:
+    """The file a checkpoint path names: itself, or in a run folder its ``best.pt`` (else ``last.pt``)."""
+    path = Path(path)
+    if path.is_dir():
+        return path / "best.pt" if (path / "best.pt").exists() else path / "last.pt"
+    return path
+
+
 def read_checkpoint(path: str | Path) -> dict:
     """The checkpoint dictionary of ``path`` (a file written by :func:`~.checkpoint.save_checkpoint`) with every
     tensor as a numpy array; :class:`WeightsUnreadable` for anything else (a legacy or foreign file, a big-endian
