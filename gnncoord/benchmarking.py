@@ -27,7 +27,8 @@ from .stats import Interval, bootstrap_mean, paired_ratio, primal_integral, win_
 
 #: Benchmark method -> (``solve`` method, options): the classical solvers and the learned policy's searches
 #: (``gnn`` = its greedy decode alone; ``gnn-points`` = the same asking only agents at decision points; ``gnn-alns`` =
-#: ``alns`` with the policy's decodes of a neighbourhood as one more repair arm, decisions at points;
+#: ``alns`` with the policy's decodes of a neighbourhood (on its local region) as one more repair arm, decisions at
+#: points; ``gnn-alns-whole`` = the same arm decoding on the whole graph, its ablation;
 #: ``lns-without-policy`` = gnn-lns's code with the policy switched off, the ablation that says what the policy adds).
 BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "naive": ("naive", {}), "astar": ("astar", {}), "focal": ("focal", {}), "subteam": ("subteam", {}),
@@ -36,6 +37,7 @@ BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "gnn-sample": ("gnn", {"search": "sample"}),
     "gnn-beam": ("gnn", {"search": "beam"}), "gnn-lns": ("gnn", {"search": "lns"}),
     "gnn-alns": ("gnn", {"search": "alns", "decisions": "points"}),
+    "gnn-alns-whole": ("gnn", {"search": "alns", "decisions": "points", "repair_view": "whole"}),
     "lns-without-policy": ("gnn", {"search": "lns-without-policy"}),
 }
 #: Row fields that measure time (or the machine): everything else repeats exactly under a work budget.

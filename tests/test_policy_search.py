@@ -13,7 +13,9 @@ from gnncoord.families import generate_family
 from gnncoord.instance import load_instances
 from gnncoord.methods import solve
 from gnncoord.policy import solver as policy_solver
-from gnncoord.policy.search import complete_naively, interactions, union_find_groups
+from gnncoord.policy.incumbent import complete_naively
+from gnncoord.policy.region import local_instance
+from gnncoord.policy.search import interactions, union_find_groups
 from gnncoord.solvers.tables import CostTables, nominal_shortest_paths
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -163,3 +165,35 @@ def test_the_lns_ablation_never_asks_the_policy():
     assert result.stats["source"] in ("naive", "lns")
     assert replay(inst, result.plan).cost == pytest.approx(result.cost)
     assert result.cost <= solve(inst, "naive").cost + 1e-9
+
+
+@pytest.mark.parametrize("view", ["local", "whole"])
+def test_the_policy_arm_decodes_on_the_sub_teams_region_or_the_whole_graph(view):
+    inst = generate_family("roadmap", 150, 12, seed=4)
+    result = solve(inst, "gnn", search="alns", decisions="points", work_limit=200, seed=1, repair_view=view)
+    rep = replay(inst, result.plan)
+    assert rep.reached and rep.cost == pytest.approx(result.cost)
+    assert result.stats["alns_policy_view"] == view and result.stats["alns_policy_decodes"] > 0
+    if view == "local":  # some region is smaller than the 150-node graph
+        assert 0 < result.stats["alns_policy_local_decodes"] <= result.stats["alns_policy_decodes"]
+        assert result.stats["alns_policy_local_nodes_median"] < inst.num_nodes
+    else:
+        assert result.stats["alns_policy_local_decodes"] == 0
+
+
+@pytest.mark.parametrize("family,seed", [("roadmap", 0), ("grid", 1), ("voronoi", 2), ("random", 3)])
+def test_a_local_instance_keeps_every_shortest_route_and_its_plans_cost_no_more_on_the_full_graph(family, seed):
+    inst = generate_family(family, 300, 6, seed=seed)
+    region = local_instance(inst)
+    assert region is not None and region.instance.num_nodes < inst.num_nodes
+    local = region.instance
+    assert solve(local, "naive").cost == pytest.approx(solve(inst, "naive").cost)  # every route is inside
+    rng = np.random.default_rng(seed)
+    for trial in range(5):  # naive, then random walks that end with the naive completion
+        prefix = [] if trial == 0 else random_prefix(local, 6, seed=trial)
+        plan = complete_naively(local, prefix)
+        inside, outside = replay(local, plan), replay(inst, region.global_plan(plan, inst.num_nodes))
+        assert inside.reached and outside.reached
+        assert outside.cost <= inside.cost + 1e-9
+        support = [[local.num_nodes if rng.random() < 0.3 else a for a in step] for step in plan]
+        assert region.global_plan(support, inst.num_nodes)[0].count(inst.num_nodes) == support[0].count(local.num_nodes)

@@ -18,6 +18,7 @@ from ..solvers.tables import CostTables
 from .features import build_batch, concat_batches
 from .incumbent import PolicyIncumbent, complete_naively, completed_cost, cost_tolerance
 from .network import GNNPolicy, evaluate_actions, repeat_encoding
+from .region import local_instance
 
 #: Sampled decodes per round of ``sample`` (one batch of copies of the instance).
 SAMPLES_PER_ROUND = 8
@@ -334,16 +335,26 @@ def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables:
 
 
 # ---------------------------------------------------------------------- the policy inside the adaptive LNS
+#: What a policy repair decodes on: ``local`` (the sub-team's region, :mod:`.region`: the call's cost follows the
+#: sub-team, not the graph) or ``whole`` (the whole graph, as before; kept as the ablation).
+REPAIR_VIEWS = ("local", "whole")
+
+
 class PolicyRepair:
     """The ``policy`` repair arm of :class:`~gnncoord.solvers.alns.AdaptiveLNS`: the policy decodes the
-    neighbourhood alone (greedy the first time a group is drawn, sampled after), completed naively; the
-    search lays it over the others and lets each member respond, as for its ``joint`` arm."""
+    neighbourhood alone (greedy the first time a group is drawn, sampled after) on its local region
+    (``view``, :data:`REPAIR_VIEWS`), completed naively; the search lays it over the others and lets each
+    member respond, as for its ``joint`` arm."""
 
-    def __init__(self, policy: GNNPolicy, best: PolicyIncumbent, generator: torch.Generator, decisions: str):
-        self.policy, self.best, self.generator, self.decisions = policy, best, generator, decisions
+    def __init__(self, policy: GNNPolicy, best: PolicyIncumbent, generator: torch.Generator, decisions: str,
+                 view: str = "local"):
+        if view not in REPAIR_VIEWS:
+            raise ValueError(f"view must be one of {', '.join(REPAIR_VIEWS)}, got {view!r}")
+        self.policy, self.best, self.generator, self.decisions, self.view = policy, best, generator, decisions, view
         self.seen: set[tuple[int, ...]] = set()
         self.search: AdaptiveLNS | None = None
-        self.decodes = self.plans = 0
+        self.decodes = self.plans = self.local_decodes = 0
+        self.local_nodes: list[int] = []
 
     def __call__(self, agents: tuple[int, ...]) -> Group | None:
         best = self.best
@@ -353,18 +364,24 @@ class PolicyRepair:
         greedy = agents not in self.seen
         self.seen.add(agents)
         self.decodes += 1
-        outcomes = best.decode(self.policy, [sub], greedy=greedy, deadline=deadline, share=ALNS_POLICY_SHARE,
+        region = local_instance(sub) if self.view == "local" else None
+        if region is not None:
+            self.local_decodes += 1
+            self.local_nodes.append(region.instance.num_nodes)
+        outcomes = best.decode(self.policy, [sub if region is None else region.instance], greedy=greedy,
+                               deadline=deadline, share=ALNS_POLICY_SHARE,
                                generator=None if greedy else self.generator, decisions=self.decisions)
         if not outcomes:
             return None
+        plan = outcomes[0].plan if region is None else region.global_plan(outcomes[0].plan, sub.num_nodes)
         tables = CostTables(sub)
-        cost, reached = completed_cost(sub, outcomes[0].plan, tables)
+        cost, reached = completed_cost(sub, plan, tables)
         self.plans += 1
-        return Group(agents, cost, outcomes[0].plan if reached else complete_naively(sub, outcomes[0].plan, tables))
+        return Group(agents, cost, plan if reached else complete_naively(sub, plan, tables))
 
 
 def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, seed: int = 0,
-                generator: torch.Generator | None = None, decisions: str = "all") -> dict:
+                generator: torch.Generator | None = None, decisions: str = "all", view: str = "local") -> dict:
     """``alns`` with the policy in it: the same ``subteam`` start (:func:`~gnncoord.solvers.alns.start_with_subteam`),
     then the adaptive search from the cheaper of the start's plan and the incumbent's (a greedy plan, where
     the solver's greedy share gave it time and it won), with the policy's decode of a neighbourhood
@@ -385,8 +402,11 @@ def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, see
     stats["alns_start_source"] = best.source
     if best.expired() or best.remaining() <= SETUP_SECONDS_PER_ENTRY * plan_entries(plan or best.plan, inst):
         return stats
-    repair = PolicyRepair(policy, best, generator or torch.Generator().manual_seed(seed), decisions)
+    repair = PolicyRepair(policy, best, generator or torch.Generator().manual_seed(seed), decisions, view)
     repair.search = search = AdaptiveLNS(inst, best, best.paths, seed, plan, group_planners={"policy": repair})
     stats.update(search.run())
-    stats.update({"alns_policy_decodes": repair.decodes, "alns_policy_plans": repair.plans})
+    stats.update({"alns_policy_decodes": repair.decodes, "alns_policy_plans": repair.plans,
+                  "alns_policy_view": view, "alns_policy_local_decodes": repair.local_decodes,
+                  "alns_policy_local_nodes_median": float(np.median(repair.local_nodes)) if repair.local_nodes
+                  else None})
     return stats
