@@ -95,6 +95,7 @@ nav:
           - "alns at 10 s (bench_alns_10s)": results/bench_alns_10s.md
           - "alns at 60 s (bench_alns_60s)": results/bench_alns_60s.md
           - "The policy as an alns arm (bench_alns_arm_10s)": results/bench_alns_arm_10s.md
+          - "The alns arm on local regions (bench_alns_arm_local_10s)": results/bench_alns_arm_local_10s.md
           - "focal at 10 s (bench_focal_10s)": results/bench_focal_10s.md
           - "Decision points at 1 s (bench_points_1s)": results/bench_points_1s.md
           - "Decision points at 10 s (bench_points_10s)": results/bench_points_10s.md
@@ -124,6 +125,7 @@ nav:
           - Decision points: results/decision_points.md
           - "Inference engines: torch and numpy": results/inference_engines.md
           - Training seeds: results/training_seeds.md
+          - "Training seeds: PPO-only counterparts": results/training_seeds_ppo_only.md
           - Expert iteration: results/expert_iteration.md
           - Rollout workers: results/rollout_workers.md
           - "Policy speed": results/policy_speed.md
