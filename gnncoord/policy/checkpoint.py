@@ -13,9 +13,8 @@ from pathlib import Path
 import torch
 
 from ..files import atomic_write_bytes, atomic_write_text
-from ..instance import decode_json
 from .network import GNNPolicy, PolicyConfig
-from .weights import CHECKPOINT_FORMAT, checkpoint_file
+from .weights import CHECKPOINT_FORMAT, checkpoint_file, policy_config_of, training_objective
 
 #: Checkpoints of the per-agent-copy architecture (before the shared encoding), which cannot be loaded.
 OLD_FORMATS = ("gnncoord-gnn-ppo/1",)
@@ -69,15 +68,11 @@ def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[GNNPo
         if not isinstance(data.get(key), kind):
             raise CheckpointError(f"{path}: the checkpoint has no {key!r} {'weights' if key == 'model' else 'object'} "
                                   f"(found {type(data.get(key)).__name__})")
-    config = data["policy_config"]
+    try:
+        config = policy_config_of(path, data)
+    except ValueError as exc:
+        raise CheckpointError(str(exc)) from None
     side = path.parent / "args.json"
-    if side.exists():
-        try:
-            config = decode_json(side.read_text(encoding="utf-8"), str(side))["policy_config"]
-        except (ValueError, KeyError, TypeError, OSError) as exc:
-            raise CheckpointError(f"{side}: unreadable args.json ({type(exc).__name__}: {exc})") from None
-        if not isinstance(config, dict):
-            raise CheckpointError(f"{side}: policy_config must be a JSON object, got {type(config).__name__}")
     try:
         policy = GNNPolicy(PolicyConfig(**config))
     except (TypeError, ValueError) as exc:
@@ -90,18 +85,3 @@ def load_checkpoint(path: str | os.PathLike, device: str = "cpu") -> tuple[GNNPo
                               f"({first[1].strip() if len(first) > 1 else first[0]})") from None
     policy.objective = training_objective(path, data)
     return policy.to(device), data
-
-
-def training_objective(path: Path, data: dict) -> str:
-    """The training signal of a checkpoint (``cost`` or ``spec``), from ``args.json`` beside it or its own args.
-
-    Checkpoints from before the ``objective`` option were trained on SPEC's reward: ``spec``.
-    """
-    side = path.parent / "args.json"
-    args = data.get("args") if isinstance(data.get("args"), dict) else {}
-    if side.exists():
-        try:
-            args = json.loads(side.read_text())
-        except json.JSONDecodeError:
-            pass
-    return str(args.get("objective", "spec"))

@@ -59,6 +59,11 @@ CAND_DIM = 12
 DYNAMIC_DIM = 3
 CLIP = 3.0
 MOVE, STAY, SUPPORT = 0, 1, 2
+#: Rank above every agent's: "no teammate" in the dynamic inputs' per-node minimum ranks (both engines).
+NO_RANK = 1 << 30
+#: Edge rows from which a single-graph decode keeps its edge embeddings between steps (both engines, see
+#: :meth:`gnncoord.policy.network.GNNPolicy.edge_embedding`); below it the MLP costs less than the key.
+EDGE_CACHE_MIN_ROWS = 2_000
 
 
 @dataclass

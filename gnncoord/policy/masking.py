@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # annotations only: the numpy engine reads MASKED_LOGIT without torch
+    import torch
 
 #: Logit of a forbidden option: exp() of it is exactly 0 in float32, and 0 * it stays finite.
 MASKED_LOGIT = -1e9
@@ -10,4 +13,4 @@ MASKED_LOGIT = -1e9
 
 def masked_logits(logits: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
     """``logits`` where ``allowed``, :data:`MASKED_LOGIT` elsewhere."""
-    return torch.where(allowed, logits, torch.full_like(logits, MASKED_LOGIT))
+    return logits.where(allowed, MASKED_LOGIT)

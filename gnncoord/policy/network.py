@@ -28,14 +28,19 @@ import torch
 from torch import nn
 
 from ..solvers.clock import BudgetExceeded
-from .features import AGENT_DIM, CAND_DIM, DYNAMIC_DIM, EDGE_DIM, MOVE, NODE_DIM, SUPPORT, StateBatch
+from .features import (
+    AGENT_DIM,
+    CAND_DIM,
+    DYNAMIC_DIM,
+    EDGE_CACHE_MIN_ROWS,
+    EDGE_DIM,
+    MOVE,
+    NO_RANK,
+    NODE_DIM,
+    SUPPORT,
+    StateBatch,
+)
 from .masking import masked_logits
-
-_NO_RANK = 1 << 30
-#: Edge rows from which a single-graph decode keeps its edge embeddings between steps (see
-#: :meth:`GNNPolicy.edge_embedding`); below it the MLP costs less than the key.
-EDGE_CACHE_MIN_ROWS = 2_000
-
 
 #: Message-passing layer types, all taking ``edge_dim``.
 CONV_LAYERS = ("gine", "gatv2", "transformer")
@@ -224,7 +229,7 @@ def dynamic_inputs(batch: StateBatch, chosen: torch.Tensor):
     kind = torch.where(decided, batch.cand_kind[chosen.clamp(min=0)], -1)
     num_nodes = batch.x.shape[0]
     supporting = decided & (kind == SUPPORT)
-    min_support = torch.full((num_nodes,), _NO_RANK, dtype=torch.long, device=device)
+    min_support = torch.full((num_nodes,), NO_RANK, dtype=torch.long, device=device)
     min_support = min_support.scatter_reduce(0, batch.agent_node[supporting], batch.rank[supporting], "amin")
     mover_rank = batch.rank[batch.cand_agent[batch.pair_cand]]
     pair_covered = (min_support[batch.pair_node] < mover_rank).to(batch.x.dtype)
@@ -233,14 +238,14 @@ def dynamic_inputs(batch: StateBatch, chosen: torch.Tensor):
     is_chosen = torch.zeros(batch.cand_x.shape[0], dtype=torch.bool, device=device)
     is_chosen[chosen[decided]] = True
     crossing = is_chosen[batch.pair_cand]
-    min_cross = torch.full((num_nodes,), _NO_RANK, dtype=torch.long, device=device)
+    min_cross = torch.full((num_nodes,), NO_RANK, dtype=torch.long, device=device)
     min_cross = min_cross.scatter_reduce(0, batch.pair_node[crossing], mover_rank[crossing], "amin")
     needed_agent = min_cross[batch.agent_node] < batch.rank
     needed = ((batch.cand_kind == SUPPORT) & needed_agent[batch.cand_agent]).to(batch.x.dtype)
     # an earlier teammate at my node takes this same move: agents at one node move along one directed
     # edge row exactly when they take the same move
     moving = decided & (kind == MOVE)
-    min_move = torch.full((batch.edge_attr.shape[0],), _NO_RANK, dtype=torch.long, device=device)
+    min_move = torch.full((batch.edge_attr.shape[0],), NO_RANK, dtype=torch.long, device=device)
     min_move = min_move.scatter_reduce(0, batch.cand_edge[chosen[moving]], batch.rank[moving], "amin")
     is_move = batch.cand_kind == MOVE
     follow = (is_move & (min_move[batch.cand_edge.clamp(min=0)] < batch.rank[batch.cand_agent])).to(batch.x.dtype)

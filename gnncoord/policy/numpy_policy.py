@@ -22,14 +22,10 @@ from scipy.sparse import csr_matrix
 from ..instance import Instance
 from ..solvers.clock import BudgetExceeded
 from .escapes import ESCAPE_SAMPLES, pick_escapes
-from .features import MOVE, SUPPORT, StateBatch, build_state_arrays, concat_batches
-from .weights import WeightsUnreadable, checkpoint_file, read_checkpoint
+from .features import EDGE_CACHE_MIN_ROWS, MOVE, NO_RANK, SUPPORT, StateBatch, build_state_arrays, concat_batches
+from .masking import MASKED_LOGIT
+from .weights import WeightsUnreadable, checkpoint_file, policy_config_of, read_checkpoint, training_objective
 
-#: Logit of a forbidden option, as :data:`gnncoord.policy.masking.MASKED_LOGIT`.
-MASKED_LOGIT = np.float32(-1e9)
-_NO_RANK = 1 << 30
-#: Edge rows from which a single-graph decode keeps its edge embeddings (:data:`.network.EDGE_CACHE_MIN_ROWS`).
-EDGE_CACHE_MIN_ROWS = 2_000
 _LAYER_NORM_EPS = 1e-5
 
 
@@ -91,19 +87,14 @@ class NumpyPolicy:
         if not path.is_file():
             raise WeightsUnreadable(f"{path}: no such file")
         data = read_checkpoint(path)
-        config, args = data.get("policy_config"), data.get("args") if isinstance(data.get("args"), dict) else {}
-        side = path.parent / "args.json"
-        if side.exists():  # the torch loader's rule: args.json beside the file names the architecture
-            import json  # imported on use: only checkpoints with an args.json need it
-            try:
-                args = json.loads(side.read_text(encoding="utf-8"))
-                config = args["policy_config"]
-            except (ValueError, KeyError, TypeError, OSError) as exc:
-                raise WeightsUnreadable(f"{side}: {exc}") from None
+        try:
+            config = policy_config_of(path, data)
+        except ValueError as exc:
+            raise WeightsUnreadable(str(exc)) from None
         if not isinstance(config, dict):
             raise WeightsUnreadable("no policy_config")
         try:
-            return cls(data["model"], config, path, str(args.get("objective", "spec")))
+            return cls(data["model"], config, path, training_objective(path, data))
         except KeyError as exc:
             raise WeightsUnreadable(f"missing weight {exc}") from None
 
@@ -157,7 +148,7 @@ class NumpyPolicy:
         logits = self.option_out(_silu(z))[..., 0]
         idle = b.cand_kind[rows] != MOVE
         allowed = valid & ~(forced[who][:, None] & idle)
-        return np.where(allowed, logits, MASKED_LOGIT)
+        return np.where(allowed, logits, np.float32(MASKED_LOGIT))
 
     def decide_options(self, b: StateBatch, fixed: np.ndarray | None = None, deadline: float | None = None,
                        rng: np.random.Generator | None = None, pre: np.ndarray | None = None):
@@ -254,7 +245,7 @@ def dynamic_inputs(b: StateBatch, chosen: np.ndarray) -> tuple[np.ndarray, np.nd
     kind = np.where(decided, b.cand_kind[np.maximum(chosen, 0)], -1)
     num_nodes, num_cands = len(b.x), len(b.cand_x)
     supporting = decided & (kind == SUPPORT)
-    min_support = np.full(num_nodes, _NO_RANK, dtype=np.int64)
+    min_support = np.full(num_nodes, NO_RANK, dtype=np.int64)
     np.minimum.at(min_support, b.agent_node[supporting], b.rank[supporting])
     mover_rank = b.rank[b.cand_agent[b.pair_cand]]
     covered = np.zeros(num_cands, dtype=np.float32)
@@ -262,12 +253,12 @@ def dynamic_inputs(b: StateBatch, chosen: np.ndarray) -> tuple[np.ndarray, np.nd
     is_chosen = np.zeros(num_cands, dtype=bool)
     is_chosen[chosen[decided]] = True
     crossing = is_chosen[b.pair_cand]
-    min_cross = np.full(num_nodes, _NO_RANK, dtype=np.int64)
+    min_cross = np.full(num_nodes, NO_RANK, dtype=np.int64)
     np.minimum.at(min_cross, b.pair_node[crossing], mover_rank[crossing])
     needed_agent = min_cross[b.agent_node] < b.rank
     needed = ((b.cand_kind == SUPPORT) & needed_agent[b.cand_agent]).astype(np.float32)
     moving = decided & (kind == MOVE)
-    min_move = np.full(len(b.edge_attr), _NO_RANK, dtype=np.int64)
+    min_move = np.full(len(b.edge_attr), NO_RANK, dtype=np.int64)
     np.minimum.at(min_move, b.cand_edge[chosen[moving]], b.rank[moving])
     follow = ((b.cand_kind == MOVE) & (min_move[np.maximum(b.cand_edge, 0)] < b.rank[b.cand_agent])).astype(np.float32)
     moved = (moving & ~b.last).astype(np.float32)

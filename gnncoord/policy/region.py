@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
+from ..arrays import ragged_range
 from ..instance import Instance, RiskyEdge
 from ..solvers.tables import cost_graph
 
@@ -39,11 +40,10 @@ class LocalInstance:
 def route_nodes(inst: Instance) -> np.ndarray:
     """Nodes on some nominal or reduced-cost shortest path from an agent's start to its goal."""
     on = np.zeros(inst.num_nodes, dtype=bool)
+    ends = sorted(set(inst.starts) | set(inst.goals))
+    row = {v: i for i, v in enumerate(ends)}
     for costs in (inst.edge_cost, inst.edge_reduced_cost):
-        graph = cost_graph(inst, costs)
-        ends = sorted(set(inst.starts) | set(inst.goals))
-        dist = dijkstra(graph, directed=False, indices=ends)
-        row = {v: i for i, v in enumerate(ends)}
+        dist = dijkstra(cost_graph(inst, costs), directed=False, indices=ends)
         for s, g in zip(inst.starts, inst.goals):
             through = dist[row[s]] + dist[row[g]]
             on |= through <= dist[row[s], g] * (1 + 1e-9) + 1e-12
@@ -59,7 +59,7 @@ def within_hops(inst: Instance, seeds: np.ndarray, hops: int) -> np.ndarray:
     for _ in range(hops):
         if not len(frontier):
             break
-        reached = nbr[np.concatenate([np.arange(indptr[v], indptr[v + 1]) for v in frontier])]
+        reached = nbr[ragged_range(indptr[frontier], indptr[frontier + 1] - indptr[frontier])]
         frontier = np.unique(reached[~inside[reached]])
         inside[frontier] = True
     return np.flatnonzero(inside)

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import collections
+import json
 import pickle
 import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from ..instance import decode_json
 
 #: The ``format`` key of every checkpoint this version writes and reads.
 CHECKPOINT_FORMAT = "gnncoord-gnn-ppo/2"
@@ -93,3 +96,34 @@ def read_checkpoint(path: str | Path) -> dict:
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT or not isinstance(data.get("model"), dict):
         raise WeightsUnreadable("not a gnncoord GNN checkpoint of this format")
     return data
+
+
+def policy_config_of(path: Path, data: dict):
+    """The architecture of checkpoint file ``path`` whose contents are ``data``: the ``policy_config`` of
+    ``args.json`` beside it, else the checkpoint's own copy; ValueError naming ``args.json`` when that file is
+    unreadable or its ``policy_config`` is not an object."""
+    config = data.get("policy_config")
+    side = path.parent / "args.json"
+    if side.exists():
+        try:
+            config = decode_json(side.read_text(encoding="utf-8"), str(side))["policy_config"]
+        except (ValueError, KeyError, TypeError, OSError) as exc:
+            raise ValueError(f"{side}: unreadable args.json ({type(exc).__name__}: {exc})") from None
+        if not isinstance(config, dict):
+            raise ValueError(f"{side}: policy_config must be a JSON object, got {type(config).__name__}")
+    return config
+
+
+def training_objective(path: Path, data: dict) -> str:
+    """The training signal of a checkpoint (``cost`` or ``spec``), from ``args.json`` beside it or its own args.
+
+    Checkpoints from before the ``objective`` option were trained on SPEC's reward: ``spec``.
+    """
+    side = path.parent / "args.json"
+    args = data.get("args") if isinstance(data.get("args"), dict) else {}
+    if side.exists():
+        try:
+            args = json.loads(side.read_text())
+        except json.JSONDecodeError:
+            pass
+    return str(args.get("objective", "spec"))
