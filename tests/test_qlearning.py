@@ -65,7 +65,9 @@ def test_rollout_that_never_reaches_is_a_budget_error_not_a_plan():
     config = QLearningConfig(max_episodes=3, min_episodes=10, initial_values="flat")
     plan, reached, stats = train_qlearning(inst, config, seed=0)
     assert not reached and stats["episodes"] == 3
-    with pytest.raises(BudgetExceeded, match="time budget of 0.001 s ran out before the greedy rollout"):
+    # Which of the two time checks fires first depends on the machine's speed (the deadline may lapse while
+    # a row is being refused or after the episodes ran); both must be a time-budget error, never a plan.
+    with pytest.raises(BudgetExceeded, match="time budget of 0.001 s"):
         solve_qlearning(inst, time_limit=0.001)
     with pytest.raises(BudgetExceeded, match="budget of 3 episodes"):
         solve_qlearning(inst, overrides={"max_episodes": 3, "min_episodes": 10, "initial_values": "flat"})

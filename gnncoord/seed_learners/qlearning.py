@@ -189,7 +189,7 @@ class QTable:
             if joint_actions * SECONDS_PER_ENTRY > self.deadline.remaining():
                 raise BudgetExceeded(
                     f"qlearning: time budget of {self.deadline.seconds:g} s: a state with {joint_actions:,} joint "
-                    f"actions takes ~{joint_actions * SECONDS_PER_ENTRY:.0f} s to expand, longer than the time left")
+                    f"actions takes ~{joint_actions * SECONDS_PER_ENTRY:.2g} s to expand, longer than the time left")
             _, positions, actions = expand(self.inst, np.array([state]), self.table, self.counts)
             self.size += len(actions)
             out = joint_step(self.inst, positions, actions)
