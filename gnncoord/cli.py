@@ -123,7 +123,16 @@ def _load(path: str):
 
 def cmd_solve(args) -> int:
     # imported on use: each command loads only what it runs
-    from .methods import ANYTIME_METHODS, METHODS, WORK_UNITS, BudgetExceeded, SolverInputError, solve_job, solve_many
+    from .methods import (
+        ANYTIME_METHODS,
+        DECENTRALISED,
+        METHODS,
+        WORK_UNITS,
+        BudgetExceeded,
+        SolverInputError,
+        solve_job,
+        solve_many,
+    )
 
     if args.method not in METHODS:
         raise UsageError(f"--method: unknown method {args.method!r}; choose from {', '.join(METHODS)}")
@@ -132,10 +141,17 @@ def cmd_solve(args) -> int:
     if args.work_limit is not None and args.method not in WORK_UNITS:
         raise UsageError(f"--work-limit: only --method {', '.join(WORK_UNITS)} take a work limit so far "
                          f"(got --method {args.method})")
-    for flag, value in (("--checkpoint", args.checkpoint), ("--device", args.device), ("--search", args.search),
-                        ("--decisions", args.decisions), ("--inference", args.inference)):
+    for flag, value in (("--checkpoint", args.checkpoint), ("--device", args.device), ("--inference", args.inference)):
+        if value is not None and args.method not in ("gnn", "dec-gnn"):
+            raise UsageError(f"{flag}: only --method gnn and dec-gnn take it (got --method {args.method})")
+    for flag, value in (("--search", args.search), ("--decisions", args.decisions)):
         if value is not None and args.method != "gnn":
             raise UsageError(f"{flag}: only --method gnn takes it (got --method {args.method})")
+    for flag, value in (("--view-radius", args.view_radius), ("--message-hops", args.message_hops),
+                        ("--message-rounds", args.message_rounds)):
+        if value is not None and args.method not in DECENTRALISED:
+            raise UsageError(f"{flag}: only the decentralised methods {', '.join(DECENTRALISED)} take it "
+                             f"(got --method {args.method})")
     instances = _load(args.file)
     options = {"time_limit": args.time_limit, "seed": args.seed}
     if args.weight is not None:
@@ -147,8 +163,13 @@ def cmd_solve(args) -> int:
     if args.method == "gnn":
         options.update(checkpoint=args.checkpoint, device=args.device or "cpu", search=args.search or "sample",
                        decisions=args.decisions or "all", inference=args.inference or "auto")
+    if args.method == "dec-gnn":
+        options.update(checkpoint=args.checkpoint, device=args.device or "cpu", inference=args.inference or "auto")
+    if args.method in DECENTRALISED:
+        options.update(view_radius=args.view_radius, message_hops=args.message_hops,
+                       message_rounds=args.message_rounds)
     if args.ray is not None or (args.workers or 1) > 1:
-        if args.method == "gnn" and args.checkpoint:  # the tasks may run in another folder
+        if args.method in ("gnn", "dec-gnn") and args.checkpoint:  # the tasks may run in another folder
             options["checkpoint"] = str(Path(args.checkpoint).resolve())
         with open_engine(args) as engine:
             outcomes = engine.map(solve_job, [(inst.to_dict(), args.method, options) for inst in instances],
@@ -481,7 +502,7 @@ def build_parser() -> Parser:
     s.add_argument("--work-limit", type=positive_float, default=None,
                    help="a budget in the method's own unit of work, named in stats (astar and focal: node expansions, "
                         "subteam and alns: LNS steps, mip: CP-SAT deterministic time, gnn: policy decode steps and LNS "
-                        "steps); "
+                        "steps, dec-gnn and dec-astar: local decisions); "
                         "alone, a run is a function of the instance, the seed and the limit, on any machine; with "
                         "--time-limit, whichever comes first")
     s.add_argument("--memory-limit", type=positive_float, default=None, help="MiB per instance")
@@ -504,6 +525,15 @@ def build_parser() -> Parser:
                    help="--method gnn: which implementation of the policy's weights decides: numpy (greedy, GINE "
                         "layers, CPU; starts about 2 s sooner, no torch import), torch, or auto (default: numpy for "
                         "a greedy decode without --time-limit or --work-limit on the CPU, else torch)")
+    s.add_argument("--view-radius", type=int_at_least(0), default=None,
+                   help="--method dec-gnn, dec-astar (SPEC section 9): each agent sees the nodes within this many hops "
+                        "of its own (0: the whole graph; default 2)")
+    s.add_argument("--message-hops", type=int_at_least(0), default=None,
+                   help="--method dec-gnn, dec-astar: agents within this many hops of each other exchange messages "
+                        "(0: everyone; default 2)")
+    s.add_argument("--message-rounds", type=int_at_least(1), default=None,
+                   help="--method dec-gnn, dec-astar: message rounds per joint step: waypoints first, then the "
+                        "decisions of each round but the last (default 2)")
     s.add_argument("--json", action="store_true", help="one JSON object per instance")
     add_engine_arguments(s, default_workers=1, what="instances of a .jsonl file")
     s.set_defaults(func=cmd_solve)

@@ -9,6 +9,7 @@ from .solvers import ANYTIME, SOLVERS, BudgetExceeded, SolveResult, SolverInputE
 from .solvers import WORK_UNITS as CLASSICAL_WORK_UNITS
 from .solvers.base import imported_on_use, registered
 from .solvers.clock import collector_paused
+from .solvers.decentralised import WORK_UNIT as DECENTRALISED_WORK_UNIT
 
 #: Every ``--method``: the classical solvers (:data:`gnncoord.solvers.SOLVERS`), the trained policy
 #: (``gnn``) and the seed's single-EG learners, whose ``time_s`` is training plus inference and whose
@@ -16,11 +17,14 @@ from .solvers.clock import collector_paused
 METHODS: dict[str, Callable[..., SolveResult]] = {
     **SOLVERS,
     "gnn": imported_on_use("gnncoord.policy.solver", "solve_gnn"),
+    "dec-gnn": imported_on_use("gnncoord.policy.decentralised", "solve_dec_gnn"),
     "qlearning": imported_on_use("gnncoord.seed_learners.qlearning", "solve_qlearning"),
     "ppo-mlp": imported_on_use("gnncoord.seed_learners.ppo_mlp", "solve_ppo_mlp"),
 }
 #: Methods that take ``work_limit`` (SPEC section 7), and the unit each counts: the classical ones and ``gnn``.
-WORK_UNITS = {**CLASSICAL_WORK_UNITS, "gnn": "policy decode steps and LNS steps"}
+WORK_UNITS = {**CLASSICAL_WORK_UNITS, "gnn": "policy decode steps and LNS steps", "dec-gnn": DECENTRALISED_WORK_UNIT}
+#: Methods executed decentrally (SPEC section 9): they take ``view_radius``, ``message_hops``, ``message_rounds``.
+DECENTRALISED = ("dec-gnn", "dec-astar")
 #: Methods that take ``time_limit`` as a budget and return their best plan by then (SPEC section 7).
 ANYTIME_METHODS = (*ANYTIME, "gnn")
 
@@ -52,5 +56,6 @@ def solve_job(job: tuple) -> SolveResult | SolverInputError | BudgetExceeded:
         return exc
 
 
-__all__ = ["METHODS", "ANYTIME_METHODS", "WORK_UNITS", "solve", "solve_many", "solve_job", "SolveResult", "BudgetExceeded",
+__all__ = ["METHODS", "ANYTIME_METHODS", "DECENTRALISED", "WORK_UNITS",
+           "solve", "solve_many", "solve_job", "SolveResult", "BudgetExceeded",
            "SolverInputError"]

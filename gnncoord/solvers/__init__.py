@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..instance import Instance
-from . import alns, astar, focal, lns, mip
+from . import alns, astar, decentralised, focal, lns, mip
 from .astar import solve_astar
 from .base import SolveResult, SolverInputError, registered
 from .cjsg import solve_cjsg
@@ -28,12 +28,13 @@ SOLVERS: dict[str, Callable[..., SolveResult]] = {
     "subteam": solve_subteam,
     "alns": alns.solve_alns,
     "mip": mip.solve_mip,  # OR-Tools itself loads inside solve_mip, outside its limit
+    "dec-astar": decentralised.solve_dec_astar,
 }
 #: Anytime methods (SPEC section 7): best plan at ``time_limit``, ``lower_bound`` and ``proved_gap``.
 ANYTIME = ("focal", "subteam", "alns", "mip")
 #: Methods that take ``work_limit`` (SPEC section 7), and the unit each counts.
 WORK_UNITS = {"astar": astar.WORK_UNIT, "focal": focal.WORK_UNIT, "subteam": lns.WORK_UNIT, "alns": lns.WORK_UNIT,
-              "mip": mip.WORK_UNIT}
+              "mip": mip.WORK_UNIT, "dec-astar": decentralised.WORK_UNIT}
 
 
 def solve(inst: Instance, method: str = "astar", **options) -> SolveResult:

@@ -1,0 +1,70 @@
+"""The GNN policy executed decentrally (``solve --method dec-gnn``, SPEC section 9): each agent decodes its view.
+
+Every agent runs the shipped policy on its own :class:`~gnncoord.views.LocalProblem`, the teammates it heard
+from in earlier message rounds fixed at their intended actions, and takes its own decision. The policy needs
+nothing global: its layers pass messages along edges, and its per-agent inputs (distance to one's goal,
+who stands where) are those of the local instance. One batched policy call per message round decides every
+agent's local problem at once. The decode is greedy; an agent's decision is a function of its view, its
+compass and its messages (:mod:`gnncoord.solvers.decentralised`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..instance import Instance
+from ..solvers.base import SolveResult, SolverInputError
+from ..solvers.decentralised import Heard, LocalRule, solve_decentralised
+from ..views import LocalProblem
+from .numpy_policy import NumpyPolicy
+from .solver import load_numpy_policy, load_policy
+
+
+def policy_rule(policy) -> LocalRule:
+    """The local rule of ``policy`` (a :class:`~.numpy_policy.NumpyPolicy` or a torch policy): the greedy joint
+    action of every problem's team with its heard intentions fixed (advice is not used: the policy's rounds
+    already condition each agent on its lower-rank teammates' choices)."""
+    if isinstance(policy, NumpyPolicy):
+        decider = policy.decider()
+    else:
+        from .torch_decider import TorchDecider  # imported on use: the numpy engine runs without torch
+        decider = TorchDecider(policy, None)
+
+    def rule(problems: list[LocalProblem], heard: list[Heard]) -> list[np.ndarray]:
+        deciding, defaults = [], []
+        for p, h in zip(problems, heard):
+            open_ = np.ones(len(p.team), dtype=bool)
+            default = p.positions.copy()  # staying is every agent's option
+            for local_agent, action in h.intentions.items():
+                open_[local_agent], default[local_agent] = False, action
+            deciding.append(open_)
+            defaults.append(default)
+        with decider.session():
+            actions = decider.decide([p.instance for p in problems], [p.positions for p in problems], greedy=True,
+                                     deadline=None, defaults=np.concatenate(defaults), deciding=np.concatenate(deciding))
+        bounds = np.cumsum([0] + [len(p.team) for p in problems])
+        return [actions[lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
+    return rule
+
+
+def solve_dec_gnn(inst: Instance, *, checkpoint: str | Path | None = None, device: str = "cpu",
+                  inference: str = "auto", view_radius: int | None = None, message_hops: int | None = None,
+                  message_rounds: int | None = None, time_limit: float | None = None,
+                  work_limit: float | None = None, **_ignored) -> SolveResult:
+    """``solve --method dec-gnn``: :func:`policy_rule` of the checkpoint's policy, run decentrally; the numpy
+    engine unless ``inference`` is ``torch`` (or the checkpoint needs torch). Loading is outside the limits."""
+    if inference not in ("auto", "torch", "numpy"):
+        raise SolverInputError(f"--inference: unknown engine {inference!r}; choose from auto, torch, numpy")
+    loading = time.perf_counter()
+    policy = load_numpy_policy(checkpoint) if inference != "torch" and device == "cpu" else None
+    if policy is None and inference == "numpy":
+        raise SolverInputError(f"--inference numpy: cannot run {checkpoint or 'models/default'} without torch")
+    policy = policy or load_policy(checkpoint, device)
+    load_s = round(time.perf_counter() - loading, 4)
+    return solve_decentralised(
+        inst, policy_rule(policy), "dec-gnn", view_radius=view_radius, message_hops=message_hops,
+        message_rounds=message_rounds, time_limit=time_limit, work_limit=work_limit,
+        stats={"load_s": load_s, "inference": "numpy" if isinstance(policy, NumpyPolicy) else "torch"})

@@ -1,0 +1,236 @@
+"""Decentralised execution (SPEC section 9): each agent acts on its view, its goal's compass and its messages.
+
+At every joint step each agent builds its :class:`~gnncoord.views.LocalProblem` (its view, with the teammates
+standing in it heading to the waypoints they told it) and a *local rule* decides a joint action for the team
+of its view. Messages travel between agents within ``message_hops`` of each other, ``rounds`` rounds per
+joint step: the first carries every agent's waypoint (it builds the local problems); each later round
+carries every agent's decision of the round before, for itself (its *intention*) and for the teammates it
+sees (its *advice*). A receiver hears the intentions of its informed lower-rank teammates, and the advice
+of the lowest-ranked informed teammate that has one for it (:class:`Heard`), and decides again. Only the
+last round's own actions are executed. A rule sees nothing but its local problem and what it heard, so
+every action is a function of the agent's view, goal and messages.
+
+With ``radius = message_hops = 0`` every local problem is the whole instance; then ``rounds`` at least the
+team's longest chain of lower-rank interactions gives a rank-ordered rule the centralised answer (each round
+fixes one more link of the chain), and the exact rule ``dec-astar`` follows an optimal plan.
+
+A decentralised team has no joint memory: a deterministic rule that leads the team back to a joint state it
+visited loops until the horizon, and the plan fails (reported, never hidden). Plans are scored by replay
+through the dynamics like every other method's.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..dynamics import default_max_steps, joint_step
+from ..instance import Instance
+from ..views import UNLIMITED, Compass, LocalProblem, hop_distances, local_problem
+from .astar import solve_astar
+from .base import SolveResult, SolverInputError, finish, walk_plan
+from .clock import BudgetExceeded
+
+#: Default view radius, message range and message rounds of the ``dec-*`` methods.
+DEFAULT_RADIUS, DEFAULT_MESSAGE_HOPS, DEFAULT_ROUNDS = 2, 2, 2
+
+
+
+@dataclass(frozen=True)
+class Heard:
+    """What one agent heard in the last message round, in its local encoding."""
+
+    intentions: dict[int, int]
+    """``{local agent: action}``: the own intended actions of its informed lower-rank teammates."""
+    advice: int | None = None
+    """The action the lowest-ranked informed teammate that decided one for this agent advises; None if none."""
+
+
+NOTHING_HEARD = Heard({})
+
+#: A local rule: the problems and what each agent heard; returns, per problem, the local joint action it
+#: decides for its view's team (``(len(problem.team),)``; its own agent's entry is the one it takes).
+LocalRule = Callable[[list[LocalProblem], list[Heard]], list[np.ndarray]]
+
+
+@dataclass(frozen=True)
+class Comms:
+    """How far agents see and talk (SPEC section 9)."""
+
+    radius: int = DEFAULT_RADIUS
+    """View radius ``r`` in hops (0: the whole graph)."""
+    message_hops: int = DEFAULT_MESSAGE_HOPS
+    """Agents within this many hops of each other exchange messages (0: everyone)."""
+    rounds: int = DEFAULT_ROUNDS
+    """Message rounds per joint step (>= 1): waypoints, then the intentions of each decision but the last."""
+
+    def __post_init__(self):
+        for name in ("radius", "message_hops"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 0:
+                raise SolverInputError(f"--{name.replace('_', '-')}: must be an integer >= 0 (0: no limit), got {value!r}")
+        if not isinstance(self.rounds, (int, np.integer)) or isinstance(self.rounds, bool) or self.rounds < 1:
+            raise SolverInputError(f"--message-rounds: must be an integer >= 1, got {self.rounds!r}")
+
+    @property
+    def depth(self) -> int:
+        """Hop depth every agent's breadth-first search needs (0: unlimited)."""
+        if UNLIMITED in (self.radius, self.message_hops):
+            return UNLIMITED
+        return max(self.radius, self.message_hops)
+
+
+@dataclass
+class DecentralisedRun:
+    """A decentralised execution's plan and what it took."""
+
+    plan: list[list[int]]
+    reached: bool
+    decisions: int  # local-rule decisions made (agents x rounds x joint steps)
+    largest_view: int  # most nodes in one view
+    largest_team: int  # most teammates in one view (the agent included)
+    out_of_time: bool
+    positions: np.ndarray  # (N,) where the team stands at the end
+
+
+def run_decentralised(inst: Instance, rule: LocalRule, comms: Comms, *, max_steps: int | None = None,
+                      deadline: float | None = None, max_decisions: int | None = None) -> DecentralisedRun:
+    """Execute ``rule`` decentrally on ``inst`` until the team is home, the horizon (``max_steps``, default
+    :func:`~gnncoord.dynamics.default_max_steps`), ``deadline`` (a ``time.perf_counter()`` value) or
+    ``max_decisions`` ends it (a joint step is taken whole or not at all)."""
+    n, N = inst.num_nodes, inst.num_agents
+    compass = Compass.of(inst)
+    goals = np.asarray(inst.goals, dtype=np.int64)
+    positions = np.asarray(inst.starts, dtype=np.int64)
+    horizon = max_steps or default_max_steps(inst)
+    plan: list[list[int]] = []
+    decisions = largest_view = largest_team = 0
+    out_of_time = False
+    while not np.array_equal(positions, goals) and len(plan) < horizon:
+        if (deadline is not None and time.perf_counter() > deadline) or \
+                (max_decisions is not None and decisions + N * comms.rounds > max_decisions):
+            out_of_time = True
+            break
+        hops = hop_distances(inst, positions, comms.depth)
+        problems = [local_problem(inst, positions, a, comms.radius, hops[a], comms.message_hops, compass)
+                    for a in range(N)]
+        largest_view = max(largest_view, *(len(p.nodes) for p in problems))
+        largest_team = max(largest_team, *(len(p.team) for p in problems))
+        decided = None
+        for _ in range(comms.rounds):
+            messages = [NOTHING_HEARD] * N if decided is None else [heard(p, decided, n) for p in problems]
+            decided = [dict(zip(p.team.tolist(), (p.to_global(a, n) for a in joint)))
+                       for p, joint in zip(problems, rule(problems, messages))]
+            decisions += N
+        intended = np.array([decided[a][a] for a in range(N)], dtype=np.int64)
+        plan.append(intended.tolist())
+        positions = joint_step(inst, positions, intended).next_positions
+    return DecentralisedRun(plan, bool(np.array_equal(positions, goals)), decisions, largest_view, largest_team,
+                            out_of_time, positions)
+
+
+def heard(problem: LocalProblem, decided: list[dict[int, int]], num_nodes: int) -> Heard:
+    """What ``problem``'s agent hears of the last round's decisions (``decided[a]``: agent ``a``'s action for
+    every teammate in its view, EG encoding). An intention that leaves the view cannot be represented and is
+    left open; advice always can (it is an action of the agent itself)."""
+    me, intentions, advice = problem.agent, {}, None
+    for local_agent, (mate, told) in enumerate(zip(problem.team.tolist(), problem.informed)):
+        if not told or mate >= me:
+            continue
+        action = problem.to_local(decided[mate][mate], num_nodes)
+        if action is not None:
+            intentions[local_agent] = action
+        if advice is None and me in decided[mate]:
+            advice = problem.to_local(decided[mate][me], num_nodes)
+    return Heard(intentions, advice)
+
+
+def compass_joint(problem: LocalProblem) -> np.ndarray:
+    """Every local agent's next step towards its local goal on a nominal shortest route (staying there)."""
+    local = Compass.of(problem.instance)
+    step = local.next_hop[local.goal_row, problem.positions]
+    return np.where(step >= 0, step, problem.positions).astype(np.int64)
+
+
+def compass_completion(inst: Instance, positions: np.ndarray) -> list[list[int]]:
+    """Joint actions that walk every agent from ``positions`` to its goal along its compass, nobody supporting
+    (the naive plan's rule, itself decentralised: it reads nothing but each agent's goal)."""
+    compass = Compass.of(inst)
+    paths = []
+    for a, node in enumerate(np.asarray(positions, dtype=np.int64).tolist()):
+        row, path = compass.next_hop[compass.goal_row[a]], [node]
+        while row[path[-1]] >= 0:
+            path.append(int(row[path[-1]]))
+        paths.append(path)
+    return walk_plan(paths) if any(len(p) > 1 for p in paths) else []
+
+
+#: Node expansions one ``dec-astar`` decision may spend on its local problem before it falls back to the
+#: compass step (an exact local plan for a crowded view can take millions).
+LOCAL_EXPANSIONS = 5_000
+#: ``--work-limit`` unit of the ``dec-*`` methods.
+WORK_UNIT = "local decisions"
+
+
+def exact_rule(expansions: int = LOCAL_EXPANSIONS) -> LocalRule:
+    """``dec-astar``'s rule: each agent solves its local problem optimally with A* (at most ``expansions``
+    node expansions; every agent's compass step where it runs out) and decides the plan's first joint action;
+    an agent that heard advice takes it instead, so the teammates one agent sees follow one plan. The plan of
+    a problem is solved once a joint step, whatever the rounds."""
+    cache: dict[int, tuple[LocalProblem, np.ndarray]] = {}
+
+    def rule(problems: list[LocalProblem], heard_: list[Heard]) -> list[np.ndarray]:
+        out = []
+        for p, h in zip(problems, heard_):
+            hit = cache.get(id(p))
+            if hit is None or hit[0] is not p:
+                try:
+                    plan = solve_astar(p.instance, work_limit=expansions).plan
+                    joint = np.asarray(plan[0], dtype=np.int64) if plan else p.positions.copy()
+                except BudgetExceeded:
+                    joint = compass_joint(p)
+                if len(cache) > 4 * len(problems):
+                    cache.clear()
+                cache[id(p)] = hit = (p, joint)
+            joint = hit[1].copy()
+            if h.advice is not None:
+                joint[p.me] = h.advice
+            out.append(joint)
+        return out
+    return rule
+
+
+def solve_decentralised(inst: Instance, rule: LocalRule, method: str, *, view_radius: int | None = None,
+                        message_hops: int | None = None, message_rounds: int | None = None,
+                        time_limit: float | None = None, work_limit: float | None = None,
+                        max_steps: int | None = None, started: float | None = None,
+                        stats: dict | None = None) -> SolveResult:
+    """Run ``rule`` decentrally (:func:`run_decentralised`); where the horizon or a limit stops the team short
+    of its goals, every agent walks on along its compass (the plan stays valid; ``stats`` says so)."""
+    started = time.perf_counter() if started is None else started
+    comms = Comms(DEFAULT_RADIUS if view_radius is None else view_radius,
+                  DEFAULT_MESSAGE_HOPS if message_hops is None else message_hops,
+                  DEFAULT_ROUNDS if message_rounds is None else message_rounds)
+    deadline = None if time_limit is None else started + time_limit
+    run = run_decentralised(inst, rule, comms, max_steps=max_steps, deadline=deadline,
+                            max_decisions=None if work_limit is None else int(work_limit))
+    plan = run.plan
+    if not run.reached:
+        plan = plan + compass_completion(inst, run.positions)
+    return finish(inst, method, plan, optimal=False, started=started, proves=False, stats={
+        **(stats or {}), "view_radius": comms.radius, "message_hops": comms.message_hops,
+        "message_rounds": comms.rounds, "reached_by_rule": run.reached, "rule_steps": len(run.plan),
+        "stopped_by_limit": run.out_of_time, "work": run.decisions, "work_unit": WORK_UNIT,
+        "largest_view_nodes": run.largest_view, "largest_view_team": run.largest_team})
+
+
+def solve_dec_astar(inst: Instance, *, view_radius: int | None = None, message_hops: int | None = None,
+                    message_rounds: int | None = None, time_limit: float | None = None,
+                    work_limit: float | None = None, **_ignored) -> SolveResult:
+    """``solve --method dec-astar``: every agent plans its view exactly (:func:`exact_rule`) at every joint step."""
+    return solve_decentralised(inst, exact_rule(), "dec-astar", view_radius=view_radius, message_hops=message_hops,
+                               message_rounds=message_rounds, time_limit=time_limit, work_limit=work_limit,
+                               stats={"local_expansions": LOCAL_EXPANSIONS})

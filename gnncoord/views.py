@@ -1,0 +1,150 @@
+"""Decentralised views (SPEC section 9): an agent's r-hop subgraph, the teammates in it, and its local problem.
+
+An agent's *view* at radius ``r`` is the subgraph induced by the nodes within ``r`` hops of its node: those
+nodes, the EG edges between them, the risky edges between them with the support nodes that lie in the view,
+and the teammates standing in it. ``r = 0`` means the whole graph. The subgraph of a hop ball is connected
+(every node's breadth-first parent lies in the ball), so the view is always a valid instance graph.
+
+What an agent knows of its goal beyond the view is its *compass*: the next hop of a nominal shortest path
+towards its goal from every node (a static map of its own goal, as decentralised path finding gives each
+agent its goal direction). Followed from the agent's node until it would leave the view, the compass gives
+the agent's *waypoint*: its goal when the goal is in view, else the last node of its shortest route inside
+the view. A :class:`LocalProblem` is the agent's view as an :class:`~gnncoord.instance.Instance` whose team
+is the teammates standing in it (in team order), each heading to the waypoint it told the agent (a teammate
+out of message range has told nothing, so it is placed at its own node as its goal). The local instance is
+built from the view and the messages only: nothing else of the team state reaches the agent's decision.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from .instance import Instance
+
+#: Radius or message range meaning "no limit" (SPEC section 9).
+UNLIMITED = 0
+
+
+def hop_graph(inst: Instance) -> csr_matrix:
+    """The EG with every edge of length 1, both directions (kept on the instance)."""
+    graph = inst.__dict__.get("_hop_graph")
+    if graph is None:
+        ones = np.ones(2 * inst.num_edges)
+        graph = csr_matrix((ones, (np.concatenate([inst.edge_u, inst.edge_v]),
+                                   np.concatenate([inst.edge_v, inst.edge_u]))), shape=(inst.num_nodes,) * 2)
+        inst.__dict__["_hop_graph"] = graph
+    return graph
+
+
+def hop_distances(inst: Instance, sources, limit: int = UNLIMITED) -> np.ndarray:
+    """``(len(sources), n)`` hop counts from each source node; ``inf`` beyond ``limit`` hops (0: no limit)."""
+    sources = np.asarray(sources, dtype=np.int64).reshape(-1)
+    if limit < 0:
+        raise ValueError(f"limit must be >= 0, got {limit}")
+    return dijkstra(hop_graph(inst), indices=sources, unweighted=True, limit=np.inf if limit == UNLIMITED else limit)
+
+
+def within(hops: np.ndarray, radius: int) -> np.ndarray:
+    """``hops <= radius`` where ``radius`` 0 means everything reachable."""
+    return np.isfinite(hops) if radius == UNLIMITED else hops <= radius
+
+
+@dataclass(frozen=True)
+class Compass:
+    """Every agent's compass: ``next_hop[goal_row[a], v]`` is the next node from ``v`` towards agent ``a``'s
+    goal (``< 0`` at the goal)."""
+
+    next_hop: np.ndarray
+    goal_row: np.ndarray
+    goals: np.ndarray
+
+    @classmethod
+    def of(cls, inst: Instance) -> Compass:
+        compass = inst.__dict__.get("_compass")
+        if compass is None:
+            goals = np.asarray(inst.goals, dtype=np.int64)
+            distinct, goal_row = np.unique(goals, return_inverse=True)
+            cost = np.concatenate([inst.edge_cost, inst.edge_cost])
+            graph = csr_matrix((cost, (np.concatenate([inst.edge_u, inst.edge_v]),
+                                       np.concatenate([inst.edge_v, inst.edge_u]))), shape=(inst.num_nodes,) * 2)
+            # undirected: v's predecessor in the goal's shortest-path tree is v's next step towards the goal
+            _, pred = dijkstra(graph, indices=distinct, return_predecessors=True)
+            compass = cls(pred.astype(np.int64), goal_row.astype(np.int64), goals)
+            inst.__dict__["_compass"] = compass
+        return compass
+
+    def waypoint(self, agent: int, node: int, in_view: np.ndarray) -> int:
+        """Agent ``agent``'s waypoint from ``node``: the last node of its shortest route inside ``in_view``
+        (an ``(n,)`` mask); its goal when the route reaches it first."""
+        row = self.next_hop[self.goal_row[agent]]
+        here = int(node)
+        while True:
+            step = int(row[here])
+            if step < 0 or not in_view[step]:
+                return here
+            here = step
+
+
+@dataclass(frozen=True)
+class LocalProblem:
+    """One agent's local problem at one joint step (see the module docstring)."""
+
+    agent: int  # the deciding agent (team index)
+    instance: Instance  # the view; its team: ``team``, heading to their waypoints
+    nodes: np.ndarray  # (n_local,) the EG node of every local node, ascending
+    team: np.ndarray  # (k_local,) the team index of every local agent, ascending
+    me: int  # ``agent``'s local index
+    positions: np.ndarray  # (k_local,) local nodes
+    informed: np.ndarray  # (k_local,) bool: the agent is in message range (it told its waypoint and intentions)
+
+    def to_global(self, action: int, num_nodes: int) -> int:
+        """A local SPEC action (a local node, or ``n_local`` = support) in the encoding of the EG of ``num_nodes``."""
+        action = int(action)
+        return int(self.nodes[action]) if action < len(self.nodes) else num_nodes
+
+    def to_local(self, action: int, num_nodes: int) -> int | None:
+        """An EG action in the local encoding; None when it leaves the view (the agent cannot represent it)."""
+        if action == num_nodes:
+            return len(self.nodes)
+        at = int(np.searchsorted(self.nodes, action))
+        return at if at < len(self.nodes) and self.nodes[at] == action else None
+
+
+def local_problem(inst: Instance, positions: np.ndarray, agent: int, radius: int, hops_to: np.ndarray,
+                  message_hops: int, compass: Compass | None = None) -> LocalProblem:
+    """Agent ``agent``'s :class:`LocalProblem` with the team at ``positions``.
+
+    ``hops_to``: ``(n,)`` hop counts from the agent's node (:func:`hop_distances`, at least ``max(radius,
+    message_hops)`` deep, or unlimited). Teammates within ``message_hops`` of the agent are informed.
+    """
+    compass = compass or Compass.of(inst)
+    positions = np.asarray(positions, dtype=np.int64)
+    in_view = within(hops_to, radius)
+    nodes = np.flatnonzero(in_view)
+    local = np.full(inst.num_nodes, -1, dtype=np.int64)
+    local[nodes] = np.arange(len(nodes))
+    team = np.flatnonzero(in_view[positions])
+    informed = within(hops_to[positions[team]], message_hops)
+    goals = [compass.waypoint(int(j), int(positions[j]), in_view) if told else int(positions[j])
+             for j, told in zip(team, informed)]
+    u, v = inst.edge_u, inst.edge_v
+    keep = in_view[u] & in_view[v]
+    edges = [{"u": int(local[a]), "v": int(local[b]), "cost": float(c)}
+             for a, b, c, k in zip(u, v, inst.edge_cost, keep) if k]
+    risky = []
+    for r in inst.risky_edges:
+        if in_view[r.u] and in_view[r.v]:
+            support = [int(local[z]) for z in r.support_nodes if in_view[z]]
+            if support:  # a risky edge none of whose support nodes is in view is, to the agent, a plain edge
+                risky.append({"u": int(local[r.u]), "v": int(local[r.v]), "reduced_cost": r.reduced_cost,
+                              "support_nodes": support})
+    view = Instance.from_dict({
+        "num_nodes": len(nodes), "edges": edges, "risky_edges": risky, "support_cost": inst.support_cost,
+        "starts": local[positions[team]].tolist(), "goals": local[np.asarray(goals, dtype=np.int64)].tolist(),
+        "name": f"view of agent {agent}"})
+    me = int(np.searchsorted(team, agent))
+    return LocalProblem(agent, view, nodes, team, me, local[positions[team]], informed)
