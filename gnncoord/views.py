@@ -13,6 +13,8 @@ the view. A :class:`LocalProblem` is the agent's view as an :class:`~gnncoord.in
 is the teammates standing in it (in team order), each heading to the waypoint it told the agent (a teammate
 out of message range has told nothing, so it is placed at its own node as its goal). The local instance is
 built from the view and the messages only: nothing else of the team state reaches the agent's decision.
+Besides them an agent remembers one thing of its own past (its observation history, as a Dec-POMDP agent
+does): how many joint steps it has stood still.
 """
 
 from __future__ import annotations
@@ -100,6 +102,7 @@ class LocalProblem:
     me: int  # ``agent``'s local index
     positions: np.ndarray  # (k_local,) local nodes
     informed: np.ndarray  # (k_local,) bool: the agent is in message range (it told its waypoint and intentions)
+    idle: int = 0  # the agent's own memory: joint steps since it last moved
 
     def to_global(self, action: int, num_nodes: int) -> int:
         """A local SPEC action (a local node, or ``n_local`` = support) in the encoding of the EG of ``num_nodes``."""
@@ -115,11 +118,12 @@ class LocalProblem:
 
 
 def local_problem(inst: Instance, positions: np.ndarray, agent: int, radius: int, hops_to: np.ndarray,
-                  message_hops: int, compass: Compass | None = None) -> LocalProblem:
+                  message_hops: int, compass: Compass | None = None, idle: int = 0) -> LocalProblem:
     """Agent ``agent``'s :class:`LocalProblem` with the team at ``positions``.
 
     ``hops_to``: ``(n,)`` hop counts from the agent's node (:func:`hop_distances`, at least ``max(radius,
-    message_hops)`` deep, or unlimited). Teammates within ``message_hops`` of the agent are informed.
+    message_hops)`` deep, or unlimited). Teammates within ``message_hops`` of the agent are informed. ``idle``:
+    joint steps since the agent last moved (what it remembers of its own past).
     """
     compass = compass or Compass.of(inst)
     positions = np.asarray(positions, dtype=np.int64)
@@ -145,6 +149,6 @@ def local_problem(inst: Instance, positions: np.ndarray, agent: int, radius: int
     view = Instance.from_dict({
         "num_nodes": len(nodes), "edges": edges, "risky_edges": risky, "support_cost": inst.support_cost,
         "starts": local[positions[team]].tolist(), "goals": local[np.asarray(goals, dtype=np.int64)].tolist(),
-        "name": f"view of agent {agent}"})
+        "name": "view"})
     me = int(np.searchsorted(team, agent))
-    return LocalProblem(agent, view, nodes, team, me, local[positions[team]], informed)
+    return LocalProblem(agent, view, nodes, team, me, local[positions[team]], informed, int(idle))

@@ -108,15 +108,28 @@ def test_comms_reject_bad_values():
             Comms(**bad)
 
 
+@pytest.mark.parametrize("decisions", ["all", "points"])
 @pytest.mark.parametrize("seed", range(4))
-def test_unlimited_views_and_enough_rounds_give_the_centralised_greedy_decode(seed):
-    """With everything in sight and one round per agent, each round fixes one more link of the rank-ordered
-    chain: the decentral joint actions are the centralised greedy decode's (without cycle escapes)."""
-    inst = generate(num_nodes=15, num_agents=3, density="moderate", seed=seed)
+def test_unlimited_views_give_the_centralised_greedy_decode(seed, decisions):
+    """With everything in sight every local problem is the instance, and each agent's own decode of it is the
+    centralised greedy decode (without cycle escapes), with every agent deciding or only those at decision
+    points (each with its own patience): one message round is enough."""
+    inst = generate(num_nodes=15, num_agents=4, density="moderate", seed=seed)
     policy = load_numpy_policy()
-    central = run_policy(policy, [inst], break_cycles=False, max_steps=30)[0]
-    run = run_decentralised(inst, policy_rule(policy), Comms(0, 0, inst.num_agents), max_steps=30)
+    central = run_policy(policy, [inst], break_cycles=False, max_steps=30, decisions=decisions)[0]
+    run = run_decentralised(inst, policy_rule(policy, decisions), Comms(0, 0, 1), max_steps=30)
     assert run.plan == central.plan
+
+
+def test_intentions_heard_in_later_rounds_change_decisions_in_limited_views():
+    policy = load_numpy_policy()
+    differ = 0
+    for seed in range(6):
+        inst = generate_family("grid", 49, 8, seed=seed)
+        one, three = (run_decentralised(inst, policy_rule(policy, "all"), Comms(2, 2, rounds), max_steps=40).plan
+                      for rounds in (1, 3))
+        differ += one != three
+    assert differ > 0
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -19,14 +19,24 @@ from ..instance import Instance
 from ..solvers.base import SolveResult, SolverInputError
 from ..solvers.decentralised import Heard, LocalRule, solve_decentralised
 from ..views import LocalProblem
+from .decision_points import decision_points
+from .decoding import DECISIONS
+from .features import static_graph
 from .numpy_policy import NumpyPolicy
 from .solver import load_numpy_policy, load_policy
 
 
-def policy_rule(policy) -> LocalRule:
+def policy_rule(policy, decisions: str = "points") -> LocalRule:
     """The local rule of ``policy`` (a :class:`~.numpy_policy.NumpyPolicy` or a torch policy): the greedy joint
     action of every problem's team with its heard intentions fixed (advice is not used: the policy's rounds
-    already condition each agent on its lower-rank teammates' choices)."""
+    already condition each agent on its lower-rank teammates' choices).
+
+    ``decisions`` (:data:`~.decoding.DECISIONS`): with ``points`` (the default) an agent asks the policy only at
+    a decision point of its view (:mod:`.decision_points`, its own patience from its memory of standing still)
+    and otherwise steps along its compass; with ``all`` it always asks. A step with nobody at a decision point
+    costs no policy call."""
+    if decisions not in DECISIONS:
+        raise SolverInputError(f"--decisions: unknown mode {decisions!r}; choose from {', '.join(DECISIONS)}")
     if isinstance(policy, NumpyPolicy):
         decider = policy.decider()
     else:
@@ -34,28 +44,40 @@ def policy_rule(policy) -> LocalRule:
         decider = TorchDecider(policy, None)
 
     def rule(problems: list[LocalProblem], heard: list[Heard]) -> list[np.ndarray]:
-        deciding, defaults = [], []
+        joints, deciding = [], []
         for p, h in zip(problems, heard):
-            open_ = np.ones(len(p.team), dtype=bool)
-            default = p.positions.copy()  # staying is every agent's option
+            if decisions == "points":
+                idle = np.zeros(len(p.team), dtype=np.int64)
+                idle[p.me] = p.idle  # a teammate's patience is its own memory, not this agent's
+                points = decision_points(static_graph(p.instance), p.positions, idle)
+                joint, open_ = points.default.copy(), points.deciding.copy()
+            else:
+                joint, open_ = p.positions.copy(), np.ones(len(p.team), dtype=bool)  # staying is every agent's option
             for local_agent, action in h.intentions.items():
-                open_[local_agent], default[local_agent] = False, action
+                open_[local_agent], joint[local_agent] = False, action
+            joints.append(joint)
             deciding.append(open_)
-            defaults.append(default)
-        with decider.session():
-            actions = decider.decide([p.instance for p in problems], [p.positions for p in problems], greedy=True,
-                                     deadline=None, defaults=np.concatenate(defaults), deciding=np.concatenate(deciding))
-        bounds = np.cumsum([0] + [len(p.team) for p in problems])
-        return [actions[lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
+        asking = [i for i, p in enumerate(problems) if deciding[i][p.me]]
+        if asking:
+            with decider.session():
+                actions = decider.decide([problems[i].instance for i in asking], [problems[i].positions for i in asking],
+                                         greedy=True, deadline=None, defaults=np.concatenate([joints[i] for i in asking]),
+                                         deciding=np.concatenate([deciding[i] for i in asking]))
+            bounds = np.cumsum([0] + [len(problems[i].team) for i in asking])
+            for i, lo, hi in zip(asking, bounds[:-1], bounds[1:]):
+                joints[i] = actions[lo:hi]
+        return joints
     return rule
 
 
 def solve_dec_gnn(inst: Instance, *, checkpoint: str | Path | None = None, device: str = "cpu",
                   inference: str = "auto", view_radius: int | None = None, message_hops: int | None = None,
                   message_rounds: int | None = None, time_limit: float | None = None,
-                  work_limit: float | None = None, **_ignored) -> SolveResult:
-    """``solve --method dec-gnn``: :func:`policy_rule` of the checkpoint's policy, run decentrally; the numpy
-    engine unless ``inference`` is ``torch`` (or the checkpoint needs torch). Loading is outside the limits."""
+                  work_limit: float | None = None, decisions: str | None = None, **_ignored) -> SolveResult:
+    """``solve --method dec-gnn``: :func:`policy_rule` of the checkpoint's policy (``decisions``, default
+    ``points``), run decentrally; the numpy engine unless ``inference`` is ``torch`` (or the checkpoint needs
+    torch). Loading is outside the limits."""
+    decisions = decisions or "points"
     if inference not in ("auto", "torch", "numpy"):
         raise SolverInputError(f"--inference: unknown engine {inference!r}; choose from auto, torch, numpy")
     loading = time.perf_counter()
@@ -65,6 +87,7 @@ def solve_dec_gnn(inst: Instance, *, checkpoint: str | Path | None = None, devic
     policy = policy or load_policy(checkpoint, device)
     load_s = round(time.perf_counter() - loading, 4)
     return solve_decentralised(
-        inst, policy_rule(policy), "dec-gnn", view_radius=view_radius, message_hops=message_hops,
+        inst, policy_rule(policy, decisions), "dec-gnn", view_radius=view_radius, message_hops=message_hops,
         message_rounds=message_rounds, time_limit=time_limit, work_limit=work_limit,
-        stats={"load_s": load_s, "inference": "numpy" if isinstance(policy, NumpyPolicy) else "torch"})
+        stats={"load_s": load_s, "inference": "numpy" if isinstance(policy, NumpyPolicy) else "torch",
+               "decisions": decisions})

@@ -10,9 +10,10 @@ of the lowest-ranked informed teammate that has one for it (:class:`Heard`), and
 last round's own actions are executed. A rule sees nothing but its local problem and what it heard, so
 every action is a function of the agent's view, goal and messages.
 
-With ``radius = message_hops = 0`` every local problem is the whole instance; then ``rounds`` at least the
-team's longest chain of lower-rank interactions gives a rank-ordered rule the centralised answer (each round
-fixes one more link of the chain), and the exact rule ``dec-astar`` follows an optimal plan.
+With ``radius = message_hops = 0`` every local problem is the whole instance, so a rule that decides the
+whole team the way a centralised method does gives the centralised answer in one round (``dec-gnn`` the
+greedy decode, ``dec-astar`` an optimal plan). Later rounds matter where views differ: an agent then learns
+what teammates who see more (or other) than it does intend.
 
 A decentralised team has no joint memory: a deterministic rule that leads the team back to a joint state it
 visited loops until the horizon, and the plan fails (reported, never hidden). Plans are scored by replay
@@ -109,13 +110,14 @@ def run_decentralised(inst: Instance, rule: LocalRule, comms: Comms, *, max_step
     plan: list[list[int]] = []
     decisions = largest_view = largest_team = 0
     out_of_time = False
+    idle = np.zeros(N, dtype=np.int64)
     while not np.array_equal(positions, goals) and len(plan) < horizon:
         if (deadline is not None and time.perf_counter() > deadline) or \
                 (max_decisions is not None and decisions + N * comms.rounds > max_decisions):
             out_of_time = True
             break
         hops = hop_distances(inst, positions, comms.depth)
-        problems = [local_problem(inst, positions, a, comms.radius, hops[a], comms.message_hops, compass)
+        problems = [local_problem(inst, positions, a, comms.radius, hops[a], comms.message_hops, compass, idle[a])
                     for a in range(N)]
         largest_view = max(largest_view, *(len(p.nodes) for p in problems))
         largest_team = max(largest_team, *(len(p.team) for p in problems))
@@ -127,7 +129,9 @@ def run_decentralised(inst: Instance, rule: LocalRule, comms: Comms, *, max_step
             decisions += N
         intended = np.array([decided[a][a] for a in range(N)], dtype=np.int64)
         plan.append(intended.tolist())
-        positions = joint_step(inst, positions, intended).next_positions
+        following = joint_step(inst, positions, intended).next_positions
+        idle = np.where(following == positions, idle + 1, 0)
+        positions = following
     return DecentralisedRun(plan, bool(np.array_equal(positions, goals)), decisions, largest_view, largest_team,
                             out_of_time, positions)
 
@@ -171,6 +175,11 @@ def compass_completion(inst: Instance, positions: np.ndarray) -> list[list[int]]
 #: Node expansions one ``dec-astar`` decision may spend on its local problem before it falls back to the
 #: compass step (an exact local plan for a crowded view can take millions).
 LOCAL_EXPANSIONS = 5_000
+#: Joint steps a ``dec-astar`` agent not yet home stands still (waiting for a helper its plan counts on) before it
+#: takes its compass step whatever its plan says: two views that each expect the other to move first would
+#: otherwise wait until the horizon. 8 kept the rival at its best on a trial of data/ and two benchmark cells
+#: (2 and 4 cost more coordination than they save; without patience plans wait until the horizon).
+PATIENCE = 8
 #: ``--work-limit`` unit of the ``dec-*`` methods.
 WORK_UNIT = "local decisions"
 
@@ -178,15 +187,16 @@ WORK_UNIT = "local decisions"
 def exact_rule(expansions: int = LOCAL_EXPANSIONS) -> LocalRule:
     """``dec-astar``'s rule: each agent solves its local problem optimally with A* (at most ``expansions``
     node expansions; every agent's compass step where it runs out) and decides the plan's first joint action;
-    an agent that heard advice takes it instead, so the teammates one agent sees follow one plan. The plan of
-    a problem is solved once a joint step, whatever the rounds."""
-    cache: dict[int, tuple[LocalProblem, np.ndarray]] = {}
+    an agent that heard advice takes it instead, so the teammates one agent sees follow one plan, and an agent
+    out of :data:`PATIENCE` takes its compass step. A local problem is solved once, whatever the rounds and
+    whoever else has the same view."""
+    cache: dict[Instance, np.ndarray] = {}  # views alike (all of them with unlimited radius) are solved once
 
     def rule(problems: list[LocalProblem], heard_: list[Heard]) -> list[np.ndarray]:
         out = []
         for p, h in zip(problems, heard_):
-            hit = cache.get(id(p))
-            if hit is None or hit[0] is not p:
+            joint = cache.get(p.instance)
+            if joint is None:
                 try:
                     plan = solve_astar(p.instance, work_limit=expansions).plan
                     joint = np.asarray(plan[0], dtype=np.int64) if plan else p.positions.copy()
@@ -194,10 +204,12 @@ def exact_rule(expansions: int = LOCAL_EXPANSIONS) -> LocalRule:
                     joint = compass_joint(p)
                 if len(cache) > 4 * len(problems):
                     cache.clear()
-                cache[id(p)] = hit = (p, joint)
-            joint = hit[1].copy()
+                cache[p.instance] = joint
+            joint = joint.copy()
             if h.advice is not None:
                 joint[p.me] = h.advice
+            if p.idle >= PATIENCE and p.positions[p.me] != p.instance.goals[p.me]:
+                joint[p.me] = compass_joint(p)[p.me]
             out.append(joint)
         return out
     return rule
