@@ -83,6 +83,7 @@ nav:
       - "alns: adaptive LNS": alns.md
       - The mip model: mip_model.md
       - Decision points: decision_points.md
+      - Decentralised execution: decentralised.md
       - Learning from search: learning_from_search.md
       - "Scale-out: local processes and Ray": scale_out.md
       - Size limits and memory: sizes.md
@@ -128,6 +129,7 @@ nav:
           - "Training seeds: PPO-only counterparts": results/training_seeds_ppo_only.md
           - Expert iteration: results/expert_iteration.md
           - Rollout workers: results/rollout_workers.md
+          - Decentralised execution: results/decentralised.md
           - "Policy speed": results/policy_speed.md
           - "Policy speed: default, after": results/policy_speed_default_plain.md
           - "Policy speed: default, before": results/policy_speed_before_default.md
