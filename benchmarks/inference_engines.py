@@ -23,8 +23,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
+
+from gnncoord.bench_suite import SUITE_FAMILIES  # noqa: E402
 from gnncoord.evaluation import evaluate_policy  # noqa: E402
-from gnncoord.instance import load_instances  # noqa: E402
+from gnncoord.families import generate_family  # noqa: E402
+from gnncoord.instance import Instance, load_instances  # noqa: E402
+from gnncoord.methods import solve  # noqa: E402
 from gnncoord.policy.checkpoint import load_checkpoint  # noqa: E402
 from gnncoord.policy.decoding import run_policy  # noqa: E402
 from gnncoord.policy.numpy_policy import NumpyPolicy  # noqa: E402
@@ -61,18 +66,45 @@ def agreement(torch_policy, numpy_policy, pattern: str) -> dict:
     return out
 
 
-def at_scale(torch_policy, numpy_policy, cells: list[str], per_cell: int) -> list[dict]:
-    """Greedy decodes with ``--decisions points`` of the first ``per_cell`` suite instances of each cell."""
-    rows = []
+def scale_instances(cells: list[str], per_cell: int, unseen: int, unseen_seed: int) -> list[tuple[str, str, object]]:
+    """``(cell, label, instance)``: the first ``per_cell`` suite instances of each cell, then ``unseen`` drawn as
+    the suite draws them (its families in turn) from seeds ``(unseen_seed, nodes, agents, index)``."""
+    out = []
     for cell in cells:
-        nodes, agents = cell.split("x")
-        for k, inst in enumerate(load_instances(ROOT / f"data/bench/tcgre-bench_v1_n{nodes}_a{agents}.jsonl.gz")[:per_cell]):
-            row = {"cell": cell, "index": k}
-            for name, policy in (("torch", torch_policy), ("numpy", numpy_policy)):
-                started = time.perf_counter()
-                outcome = run_policy(policy, [inst], decisions="points")[0]
-                row[name] = (time.perf_counter() - started, outcome.plan, len(outcome.plan))
-            rows.append(row)
+        nodes, agents = (int(x) for x in cell.split("x"))
+        suite = load_instances(ROOT / f"data/bench/tcgre-bench_v1_n{nodes}_a{agents}.jsonl.gz")[:per_cell]
+        out += [(cell, f"suite {k} ({inst.name.split('-')[0]})", inst) for k, inst in enumerate(suite)]
+        kinds = list(SUITE_FAMILIES)
+        for k in range(unseen):
+            family, options = SUITE_FAMILIES[kinds[k % len(kinds)]]
+            inst = generate_family(family, nodes, agents, np.random.default_rng([unseen_seed, nodes, agents, k]),
+                                   **options)
+            out.append((cell, f"unseen {k} ({kinds[k % len(kinds)]})", inst))
+    return out
+
+
+def at_scale(torch_policy, numpy_policy, instances, repeats: int, rival_limit: float) -> list[dict]:
+    """Greedy decodes with ``--decisions points``: numpy timed ``repeats`` times (median), torch once, each on a
+    fresh copy of the instance (its distance tables built inside the time, as ``solve`` builds them); the naive
+    plan and ``alns`` at ``rival_limit`` seconds (the best known plan) beside them."""
+    rows = []
+    for cell, label, inst in instances:
+        row = {"cell": cell, "label": label}
+        times = []
+        for _ in range(repeats):
+            fresh = Instance.from_dict(inst.to_dict())  # a new object: no distance tables or embeddings kept from before
+            started = time.perf_counter()
+            outcome = run_policy(numpy_policy, [fresh], decisions="points")[0]
+            times.append(time.perf_counter() - started)
+        row["numpy"] = (statistics.median(times), max(times), outcome)
+        fresh = Instance.from_dict(inst.to_dict())
+        started = time.perf_counter()
+        torch_outcome = run_policy(torch_policy, [fresh], decisions="points")[0]
+        row["torch"] = (time.perf_counter() - started, torch_outcome)
+        row["naive"] = solve(inst, "naive")
+        row["rival"] = solve(inst, "alns", time_limit=rival_limit, seed=0) if rival_limit > 0 else None
+        rows.append(row)
+        print(cell, label, f"{row['numpy'][0]:.2f} s", flush=True)
     return rows
 
 
@@ -81,7 +113,13 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="start-up runs per command (median reported)")
     parser.add_argument("--checkpoint", default=str(ROOT / "models" / "default"))
     parser.add_argument("--cells", nargs="*", default=["1000x64", "2000x128"], help="suite cells timed at scale")
-    parser.add_argument("--per-cell", type=int, default=4, help="suite instances per cell timed at scale")
+    parser.add_argument("--per-cell", type=int, default=8, help="suite instances per cell timed at scale")
+    parser.add_argument("--unseen", type=int, default=4, help="instances per cell drawn from other seeds")
+    parser.add_argument("--unseen-seed", type=int, default=91_000, help="seed base of the unseen instances")
+    parser.add_argument("--scale-repeats", type=int, default=3, help="numpy decodes per instance (median)")
+    parser.add_argument("--rival-limit", type=float, default=10.0,
+                        help="seconds of alns for the best known plan (0: none)")
+    parser.add_argument("--skip-labelled", action="store_true", help="leave out the labelled sets' agreement")
     parser.add_argument("--out", default=None, help="also write the tables to this markdown file")
     args = parser.parse_args(argv)
 
@@ -103,7 +141,7 @@ def main(argv=None) -> int:
     lines += ["", "### Greedy plans of the labelled sets (the policy alone)", "",
               "| set | instances | plans that differ | optimality torch / numpy | worse than naive torch / numpy "
               "| decode time torch / numpy |", "|---|---|---|---|---|---|"]
-    for pattern in ("data/n*.jsonl", "data/shifted/*.jsonl"):
+    for pattern in () if args.skip_labelled else ("data/n*.jsonl", "data/shifted/*.jsonl"):
         found = agreement(torch_policy, numpy_policy, pattern)
         t, n = found["torch"], found["numpy"]
         lines.append(f"| `{pattern}` | {found['instances']} | {found['differ']} | {t['optimality']:.4f} / "
@@ -111,11 +149,22 @@ def main(argv=None) -> int:
                      f"{n['seconds']:.1f} s |")
 
     lines += ["", "### Complete greedy plans at scale (`--decisions points`, no time limit)", "",
-              "| cell | instance | steps | same plan | torch | numpy | numpy / torch |", "|---|---|---|---|---|---|---|"]
-    for row in at_scale(torch_policy, numpy_policy, args.cells, args.per_cell):
-        (tt, tplan, steps), (nt, nplan, _) = row["torch"], row["numpy"]
-        lines.append(f"| {row['cell']} | {row['index']} | {steps} | {'yes' if tplan == nplan else 'no'} | "
-                     f"{tt:.2f} s | {nt:.2f} s | {nt / tt:.2f} |")
+              f"numpy: median and max of {args.scale_repeats} decodes; torch: one. Best known: `alns` at "
+              f"{args.rival_limit:g} s, seed 0.", "",
+              "| cell | instance | numpy median (max) | torch | same plan | steps | naive steps | cost / naive | "
+              "best known steps | steps / best known | cost / best known |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for row in at_scale(torch_policy, numpy_policy, scale_instances(args.cells, args.per_cell, args.unseen,
+                                                                    args.unseen_seed),
+                        args.scale_repeats, args.rival_limit):
+        (nt, worst, out), (tt, tout), naive, rival = row["numpy"], row["torch"], row["naive"], row["rival"]
+        cost = out.cost if out.reached else float("nan")
+        if rival is None:
+            best = "- | - | - |"
+        else:
+            best = f"{rival.steps} | {len(out.plan) / max(rival.steps, 1):.2f} | {cost / rival.cost:.4f} |"
+        lines.append(f"| {row['cell']} | {row['label']} | {nt:.2f} s ({worst:.2f}) | {tt:.2f} s | "
+                     f"{'yes' if tout.plan == out.plan else 'no'} | {len(out.plan)} | {naive.steps} | "
+                     f"{cost / naive.cost:.4f} | {best}")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:

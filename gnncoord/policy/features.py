@@ -36,8 +36,9 @@ exactly as if all decided one by one in team order, in as many rounds as the lon
 
 from __future__ import annotations
 
+import itertools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -66,6 +67,9 @@ NO_RANK = 1 << 30
 EDGE_CACHE_MIN_ROWS = 2_000
 
 
+_SERIALS = itertools.count()
+
+
 @dataclass
 class StaticGraph:
     """Per-instance arrays that never change during an episode (cached per instance)."""
@@ -91,6 +95,7 @@ class StaticGraph:
     next_hop: np.ndarray  # (G, n) next node of a nominal shortest path from v to the goal (< 0 at the goal)
     graph: csr_matrix  # nominal costs / scale, for the nearest-agent distances
     support_cost: float  # c' / scale
+    serial: int = field(default_factory=lambda: next(_SERIALS))  # unique in this process: a cache key
 
 
 _CACHE: dict[int, tuple[Instance, StaticGraph]] = {}
@@ -180,6 +185,7 @@ class StateBatch:
     pair_node: torch.Tensor  # (Q,) ... and one support node of its edge
     num_graphs: int
     counts: dict  # nodes / edges / agents / cands / graphs in this batch
+    graph_key: int | None = None  # a one-graph batch: its StaticGraph's serial (what an engine may cache by)
 
     def to(self, device) -> StateBatch:
         import torch  # imported on use: a numpy batch never needs it
@@ -416,7 +422,7 @@ def build_state_arrays(instances: list[Instance], positions: list, deadline: flo
         last=rank == team - 1, coupled=coupled, layer=_layers(lay.K, moves.lo, moves.hi, deadline),
         **options, pair_node=moves.pair_z, num_graphs=len(lay.sgs),
         counts={"nodes": lay.P, "edges": lay.E, "agents": lay.K, "cands": len(options["cand_agent"]),
-                "graphs": len(lay.sgs)})
+                "graphs": len(lay.sgs)}, graph_key=lay.sgs[0].serial if len(lay.sgs) == 1 else None)
 
 
 def _goal_fields(unfinished, graph_of_agent, goal_row, n_b, node_off, table_off, flat_nom, flat_red, P):

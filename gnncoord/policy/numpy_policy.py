@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,8 +31,13 @@ _LAYER_NORM_EPS = 1e-5
 
 
 def _silu(x: np.ndarray) -> np.ndarray:
+    """SiLU of ``x``, written over ``x`` (callers pass arrays of their own: a large decode allocates less)."""
     with np.errstate(over="ignore"):  # exp(-x) overflows to inf for very negative x, and x / inf is the right 0
-        return x / (1.0 + np.exp(-x))
+        t = np.negative(x)
+        np.exp(t, out=t)
+        t += 1.0
+        x /= t
+        return x
 
 
 class _MLP:
@@ -51,9 +57,9 @@ class _MLP:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         for i, (weight_t, bias) in enumerate(self.layers):
-            x = x @ weight_t
+            x = x @ weight_t  # a new array from here on: the updates below write it in place
             if bias is not None:
-                x = x + bias
+                x += bias
             if i < len(self.layers) - 1:
                 x = _silu(x)
         return x
@@ -68,6 +74,7 @@ class NumpyPolicy:
         state = {k: np.asarray(v, dtype=np.float32) for k, v in state.items()}
         self.checkpoint, self.objective, self.config = checkpoint, objective, dict(config)
         self._edge_cache: dict = {}
+        self._buffers: dict[tuple, np.ndarray] = {}
         self.node_in, self.edge_in = _MLP(state, "node_in."), _MLP(state, "edge_in.")
         self.convs = []
         for layer in range(int(config.get("layers", 0))):
@@ -101,42 +108,72 @@ class NumpyPolicy:
     def encode(self, b: StateBatch) -> np.ndarray:
         """``(C, h)``: the option scorer's first layer without its dynamic term (:meth:`.network.GNNPolicy.encode`)."""
         h = self.node_in(b.x)
-        e, gather_sum = self.edge_embedding(b)
-        src = b.edge_index[0]
+        rows = self.edge_rows(b)
+        e = rows.embedding
+        # one message buffer per size, refilled in place: a fresh array of every edge row's message per layer
+        # costs more in page faults than its arithmetic (30,000 rows x 64 at 2,000 nodes)
+        messages = self._buffers.get(e.shape)
+        if messages is None:
+            messages = self._buffers[e.shape] = np.empty(e.shape, dtype=np.float32)
+        zero = np.zeros((1, e.shape[1]), dtype=np.float32)  # a row, not a scalar: numpy's faster maximum loop
         for nn, eps, weight, bias in self.convs:
-            messages = np.take(h, src, axis=0)
+            np.take(h, rows.src, axis=0, out=messages, mode="clip")  # "raise" buffers a given out; src is valid
             messages += e
-            np.maximum(messages, 0.0, out=messages)
-            h = h + nn(gather_sum @ messages + (1.0 + eps) * h)
-            mean = h.mean(axis=1, keepdims=True)
-            var = ((h - mean) ** 2).mean(axis=1, keepdims=True)
-            h = (h - mean) / np.sqrt(var + _LAYER_NORM_EPS) * weight + bias
+            np.maximum(messages, zero, out=messages)
+            h = h + nn(rows.gather_sum @ messages + (1.0 + eps) * h)
+            h -= h.mean(axis=1, keepdims=True)  # LayerNorm, in place on the new h
+            h /= np.sqrt(np.square(h).mean(axis=1, keepdims=True) + _LAYER_NORM_EPS)
+            h *= weight
+            h += bias
         counts = np.bincount(b.node_graph, minlength=b.num_graphs)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         # nodes lie graph after graph, and every graph has >= 2 nodes (SPEC section 1), so no run is empty
         context = np.add.reduceat(h, starts, axis=0) / counts[:, None].astype(np.float32)
         agent = self.agent_in(np.concatenate([b.agent_x, h[b.agent_node], context[b.agent_graph]], axis=1))
-        edge = np.where((b.cand_edge >= 0)[:, None], e[np.maximum(b.cand_edge, 0)], self.no_edge)
+        cand_rows = np.maximum(b.cand_edge, 0)
+        if rows.position is not None:
+            cand_rows = rows.position[cand_rows]
+        edge = np.where((b.cand_edge >= 0)[:, None], e[cand_rows], self.no_edge)
         return self.option_static(np.concatenate([agent[b.cand_agent], h[b.cand_node], edge, b.cand_x], axis=1))
 
-    def edge_embedding(self, b: StateBatch) -> tuple[np.ndarray, csr_matrix]:
-        """``edge_in`` of every edge row, and the sparse matrix that sums messages into their destination nodes.
+    def edge_rows(self, b: StateBatch) -> EdgeRows:
+        """``edge_in`` of every edge row, with the sources and the sparse matrix that sums messages into their
+        destination nodes (:class:`EdgeRows`).
 
-        Both are kept per graph as :meth:`.network.GNNPolicy.edge_embedding` keeps the embeddings: only the last
-        column of an edge row changes during an episode, so both embeddings of every row are computed once."""
+        On one large graph all of it is kept per graph as :meth:`.network.GNNPolicy.edge_embedding` keeps the
+        embeddings: only the last column of an edge row changes during an episode, so both embeddings of every
+        row are computed once, and between steps of one graph (``b.graph_key``) only the rows whose last column
+        changed are rewritten. Those rows are kept in order of destination node, so that the sum reads the
+        messages in sequence (five times faster at 30,000 rows than in the batch's order; the same sums, in the
+        same order). The arrays returned are that kept state: valid until the next call, never to be written."""
         attr, dst = b.edge_attr, b.edge_index[1]
         if b.num_graphs != 1 or len(attr) < EDGE_CACHE_MIN_ROWS:
-            return self.edge_in(attr), _gather_sum(dst, len(b.x))
-        static = np.ascontiguousarray(attr[:, :-1])
-        key = hashlib.blake2b(static.tobytes() + b.edge_index.tobytes(), digest_size=16).digest()
+            return EdgeRows(self.edge_in(attr), b.edge_index[0], _gather_sum(dst, len(b.x)), None)
+        on = attr[:, -1] > 0.5
+        key = b.graph_key
+        if key is None:  # a one-graph batch from elsewhere: the graph is known by its static content
+            static = np.ascontiguousarray(attr[:, :-1])
+            key = hashlib.blake2b(static.tobytes() + b.edge_index.tobytes(), digest_size=16).digest()
         cached = self._edge_cache.get(key)
         if cached is None:
+            order = np.argsort(dst, kind="stable")
+            static = np.ascontiguousarray(attr[order, :-1])
             zeros, ones = np.zeros((len(static), 1), np.float32), np.ones((len(static), 1), np.float32)
             both = self.edge_in(np.concatenate([np.concatenate([static, zeros], 1), np.concatenate([static, ones], 1)]))
-            cached = both, _gather_sum(dst, len(b.x))
-            self._edge_cache = {key: cached}  # one graph at a time: a decode's steps share it
-        both, gather_sum = cached
-        return np.where(attr[:, -1:] > 0.5, both[len(static):], both[:len(static)]), gather_sum
+            on = on[order]
+            position = np.empty_like(order)
+            position[order] = np.arange(len(order))
+            rows = EdgeRows(np.where(on[:, None], both[len(static):], both[:len(static)]), b.edge_index[0][order],
+                            _gather_sum(dst[order], len(b.x)), position)
+            self._edge_cache = {key: [rows, both, order, on]}  # one graph at a time: a decode's steps share it
+            return rows
+        rows, both, order, was_on = cached
+        on = on[order]
+        changed = np.flatnonzero(on != was_on)
+        if len(changed):
+            rows.embedding[changed] = both[changed + on[changed] * len(on)]
+            cached[3] = on
+        return rows
 
     def option_logits(self, b: StateBatch, pre: np.ndarray, chosen: np.ndarray, who: np.ndarray) -> np.ndarray:
         """:meth:`.network.GNNPolicy.option_logits`: masked logits of agents ``who`` given teammates' ``chosen``."""
@@ -214,6 +251,18 @@ class NumpyDecider:
         logprob = np.zeros(copies.num_graphs, dtype=np.float32)
         np.add.at(logprob, copies.agent_graph, agent_logp)
         return pick_escapes(instances, positions, visited, copies.cand_action[chosen], logprob)
+
+
+@dataclass
+class EdgeRows:
+    """What the message passing of one batch reads: every edge row's embedding, source node and, as a sparse
+    ``(nodes, rows)`` matrix, its destination; ``position[r]`` is where the batch's edge row ``r`` lies when the
+    rows are kept in another order (None: the batch's own)."""
+
+    embedding: np.ndarray
+    src: np.ndarray
+    gather_sum: csr_matrix
+    position: np.ndarray | None
 
 
 def option_rows(b: StateBatch, actions: np.ndarray) -> np.ndarray:
