@@ -172,3 +172,38 @@ def test_cli_decentralised_flags(tmp_path, capsys):
     assert_one_error_line(code, err, 2, "--view-radius")
     code, _, err = call(capsys, "solve", path, "--method", "dec-astar", "--search", "beam")
     assert_one_error_line(code, err, 2, "--search")
+
+
+def test_the_pettingzoo_env_passes_the_parallel_api_test():
+    from pettingzoo.test import parallel_api_test
+
+    from gnncoord.envs.decentralised import DecentralisedTeamCoordEnv
+    parallel_api_test(DecentralisedTeamCoordEnv(generate_family("grid", 36, 4, seed=1)), num_cycles=40)
+
+
+def test_the_pettingzoo_env_shows_each_agent_its_view_and_scores_the_team():
+    from gnncoord.envs.decentralised import DecentralisedTeamCoordEnv
+    inst = generate_family("roadmap", 40, 4, seed=3)
+    env = DecentralisedTeamCoordEnv(inst, view_radius=1, message_hops=1)
+    observations, infos = env.reset(seed=0)
+    space = env.observation_space("agent_0")
+    for name, problem in zip(env.possible_agents, env.local_problems()):
+        obs = observations[name]
+        assert space.contains(obs)
+        assert obs["nodes"].tolist() == problem.nodes.tolist() and int(obs["me"][0]) == problem.me
+        assert obs["nodes"][obs["agent_node"][problem.me]] == inst.starts[int(name.split("_")[1])]
+        assert len(obs["nodes"]) < inst.num_nodes
+    plan = solve(inst, "dec-astar", view_radius=1, message_hops=1).plan
+    total, rewards = 0.0, []
+    for joint in plan:
+        observations, reward, terminated, truncated, infos = env.step(
+            {name: a for name, a in zip(env.possible_agents, joint)})
+        total += infos["agent_0"]["team_cost"]
+        assert len(set(reward.values())) == 1  # one team reward
+    assert all(terminated.values()) and not any(truncated.values()) and env.agents == []
+    assert total == pytest.approx(replay(inst, plan).cost)
+    _, infos = env.reset()
+    not_allowed = int(np.flatnonzero(infos["agent_0"]["action_mask"] == 0)[0])
+    stay = {name: start for name, start in zip(env.possible_agents, inst.starts)}
+    with pytest.raises(ValueError, match="agent_0"):
+        env.step({**stay, "agent_0": not_allowed})

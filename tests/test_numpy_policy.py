@@ -18,7 +18,7 @@ from gnncoord.families import generate_family
 from gnncoord.instance import load_instances
 from gnncoord.policy.checkpoint import load_checkpoint, save_checkpoint
 from gnncoord.policy.decoding import run_policy
-from gnncoord.policy.features import build_batch, build_state_arrays, concat_batches
+from gnncoord.policy.features import EDGE_CACHE_MIN_ROWS, build_batch, build_state_arrays, concat_batches
 from gnncoord.policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from gnncoord.policy.numpy_policy import NumpyDecider, NumpyPolicy
 from gnncoord.policy.torch_decider import TorchDecider
@@ -108,6 +108,24 @@ def test_encodings_and_logits_match_the_torch_policy(engines, index):
     pre = numpy_engine.encode(nb)
     assert np.allclose(pre, encoded.pre.numpy(), atol=1e-4, rtol=1e-5)
     assert np.allclose(numpy_engine.option_logits(nb, pre, chosen, who), torch_logits.numpy(), atol=1e-3, rtol=1e-5)
+
+
+def test_encodings_of_one_large_graph_step_after_step_match_the_torch_policy(engines):
+    """On a graph above EDGE_CACHE_MIN_ROWS the engine keeps its edge rows (in destination order) between
+    steps and rewrites only the rows whose support column changed: every step still encodes as torch does."""
+    torch_policy, numpy_engine = engines
+    inst = generate_family("roadmap", 300, 24, seed=7)
+    rng = np.random.default_rng(0)
+    sizes = set()
+    for step in range(6):
+        pos = rng.integers(0, inst.num_nodes, inst.num_agents)  # teammates on and off support nodes
+        tb, nb = build_batch([inst], [pos]), build_state_arrays([inst], [pos])
+        assert len(nb.edge_attr) >= EDGE_CACHE_MIN_ROWS and nb.graph_key is not None
+        sizes.add(int(nb.edge_attr[:, -1].sum()))
+        with torch.no_grad():
+            expected = torch_policy.encode(tb).pre.numpy()
+        assert np.allclose(numpy_engine.encode(nb), expected, atol=1e-4, rtol=1e-5), step
+    assert len(sizes) > 1  # the support column did change between steps
 
 
 def test_batches_of_several_graphs_and_numpy_concatenation_match_torch(engines):
