@@ -194,7 +194,7 @@ def test_the_pettingzoo_env_shows_each_agent_its_view_and_scores_the_team():
         assert obs["nodes"][obs["agent_node"][problem.me]] == inst.starts[int(name.split("_")[1])]
         assert len(obs["nodes"]) < inst.num_nodes
     plan = solve(inst, "dec-astar", view_radius=1, message_hops=1).plan
-    total, rewards = 0.0, []
+    total = 0.0
     for joint in plan:
         observations, reward, terminated, truncated, infos = env.step(
             {name: a for name, a in zip(env.possible_agents, joint)})

@@ -7,10 +7,11 @@ local index), ``informed`` (which local teammates are in message range) and ``id
 stood still, its memory). Those are the messages of the first round of :mod:`gnncoord.solvers.decentralised`;
 a method that wants further rounds exchanges them itself before it acts.
 
-Actions are SPEC's, in the EG's encoding (node ids, ``n`` = support), one ``Discrete(n + 1)`` per agent, with
-``infos[agent]["action_mask"]`` (int8, 1 = allowed: what ``Discrete.sample(mask=...)`` takes). Every agent receives the team's SPEC reward (section 2), so
-a cooperative learner sees the team objective; ``infos`` carry ``team_cost``, ``cc`` and ``rc`` of the step.
-An episode ends for everyone at once: terminated when the team is home, truncated at ``max_steps``.
+Actions are SPEC's, in the EG's encoding (node ids, ``n`` = support), one ``Discrete(n + 1)`` per agent,
+with ``infos[agent]["action_mask"]`` (int8, 1 = allowed: what ``Discrete.sample(mask=...)`` takes). Every
+agent receives the team's SPEC reward (section 2), so a cooperative learner sees the team objective;
+``infos`` carry ``team_cost``, ``cc`` and ``rc`` of the step. An episode ends for everyone at once:
+terminated when the team is home, truncated at ``max_steps``.
 """
 
 from __future__ import annotations
