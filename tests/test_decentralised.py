@@ -1,6 +1,7 @@
 """Decentralised execution (SPEC section 9): views, what each agent hears, and the dec-* methods' plans."""
 
 import json
+import time
 
 import networkx as nx
 import numpy as np
@@ -207,3 +208,25 @@ def test_the_pettingzoo_env_shows_each_agent_its_view_and_scores_the_team():
     stay = {name: start for name, start in zip(env.possible_agents, inst.starts)}
     with pytest.raises(ValueError, match="agent_0"):
         env.step({**stay, "agent_0": not_allowed})
+
+
+def test_an_agent_on_an_isolated_node_stays_and_the_env_says_why_it_cannot_observe():
+    inst = Instance.from_dict({"num_nodes": 4, "edges": [{"u": 0, "v": 1, "cost": 1.0}, {"u": 1, "v": 2, "cost": 1.0}],
+                               "risky_edges": [], "support_cost": 0.0, "starts": [0, 3], "goals": [2, 3]})
+    for method in ("dec-gnn", "dec-astar"):
+        result = solve(inst, method, view_radius=1)
+        assert result.cost == pytest.approx(2.0) and all(step[1] == 3 for step in result.plan)
+    from gnncoord.envs.decentralised import DecentralisedTeamCoordEnv
+    with pytest.raises(ValueError, match="agent_1 stands on isolated node 3"):
+        DecentralisedTeamCoordEnv(inst)
+
+
+@pytest.mark.parametrize("method", ["dec-gnn", "dec-astar"])
+def test_a_time_limit_is_kept_and_the_plan_is_still_complete(method):
+    inst = generate_family("roadmap", 200, 32, seed=2)
+    solve(inst, method, view_radius=1, work_limit=1)  # loads the policy outside the timed call
+    started = time.perf_counter()
+    result = solve(inst, method, view_radius=3, message_hops=3, time_limit=0.2)
+    elapsed = time.perf_counter() - started
+    assert result.stats["stopped_by_limit"] and replay(inst, result.plan).reached
+    assert elapsed < 0.2 * 1.05 + 0.05 + 0.5  # SPEC's margin, and room for the compass walk, the replay and CI

@@ -82,6 +82,10 @@ class DecentralisedTeamCoordEnv(ParallelEnv):
         for name, value in (("view_radius", view_radius), ("message_hops", message_hops)):
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"{name} must be an integer >= 0 (0: no limit), got {value!r}")
+        isolated = [a for a, s in enumerate(instance.starts) if np.diff(instance.csr[0])[s] == 0]
+        if isolated:  # its view would be a single node, which no instance (and no graph observation) can be
+            raise ValueError(f"agent_{isolated[0]} stands on isolated node {instance.starts[isolated[0]]}: it has no "
+                             "view to observe (it can only stay; leave it out of the team)")
         self.instance = instance
         self.view_radius, self.message_hops = int(view_radius), int(message_hops)
         self.max_steps = default_max_steps(instance) if max_steps is None else int(max_steps)

@@ -26,7 +26,7 @@ from .numpy_policy import NumpyPolicy
 from .solver import load_numpy_policy, load_policy
 
 
-def policy_rule(policy, decisions: str = "points") -> LocalRule:
+def policy_rule(policy, decisions: str = "points", deadline: float | None = None) -> LocalRule:
     """The local rule of ``policy`` (a :class:`~.numpy_policy.NumpyPolicy` or a torch policy): the greedy joint
     action of every problem's team with its heard intentions fixed (advice is not used: the policy's rounds
     already condition each agent on its lower-rank teammates' choices).
@@ -34,7 +34,8 @@ def policy_rule(policy, decisions: str = "points") -> LocalRule:
     ``decisions`` (:data:`~.decoding.DECISIONS`): with ``points`` (the default) an agent asks the policy only at
     a decision point of its view (:mod:`.decision_points`, its own patience from its memory of standing still)
     and otherwise steps along its compass; with ``all`` it always asks. A step with nobody at a decision point
-    costs no policy call."""
+    costs no policy call. Past ``deadline`` (a ``time.perf_counter()`` value) a decision raises
+    :class:`~gnncoord.solvers.clock.BudgetExceeded`."""
     if decisions not in DECISIONS:
         raise SolverInputError(f"--decisions: unknown mode {decisions!r}; choose from {', '.join(DECISIONS)}")
     if isinstance(policy, NumpyPolicy):
@@ -61,7 +62,8 @@ def policy_rule(policy, decisions: str = "points") -> LocalRule:
         if asking:
             with decider.session():
                 actions = decider.decide([problems[i].instance for i in asking], [problems[i].positions for i in asking],
-                                         greedy=True, deadline=None, defaults=np.concatenate([joints[i] for i in asking]),
+                                         greedy=True, deadline=deadline,
+                                         defaults=np.concatenate([joints[i] for i in asking]),
                                          deciding=np.concatenate([deciding[i] for i in asking]))
             bounds = np.cumsum([0] + [len(problems[i].team) for i in asking])
             for i, lo, hi in zip(asking, bounds[:-1], bounds[1:]):
@@ -87,7 +89,8 @@ def solve_dec_gnn(inst: Instance, *, checkpoint: str | Path | None = None, devic
     policy = policy or load_policy(checkpoint, device)
     load_s = round(time.perf_counter() - loading, 4)
     return solve_decentralised(
-        inst, policy_rule(policy, decisions), "dec-gnn", view_radius=view_radius, message_hops=message_hops,
+        inst, lambda deadline: policy_rule(policy, decisions, deadline), "dec-gnn", view_radius=view_radius,
+        message_hops=message_hops,
         message_rounds=message_rounds, time_limit=time_limit, work_limit=work_limit,
         stats={"load_s": load_s, "inference": "numpy" if isinstance(policy, NumpyPolicy) else "torch",
                "decisions": decisions})

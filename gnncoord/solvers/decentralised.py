@@ -101,7 +101,8 @@ def run_decentralised(inst: Instance, rule: LocalRule, comms: Comms, *, max_step
                       deadline: float | None = None, max_decisions: int | None = None) -> DecentralisedRun:
     """Execute ``rule`` decentrally on ``inst`` until the team is home, the horizon (``max_steps``, default
     :func:`~gnncoord.dynamics.default_max_steps`), ``deadline`` (a ``time.perf_counter()`` value) or
-    ``max_decisions`` ends it (a joint step is taken whole or not at all)."""
+    ``max_decisions`` ends it (a joint step is taken whole or not at all: a rule that raises
+    :class:`~gnncoord.solvers.clock.BudgetExceeded`, its own deadline passed, drops the step)."""
     n, N = inst.num_nodes, inst.num_agents
     compass = Compass.of(inst)
     goals = np.asarray(inst.goals, dtype=np.int64)
@@ -111,22 +112,29 @@ def run_decentralised(inst: Instance, rule: LocalRule, comms: Comms, *, max_step
     decisions = largest_view = largest_team = 0
     out_of_time = False
     idle = np.zeros(N, dtype=np.int64)
+    degree = np.diff(inst.csr[0])
     while not np.array_equal(positions, goals) and len(plan) < horizon:
         if (deadline is not None and time.perf_counter() > deadline) or \
                 (max_decisions is not None and decisions + N * comms.rounds > max_decisions):
             out_of_time = True
             break
         hops = hop_distances(inst, positions, comms.depth)
+        # an agent on an isolated node (its goal, necessarily) sees no graph and can only stay; nobody sees it
+        acting = [a for a in range(N) if degree[positions[a]] > 0]
         problems = [local_problem(inst, positions, a, comms.radius, hops[a], comms.message_hops, compass, idle[a])
-                    for a in range(N)]
-        largest_view = max(largest_view, *(len(p.nodes) for p in problems))
-        largest_team = max(largest_team, *(len(p.team) for p in problems))
-        decided = None
-        for _ in range(comms.rounds):
-            messages = [NOTHING_HEARD] * N if decided is None else [heard(p, decided, n) for p in problems]
-            decided = [dict(zip(p.team.tolist(), (p.to_global(a, n) for a in joint)))
-                       for p, joint in zip(problems, rule(problems, messages))]
-            decisions += N
+                    for a in acting]
+        largest_view = max(largest_view, 1, *(len(p.nodes) for p in problems))
+        largest_team = max(largest_team, 1, *(len(p.team) for p in problems))
+        decided = [{a: int(positions[a])} for a in range(N)]
+        try:
+            for round_ in range(comms.rounds):
+                messages = [NOTHING_HEARD if round_ == 0 else heard(p, decided, n) for p in problems]
+                for a, p, joint in zip(acting, problems, rule(problems, messages) if problems else []):
+                    decided[a] = dict(zip(p.team.tolist(), (p.to_global(x, n) for x in joint)))
+                decisions += N
+        except BudgetExceeded:  # the deadline passed within the step: the step is dropped
+            out_of_time = True
+            break
         intended = np.array([decided[a][a] for a in range(N)], dtype=np.int64)
         plan.append(intended.tolist())
         following = joint_step(inst, positions, intended).next_positions
@@ -184,12 +192,13 @@ PATIENCE = 8
 WORK_UNIT = "local decisions"
 
 
-def exact_rule(expansions: int = LOCAL_EXPANSIONS) -> LocalRule:
+def exact_rule(expansions: int = LOCAL_EXPANSIONS, deadline: float | None = None) -> LocalRule:
     """``dec-astar``'s rule: each agent solves its local problem optimally with A* (at most ``expansions``
     node expansions; every agent's compass step where it runs out) and decides the plan's first joint action;
     an agent that heard advice takes it instead, so the teammates one agent sees follow one plan, and an agent
     out of :data:`PATIENCE` takes its compass step. A local problem is solved once, whatever the rounds and
-    whoever else has the same view."""
+    whoever else has the same view. Past ``deadline`` (a ``time.perf_counter()`` value) it raises
+    :class:`~gnncoord.solvers.clock.BudgetExceeded`."""
     cache: dict[Instance, np.ndarray] = {}  # views alike (all of them with unlimited radius) are solved once
 
     def rule(problems: list[LocalProblem], heard_: list[Heard]) -> list[np.ndarray]:
@@ -197,10 +206,15 @@ def exact_rule(expansions: int = LOCAL_EXPANSIONS) -> LocalRule:
         for p, h in zip(problems, heard_):
             joint = cache.get(p.instance)
             if joint is None:
+                left = None if deadline is None else deadline - time.perf_counter()
+                if left is not None and left <= 0:
+                    raise BudgetExceeded("dec-astar: time budget exceeded within a step")
                 try:
-                    plan = solve_astar(p.instance, work_limit=expansions).plan
+                    plan = solve_astar(p.instance, work_limit=expansions, time_limit=left).plan
                     joint = np.asarray(plan[0], dtype=np.int64) if plan else p.positions.copy()
                 except BudgetExceeded:
+                    if deadline is not None and time.perf_counter() >= deadline:
+                        raise
                     joint = compass_joint(p)
                 if len(cache) > 4 * len(problems):
                     cache.clear()
@@ -215,19 +229,21 @@ def exact_rule(expansions: int = LOCAL_EXPANSIONS) -> LocalRule:
     return rule
 
 
-def solve_decentralised(inst: Instance, rule: LocalRule, method: str, *, view_radius: int | None = None,
+def solve_decentralised(inst: Instance, make_rule: Callable[[float | None], LocalRule], method: str, *,
+                        view_radius: int | None = None,
                         message_hops: int | None = None, message_rounds: int | None = None,
                         time_limit: float | None = None, work_limit: float | None = None,
                         max_steps: int | None = None, started: float | None = None,
                         stats: dict | None = None) -> SolveResult:
-    """Run ``rule`` decentrally (:func:`run_decentralised`); where the horizon or a limit stops the team short
-    of its goals, every agent walks on along its compass (the plan stays valid; ``stats`` says so)."""
+    """Run the rule ``make_rule(deadline)`` gives decentrally (:func:`run_decentralised`; ``deadline``: a
+    ``time.perf_counter()`` value, or None without a time limit); where the horizon or a limit stops the team
+    short of its goals, every agent walks on along its compass (the plan stays valid; ``stats`` says so)."""
     started = time.perf_counter() if started is None else started
     comms = Comms(DEFAULT_RADIUS if view_radius is None else view_radius,
                   DEFAULT_MESSAGE_HOPS if message_hops is None else message_hops,
                   DEFAULT_ROUNDS if message_rounds is None else message_rounds)
     deadline = None if time_limit is None else started + time_limit
-    run = run_decentralised(inst, rule, comms, max_steps=max_steps, deadline=deadline,
+    run = run_decentralised(inst, make_rule(deadline), comms, max_steps=max_steps, deadline=deadline,
                             max_decisions=None if work_limit is None else int(work_limit))
     plan = run.plan
     if not run.reached:
@@ -243,6 +259,7 @@ def solve_dec_astar(inst: Instance, *, view_radius: int | None = None, message_h
                     message_rounds: int | None = None, time_limit: float | None = None,
                     work_limit: float | None = None, **_ignored) -> SolveResult:
     """``solve --method dec-astar``: every agent plans its view exactly (:func:`exact_rule`) at every joint step."""
-    return solve_decentralised(inst, exact_rule(), "dec-astar", view_radius=view_radius, message_hops=message_hops,
+    return solve_decentralised(inst, lambda deadline: exact_rule(deadline=deadline), "dec-astar",
+                               view_radius=view_radius, message_hops=message_hops,
                                message_rounds=message_rounds, time_limit=time_limit, work_limit=work_limit,
                                stats={"local_expansions": LOCAL_EXPANSIONS})
