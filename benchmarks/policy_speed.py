@@ -122,16 +122,17 @@ def plain_only(policy, agents: int, nodes: int, count: int, plain_steps: int) ->
             "plain_ms_per_step": plain_ms_per_step(policy, cell_instances(agents, nodes, count), plain_steps)}
 
 
-def training_sps(iterations: int, agents: int | None = None, nodes: int | None = None, workers: int = 1) -> float:
+def training_sps(iterations: int, agents: int | None = None, nodes: int | None = None, workers: int = 1,
+                 ray: str = "") -> float:
     """Environment steps per second of PPO on the quick preset's distribution (after one warm-up iteration),
     or at one team and graph size (then 16 envs x 8 steps an iteration: a large graph steps slowly), with
-    ``workers`` rollout processes."""
+    ``workers`` rollout processes (Ray actors at ``ray`` when given)."""
     import tempfile
 
     from gnncoord.training.ppo import Args, train
 
     preset = json.loads((ROOT / "configs" / "quick.json").read_text())
-    preset.update(imitation_steps=0, dagger_rounds=0, eval_sets=[], rollout_workers=workers)
+    preset.update(imitation_steps=0, dagger_rounds=0, eval_sets=[], rollout_workers=workers, rollout_ray=ray)
     if nodes is not None:
         preset.update(min_nodes=nodes, max_nodes=nodes, min_agents=agents, max_agents=agents, curriculum=[],
                       num_envs=16, num_steps=8)
@@ -172,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sps-iterations", type=int, default=4)
     parser.add_argument("--sps-cells", default="", help="AGENTSxNODES,...: also time PPO at these sizes")
     parser.add_argument("--sps-workers", default="1", help="N,...: rollout worker counts to time PPO with (e.g. 1,2)")
+    parser.add_argument("--sps-ray", default="", help="ADDRESS (or local): also time PPO with Ray rollout actors")
     parser.add_argument("--label", default="", help="name of this code version in the table (e.g. before, after)")
     parser.add_argument("--out", default="", help="write the markdown table here (and JSON beside it)")
     args = parser.parse_args(argv)
@@ -204,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         print(json.dumps(row), flush=True)
     sps = {w: training_sps(args.sps_iterations, workers=w) for w in worker_counts} if args.sps else None
+    ray_sps = {w: training_sps(args.sps_iterations, workers=w, ray=args.sps_ray) for w in worker_counts} \
+        if args.sps and args.sps_ray else None
     sized_sps = {f"{a}x{n}": {w: training_sps(args.sps_iterations, a, n, workers=w) for w in worker_counts}
                  for a, n in sps_cells}
     label = args.label or "this version"
@@ -232,6 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     if sps is not None:
         lines += ["", f"PPO training throughput on the quick preset's distribution ({args.sps_iterations} iterations "
                       f"of 2,048 steps): {throughput(sps)}."]
+    if ray_sps is not None:
+        lines.append(f"The same with the rollout workers as Ray actors (`--rollout-ray {args.sps_ray}`): "
+                     f"{throughput(ray_sps).replace('rollout worker', 'Ray actor')}.")
     for cell, rates in sized_sps.items():
         lines.append(f"PPO training throughput at {cell.replace('x', ' agents x ')} nodes (random graphs, 16 envs x 8 "
                      f"steps an iteration, {args.sps_iterations} iterations): {throughput(rates)}.")

@@ -18,6 +18,7 @@ from .arguments import (
     read_json_file,
     require_writable,
 )
+from .executor import ExecutorError
 from .instance import MAX_AGENTS, MAX_NODES, InstanceError
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
@@ -137,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(str(exc)) from None
         except InstanceError as exc:  # an eval set, read before anything is written
             raise UsageError(f"eval_sets: {exc}") from None
+        except ExecutorError as exc:  # --rollout-ray: the cluster refused us (versions, a lost connection)
+            raise UsageError(str(exc).replace("--ray", "--rollout-ray", 1)) from None
         print(f"trained in {time.perf_counter() - started:.1f} s; checkpoints in {run_dir}")
         return 0
     except UsageError as exc:

@@ -75,3 +75,39 @@ def test_a_run_with_two_workers_repeats_exactly(tmp_path):
         assert torch.equal(x, y), name
     bad = train("--preset", "smoke", "--num-envs", 2, "--rollout-workers", 3, "--run-dir", tmp_path / "c")
     assert bad.returncode == 2 and bad.stderr.strip() == "error: --rollout-workers: at most --num-envs (2), got 3"
+
+
+def _rollout_tensors(rollout) -> list:
+    return [rollout.logprobs, rollout.values, rollout.rewards, rollout.dones, rollout.next_value,
+            *rollout.actions]
+
+
+@pytest.mark.ray
+def test_ray_actors_collect_the_rollouts_local_workers_collect():
+    """The same shards driven by the same messages: the Ray actors' rollouts are the local processes', tensor
+    for tensor, over a stage change; a lost actor is reported, never waited for."""
+    from gnncoord.training.rollout_workers import RayRolloutWorkers
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2))
+    args = Args(num_envs=4, num_steps=5, max_nodes=8)
+    collected = []
+    for kind in (RolloutWorkers, RayRolloutWorkers):
+        rng = np.random.default_rng(7)
+        with kind(policy, 4, 2) as workers:
+            workers.reset(args, rng)
+            first = workers.collect(policy, rng)
+            workers.reset(Args(num_envs=4, num_steps=5, min_nodes=9, max_nodes=12), rng)  # a new stage
+            collected.append((first, workers.collect(policy, rng)))
+            if kind is RayRolloutWorkers:
+                import ray
+                ray.kill(workers.actors[1])
+                with pytest.raises(RolloutWorkerError, match="rollout worker 1"):
+                    workers.collect(policy, rng)
+    for ours, theirs in zip(collected[0], collected[1]):
+        for x, y in zip(_rollout_tensors(ours), _rollout_tensors(theirs)):
+            assert torch.equal(x, y)
+        assert ours.episode_costs == theirs.episode_costs
+
+
+def test_a_bad_rollout_ray_address_is_refused(tmp_path):
+    bad = train("--preset", "smoke", "--rollout-ray", "nowhere", "--run-dir", tmp_path / "d")
+    assert bad.returncode == 2 and bad.stderr.startswith("error: --rollout-ray nowhere: expected local, auto or HOST:PORT")

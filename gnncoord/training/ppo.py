@@ -27,6 +27,7 @@ import torch
 
 from ..datasets import check_labels
 from ..envs import InstanceSampler
+from ..executor import ExecutorError, check_address
 from ..generator import DENSITIES
 from ..instance import load_instances
 from ..policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -46,7 +47,7 @@ from .objective import (
     gradient_step,
 )
 from .rollout import InProcessRollouts, Rollout, generator_options
-from .rollout_workers import RolloutWorkers
+from .rollout_workers import RayRolloutWorkers, RolloutWorkers
 
 #: What a curriculum stage may change: the training distribution, nothing else.
 CURRICULUM_KEYS = ("min_nodes", "max_nodes", "min_agents", "max_agents", "densities", "generator_options")
@@ -91,6 +92,9 @@ class Args(PPOHyperparameters):
     rollout_workers: int = 1
     """Local processes that step the environments, each a shard of num_envs with its own copy of the policy
     (gnncoord.training.rollout_workers); 1: in this process. A run repeats exactly for a given count."""
+    rollout_ray: str = ""
+    """Run the rollout_workers shards as Ray actors on the cluster at this address ('local': a Ray instance
+    started here) instead of local processes; the same rollouts for the same count. Empty: local processes."""
     learning_rate: float = 3e-4
     """Adam step size (annealed linearly to 0 when anneal_lr)."""
     anneal_lr: bool = True
@@ -210,6 +214,13 @@ class Args(PPOHyperparameters):
             raise ValueError(f"--rollout-workers: at most --num-envs ({self.num_envs}), got {self.rollout_workers}")
         if self.rollout_workers > 1 and resolve_device(self.device).type != "cpu":
             raise ValueError("--rollout-workers: the workers run on the CPU; use 1 with a GPU device")
+        if self.rollout_ray:
+            if resolve_device(self.device).type != "cpu":
+                raise ValueError("--rollout-ray: the actors run on the CPU; drop it with a GPU device")
+            try:
+                check_address(self.rollout_ray)
+            except ExecutorError as exc:
+                raise ValueError(str(exc).replace("--ray", "--rollout-ray", 1)) from None
         if self.teacher not in TEACHERS:
             raise ValueError(f"teacher must be one of {', '.join(TEACHERS)}, got {self.teacher!r}")
         allowed = set(CURRICULUM_KEYS) | {"timesteps"}
@@ -429,8 +440,12 @@ def train(args: Args, resume: bool = False) -> Path:
 
     # The env is re-seeded per iteration block on resume: only the interrupted iteration is lost.
     stage_index, stage_args = args.stage(state["iteration"] + 1)
-    rollouts = RolloutWorkers(policy, args.num_envs, args.rollout_workers, args.torch_threads) \
-        if args.rollout_workers > 1 else InProcessRollouts(sample_gen, device)
+    if args.rollout_ray:
+        rollouts = RayRolloutWorkers(policy, args.num_envs, args.rollout_workers, args.rollout_ray, args.torch_threads)
+    elif args.rollout_workers > 1:
+        rollouts = RolloutWorkers(policy, args.num_envs, args.rollout_workers, args.torch_threads)
+    else:
+        rollouts = InProcessRollouts(sample_gen, device)
     with contextlib.closing(rollouts):  # the workers stop however the loop ends
         rollouts.reset(stage_args, rng)
         started = time.perf_counter()

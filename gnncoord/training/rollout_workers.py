@@ -1,4 +1,4 @@
-"""PPO rollouts on local worker processes: each steps a shard of the environments with its own copy of the policy.
+"""PPO rollouts on worker processes or Ray actors: each steps a shard of the environments with its own policy copy.
 
 The learner broadcasts its weights at every iteration; worker ``w`` keeps its shard of ``num_envs``
 environments (and their open episodes) across iterations, samples its actions with a generator seeded
@@ -11,6 +11,11 @@ worker count gives different episodes: the environments' seeds depend on it.
 
 Messages are pickled to bytes (tensors by value): torch's shared-memory reductions would open one file
 descriptor per tensor of every stored state batch.
+
+:class:`RolloutWorkers` runs the shards on local processes; :class:`RayRolloutWorkers` runs the same shards
+as Ray actors (``--rollout-ray ADDRESS``, ``local`` for a Ray instance started here), on any machine of the
+cluster. Both drive one :class:`Shard` per worker with the same messages, so for a given worker count the
+rollouts, and the run, are the same whichever runs them.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import traceback
 import numpy as np
 import torch
 
+from ..executor import RayExecutor, usable_cpus
 from ..policy.features import concat_batches
 from ..policy.network import GNNPolicy
 from .cost_signal import CostSignal
@@ -40,38 +46,94 @@ def shard_sizes(num_envs: int, workers: int) -> list[int]:
     return [len(part) for part in np.array_split(np.arange(num_envs), workers)]
 
 
+class Shard:
+    """One worker's share of the run: its environments (and their open episodes) and its copy of the policy."""
+
+    def __init__(self, policy_config, torch_threads: int):
+        torch.set_num_threads(torch_threads)
+        self.policy = GNNPolicy(policy_config)
+        self.env = self.signal = self.args = self.episode_return = None
+
+    def handle(self, command: str, payload):
+        """``env`` (a new shard of environments for ``(args, seed)``) or ``collect`` (a rollout part with
+        ``(weights, sample_seed)``)."""
+        if command == "env":
+            self.args, seed = payload
+            self.env = make_env(self.args, seed)
+            self.signal = CostSignal(self.args.truncation) if self.args.objective == "cost" else None
+            self.episode_return = np.zeros(self.args.num_envs)
+            return None
+        if command == "collect":
+            weights, sample_seed = payload
+            self.policy.load_state_dict(weights)
+            generator = torch.Generator().manual_seed(sample_seed)
+            return collect_rollout(self.policy, self.env, self.args, self.signal, self.episode_return, generator,
+                                   torch.device("cpu"))
+        raise ValueError(f"unknown command {command!r}")
+
+    def handle_bytes(self, message: bytes) -> bytes:
+        """:meth:`handle` of a pickled ``(command, payload)``: the pickled ``("ok", reply)``, or ``("error",
+        traceback)`` for the learner to raise."""
+        try:
+            return pickle.dumps(("ok", self.handle(*pickle.loads(message))))
+        except Exception:  # noqa: BLE001  (sent to the learner, which raises it)
+            return pickle.dumps(("error", traceback.format_exc()))
+
+
 def _worker_main(conn, policy_config, torch_threads: int) -> None:
-    """A worker's loop: ``env`` (a new shard of environments), ``collect`` (a rollout part), ``close``."""
-    torch.set_num_threads(torch_threads)
-    policy = GNNPolicy(policy_config)
-    env = signal = args = episode_return = None
+    """A worker process's loop: every message to its :class:`Shard` until ``close`` or the learner is gone."""
+    shard = Shard(policy_config, torch_threads)
     while True:
         try:
-            command, payload = pickle.loads(conn.recv_bytes())
+            message = conn.recv_bytes()
         except EOFError:  # the learner is gone
             return
-        try:
-            if command == "close":
-                return
-            if command == "env":
-                args, seed = payload
-                env = make_env(args, seed)
-                signal = CostSignal(args.truncation) if args.objective == "cost" else None
-                episode_return = np.zeros(args.num_envs)
-                reply = None
-            elif command == "collect":
-                weights, sample_seed = payload
-                policy.load_state_dict(weights)
-                generator = torch.Generator().manual_seed(sample_seed)
-                reply = collect_rollout(policy, env, args, signal, episode_return, generator, torch.device("cpu"))
-            else:
-                raise ValueError(f"unknown command {command!r}")
-            conn.send_bytes(pickle.dumps(("ok", reply)))
-        except Exception:  # noqa: BLE001  (sent to the learner, which raises it)
-            conn.send_bytes(pickle.dumps(("error", traceback.format_exc())))
+        if pickle.loads(message)[0] == "close":
+            return
+        conn.send_bytes(shard.handle_bytes(message))
 
 
-class RolloutWorkers:
+def _replies(raw: list[bytes]) -> list:
+    """Unpickled replies of every worker, in order; a worker's error raised as :class:`RolloutWorkerError`."""
+    replies = []
+    for w, data in enumerate(raw):
+        status, reply = pickle.loads(data)
+        if status != "ok":
+            raise RolloutWorkerError(f"rollout worker {w} failed:\n{reply}")
+        replies.append(reply)
+    return replies
+
+
+class _Shards:
+    """What both kinds of workers share: a new stage's environments, a rollout, closing as a context."""
+
+    sizes: list[int]
+
+    def _ask(self, messages: list) -> list:
+        raise NotImplementedError
+
+    def reset(self, args, rng: np.random.Generator) -> None:
+        """New environments for ``args``'s distribution (a new stage), one seed per shard from ``rng``."""
+        self._ask([("env", (dataclasses.replace(args, num_envs=size), int(rng.integers(2**31))))
+                   for size in self.sizes])
+
+    def collect(self, policy: GNNPolicy, rng: np.random.Generator):
+        """One rollout of every shard with ``policy``'s current weights, merged in worker order."""
+        weights = {k: v.detach().cpu() for k, v in policy.state_dict().items()}
+        parts = self._ask([("collect", (weights, int(rng.integers(2**63)))) for _ in self.sizes])
+        return merge_rollouts(parts)
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class RolloutWorkers(_Shards):
     """``workers`` local processes, each stepping a shard of the run's environments (module docstring)."""
 
     def __init__(self, policy: GNNPolicy, num_envs: int, workers: int, torch_threads: int = 1):
@@ -92,31 +154,17 @@ class RolloutWorkers:
                 conn.send_bytes(pickle.dumps(message))
             except (BrokenPipeError, ConnectionError, OSError):
                 raise self._lost(w) from None
-        replies = []
+        raw = []
         for w, conn in enumerate(self.conns):
             try:
-                status, reply = pickle.loads(conn.recv_bytes())
+                raw.append(conn.recv_bytes())
             except (EOFError, ConnectionError, OSError):
                 raise self._lost(w) from None
-            if status != "ok":
-                raise RolloutWorkerError(f"rollout worker {w} failed:\n{reply}")
-            replies.append(reply)
-        return replies
+        return _replies(raw)
 
     def _lost(self, w: int) -> RolloutWorkerError:
         self.processes[w].join(timeout=1)
         return RolloutWorkerError(f"rollout worker {w} died (exit code {self.processes[w].exitcode})")
-
-    def reset(self, args, rng: np.random.Generator) -> None:
-        """New environments for ``args``'s distribution (a new stage), one seed per shard from ``rng``."""
-        self._ask([("env", (dataclasses.replace(args, num_envs=size), int(rng.integers(2**31))))
-                   for size in self.sizes])
-
-    def collect(self, policy: GNNPolicy, rng: np.random.Generator):
-        """One rollout of every shard with ``policy``'s current weights, merged in worker order."""
-        weights = {k: v.detach().cpu() for k, v in policy.state_dict().items()}
-        parts = self._ask([("collect", (weights, int(rng.integers(2**63)))) for _ in self.sizes])
-        return merge_rollouts(parts)
 
     def close(self) -> None:
         for conn in self.conns:
@@ -129,11 +177,42 @@ class RolloutWorkers:
             if process.is_alive():
                 process.kill()
 
-    def __enter__(self):
-        return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+class RayRolloutWorkers(_Shards):
+    """``workers`` Ray actors (one CPU each) on the cluster at ``address`` (``local``: a Ray instance started
+    here), each holding one :class:`Shard`; the connection and versions are checked as ``--ray`` checks them
+    (:class:`~gnncoord.executor.RayExecutor`). A lost actor is a :class:`RolloutWorkerError`: its open episodes
+    are gone with it, so the run stops (``--resume`` continues from the last checkpoint)."""
+
+    def __init__(self, policy: GNNPolicy, num_envs: int, workers: int, address: str = "local",
+                 torch_threads: int = 1):
+        self.sizes = shard_sizes(num_envs, workers)
+        self.cluster = RayExecutor(address, cpus=None if address != "local" else max(workers, usable_cpus()))
+        import ray  # imported on use: Ray loads only for Ray actors (RayExecutor has just imported it)
+        self._ray = ray
+        actor = ray.remote(num_cpus=1, max_restarts=0)(Shard)
+        try:
+            self.actors = [actor.remote(policy.config, torch_threads) for _ in self.sizes]
+        except BaseException:
+            self.cluster.close()
+            raise
+
+    def _ask(self, messages: list) -> list:
+        futures = [a.handle_bytes.remote(pickle.dumps(m)) for a, m in zip(self.actors, messages)]
+        raw = []
+        for w, future in enumerate(futures):
+            try:
+                raw.append(self._ray.get(future))
+            except self._ray.exceptions.RayError as exc:
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                raise RolloutWorkerError(f"rollout worker {w} (a Ray actor) was lost: {first}") from None
+        return _replies(raw)
+
+    def close(self) -> None:
+        for a in getattr(self, "actors", []):
+            self._ray.kill(a)
+        self.actors = []
+        self.cluster.close()
 
 
 def merge_rollouts(parts: list):
@@ -153,4 +232,4 @@ def merge_rollouts(parts: list):
         episode_success=[s for p in parts for s in p.episode_success])
 
 
-__all__ = ["RolloutWorkers", "RolloutWorkerError", "merge_rollouts", "shard_sizes"]
+__all__ = ["RayRolloutWorkers", "RolloutWorkers", "RolloutWorkerError", "Shard", "merge_rollouts", "shard_sizes"]
