@@ -129,6 +129,7 @@ nav:
           - "Training seeds: PPO-only counterparts": results/training_seeds_ppo_only.md
           - Expert iteration: results/expert_iteration.md
           - Rollout workers: results/rollout_workers.md
+          - "Rollout workers: Ray actors": results/rollout_workers_ray.md
           - Decentralised execution: results/decentralised.md
           - "Policy speed": results/policy_speed.md
           - "Policy speed: default, after": results/policy_speed_default_plain.md
