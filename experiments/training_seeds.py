@@ -18,6 +18,7 @@ import glob
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
 import time
@@ -44,6 +45,39 @@ def train_all(jobs: list[tuple[str, int]], runs: Path, parallel: int) -> None:
     pending = [(p, s) for p, s in jobs if not finished(run_dir(runs, p, s))]
     running: list[tuple[subprocess.Popen, str]] = []
     env = {**os.environ, "GNNCOORD_NO_PROGRESS": "1"}
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        _train_loop(pending, running, runs, parallel, env)
+    except KeyboardInterrupt:
+        stop_runs(running)
+        raise SystemExit("interrupted: every run saved its last iteration; run the same command again to "
+                         "continue") from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def stop_runs(running: list, grace_s: float = 120.0) -> None:
+    """Ctrl-C to every running ``train.py`` (and its scoring), each in its own process group: ``train.py`` then
+    saves ``last.pt`` and exits, and the next call resumes it. Killed if still running after ``grace_s``."""
+    for process, _ in running:
+        try:
+            os.killpg(process.pid, signal.SIGINT)
+        except ProcessLookupError:
+            pass
+    deadline = time.monotonic() + grace_s
+    for process, _ in running:
+        try:
+            process.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+
+
+def _train_loop(pending: list, running: list, runs: Path, parallel: int, env: dict) -> None:
     while pending or running:
         while pending and len(running) < parallel:
             preset, seed = pending.pop(0)
@@ -55,7 +89,9 @@ def train_all(jobs: list[tuple[str, int]], runs: Path, parallel: int) -> None:
             shell = f"{subprocess.list2cmdline(command)} && {subprocess.list2cmdline(scoring)}"
             log = open(path.parent / f"{path.name}.log", "a")  # noqa: SIM115  (closed when the run ends)
             print(f"training {path.name}: {' '.join(command[2:])}", flush=True)
-            running.append((subprocess.Popen(shell, shell=True, cwd=ROOT, env=env, stdout=log, stderr=log), path.name))
+            # a session of its own: a signal to this script reaches the run only through stop_runs
+            running.append((subprocess.Popen(shell, shell=True, cwd=ROOT, env=env, stdout=log, stderr=log,
+                                             start_new_session=True), path.name))
         time.sleep(5)
         for process, name in list(running):
             if process.poll() is not None:

@@ -124,3 +124,30 @@ def test_bound_strength_reports_the_detour_bound_against_the_baseline_and_the_op
     assert ratio >= 1.0 and 0.0 <= slack_detour <= slack_base + 1e-12
     assert bound_strength.main([str(tmp_path / "missing.jsonl")]) == 2
     assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_stopping_the_seed_runner_hands_every_run_ctrl_c_first(tmp_path):
+    """stop_runs sends SIGINT to each run's own process group (train.py then saves last.pt and exits), and kills
+    only what outlives the grace period."""
+    import subprocess
+    import time
+
+    import training_seeds
+
+    script = ("import signal, sys, time, pathlib\n"
+              "def stop(*_):\n"
+              f"    pathlib.Path({str(tmp_path / 'saved')!r}).write_text('x'); sys.exit(130)\n"
+              "signal.signal(signal.SIGINT, stop)\n"
+              f"pathlib.Path({str(tmp_path / 'up')!r}).write_text('x')\n"
+              "time.sleep(60)\n")
+    polite = subprocess.Popen([sys.executable, "-c", script], start_new_session=True)
+    stubborn = subprocess.Popen([sys.executable, "-c", "import signal, time\nsignal.signal(signal.SIGINT, "
+                                 "signal.SIG_IGN)\ntime.sleep(60)\n"], start_new_session=True)
+    for _ in range(100):
+        if (tmp_path / "up").exists():
+            break
+        time.sleep(0.1)
+    time.sleep(0.5)
+    training_seeds.stop_runs([(polite, "a"), (stubborn, "b")], grace_s=2.0)
+    assert polite.returncode == 130 and (tmp_path / "saved").exists()
+    assert stubborn.returncode == -9
