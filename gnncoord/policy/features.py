@@ -95,6 +95,7 @@ class StaticGraph:
     next_hop: np.ndarray  # (G, n) next node of a nominal shortest path from v to the goal (< 0 at the goal)
     graph: csr_matrix  # nominal costs / scale, for the nearest-agent distances
     support_cost: float  # c' / scale
+    message_twin: np.ndarray  # (2m + 4S,) per edge row, the row whose message it always equals (itself for most)
     serial: int = field(default_factory=lambda: next(_SERIALS))  # unique in this process: a cache key
 
 
@@ -129,6 +130,10 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
     dr, _ = nominal_shortest_paths(inst, inst.edge_reduced_cost, sources=distinct.tolist(), deadline=clock)
     indptr, nbr, nbr_edge = inst.csr
     graph = cost_graph(inst, inst.edge_cost / scale)
+    # support rows z -> u and z -> v of one (edge, z) pair share source, attributes and support column
+    S = len(e_sup)
+    message_twin = np.arange(2 * m + 4 * S, dtype=np.int64)
+    message_twin[2 * m + S: 2 * m + 2 * S] = np.arange(2 * m, 2 * m + S)
     sg = StaticGraph(
         n=n, m=m, scale=scale, src=src.astype(np.int64), dst=dst.astype(np.int64),
         base_attr=np.concatenate([per_edge, per_edge, sup_rows]).astype(np.float32), row_support=row_support,
@@ -137,7 +142,7 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
         sup_ptr=inst.support_indptr, sup_node=z_sup,
         is_support_node=inst.is_support_node.astype(np.float32), goals=goals, goal_row=goal_row.astype(np.int64),
         dist_nominal=dn / scale, dist_reduced=dr / scale, next_hop=next_hop, graph=graph,
-        support_cost=inst.support_cost / scale)
+        support_cost=inst.support_cost / scale, message_twin=message_twin)
     if len(_CACHE) > 20_000:
         _CACHE.clear()
     _CACHE[id(inst)] = (inst, sg)
@@ -186,6 +191,7 @@ class StateBatch:
     num_graphs: int
     counts: dict  # nodes / edges / agents / cands / graphs in this batch
     graph_key: int | None = None  # a one-graph batch: its StaticGraph's serial (what an engine may cache by)
+    message_twin: torch.Tensor | None = None  # a one-graph batch: StaticGraph.message_twin
 
     def to(self, device) -> StateBatch:
         import torch  # imported on use: a numpy batch never needs it
@@ -422,7 +428,8 @@ def build_state_arrays(instances: list[Instance], positions: list, deadline: flo
         last=rank == team - 1, coupled=coupled, layer=_layers(lay.K, moves.lo, moves.hi, deadline),
         **options, pair_node=moves.pair_z, num_graphs=len(lay.sgs),
         counts={"nodes": lay.P, "edges": lay.E, "agents": lay.K, "cands": len(options["cand_agent"]),
-                "graphs": len(lay.sgs)}, graph_key=lay.sgs[0].serial if len(lay.sgs) == 1 else None)
+                "graphs": len(lay.sgs)}, graph_key=lay.sgs[0].serial if len(lay.sgs) == 1 else None,
+        message_twin=lay.sgs[0].message_twin if len(lay.sgs) == 1 else None)
 
 
 def _goal_fields(unfinished, graph_of_agent, goal_row, n_b, node_off, table_off, flat_nom, flat_red, P):

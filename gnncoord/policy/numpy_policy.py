@@ -143,9 +143,11 @@ class NumpyPolicy:
         On one large graph all of it is kept per graph as :meth:`.network.GNNPolicy.edge_embedding` keeps the
         embeddings: only the last column of an edge row changes during an episode, so both embeddings of every
         row are computed once, and between steps of one graph (``b.graph_key``) only the rows whose last column
-        changed are rewritten. Those rows are kept in order of destination node, so that the sum reads the
-        messages in sequence (five times faster at 30,000 rows than in the batch's order; the same sums, in the
-        same order). The arrays returned are that kept state: valid until the next call, never to be written."""
+        changed are rewritten. Rows whose message always equals another's (``b.message_twin``: a support node's
+        two rows towards the ends of one risky edge) share one message row, and the message rows are kept in
+        order of destination node, so that the sum reads them in sequence (five times faster at 30,000 rows than
+        in the batch's order; each node adds its messages in edge-row order, as without either). The arrays
+        returned are that kept state: valid until the next call, never to be written."""
         attr, dst = b.edge_attr, b.edge_index[1]
         if b.num_graphs != 1 or len(attr) < EDGE_CACHE_MIN_ROWS:
             return EdgeRows(self.edge_in(attr), b.edge_index[0], _gather_sum(dst, len(b.x)), None)
@@ -156,15 +158,25 @@ class NumpyPolicy:
             key = hashlib.blake2b(static.tobytes() + b.edge_index.tobytes(), digest_size=16).digest()
         cached = self._edge_cache.get(key)
         if cached is None:
-            order = np.argsort(dst, kind="stable")
+            # one message row per distinct message (b.message_twin), in order of destination node
+            twin = np.arange(len(attr)) if b.message_twin is None else np.asarray(b.message_twin)
+            own = np.flatnonzero(twin == np.arange(len(attr)))
+            order = own[np.argsort(dst[own], kind="stable")]
+            column = np.empty(len(attr), dtype=np.int64)
+            column[order] = np.arange(len(order))
+            position = column[twin]  # every edge row's message row
             static = np.ascontiguousarray(attr[order, :-1])
             zeros, ones = np.zeros((len(static), 1), np.float32), np.ones((len(static), 1), np.float32)
             both = self.edge_in(np.concatenate([np.concatenate([static, zeros], 1), np.concatenate([static, ones], 1)]))
             on = on[order]
-            position = np.empty_like(order)
-            position[order] = np.arange(len(order))
+            # built from its index arrays (a COO build would sort each node's columns): each node sums its
+            # messages in edge-row order, as without twins
+            by_node = np.argsort(dst, kind="stable")
+            indptr = np.concatenate([[0], np.cumsum(np.bincount(dst, minlength=len(b.x)))])
+            gather_sum = csr_matrix((np.ones(len(attr), dtype=np.float32), position[by_node], indptr),
+                                    shape=(len(b.x), len(order)))
             rows = EdgeRows(np.where(on[:, None], both[len(static):], both[:len(static)]), b.edge_index[0][order],
-                            _gather_sum(dst[order], len(b.x)), position)
+                            gather_sum, position)
             self._edge_cache = {key: [rows, both, order, on]}  # one graph at a time: a decode's steps share it
             return rows
         rows, both, order, was_on = cached
