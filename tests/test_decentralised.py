@@ -18,7 +18,7 @@ from gnncoord.policy.decoding import run_policy
 from gnncoord.policy.solver import load_numpy_policy
 from gnncoord.solvers.base import SolverInputError
 from gnncoord.solvers.decentralised import Comms, Heard, heard, run_decentralised
-from gnncoord.views import Compass, hop_distances, local_problem
+from gnncoord.solvers.views import Compass, hop_distances, local_problem
 
 
 def corridor() -> Instance:

@@ -1,6 +1,6 @@
 """A PettingZoo parallel environment of SPEC section 9: every agent observes its own view, the team shares a reward.
 
-Each agent's observation is its :class:`~gnncoord.views.LocalProblem` at the current joint step, as the graph
+Each agent's observation is its :class:`~gnncoord.solvers.views.LocalProblem` at the current joint step, as the graph
 observation of :mod:`gnncoord.envs.graph` (its view as an instance: the teammates standing in it, those in
 message range heading to their waypoints) plus ``nodes`` (the EG node of every local node), ``me`` (its own
 local index), ``informed`` (which local teammates are in message range) and ``idle`` (the joint steps it has
@@ -25,7 +25,8 @@ from pettingzoo import ParallelEnv
 from ..dynamics import action_mask, default_max_steps, joint_step
 from ..instance import Instance
 from ..reward import RewardConfig
-from ..views import UNLIMITED, Compass, LocalProblem, hop_distances, local_problem
+from ..solvers.decentralised import Comms, local_problems
+from ..solvers.views import Compass, LocalProblem
 from .graph import GRAPH_KEYS, GraphObservationSpace, graph_observation, graph_static
 
 VIEW_KEYS = (*GRAPH_KEYS, "nodes", "me", "informed", "idle")
@@ -79,15 +80,13 @@ class DecentralisedTeamCoordEnv(ParallelEnv):
 
     def __init__(self, instance: Instance, *, view_radius: int = 2, message_hops: int = 2,
                  max_steps: int | None = None, reward: RewardConfig | None = None):
-        for name, value in (("view_radius", view_radius), ("message_hops", message_hops)):
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 0:
-                raise ValueError(f"{name} must be an integer >= 0 (0: no limit), got {value!r}")
+        self.comms = Comms(view_radius, message_hops)  # a ValueError (SolverInputError) on a bad value
         isolated = [a for a, s in enumerate(instance.starts) if np.diff(instance.csr[0])[s] == 0]
         if isolated:  # its view would be a single node, which no instance (and no graph observation) can be
             raise ValueError(f"agent_{isolated[0]} stands on isolated node {instance.starts[isolated[0]]}: it has no "
                              "view to observe (it can only stay; leave it out of the team)")
         self.instance = instance
-        self.view_radius, self.message_hops = int(view_radius), int(message_hops)
+        self.view_radius, self.message_hops = self.comms.radius, self.comms.message_hops
         self.max_steps = default_max_steps(instance) if max_steps is None else int(max_steps)
         self.reward_config = reward or RewardConfig()
         self.possible_agents = [f"agent_{i}" for i in range(instance.num_agents)]
@@ -146,12 +145,9 @@ class DecentralisedTeamCoordEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def local_problems(self) -> list[LocalProblem]:
-        """Every agent's :class:`~gnncoord.views.LocalProblem` at the current joint step."""
-        depth = UNLIMITED if UNLIMITED in (self.view_radius, self.message_hops) else \
-            max(self.view_radius, self.message_hops)
-        hops = hop_distances(self.instance, self.positions, depth)
-        return [local_problem(self.instance, self.positions, a, self.view_radius, hops[a], self.message_hops,
-                              self._compass, int(self.idle[a])) for a in range(self.instance.num_agents)]
+        """Every agent's :class:`~gnncoord.solvers.views.LocalProblem` at the current joint step."""
+        return local_problems(self.instance, self.positions, self.comms, self.idle,
+                              list(range(self.instance.num_agents)), self._compass)
 
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
         out = {}

@@ -1,6 +1,6 @@
 """The GNN policy executed decentrally (``solve --method dec-gnn``, SPEC section 9): each agent decodes its view.
 
-Every agent runs the shipped policy on its own :class:`~gnncoord.views.LocalProblem`, the teammates it heard
+Every agent runs the shipped policy on its own :class:`~gnncoord.solvers.views.LocalProblem`, the teammates it heard
 from in earlier message rounds fixed at their intended actions, and takes its own decision. The policy needs
 nothing global: its layers pass messages along edges, and its per-agent inputs (distance to one's goal,
 who stands where) are those of the local instance. One batched policy call per message round decides every
@@ -18,12 +18,12 @@ import numpy as np
 from ..instance import Instance
 from ..solvers.base import SolveResult, SolverInputError
 from ..solvers.decentralised import Heard, LocalRule, solve_decentralised
-from ..views import LocalProblem
+from ..solvers.views import LocalProblem
 from .decision_points import decision_points
 from .decoding import DECISIONS
 from .features import static_graph
 from .numpy_policy import NumpyPolicy
-from .solver import load_numpy_policy, load_policy
+from .solver import INFERENCE, load_numpy_policy, load_policy
 
 
 def policy_rule(policy, decisions: str = "points", deadline: float | None = None) -> LocalRule:
@@ -80,8 +80,8 @@ def solve_dec_gnn(inst: Instance, *, checkpoint: str | Path | None = None, devic
     ``points``), run decentrally; the numpy engine unless ``inference`` is ``torch`` (or the checkpoint needs
     torch). Loading is outside the limits."""
     decisions = decisions or "points"
-    if inference not in ("auto", "torch", "numpy"):
-        raise SolverInputError(f"--inference: unknown engine {inference!r}; choose from auto, torch, numpy")
+    if inference not in INFERENCE:
+        raise SolverInputError(f"--inference: unknown engine {inference!r}; choose from {', '.join(INFERENCE)}")
     loading = time.perf_counter()
     policy = load_numpy_policy(checkpoint) if inference != "torch" and device == "cpu" else None
     if policy is None and inference == "numpy":

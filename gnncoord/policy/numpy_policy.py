@@ -12,7 +12,6 @@ argmax where it was (``tests/test_numpy_policy.py``).
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -149,13 +148,10 @@ class NumpyPolicy:
         in the batch's order; each node adds its messages in edge-row order, as without either). The arrays
         returned are that kept state: valid until the next call, never to be written."""
         attr, dst = b.edge_attr, b.edge_index[1]
-        if b.num_graphs != 1 or len(attr) < EDGE_CACHE_MIN_ROWS:
+        if b.graph_key is None or len(attr) < EDGE_CACHE_MIN_ROWS:  # several graphs, or one small one
             return EdgeRows(self.edge_in(attr), b.edge_index[0], _gather_sum(dst, len(b.x)), None)
         on = attr[:, -1] > 0.5
         key = b.graph_key
-        if key is None:  # a one-graph batch from elsewhere: the graph is known by its static content
-            static = np.ascontiguousarray(attr[:, :-1])
-            key = hashlib.blake2b(static.tobytes() + b.edge_index.tobytes(), digest_size=16).digest()
         cached = self._edge_cache.get(key)
         if cached is None:
             # one message row per distinct message (b.message_twin), in order of destination node

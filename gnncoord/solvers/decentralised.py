@@ -1,6 +1,6 @@
 """Decentralised execution (SPEC section 9): each agent acts on its view, its goal's compass and its messages.
 
-At every joint step each agent builds its :class:`~gnncoord.views.LocalProblem` (its view, with the teammates
+At every joint step each agent builds its :class:`~gnncoord.solvers.views.LocalProblem` (its view, with the teammates
 standing in it heading to the waypoints they told it) and a *local rule* decides a joint action for the team
 of its view. Messages travel between agents within ``message_hops`` of each other, ``rounds`` rounds per
 joint step: the first carries every agent's waypoint (it builds the local problems); each later round
@@ -30,10 +30,10 @@ import numpy as np
 
 from ..dynamics import default_max_steps, joint_step
 from ..instance import Instance
-from ..views import UNLIMITED, Compass, LocalProblem, hop_distances, local_problem
 from .astar import solve_astar
 from .base import SolveResult, SolverInputError, finish, walk_plan
 from .clock import BudgetExceeded
+from .views import UNLIMITED, Compass, LocalProblem, hop_distances, local_problem
 
 #: Default view radius, message range and message rounds of the ``dec-*`` methods.
 DEFAULT_RADIUS, DEFAULT_MESSAGE_HOPS, DEFAULT_ROUNDS = 2, 2, 2
@@ -84,6 +84,16 @@ class Comms:
         return max(self.radius, self.message_hops)
 
 
+def local_problems(inst: Instance, positions: np.ndarray, comms: Comms, idle: np.ndarray, agents: list[int],
+                   compass: Compass | None = None) -> list[LocalProblem]:
+    """The :class:`~gnncoord.solvers.views.LocalProblem` of each of ``agents`` with the team at ``positions``;
+    ``idle``: every agent's joint steps since it last moved."""
+    positions = np.asarray(positions, dtype=np.int64)
+    hops = hop_distances(inst, positions[agents], comms.depth)
+    return [local_problem(inst, positions, a, comms.radius, row, comms.message_hops, compass, int(idle[a]))
+            for a, row in zip(agents, hops)]
+
+
 @dataclass
 class DecentralisedRun:
     """A decentralised execution's plan and what it took."""
@@ -118,11 +128,9 @@ def run_decentralised(inst: Instance, rule: LocalRule, comms: Comms, *, max_step
                 (max_decisions is not None and decisions + N * comms.rounds > max_decisions):
             out_of_time = True
             break
-        hops = hop_distances(inst, positions, comms.depth)
         # an agent on an isolated node (its goal, necessarily) sees no graph and can only stay; nobody sees it
         acting = [a for a in range(N) if degree[positions[a]] > 0]
-        problems = [local_problem(inst, positions, a, comms.radius, hops[a], comms.message_hops, compass, idle[a])
-                    for a in acting]
+        problems = local_problems(inst, positions, comms, idle, acting, compass)
         largest_view = max(largest_view, 1, *(len(p.nodes) for p in problems))
         largest_team = max(largest_team, 1, *(len(p.team) for p in problems))
         decided = [{a: int(positions[a])} for a in range(N)]

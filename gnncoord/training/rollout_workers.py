@@ -187,7 +187,7 @@ class RayRolloutWorkers(_Shards):
     def __init__(self, policy: GNNPolicy, num_envs: int, workers: int, address: str = "local",
                  torch_threads: int = 1):
         self.sizes = shard_sizes(num_envs, workers)
-        self.cluster = RayExecutor(address, cpus=None if address != "local" else max(workers, usable_cpus()))
+        self.cluster = RayExecutor(address, cpus=max(workers, usable_cpus()))  # cpus: for a Ray started here
         import ray  # imported on use: Ray loads only for Ray actors (RayExecutor has just imported it)
         self._ray = ray
         actor = ray.remote(num_cpus=1, max_restarts=0)(Shard)

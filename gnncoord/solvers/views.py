@@ -25,7 +25,8 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from .instance import Instance
+from ..instance import Instance
+from .tables import cost_graph, nominal_shortest_paths
 
 #: Radius or message range meaning "no limit" (SPEC section 9).
 UNLIMITED = 0
@@ -35,10 +36,7 @@ def hop_graph(inst: Instance) -> csr_matrix:
     """The EG with every edge of length 1, both directions (kept on the instance)."""
     graph = inst.__dict__.get("_hop_graph")
     if graph is None:
-        ones = np.ones(2 * inst.num_edges)
-        graph = csr_matrix((ones, (np.concatenate([inst.edge_u, inst.edge_v]),
-                                   np.concatenate([inst.edge_v, inst.edge_u]))), shape=(inst.num_nodes,) * 2)
-        inst.__dict__["_hop_graph"] = graph
+        graph = inst.__dict__["_hop_graph"] = cost_graph(inst, np.ones(inst.num_edges))
     return graph
 
 
@@ -70,11 +68,8 @@ class Compass:
         if compass is None:
             goals = np.asarray(inst.goals, dtype=np.int64)
             distinct, goal_row = np.unique(goals, return_inverse=True)
-            cost = np.concatenate([inst.edge_cost, inst.edge_cost])
-            graph = csr_matrix((cost, (np.concatenate([inst.edge_u, inst.edge_v]),
-                                       np.concatenate([inst.edge_v, inst.edge_u]))), shape=(inst.num_nodes,) * 2)
             # undirected: v's predecessor in the goal's shortest-path tree is v's next step towards the goal
-            _, pred = dijkstra(graph, indices=distinct, return_predecessors=True)
+            _, pred = nominal_shortest_paths(inst, sources=distinct.tolist())
             compass = cls(pred.astype(np.int64), goal_row.astype(np.int64), goals)
             inst.__dict__["_compass"] = compass
         return compass
@@ -117,6 +112,15 @@ class LocalProblem:
         return at if at < len(self.nodes) and self.nodes[at] == action else None
 
 
+def risky_ends(inst: Instance) -> tuple[np.ndarray, np.ndarray]:
+    """The ends ``(u, v)`` of every risky edge, in ``risky_edges`` order (kept on the instance)."""
+    ends = inst.__dict__.get("_risky_ends")
+    if ends is None:
+        ends = inst.__dict__["_risky_ends"] = (np.array([r.u for r in inst.risky_edges], dtype=np.int64),
+                                               np.array([r.v for r in inst.risky_edges], dtype=np.int64))
+    return ends
+
+
 def local_problem(inst: Instance, positions: np.ndarray, agent: int, radius: int, hops_to: np.ndarray,
                   message_hops: int, compass: Compass | None = None, idle: int = 0) -> LocalProblem:
     """Agent ``agent``'s :class:`LocalProblem` with the team at ``positions``.
@@ -135,17 +139,19 @@ def local_problem(inst: Instance, positions: np.ndarray, agent: int, radius: int
     informed = within(hops_to[positions[team]], message_hops)
     goals = [compass.waypoint(int(j), int(positions[j]), in_view) if told else int(positions[j])
              for j, told in zip(team, informed)]
-    u, v = inst.edge_u, inst.edge_v
-    keep = in_view[u] & in_view[v]
-    edges = [{"u": int(local[a]), "v": int(local[b]), "cost": float(c)}
-             for a, b, c, k in zip(u, v, inst.edge_cost, keep) if k]
+    # only the edges in view are visited: a view is small, the graph may not be
+    kept = np.flatnonzero(in_view[inst.edge_u] & in_view[inst.edge_v])
+    edges = [{"u": a, "v": b, "cost": c} for a, b, c in zip(local[inst.edge_u[kept]].tolist(),
+                                                            local[inst.edge_v[kept]].tolist(),
+                                                            inst.edge_cost[kept].tolist())]
     risky = []
-    for r in inst.risky_edges:
-        if in_view[r.u] and in_view[r.v]:
-            support = [int(local[z]) for z in r.support_nodes if in_view[z]]
-            if support:  # a risky edge none of whose support nodes is in view is, to the agent, a plain edge
-                risky.append({"u": int(local[r.u]), "v": int(local[r.v]), "reduced_cost": r.reduced_cost,
-                              "support_nodes": support})
+    ru, rv = risky_ends(inst)
+    for k in np.flatnonzero(in_view[ru] & in_view[rv]).tolist():
+        r = inst.risky_edges[k]
+        support = [int(local[z]) for z in r.support_nodes if in_view[z]]
+        if support:  # a risky edge none of whose support nodes is in view is, to the agent, a plain edge
+            risky.append({"u": int(local[r.u]), "v": int(local[r.v]), "reduced_cost": r.reduced_cost,
+                          "support_nodes": support})
     view = Instance.from_dict({
         "num_nodes": len(nodes), "edges": edges, "risky_edges": risky, "support_cost": inst.support_cost,
         "starts": local[positions[team]].tolist(), "goals": local[np.asarray(goals, dtype=np.int64)].tolist(),
