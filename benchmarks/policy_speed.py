@@ -13,7 +13,8 @@ size of the first step's feature batch (the memory the policy's inputs take).
 ``--sps`` also times PPO (no imitation, no evaluation) on the ``quick`` preset's distribution:
 environment steps per second over ``--sps-iterations`` iterations after one warm-up iteration, with each
 ``--sps-workers`` count of rollout worker processes (``Args.rollout_workers``), in one run, so the speed-up
-per added worker is measured against one worker on the same machine at the same time.
+per added worker is measured against one worker on the same machine at the same time; ``--sps-threads``
+repeats it for each torch thread count. ``--cells ""`` skips the decoding table.
 
     python benchmarks/policy_speed.py --checkpoint models/default --out docs/results/policy_speed.md
 """
@@ -123,16 +124,17 @@ def plain_only(policy, agents: int, nodes: int, count: int, plain_steps: int) ->
 
 
 def training_sps(iterations: int, agents: int | None = None, nodes: int | None = None, workers: int = 1,
-                 ray: str = "") -> float:
+                 ray: str = "", threads: int = 1) -> float:
     """Environment steps per second of PPO on the quick preset's distribution (after one warm-up iteration),
     or at one team and graph size (then 16 envs x 8 steps an iteration: a large graph steps slowly), with
-    ``workers`` rollout processes (Ray actors at ``ray`` when given)."""
+    ``workers`` rollout processes (Ray actors at ``ray`` when given) and ``threads`` torch threads each."""
     import tempfile
 
     from gnncoord.training.ppo import Args, train
 
     preset = json.loads((ROOT / "configs" / "quick.json").read_text())
-    preset.update(imitation_steps=0, dagger_rounds=0, eval_sets=[], rollout_workers=workers, rollout_ray=ray)
+    preset.update(imitation_steps=0, dagger_rounds=0, eval_sets=[], rollout_workers=workers, rollout_ray=ray,
+                  torch_threads=threads)
     if nodes is not None:
         preset.update(min_nodes=nodes, max_nodes=nodes, min_agents=agents, max_agents=agents, curriculum=[],
                       num_envs=16, num_steps=8)
@@ -173,21 +175,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sps-iterations", type=int, default=4)
     parser.add_argument("--sps-cells", default="", help="AGENTSxNODES,...: also time PPO at these sizes")
     parser.add_argument("--sps-workers", default="1", help="N,...: rollout worker counts to time PPO with (e.g. 1,2)")
+    parser.add_argument("--sps-threads", default="1",
+                        help="N,...: torch threads (Args.torch_threads) to time PPO with, each with every worker count")
     parser.add_argument("--sps-ray", default="", help="ADDRESS (or local): also time PPO with Ray rollout actors")
     parser.add_argument("--label", default="", help="name of this code version in the table (e.g. before, after)")
     parser.add_argument("--out", default="", help="write the markdown table here (and JSON beside it)")
     args = parser.parse_args(argv)
     try:
         cells = [tuple(int(x) for x in c.lower().split("x")) for c in args.cells.split(",") if c]
-        assert cells and all(len(c) == 2 and c[0] >= 1 and c[1] >= 4 for c in cells)
+        assert (cells or args.sps or args.sps_cells) and all(len(c) == 2 and c[0] >= 1 and c[1] >= 4 for c in cells)
         sps_cells = [tuple(int(x) for x in c.lower().split("x")) for c in args.sps_cells.split(",") if c]
         assert all(len(c) == 2 and c[0] >= 1 and c[1] >= 4 for c in sps_cells)
         assert args.instances >= 1 and args.cap > 0 and args.sps_iterations >= 1
         worker_counts = [int(w) for w in args.sps_workers.split(",") if w]
         assert worker_counts and all(w >= 1 for w in worker_counts)
+        thread_counts = [int(t) for t in args.sps_threads.split(",") if t]
+        assert thread_counts and all(t >= 1 for t in thread_counts)
     except (ValueError, AssertionError):
-        print("error: --cells is AGENTSxNODES,... (nodes >= 4), --instances >= 1, --cap > 0, --sps-workers N,... "
-              "(each >= 1)", file=sys.stderr)
+        print("error: --cells is AGENTSxNODES,... (nodes >= 4; empty only with --sps or --sps-cells), --instances "
+              ">= 1, --cap > 0, --sps-workers and --sps-threads N,... (each >= 1)", file=sys.stderr)
         return 2
     from gnncoord.policy.checkpoint import CheckpointError, load_checkpoint
 
@@ -205,19 +211,22 @@ def main(argv: list[str] | None = None) -> int:
             row = cell_rows(policy, agents, nodes, args.instances, args.cap, args.plain_steps)
         rows.append(row)
         print(json.dumps(row), flush=True)
-    sps = {w: training_sps(args.sps_iterations, workers=w) for w in worker_counts} if args.sps else None
+    sps = {t: {w: training_sps(args.sps_iterations, workers=w, threads=t) for w in worker_counts}
+           for t in thread_counts} if args.sps else None
     ray_sps = {w: training_sps(args.sps_iterations, workers=w, ray=args.sps_ray) for w in worker_counts} \
         if args.sps and args.sps_ray else None
     sized_sps = {f"{a}x{n}": {w: training_sps(args.sps_iterations, a, n, workers=w) for w in worker_counts}
                  for a, n in sps_cells}
     label = args.label or "this version"
-    lines = [f"Greedy decoding with `{Path(args.checkpoint).name}` ({label}), roadmap instances, "
-             f"{args.instances} per cell, cap {args.cap:g} s per decode, one torch thread; "
-             f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}.",
-             "",
-             "| agents x nodes | median s / instance | target | ms / joint step | ms / plain greedy step | reached | "
-             f"median gap | naive gap | {RIVAL} {RIVAL_SECONDS:g} s gap | batch MB |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    machine = (f"{platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+               f"torch {torch.__version__}")
+    lines = [f"{label}: {machine}."] if not rows else [
+        f"Greedy decoding with `{Path(args.checkpoint).name}` ({label}), roadmap instances, "
+        f"{args.instances} per cell, cap {args.cap:g} s per decode, one torch thread; {machine}.",
+        "",
+        "| agents x nodes | median s / instance | target | ms / joint step | ms / plain greedy step | reached | "
+        f"median gap | naive gap | {RIVAL} {RIVAL_SECONDS:g} s gap | batch MB |",
+        "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "median_s" not in r:
             lines.append(f"| {r['agents']} x {r['nodes']} | - | - | - | {r['plain_ms_per_step']:.1f} |"
@@ -233,9 +242,9 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"| {r['agents']} x {r['nodes']} | {shown} | {target_text} | {step_text} | {plain_text} | "
                      f"{r['reached']:.0%} | {gap_text} | {r['naive_gap']:.3f} | {r['rival_gap']:.3f} | "
                      f"{r['batch_mb']:.2f} |")
-    if sps is not None:
+    for threads, rates in (sps or {}).items():
         lines += ["", f"PPO training throughput on the quick preset's distribution ({args.sps_iterations} iterations "
-                      f"of 2,048 steps): {throughput(sps)}."]
+                      f"of 2,048 steps, {threads} torch thread{'s' if threads > 1 else ''}): {throughput(rates)}."]
     if ray_sps is not None:
         lines.append(f"The same with the rollout workers as Ray actors (`--rollout-ray {args.sps_ray}`): "
                      f"{throughput(ray_sps).replace('rollout worker', 'Ray actor')}.")

@@ -331,3 +331,24 @@ def test_kept_edge_embeddings_equal_the_edge_mlp_and_follow_the_weights():
         policy.edge_in[0].bias.add_(1.0)
         assert torch.allclose(policy.edge_embedding(batch), policy.edge_in(batch.edge_attr), atol=1e-6)
     assert not torch.allclose(policy.edge_in(batch.edge_attr), direct)
+
+
+def test_edge_rows_with_one_embedding_have_equal_attributes_and_its_gradient():
+    """The edge MLP runs once per set of rows that ``edge_twin`` says share attributes (the four rows of a
+    support pair); the twins must really be equal, and the embedding and its gradient the per-row MLP's."""
+    instances, positions = random_team_states(3, 12, (6, 14), "dense")
+    batch = concat_batches([build_batch([i], [p]) for i, p in zip(instances, positions)])
+    twin = batch.edge_twin
+    assert bool((twin != torch.arange(len(twin))).any())  # some rows share an embedding
+    assert torch.equal(batch.edge_attr[twin], batch.edge_attr)
+    torch.manual_seed(0)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).train()
+    weights = torch.randn(len(twin), 16)
+    grads = []
+    for embed in (policy.distinct_edge_embedding, lambda b: policy.edge_in(b.edge_attr)):
+        policy.zero_grad()
+        out = embed(batch)
+        (out * weights).sum().backward()
+        grads.append((out.detach(), policy.edge_in[0].weight.grad.clone()))
+    assert torch.allclose(grads[0][0], grads[1][0], atol=1e-6)
+    assert torch.allclose(grads[0][1], grads[1][1], atol=1e-4)

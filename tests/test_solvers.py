@@ -121,3 +121,25 @@ def test_cjsg_rejects_other_team_sizes():
         solve(inst, "cjsg")
     with pytest.raises(SolverInputError, match="unknown method"):
         solve(inst, "dijkstra")
+
+
+def test_a_sub_teams_tables_from_the_teams_equal_its_own():
+    """``CostTables.of_agents`` copies rows instead of running Dijkstra: the result must be the sub-team's own."""
+    import dataclasses
+
+    import numpy as np
+
+    from gnncoord.solvers.tables import CostTables
+
+    inst = generate(num_nodes=30, num_agents=6, density="moderate", seed=4)
+    agents = (4, 1, 3)
+    sub = dataclasses.replace(inst, starts=tuple(inst.starts[a] for a in agents),
+                              goals=tuple(inst.goals[a] for a in agents), name="", meta={})
+    derived, own = CostTables(inst).of_agents(sub, agents), CostTables(sub)
+    rng = np.random.default_rng(0)
+    positions = rng.integers(0, inst.num_nodes, size=(20, len(agents)))
+    assert np.allclose(derived.lower_bound(positions), own.lower_bound(positions))
+    assert np.allclose(derived.naive_to_go(positions), own.naive_to_go(positions))
+    assert all(derived.path_home(k, v) == own.path_home(k, v) for k in range(len(agents)) for v in range(0, 30, 7))
+    with pytest.raises(ValueError, match="sub-team"):
+        CostTables(inst).of_agents(sub, (4, 1))

@@ -96,6 +96,7 @@ class StaticGraph:
     graph: csr_matrix  # nominal costs / scale, for the nearest-agent distances
     support_cost: float  # c' / scale
     message_twin: np.ndarray  # (2m + 4S,) per edge row, the row whose message it always equals (itself for most)
+    attr_twin: np.ndarray  # (2m + 4S,) per edge row, the row whose attributes it always equals (itself for most)
     serial: int = field(default_factory=lambda: next(_SERIALS))  # unique in this process: a cache key
 
 
@@ -134,6 +135,9 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
     S = len(e_sup)
     message_twin = np.arange(2 * m + 4 * S, dtype=np.int64)
     message_twin[2 * m + S: 2 * m + 2 * S] = np.arange(2 * m, 2 * m + S)
+    # and all four rows of the pair (z -> u, z -> v, u -> z, v -> z) share attributes and support column
+    attr_twin = np.arange(2 * m + 4 * S, dtype=np.int64)
+    attr_twin[2 * m + S:] = np.tile(np.arange(2 * m, 2 * m + S), 3)
     sg = StaticGraph(
         n=n, m=m, scale=scale, src=src.astype(np.int64), dst=dst.astype(np.int64),
         base_attr=np.concatenate([per_edge, per_edge, sup_rows]).astype(np.float32), row_support=row_support,
@@ -142,7 +146,8 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
         sup_ptr=inst.support_indptr, sup_node=z_sup,
         is_support_node=inst.is_support_node.astype(np.float32), goals=goals, goal_row=goal_row.astype(np.int64),
         dist_nominal=dn / scale, dist_reduced=dr / scale, next_hop=next_hop, graph=graph,
-        support_cost=inst.support_cost / scale, message_twin=message_twin)
+        support_cost=inst.support_cost / scale, message_twin=message_twin,
+        attr_twin=attr_twin)
     if len(_CACHE) > 20_000:
         _CACHE.clear()
     _CACHE[id(inst)] = (inst, sg)
@@ -152,7 +157,8 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
 #: Fields of a :class:`StateBatch` and the count each one's values are offsets into ("" = plain
 #: values), so that :func:`concat_batches` can shift them like PyG's ``Batch``.
 INDEX_OF = {
-    "x": "", "node_graph": "graphs", "edge_index": "nodes", "edge_attr": "", "agent_x": "", "agent_node": "nodes",
+    "x": "", "node_graph": "graphs", "edge_index": "nodes", "edge_attr": "", "edge_twin": "edges", "agent_x": "",
+    "agent_node": "nodes",
     "agent_graph": "graphs", "rank": "", "last": "", "coupled": "", "layer": "", "cand_agent": "agents",
     "cand_node": "nodes",
     "cand_edge": "edges", "cand_kind": "", "cand_x": "", "cand_action": "", "slots": "cands", "pair_cand": "cands",
@@ -172,6 +178,7 @@ class StateBatch:
     node_graph: torch.Tensor  # (P,) graph of each node
     edge_index: torch.Tensor  # (2, E)
     edge_attr: torch.Tensor  # (E, EDGE_DIM)
+    edge_twin: torch.Tensor  # (E,) the edge row whose attributes this row's always equal (itself for most)
     agent_x: torch.Tensor  # (K, AGENT_DIM)
     agent_node: torch.Tensor  # (K,)
     agent_graph: torch.Tensor  # (K,)
@@ -424,6 +431,7 @@ def build_state_arrays(instances: list[Instance], positions: list, deadline: flo
     team = lay.N_b[lay.graph_of_agent]
     return StateBatch(
         x=x, node_graph=lay.graph_of_node, edge_index=np.stack([src, dst]), edge_attr=edge_attr,
+        edge_twin=_cat([sg.attr_twin + o for sg, o in zip(lay.sgs, lay.row_off)]),
         agent_x=agent_x, agent_node=lay.pos, agent_graph=lay.graph_of_agent, rank=rank,
         last=rank == team - 1, coupled=coupled, layer=_layers(lay.K, moves.lo, moves.hi, deadline),
         **options, pair_node=moves.pair_z, num_graphs=len(lay.sgs),

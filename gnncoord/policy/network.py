@@ -169,9 +169,13 @@ class GNNPolicy(nn.Module):
         for conv, norm in zip(self.convs, self.norms):
             h = norm(h + conv(h, batch.edge_index, e))
         context = scatter(h, batch.node_graph, dim=0, dim_size=batch.num_graphs, reduce="mean")
-        agent = self.agent_in(torch.cat([batch.agent_x, h[batch.agent_node], context[batch.agent_graph]], dim=1))
-        edge = torch.where((batch.cand_edge >= 0)[:, None], e[batch.cand_edge.clamp(min=0)], self.no_edge)
-        pre = self.option_static(torch.cat([agent[batch.cand_agent], h[batch.cand_node], edge, batch.cand_x], dim=1))
+        # index_select, not indexing: its gradient is an index_add, indexing's a much slower accumulating index_put
+        agent = self.agent_in(torch.cat([batch.agent_x, h.index_select(0, batch.agent_node),
+                                         context.index_select(0, batch.agent_graph)], dim=1))
+        edge = torch.where((batch.cand_edge >= 0)[:, None], e.index_select(0, batch.cand_edge.clamp(min=0)),
+                           self.no_edge)
+        pre = self.option_static(torch.cat([agent.index_select(0, batch.cand_agent), h.index_select(0, batch.cand_node),
+                                            edge, batch.cand_x], dim=1))
         value = scatter(self.value_head(agent).squeeze(1), batch.agent_graph, dim=0, dim_size=batch.num_graphs,
                         reduce="sum")
         return Encoded(pre, value)
@@ -182,7 +186,7 @@ class GNNPolicy(nn.Module):
         and the step picks one per row (the edge MLP was about a tenth of a step at 1,000 nodes)."""
         attr = batch.edge_attr
         if self.training or torch.is_grad_enabled() or batch.num_graphs != 1 or attr.shape[0] < EDGE_CACHE_MIN_ROWS:
-            return self.edge_in(attr)
+            return self.distinct_edge_embedding(batch)
         static = attr[:, :-1].contiguous()
         key = (hashlib.blake2b(static.cpu().numpy().tobytes(), digest_size=16).digest(), str(static.device),
                tuple(p._version for p in self.edge_in.parameters()))  # bumped by every in-place update
@@ -193,6 +197,16 @@ class GNNPolicy(nn.Module):
             self._edge_cache = {key: both}  # one graph at a time: a decode's steps share it
         return torch.where(attr[:, -1:] > 0.5, both[len(static):], both[:len(static)])
 
+    def distinct_edge_embedding(self, batch: StateBatch) -> torch.Tensor:
+        """``edge_in`` of every edge row, run once per set of rows with equal attributes (``batch.edge_twin``: the
+        four rows of a support pair): support rows are over half the rows of a small dense graph."""
+        twin = batch.edge_twin
+        distinct = twin == torch.arange(len(twin), device=twin.device)
+        if bool(distinct.all()):
+            return self.edge_in(batch.edge_attr)
+        position = torch.cumsum(distinct, 0) - 1  # of each distinct row among the distinct rows
+        return self.edge_in(batch.edge_attr[distinct]).index_select(0, position[twin])
+
     def option_logits(self, batch: StateBatch, encoded: Encoded, chosen: torch.Tensor, who: torch.Tensor):
         """``(len(who), D)`` logits over the option slots of agents ``who`` given the ``chosen`` options
         (candidate rows, -1 = undecided) of their teammates."""
@@ -200,7 +214,8 @@ class GNNPolicy(nn.Module):
         slots = batch.slots[who]
         valid = slots >= 0
         rows = slots.clamp(min=0)
-        z = encoded.pre[rows] + self.option_dynamic(dynamic[rows])
+        z = (encoded.pre.index_select(0, rows.reshape(-1)) + self.option_dynamic(dynamic.index_select(0, rows.reshape(-1)))
+             ).view(*rows.shape, -1)
         logits = self.option_out(nn.functional.silu(z)).squeeze(-1)
         idle = batch.cand_kind[rows] != MOVE
         allowed = valid & ~(forced[who][:, None] & idle)

@@ -266,9 +266,10 @@ class PolicyReplanner(Replanner):
     """A* as the classical hook, and the policy's greedy and sampled decodes of the sub-team on a share
     :data:`LNS_POLICY_TRIES` of the random-neighbourhood steps and whenever A* runs out of its share."""
 
-    def __init__(self, work: Decomposition, proposer: PolicyProposer, policy: GNNPolicy, generator: torch.Generator):
+    def __init__(self, work: Decomposition, proposer: PolicyProposer, policy: GNNPolicy, generator: torch.Generator,
+                 tables: CostTables):
         super().__init__(work)
-        self.proposer, self.policy, self.generator = proposer, policy, generator
+        self.proposer, self.policy, self.generator, self.tables = proposer, policy, generator, tables
         self.counts = {"lns_astar": 0, "lns_policy": 0, "lns_policy_kept": 0}
 
     def mode(self, rng: np.random.Generator) -> str:
@@ -297,7 +298,7 @@ class PolicyReplanner(Replanner):
         if time.perf_counter() < deadline:
             outcomes += best.decode(self.policy, [sub] * LNS_POLICY_SAMPLES, greedy=False, generator=self.generator,
                                     deadline=deadline, share=LNS_POLICY_SHARE) or []
-        sub_tables = CostTables(sub)
+        sub_tables = self.tables.of_agents(sub, agents)
         found = None
         for o in outcomes:
             self.proposer.observe(o.plan, agents, sub)
@@ -326,7 +327,7 @@ def lns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, tables:
     proposer = replanner = None
     if use_policy:
         proposer = PolicyProposer(work, tables.scale, policy_plans)
-        replanner = PolicyReplanner(work, proposer, policy, generator)
+        replanner = PolicyReplanner(work, proposer, policy, generator, tables)
     stats = SubteamLNS(work, proposer, replanner).run()
     interactions_seen = int(proposer.affinity.sum() // 2) if proposer else 0
     counts = replanner.counts if replanner else {"lns_astar": work.solves, "lns_policy": 0, "lns_policy_kept": 0}
@@ -374,7 +375,7 @@ class PolicyRepair:
         if not outcomes:
             return None
         plan = outcomes[0].plan if region is None else region.global_plan(outcomes[0].plan, sub.num_nodes)
-        tables = CostTables(sub)
+        tables = self.search.tables.of_agents(sub, agents)
         cost, reached = completed_cost(sub, plan, tables)
         self.plans += 1
         return Group(agents, cost, plan if reached else complete_naively(sub, plan, tables))

@@ -152,6 +152,19 @@ class CostTables:
         self.bound = bound[row]  # (N, n) d_w(v, g_k)
         self.naive = naive[row]  # (N, n) d_c(v, g_k)
 
+    def of_agents(self, sub: Instance, agents) -> CostTables:
+        """The tables of ``sub``, the sub-team ``agents`` of this instance (their starts and goals in that order,
+        the same graph): this one's rows, with no Dijkstra run."""
+        rows = np.asarray(agents, dtype=np.int64)
+        if sub.num_agents != len(rows) or sub.num_nodes != self.inst.num_nodes or \
+                list(sub.goals) != [self.inst.goals[k] for k in rows]:
+            raise ValueError("of_agents: sub must be the sub-team of these agents on the same graph")
+        out = object.__new__(CostTables)
+        out.inst, out.scale, out._pred = sub, self.scale, self._pred
+        out._agents, out._tree_of_agent = np.arange(len(rows)), self._tree_of_agent[rows]
+        out.bound, out.naive = self.bound[rows], self.naive[rows]
+        return out
+
     def lower_bound(self, positions: np.ndarray):
         """Baseline bound of joint positions: the sum of ``d_w`` to the goals."""
         return self.bound[self._agents, positions].sum(axis=-1)
