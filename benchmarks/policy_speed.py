@@ -14,7 +14,8 @@ size of the first step's feature batch (the memory the policy's inputs take).
 environment steps per second over ``--sps-iterations`` iterations after one warm-up iteration, with each
 ``--sps-workers`` count of rollout worker processes (``Args.rollout_workers``), in one run, so the speed-up
 per added worker is measured against one worker on the same machine at the same time; ``--sps-threads``
-repeats it for each torch thread count. ``--cells ""`` skips the decoding table.
+repeats it for each torch thread count, ``--sps-async`` with asynchronous rollouts. ``--cells ""`` skips the
+decoding table.
 
     python benchmarks/policy_speed.py --checkpoint models/default --out docs/results/policy_speed.md
 """
@@ -124,17 +125,18 @@ def plain_only(policy, agents: int, nodes: int, count: int, plain_steps: int) ->
 
 
 def training_sps(iterations: int, agents: int | None = None, nodes: int | None = None, workers: int = 1,
-                 ray: str = "", threads: int = 1) -> float:
+                 ray: str = "", threads: int = 1, asynchronous: bool = False) -> float:
     """Environment steps per second of PPO on the quick preset's distribution (after one warm-up iteration),
     or at one team and graph size (then 16 envs x 8 steps an iteration: a large graph steps slowly), with
-    ``workers`` rollout processes (Ray actors at ``ray`` when given) and ``threads`` torch threads each."""
+    ``workers`` rollout processes (Ray actors at ``ray`` when given) and ``threads`` torch threads each, collecting
+    while the learner updates when ``asynchronous`` (``Args.async_rollouts``)."""
     import tempfile
 
     from gnncoord.training.ppo import Args, train
 
     preset = json.loads((ROOT / "configs" / "quick.json").read_text())
     preset.update(imitation_steps=0, dagger_rounds=0, eval_sets=[], rollout_workers=workers, rollout_ray=ray,
-                  torch_threads=threads)
+                  torch_threads=threads, async_rollouts=asynchronous)
     if nodes is not None:
         preset.update(min_nodes=nodes, max_nodes=nodes, min_agents=agents, max_agents=agents, curriculum=[],
                       num_envs=16, num_steps=8)
@@ -177,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sps-workers", default="1", help="N,...: rollout worker counts to time PPO with (e.g. 1,2)")
     parser.add_argument("--sps-threads", default="1",
                         help="N,...: torch threads (Args.torch_threads) to time PPO with, each with every worker count")
+    parser.add_argument("--sps-async", action="store_true",
+                        help="also time PPO with asynchronous rollouts (Args.async_rollouts), each worker count")
     parser.add_argument("--sps-ray", default="", help="ADDRESS (or local): also time PPO with Ray rollout actors")
     parser.add_argument("--label", default="", help="name of this code version in the table (e.g. before, after)")
     parser.add_argument("--out", default="", help="write the markdown table here (and JSON beside it)")
@@ -213,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(row), flush=True)
     sps = {t: {w: training_sps(args.sps_iterations, workers=w, threads=t) for w in worker_counts}
            for t in thread_counts} if args.sps else None
+    async_sps = {w: training_sps(args.sps_iterations, workers=w, asynchronous=True) for w in worker_counts} \
+        if args.sps and args.sps_async else None
     ray_sps = {w: training_sps(args.sps_iterations, workers=w, ray=args.sps_ray) for w in worker_counts} \
         if args.sps and args.sps_ray else None
     sized_sps = {f"{a}x{n}": {w: training_sps(args.sps_iterations, a, n, workers=w) for w in worker_counts}
@@ -245,6 +251,9 @@ def main(argv: list[str] | None = None) -> int:
     for threads, rates in (sps or {}).items():
         lines += ["", f"PPO training throughput on the quick preset's distribution ({args.sps_iterations} iterations "
                       f"of 2,048 steps, {threads} torch thread{'s' if threads > 1 else ''}): {throughput(rates)}."]
+    if async_sps is not None:
+        lines.append(f"The same with asynchronous rollouts (`--async-rollouts`: worker processes collect the next "
+                     f"rollout during the update), 1 torch thread each: {throughput(async_sps)}.")
     if ray_sps is not None:
         lines.append(f"The same with the rollout workers as Ray actors (`--rollout-ray {args.sps_ray}`): "
                      f"{throughput(ray_sps).replace('rollout worker', 'Ray actor')}.")
@@ -256,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         atomic_write_text(args.out, text)
         atomic_write_text(Path(args.out).with_suffix(".json"),
-                          json.dumps({"rows": rows, "sps": sps, "sized_sps": sized_sps}, indent=2) + "\n")
+                          json.dumps({"rows": rows, "sps": sps, "async_sps": async_sps, "sized_sps": sized_sps},
+                                     indent=2) + "\n")
     return 0
 
 

@@ -56,6 +56,29 @@ def test_workers_collect_what_the_policy_would_and_a_lost_worker_is_reported():
             workers.collect(policy, np.random.default_rng(2))
 
 
+def test_an_asynchronous_rollout_runs_the_weights_it_was_started_with():
+    """``start_collect`` copies the weights: the learner's update during the collection must not reach it."""
+    torch.manual_seed(0)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2))
+    before = GNNPolicy(PolicyConfig(hidden=16, layers=2))
+    before.load_state_dict(policy.state_dict())
+    args = Args(num_envs=2, num_steps=4, max_nodes=8)
+    with RolloutWorkers(policy, 2, 1) as workers:
+        workers.reset(args, np.random.default_rng(0))
+        workers.start_collect(policy, np.random.default_rng(1))
+        with torch.no_grad():  # an update while the worker steps
+            for p in policy.parameters():
+                p.add_(0.5)
+        assert workers.pending
+        rollout = workers.finish_collect()
+        assert not workers.pending
+    for t in (0, 3):
+        _, old, _, _ = evaluate_actions(before, rollout.batches[t], actions=rollout.actions[t])
+        _, new, _, _ = evaluate_actions(policy, rollout.batches[t], actions=rollout.actions[t])
+        assert torch.allclose(old, rollout.logprobs[t], atol=1e-5)
+        assert not torch.allclose(new, rollout.logprobs[t], atol=1e-3)
+
+
 def train(*args):
     return subprocess.run([sys.executable, str(REPO / "train.py"), *map(str, args)], capture_output=True, text=True,
                           cwd=REPO, env={"GNNCOORD_NO_PROGRESS": "1", "PATH": "/usr/bin:/bin"})
@@ -73,6 +96,14 @@ def test_a_run_with_two_workers_repeats_exactly(tmp_path):
     assert data["global_step"] == 512
     for (name, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items()):
         assert torch.equal(x, y), name
+    asynchronous = [tmp_path / "d", tmp_path / "e"]  # collection overlapping the update repeats exactly too
+    for run in asynchronous:
+        result = train(*options, "--async-rollouts", "true", "--run-dir", run)
+        assert result.returncode == 0, result.stderr
+    (d, data), (e, _) = (load_checkpoint(run / "last.pt") for run in asynchronous)
+    assert data["global_step"] == 512
+    assert all(torch.equal(x, y) for x, y in zip(d.state_dict().values(), e.state_dict().values()))
+    assert not all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), d.state_dict().values()))
     bad = train("--preset", "smoke", "--num-envs", 2, "--rollout-workers", 3, "--run-dir", tmp_path / "c")
     assert bad.returncode == 2 and bad.stderr.strip() == "error: --rollout-workers: at most --num-envs (2), got 3"
 

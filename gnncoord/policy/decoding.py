@@ -87,7 +87,7 @@ def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, dead
     return outcomes
 
 
-def _per_team(actions: np.ndarray, instances: list[Instance], members: list[int]) -> dict[int, np.ndarray]:
+def team_actions(actions: np.ndarray, instances: list[Instance], members: list[int]) -> dict[int, np.ndarray]:
     """A batch's agent-by-agent actions cut into the joint action of each team of ``members`` (in batch order)."""
     bounds = np.cumsum([0] + [instances[i].num_agents for i in members])
     return {i: actions[lo:hi] for i, lo, hi in zip(members, bounds[:-1], bounds[1:])}
@@ -127,7 +127,7 @@ def _decode(decider, instances, greedy, max_steps, break_cycles, deadline=None):
                                      deadline=deadline)
         except BudgetExceeded:
             break
-        chosen = _per_team(actions, instances, active)
+        chosen = team_actions(actions, instances, active)
         following = {i: joint_step(instances[i], positions[i], chosen[i]).next_positions for i in active}
         if break_cycles:
             looping = [i for i in active if following[i].tobytes() in visited[i]]
@@ -162,7 +162,7 @@ def _decode_points(decider, instances, greedy, max_steps, break_cycles, deadline
                                          greedy=greedy, deadline=deadline,
                                          defaults=np.concatenate([points[i].default for i in asking]),
                                          deciding=np.concatenate([points[i].deciding for i in asking]))
-                chosen.update(_per_team(actions, instances, asking))
+                chosen.update(team_actions(actions, instances, asking))
         except BudgetExceeded:
             break
         following = {}

@@ -22,6 +22,7 @@ from torch import nn
 
 from ..dynamics import joint_step, replay
 from ..instance import Instance
+from ..policy.decoding import team_actions
 from ..policy.features import build_batch
 from ..policy.network import GNNPolicy, evaluate_actions
 from ..reward import RewardConfig
@@ -176,12 +177,10 @@ def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: Signal,
             break
         batch = build_batch([instances[i] for i in active], [positions[i] for i in active])
         actions, _, _, _ = evaluate_actions(policy, batch.to(policy.device), generator=generator)
-        actions = actions.cpu().numpy()
-        offset, still = 0, []
+        per_team = team_actions(actions.cpu().numpy(), instances, active)
+        still = []
         for i in active:
-            inst = instances[i]
-            act = actions[offset: offset + inst.num_agents]
-            offset += inst.num_agents
+            inst, act = instances[i], per_team[i]
             plan = expert_plan(inst, positions[i], teacher, time_limit, work_limit)
             samples += plan_samples(inst, positions[i], plan, reward, first_only=True,
                                     eager=teacher in EAGER_TEACHERS)

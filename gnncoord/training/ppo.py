@@ -92,6 +92,11 @@ class Args(PPOHyperparameters):
     rollout_workers: int = 1
     """Local processes that step the environments, each a shard of num_envs with its own copy of the policy
     (gnncoord.training.rollout_workers); 1: in this process. A run repeats exactly for a given count."""
+    async_rollouts: bool = False
+    """Collect the next rollout on the rollout workers (worker processes, or Ray actors, even with
+    rollout_workers 1) while the learner updates on this one: collection and update overlap, and each rollout's
+    actions come from the weights one update older than the learner's (PPO's ratio to the stored
+    log-probabilities accounts for it, as in APPO). A run still repeats exactly for a given worker count."""
     rollout_ray: str = ""
     """Run the rollout_workers shards as Ray actors on the cluster at this address ('local': a Ray instance
     started here) instead of local processes; the same rollouts for the same count. Empty: local processes."""
@@ -214,6 +219,8 @@ class Args(PPOHyperparameters):
             raise ValueError(f"--rollout-workers: at most --num-envs ({self.num_envs}), got {self.rollout_workers}")
         if self.rollout_workers > 1 and resolve_device(self.device).type != "cpu":
             raise ValueError("--rollout-workers: the workers run on the CPU; use 1 with a GPU device")
+        if self.async_rollouts and resolve_device(self.device).type != "cpu":
+            raise ValueError("--async-rollouts: the workers run on the CPU; drop it with a GPU device")
         if self.rollout_ray:
             if resolve_device(self.device).type != "cpu":
                 raise ValueError("--rollout-ray: the actors run on the CPU; drop it with a GPU device")
@@ -442,7 +449,7 @@ def train(args: Args, resume: bool = False) -> Path:
     stage_index, stage_args = args.stage(state["iteration"] + 1)
     if args.rollout_ray:
         rollouts = RayRolloutWorkers(policy, args.num_envs, args.rollout_workers, args.rollout_ray, args.torch_threads)
-    elif args.rollout_workers > 1:
+    elif args.rollout_workers > 1 or args.async_rollouts:
         rollouts = RolloutWorkers(policy, args.num_envs, args.rollout_workers, args.torch_threads)
     else:
         rollouts = InProcessRollouts(sample_gen, device)
@@ -458,7 +465,14 @@ def train(args: Args, resume: bool = False) -> Path:
             if args.anneal_lr:
                 optimizer.param_groups[0]["lr"] = args.learning_rate * (1.0 - (iteration - 1) / args.num_iterations)
 
-            rollout = rollouts.collect(policy, rng)
+            if args.async_rollouts:
+                if not rollouts.pending:
+                    rollouts.start_collect(policy, rng)
+                rollout = rollouts.finish_collect()
+                if iteration < args.num_iterations and args.stage(iteration + 1)[0] == stage_index:
+                    rollouts.start_collect(policy, rng)  # the next rollout, stepped while this one updates
+            else:
+                rollout = rollouts.collect(policy, rng)
             state["global_step"] += args.batch_size
             advantages, returns = generalised_advantages(rollout.rewards, rollout.values, rollout.next_value,
                                                          rollout.dones, args.discount, args.gae_lambda)

@@ -9,6 +9,10 @@ repeats exactly for a given ``rollout_workers``, and resumes as the one-process 
 environments are re-seeded after an interruption, the interrupted iteration is lost). A different
 worker count gives different episodes: the environments' seeds depend on it.
 
+With ``Args.async_rollouts`` the learner starts the next rollout (:meth:`_Shards.start_collect`, the
+weights copied then) before it updates on the one it has just received (:meth:`_Shards.finish_collect`), so the
+workers step while the learner updates: each rollout comes from the weights one update old.
+
 Messages are pickled to bytes (tensors by value): torch's shared-memory reductions would open one file
 descriptor per tensor of every stored state batch.
 
@@ -108,20 +112,44 @@ class _Shards:
     """What both kinds of workers share: a new stage's environments, a rollout, closing as a context."""
 
     sizes: list[int]
+    #: Whether a rollout started by :meth:`start_collect` is still to be received.
+    pending: bool = False
+
+    def _send(self, messages: list) -> None:
+        raise NotImplementedError
+
+    def _receive(self) -> list:
+        raise NotImplementedError
 
     def _ask(self, messages: list) -> list:
-        raise NotImplementedError
+        self._send(messages)
+        return self._receive()
 
     def reset(self, args, rng: np.random.Generator) -> None:
         """New environments for ``args``'s distribution (a new stage), one seed per shard from ``rng``."""
+        if self.pending:  # a rollout of the old stage's environments: not wanted any more
+            self.finish_collect()
         self._ask([("env", (dataclasses.replace(args, num_envs=size), int(rng.integers(2**31))))
                    for size in self.sizes])
 
+    def start_collect(self, policy: GNNPolicy, rng: np.random.Generator) -> None:
+        """Start one rollout of every shard with ``policy``'s current weights (copied now): the learner may
+        update the policy while the workers step (:meth:`finish_collect` returns the rollout)."""
+        assert not self.pending, "finish the pending rollout first"
+        weights = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
+        self._send([("collect", (weights, int(rng.integers(2**63)))) for _ in self.sizes])
+        self.pending = True
+
+    def finish_collect(self):
+        """The rollout :meth:`start_collect` started, merged in worker order (waits for every shard)."""
+        assert self.pending, "no rollout was started"
+        self.pending = False
+        return merge_rollouts(self._receive())
+
     def collect(self, policy: GNNPolicy, rng: np.random.Generator):
         """One rollout of every shard with ``policy``'s current weights, merged in worker order."""
-        weights = {k: v.detach().cpu() for k, v in policy.state_dict().items()}
-        parts = self._ask([("collect", (weights, int(rng.integers(2**63)))) for _ in self.sizes])
-        return merge_rollouts(parts)
+        self.start_collect(policy, rng)
+        return self.finish_collect()
 
     def close(self) -> None:
         raise NotImplementedError
@@ -148,12 +176,14 @@ class RolloutWorkers(_Shards):
             self.conns.append(here)
             self.processes.append(process)
 
-    def _ask(self, messages: list) -> list:
+    def _send(self, messages: list) -> None:
         for w, (conn, message) in enumerate(zip(self.conns, messages)):
             try:
                 conn.send_bytes(pickle.dumps(message))
             except (BrokenPipeError, ConnectionError, OSError):
                 raise self._lost(w) from None
+
+    def _receive(self) -> list:
         raw = []
         for w, conn in enumerate(self.conns):
             try:
@@ -197,8 +227,11 @@ class RayRolloutWorkers(_Shards):
             self.cluster.close()
             raise
 
-    def _ask(self, messages: list) -> list:
-        futures = [a.handle_bytes.remote(pickle.dumps(m)) for a, m in zip(self.actors, messages)]
+    def _send(self, messages: list) -> None:
+        self._futures = [a.handle_bytes.remote(pickle.dumps(m)) for a, m in zip(self.actors, messages)]
+
+    def _receive(self) -> list:
+        futures, self._futures = self._futures, []
         raw = []
         for w, future in enumerate(futures):
             try:
