@@ -352,3 +352,41 @@ def test_edge_rows_with_one_embedding_have_equal_attributes_and_its_gradient():
         grads.append((out.detach(), policy.edge_in[0].weight.grad.clone()))
     assert torch.allclose(grads[0][0], grads[1][0], atol=1e-6)
     assert torch.allclose(grads[0][1], grads[1][1], atol=1e-4)
+
+
+def test_support_demand_marks_the_support_nodes_of_risky_edges_on_the_teams_reduced_routes():
+    """Two routes 0 -> 5: via the risky {1, 2} (cheap when supported from 6) or via the plain 3 - 4. The reduced-cost
+    route takes {1, 2}, so node 6 is in demand (once per unfinished agent) and the field counts hops to it; an
+    arrived agent asks for nothing, and a policy reading 10 columns never gets the trace."""
+    from conftest import make
+
+    from gnncoord.policy.features import DEMAND_REACH, NODE_DIM_BASE
+
+    inst = make(8, [(0, 1, 1.0), (1, 2, 3.0), (2, 5, 1.0), (0, 3, 2.0), (3, 4, 1.0), (4, 5, 2.0), (6, 7, 1.0),
+                    (7, 0, 1.0)], [(1, 2, 0.5, (6,))], starts=(0, 0), goals=(5, 5))
+    x = build_batch([inst], [np.array([0, 0])]).x.numpy()
+    demand, to_demand = np.expm1(x[:, NODE_DIM_BASE]), np.expm1(x[:, NODE_DIM_BASE + 1])
+    assert np.allclose(demand, [0, 0, 0, 0, 0, 0, 2, 0])
+    scale = float(inst.edge_cost.mean())
+    assert np.isclose(to_demand[6], 0) and np.isclose(to_demand[7], 1 / scale) and np.isclose(to_demand[0], 2 / scale)
+    x = build_batch([inst], [np.array([5, 0])]).x.numpy()  # one agent arrived
+    assert np.isclose(np.expm1(x[6, NODE_DIM_BASE]), 1)
+    x = build_batch([inst], [np.array([5, 5])]).x.numpy()  # everybody home: no demand, the field reads "none"
+    assert np.allclose(x[:, NODE_DIM_BASE], 0) and np.allclose(np.expm1(x[:, NODE_DIM_BASE + 1]), DEMAND_REACH)
+    assert build_batch([inst], [np.array([0, 0])], node_features=NODE_DIM_BASE).x.shape[1] == NODE_DIM_BASE
+
+
+def test_a_policy_reads_the_node_columns_it_was_built_for():
+    from gnncoord.policy.features import NODE_DIM, NODE_DIM_BASE
+
+    instances, positions = random_team_states(5, 4, (6, 12), "moderate")
+    batch = build_batch(instances, positions)
+    assert batch.x.shape[1] == NODE_DIM
+    for columns in (NODE_DIM_BASE, NODE_DIM):
+        policy = GNNPolicy(PolicyConfig(hidden=16, layers=2, node_features=columns)).eval()
+        assert policy.node_in[0].in_features == columns
+        with torch.no_grad():
+            short = build_batch(instances, positions, node_features=columns)
+            assert torch.allclose(policy(batch), policy(short), atol=1e-6)
+    with pytest.raises(ValueError, match="node_features"):
+        PolicyConfig(node_features=11)

@@ -11,7 +11,9 @@ Nodes (``NODE_DIM``): any agent here / log(1 + agents here) / log(1 + unfinished
 log(1 + unfinished agents whose goal is here) / supports some risky edge / distance of the nearest
 unfinished agent (clipped) / team of more than one / ``c'`` / log(1 + distance to the nearest goal
 of an unfinished agent), nominal and reduced (a team with one goal sees its whole route; with
-several goals, the field towards the nearest).
+several goals, the field towards the nearest); then (columns 11-12, read by policies with
+``node_features`` 12) log(1 + the crossings of risky edges on unfinished agents' reduced-cost routes
+that this node supports) and log(1 + distance to the nearest such node, up to ``DEMAND_REACH``).
 
 Edges (``EDGE_DIM``): both directions of every EG edge (row ``e`` is ``u -> v``, row ``e + m`` is
 ``v -> u``), then *support edges* between every support node ``z`` of a risky edge ``{u, v}`` and
@@ -53,7 +55,12 @@ from ..solvers.tables import cost_graph, nominal_shortest_paths
 if TYPE_CHECKING:  # annotations only: featurising needs no torch
     import torch
 
-NODE_DIM = 10
+#: Node columns: the first NODE_DIM_BASE, then the two support-demand fields (:func:`_support_demand`); a policy
+#: reads the first ``PolicyConfig.node_features`` of them (those trained before the fields existed read 10).
+NODE_DIM = 12
+NODE_DIM_BASE = 10
+#: Mean edges beyond which the distance to the nearest demanded support node reads as "far or none".
+DEMAND_REACH = 30.0
 EDGE_DIM = 5
 AGENT_DIM = 8
 CAND_DIM = 12
@@ -96,6 +103,8 @@ class StaticGraph:
     graph: csr_matrix  # nominal costs / scale, for the nearest-agent distances
     support_cost: float  # c' / scale
     message_twin: np.ndarray  # (2m + 4S,) per edge row, the row whose message it always equals (itself for most)
+    reduced_next_hop: np.ndarray  # (G, n) next node of a reduced-cost shortest path from v to the goal (< 0 at it)
+    reduced_next_edge: np.ndarray  # (G, n) the edge of that step (-1 at the goal)
     attr_twin: np.ndarray  # (2m + 4S,) per edge row, the row whose attributes it always equals (itself for most)
     serial: int = field(default_factory=lambda: next(_SERIALS))  # unique in this process: a cache key
 
@@ -128,7 +137,7 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
     clock = Deadline(None, "policy features", end=deadline)
     # undirected: v's predecessor in the goal's shortest-path tree is v's next step towards the goal
     dn, next_hop = nominal_shortest_paths(inst, sources=distinct.tolist(), deadline=clock)
-    dr, _ = nominal_shortest_paths(inst, inst.edge_reduced_cost, sources=distinct.tolist(), deadline=clock)
+    dr, reduced_next = nominal_shortest_paths(inst, inst.edge_reduced_cost, sources=distinct.tolist(), deadline=clock)
     indptr, nbr, nbr_edge = inst.csr
     graph = cost_graph(inst, inst.edge_cost / scale)
     # support rows z -> u and z -> v of one (edge, z) pair share source, attributes and support column
@@ -147,6 +156,7 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
         is_support_node=inst.is_support_node.astype(np.float32), goals=goals, goal_row=goal_row.astype(np.int64),
         dist_nominal=dn / scale, dist_reduced=dr / scale, next_hop=next_hop, graph=graph,
         support_cost=inst.support_cost / scale, message_twin=message_twin,
+        reduced_next_hop=reduced_next.astype(np.int64), reduced_next_edge=_step_edges(inst, reduced_next),
         attr_twin=attr_twin)
     if len(_CACHE) > 20_000:
         _CACHE.clear()
@@ -274,9 +284,62 @@ def _layout(instances: list[Instance], positions: list, deadline: float | None) 
                    table_off, flat_nom, flat_red, goal_row, base, flat_nom[base + pos], flat_red[base + pos])
 
 
-def _node_features(lay: _Layout) -> np.ndarray:
+def _step_edges(inst: Instance, next_hop: np.ndarray) -> np.ndarray:
+    """The edge of every step ``v -> next_hop[g, v]`` (-1 where there is no step)."""
+    n = inst.num_nodes
+    keys = np.concatenate([inst.edge_u * n + inst.edge_v, inst.edge_v * n + inst.edge_u]).astype(np.int64)
+    order = np.argsort(keys, kind="stable")
+    edges = np.concatenate([np.arange(inst.num_edges)] * 2)[order]
+    out = np.full(next_hop.shape, -1, dtype=np.int64)
+    g, v = np.nonzero(next_hop >= 0)
+    if len(keys):
+        out[g, v] = edges[np.searchsorted(keys[order], v * n + next_hop[g, v])]
+    return out
+
+
+def _support_demand(lay: _Layout, graph: csr_matrix | None) -> tuple[np.ndarray, np.ndarray]:
+    """Per node: how many (unfinished agent, risky edge) pairs on the agents' reduced-cost shortest routes to their
+    goals it supports (the crossings a helper there would make cheap), and the distance to the nearest such node
+    (``DEMAND_REACH`` when it is farther or there is none): a field a helper can follow however far the crossing is."""
+    sgs, P = lay.sgs, lay.P
+    demand = np.zeros(P)
+    agents = np.flatnonzero(lay.unfinished)
+    if len(agents):
+        edge_off = _offsets([sg.m for sg in sgs])
+        hop = _cat([sg.reduced_next_hop.ravel() if o == 0 else np.where(sg.reduced_next_hop >= 0,
+                                                                         sg.reduced_next_hop + o, -1).ravel()
+                    for sg, o in zip(sgs, lay.node_off)])
+        step_edge = _cat([sg.reduced_next_edge.ravel() if o == 0 else np.where(sg.reduced_next_edge >= 0,
+                                                                                sg.reduced_next_edge + o, -1).ravel()
+                          for sg, o in zip(sgs, edge_off)])
+        risky = _cat([sg.base_attr[: sg.m, 2] > 0.5 for sg in sgs])
+        sup_ptr = _joined_csr([sg.sup_ptr for sg in sgs], _offsets([len(sg.sup_node) for sg in sgs]),
+                              int(sum(len(sg.sup_node) for sg in sgs)))
+        sup_node = _cat([sg.sup_node + o for sg, o in zip(sgs, lay.node_off)])
+        base, here = lay.base[agents], lay.pos[agents]
+        crossed = []
+        for _ in range(int(lay.n_b.max())):  # a shortest route has fewer steps than its graph has nodes
+            edge = step_edge[base + here]
+            on = edge >= 0
+            if not on.any():
+                break
+            base, here, edge = base[on], here[on], edge[on]
+            crossed.append(edge[risky[edge]])
+            here = hop[base + here]
+        crossed = np.concatenate(crossed) if crossed else np.zeros(0, dtype=np.int64)
+        count = sup_ptr[crossed + 1] - sup_ptr[crossed]
+        demand = np.bincount(sup_node[ragged_range(sup_ptr[crossed], count)], minlength=P).astype(float)
+    near = np.full(P, DEMAND_REACH)
+    if graph is not None and demand.any():
+        near = np.minimum(dijkstra(graph, directed=True, indices=np.flatnonzero(demand), min_only=True,
+                                   limit=DEMAND_REACH * 1.000001), DEMAND_REACH)
+    return demand, near
+
+
+def _node_features(lay: _Layout, columns: int = NODE_DIM) -> np.ndarray:
     """``x``: occupancy, unfinished agents and goals, support nodes, distance to the nearest unfinished
-    agent, team and support cost, distance to the nearest unfinished goal (nominal and reduced)."""
+    agent, team and support cost, distance to the nearest unfinished goal (nominal and reduced), then the
+    support demand (:func:`_support_demand`), computed only when ``columns`` asks for it."""
     sgs, P, pos, unfinished = lay.sgs, lay.P, lay.pos, lay.unfinished
     here_unfinished = np.bincount(pos[unfinished], minlength=P)
     goal_unfinished = np.bincount(lay.goals[unfinished], minlength=P)
@@ -288,13 +351,17 @@ def _node_features(lay: _Layout) -> np.ndarray:
         nearest = dijkstra(graph, directed=True, indices=np.unique(pos[unfinished]), min_only=True, limit=CLIP * 1.000001)
         nearest = np.minimum(nearest, CLIP)
     else:
-        nearest = np.full(P, CLIP)
+        graph, nearest = None, np.full(P, CLIP)
     to_goal_nom, to_goal_red = _goal_fields(unfinished, lay.graph_of_agent, lay.goal_row, lay.n_b, lay.node_off,
                                             lay.table_off, lay.flat_nom, lay.flat_red, P)
     g = lay.graph_of_node
-    return np.stack([lay.here > 0, _log1p(lay.here), _log1p(here_unfinished), _log1p(goal_unfinished),
-                     _cat([sg.is_support_node for sg in sgs]), nearest, (lay.N_b > 1)[g],
-                     lay.support_cost[g], _log1p(to_goal_nom), _log1p(to_goal_red)], axis=1).astype(np.float32)
+    base = [lay.here > 0, _log1p(lay.here), _log1p(here_unfinished), _log1p(goal_unfinished),
+            _cat([sg.is_support_node for sg in sgs]), nearest, (lay.N_b > 1)[g],
+            lay.support_cost[g], _log1p(to_goal_nom), _log1p(to_goal_red)]
+    if columns > NODE_DIM_BASE:
+        demand, to_demand = _support_demand(lay, graph)
+        base += [_log1p(demand), _log1p(to_demand)]
+    return np.stack(base, axis=1).astype(np.float32)
 
 
 def _edge_rows(lay: _Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -406,23 +473,26 @@ def _options(lay: _Layout, moves: _Moves) -> dict[str, np.ndarray]:
             "cand_x": cand_x, "cand_action": cand_action, "slots": slots, "pair_cand": move_slot[moves.pair_move]}
 
 
-def build_batch(instances: list[Instance], positions: list, deadline: float | None = None) -> StateBatch:
+def build_batch(instances: list[Instance], positions: list, deadline: float | None = None,
+                node_features: int = NODE_DIM) -> StateBatch:
     """:func:`build_state_arrays` as torch tensors (sharing their memory)."""
     import torch  # imported on use: the numpy engine featurises without it
-    arrays = build_state_arrays(instances, positions, deadline)
+    arrays = build_state_arrays(instances, positions, deadline, node_features)
     return StateBatch(**{k: (torch.from_numpy(v) if isinstance(v, np.ndarray) else v) for k, v in vars(arrays).items()})
 
 
-def build_state_arrays(instances: list[Instance], positions: list, deadline: float | None = None) -> StateBatch:
+def build_state_arrays(instances: list[Instance], positions: list, deadline: float | None = None,
+                       node_features: int = NODE_DIM) -> StateBatch:
     """Featurise the team of ``instances[b]`` at ``positions[b]`` for every ``b``, vectorised over the batch.
 
     Graphs are laid out one after another (node, edge-row, agent and option indices are batch-global),
     so every feature is a handful of array operations over the whole batch. Once ``deadline`` (a
     ``time.perf_counter()`` value) has passed, :class:`~gnncoord.solvers.clock.BudgetExceeded` between
-    the passes of :func:`_layers` (hundreds on a team of thousands).
+    the passes of :func:`_layers` (hundreds on a team of thousands). ``x`` has the first ``node_features``
+    node columns (a policy's ``PolicyConfig.node_features``: the support demand costs a route trace per agent).
     """
     lay = _layout(instances, positions, deadline)
-    x = _node_features(lay)
+    x = _node_features(lay, node_features)
     src, dst, edge_attr, base_attr = _edge_rows(lay)
     agent_x, rank = _agent_features(lay)
     moves = _moves(lay, base_attr)

@@ -37,6 +37,7 @@ from .features import (
     MOVE,
     NO_RANK,
     NODE_DIM,
+    NODE_DIM_BASE,
     SUPPORT,
     StateBatch,
 )
@@ -58,6 +59,9 @@ class PolicyConfig:
     """Layer type, all taking ``edge_dim``: gine | gatv2 | transformer."""
     heads: int = 4
     """Attention heads for gatv2 / transformer."""
+    node_features: int = NODE_DIM_BASE
+    """Node feature columns read: 10 (the base ones; every policy trained before the support-demand fields)
+    or 12 (with them)."""
 
     def __post_init__(self):
         for name in ("hidden", "layers", "heads"):
@@ -66,6 +70,8 @@ class PolicyConfig:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         if self.conv not in CONV_LAYERS:
             raise ValueError(f"conv must be one of {', '.join(CONV_LAYERS)}, got {self.conv!r}")
+        if self.node_features not in (NODE_DIM_BASE, NODE_DIM):
+            raise ValueError(f"node_features must be {NODE_DIM_BASE} or {NODE_DIM}, got {self.node_features!r}")
 
 
 def scatter(src: torch.Tensor, index: torch.Tensor, dim: int = 0, dim_size: int | None = None,
@@ -135,7 +141,7 @@ class GNNPolicy(nn.Module):
         #: Checkpoints set it on loading; a fresh policy takes SPEC's reward.
         self.objective = "spec"
         h = config.hidden
-        self.node_in = mlp(NODE_DIM, h, h)
+        self.node_in = mlp(config.node_features, h, h)
         self.edge_in = mlp(EDGE_DIM, h, h)
         self.convs = nn.ModuleList()
         self.norms = nn.ModuleList()
@@ -164,7 +170,7 @@ class GNNPolicy(nn.Module):
         self._edge_cache: dict = {}
 
     def encode(self, batch: StateBatch) -> Encoded:
-        h = self.node_in(batch.x)
+        h = self.node_in(batch.x[:, : self.config.node_features])
         e = self.edge_embedding(batch)
         for conv, norm in zip(self.convs, self.norms):
             h = norm(h + conv(h, batch.edge_index, e))

@@ -75,6 +75,8 @@ class NumpyPolicy:
         self._edge_cache: dict = {}
         self._buffers: dict[tuple, np.ndarray] = {}
         self.node_in, self.edge_in = _MLP(state, "node_in."), _MLP(state, "edge_in.")
+        #: Node feature columns the weights read (:attr:`.network.PolicyConfig.node_features`).
+        self.node_features = self.node_in.layers[0][0].shape[0]
         self.convs = []
         for layer in range(int(config.get("layers", 0))):
             self.convs.append((_MLP(state, f"convs.{layer}.nn."), float(state[f"convs.{layer}.eps"].reshape(-1)[0]),
@@ -106,7 +108,7 @@ class NumpyPolicy:
 
     def encode(self, b: StateBatch) -> np.ndarray:
         """``(C, h)``: the option scorer's first layer without its dynamic term (:meth:`.network.GNNPolicy.encode`)."""
-        h = self.node_in(b.x)
+        h = self.node_in(b.x[:, : self.node_features])
         rows = self.edge_rows(b)
         e = rows.embedding
         # one message buffer per size, refilled in place: a fresh array of every edge row's message per layer
@@ -245,14 +247,14 @@ class NumpyDecider:
         """:meth:`.torch_decider.TorchDecider.decide`, greedy only."""
         if not greedy:
             raise ValueError("the numpy policy decodes greedily only")
-        b = build_state_arrays(instances, positions, deadline)
+        b = build_state_arrays(instances, positions, deadline, self.policy.node_features)
         fixed = None if deciding is None else np.where(deciding, -1, option_rows(b, defaults))
         return b.cand_action[self.policy.decide_options(b, fixed, deadline)[0]]
 
     def escapes(self, instances: list[Instance], positions: list, visited: list[set],
                 deadline: float | None) -> dict[int, np.ndarray]:
         """:meth:`.torch_decider.TorchDecider.escapes`: one encoding, :data:`~.escapes.ESCAPE_SAMPLES` copies."""
-        b = build_state_arrays(instances, positions, deadline)
+        b = build_state_arrays(instances, positions, deadline, self.policy.node_features)
         pre = np.tile(self.policy.encode(b), (ESCAPE_SAMPLES, 1))
         copies = concat_batches([b] * ESCAPE_SAMPLES)
         chosen, agent_logp = self.policy.decide_options(copies, deadline=deadline, rng=self.escape_generator, pre=pre)

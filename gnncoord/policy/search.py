@@ -120,7 +120,8 @@ def _beam_round(policy, inst, best, tables, width, children, generator, score_by
         best.spend(P * children)
         levels += 1
         try:  # a level of a team of thousands takes seconds: the clock may stop it (the level is dropped)
-            batch = build_batch([inst] * P, [pos[i] for i in frontier], best.deadline).to(device)
+            batch = build_batch([inst] * P, [pos[i] for i in frontier], best.deadline,
+                                policy.config.node_features).to(device)
             encoded = policy.encode(batch)
             acts = [evaluate_actions(policy, batch, greedy=True, encoded=encoded, deadline=best.deadline)[0]]
             if children > 1:
@@ -174,7 +175,8 @@ def _beam_round(policy, inst, best, tables, width, children, generator, score_by
                 score = so_far + tables.lower_bound(np.stack(states))
             if score_by == "critic":
                 try:
-                    value = policy(build_batch([inst] * len(live), states, best.deadline).to(device)).cpu().numpy()
+                    value = policy(build_batch([inst] * len(live), states, best.deadline,
+                                               policy.config.node_features).to(device)).cpu().numpy()
                 except BudgetExceeded:
                     break
                 score = score - tables.scale * value

@@ -36,7 +36,7 @@ class TorchDecider:
     def decide(self, instances: list[Instance], positions: list, *, greedy: bool, deadline: float | None,
                defaults: np.ndarray | None = None, deciding: np.ndarray | None = None) -> np.ndarray:
         """Every agent's SPEC action, teams one after another; with ``deciding``, the others take ``defaults``."""
-        batch = build_batch(instances, positions, deadline)
+        batch = build_batch(instances, positions, deadline, self.policy.config.node_features)
         fixed = None
         if deciding is not None:
             fixed = torch.where(torch.from_numpy(deciding), -1, option_rows(batch, torch.from_numpy(defaults)))
@@ -50,7 +50,7 @@ class TorchDecider:
         state is not in ``visited[i]`` (none where every sample revisits)."""
         policy = self.policy
         # one featurisation and one encoding of the looping states, repeated for the samples
-        batch = build_batch(instances, positions, deadline).to(policy.device)
+        batch = build_batch(instances, positions, deadline, policy.config.node_features).to(policy.device)
         encoded = repeat_encoding(policy.encode(batch), ESCAPE_SAMPLES)
         actions, logprob, _, _ = evaluate_actions(policy, concat_batches([batch] * ESCAPE_SAMPLES), greedy=False,
                                                   generator=self.escape_generator, encoded=encoded, deadline=deadline)

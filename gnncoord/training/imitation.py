@@ -175,7 +175,8 @@ def dagger_samples(policy: GNNPolicy, instances: list[Instance], reward: Signal,
     for _ in range(max_steps_per_node * max(i.num_nodes for i in instances)):
         if not active:
             break
-        batch = build_batch([instances[i] for i in active], [positions[i] for i in active])
+        batch = build_batch([instances[i] for i in active], [positions[i] for i in active],
+                            node_features=policy.config.node_features)
         actions, _, _, _ = evaluate_actions(policy, batch.to(policy.device), generator=generator)
         per_team = team_actions(actions.cpu().numpy(), instances, active)
         still = []
@@ -200,7 +201,8 @@ def fit(policy: GNNPolicy, optimizer, samples: list[Sample], steps: int, batch_s
     for step in range(steps):
         pick = rng.choice(len(samples), size=min(batch_size, len(samples)), replace=False)
         chosen = [samples[i] for i in pick]
-        batch = build_batch([s.instance for s in chosen], [s.positions for s in chosen]).to(device)
+        batch = build_batch([s.instance for s in chosen], [s.positions for s in chosen],
+                            node_features=policy.config.node_features).to(device)
         target = torch.from_numpy(np.concatenate([s.action for s in chosen])).to(device)
         # teacher forcing: each agent sees the expert's earlier choices
         _, logprob, _, value = evaluate_actions(policy, batch, actions=target)

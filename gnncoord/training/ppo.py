@@ -131,6 +131,8 @@ class Args(PPOHyperparameters):
     """Message-passing layers."""
     conv: str = "gine"
     """gine | gatv2 | transformer."""
+    node_features: int = 10
+    """Node feature columns the network reads: 10, or 12 with the support-demand fields (gnncoord.policy.features)."""
     imitation_steps: int = 0
     """Gradient steps of behaviour cloning on the teacher's plans before PPO, and per DAgger round (0: PPO only)."""
     imitation_instances: int = 1000
@@ -191,7 +193,7 @@ class Args(PPOHyperparameters):
         return index, dataclasses.replace(self, **overrides)
 
     def policy_config(self) -> PolicyConfig:
-        return PolicyConfig(hidden=self.hidden, layers=self.layers, conv=self.conv)
+        return PolicyConfig(hidden=self.hidden, layers=self.layers, conv=self.conv, node_features=self.node_features)
 
     @property
     def discount(self) -> float:
@@ -228,6 +230,8 @@ class Args(PPOHyperparameters):
                 check_address(self.rollout_ray)
             except ExecutorError as exc:
                 raise ValueError(str(exc).replace("--ray", "--rollout-ray", 1)) from None
+        if self.node_features not in (10, 12):
+            raise ValueError(f"--node-features: must be 10 or 12, got {self.node_features!r}")
         if self.teacher not in TEACHERS:
             raise ValueError(f"teacher must be one of {', '.join(TEACHERS)}, got {self.teacher!r}")
         allowed = set(CURRICULUM_KEYS) | {"timesteps"}
@@ -365,6 +369,7 @@ def start_policy(args: Args, resume: bool, run_dir: Path, device, rng: np.random
     if args.init_from and not resume:
         policy, _ = load_checkpoint(args.init_from, str(device))
         args.hidden, args.layers, args.conv = policy.config.hidden, policy.config.layers, policy.config.conv
+        args.node_features = policy.config.node_features
     optimizer = torch.optim.Adam(policy.parameters(), lr=args.learning_rate, eps=1e-5)
     state = {"iteration": 0, "global_step": 0, "best_optimality": -1.0, "best_step": -1, "imitation_done": False,
              "train_seconds": 0.0}

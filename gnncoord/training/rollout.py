@@ -52,7 +52,8 @@ def final_values(policy: GNNPolicy, instances: list, final_positions: np.ndarray
     """The critic's value of each truncated slot's last state (0 elsewhere): the bootstrap at a time limit."""
     rows = np.flatnonzero(truncated)
     batch = build_batch([instances[b] for b in rows],
-                        [final_positions[b, : instances[b].num_agents] for b in rows])
+                        [final_positions[b, : instances[b].num_agents] for b in rows],
+                        node_features=policy.config.node_features)
     out = np.zeros(len(instances))
     out[rows] = policy(batch.to(device)).cpu().numpy()
     return out
@@ -85,7 +86,7 @@ def collect_rollout(policy: GNNPolicy, env: BatchedTeamCoordEnv, args, signal: C
                   torch.zeros(args.num_envs))
     policy.eval()
     for t in range(args.num_steps):
-        batch = build_batch(env.instances, team_positions(env))
+        batch = build_batch(env.instances, team_positions(env), node_features=policy.config.node_features)
         with torch.no_grad():
             action, logprob, _, value = evaluate_actions(policy, batch.to(device), generator=generator)
         out.batches.append(batch)
@@ -109,7 +110,8 @@ def collect_rollout(policy: GNNPolicy, env: BatchedTeamCoordEnv, args, signal: C
             out.episode_success.append(bool(terminated[b]))
             episode_return[b] = 0.0
     with torch.no_grad():
-        out.next_value = policy(build_batch(env.instances, team_positions(env)).to(device)).cpu()
+        out.next_value = policy(build_batch(env.instances, team_positions(env),
+                                            node_features=policy.config.node_features).to(device)).cpu()
     return out
 
 
