@@ -209,3 +209,18 @@ def test_the_inference_flag(tmp_path):
     wrong = cli("solve", str(path), "--method", "naive", "--inference", "numpy")
     assert wrong.returncode == 2 and "--inference" in wrong.stderr
 
+
+
+def test_a_policy_reading_the_support_demand_columns_runs_alike_in_both_engines(tmp_path):
+    torch.manual_seed(3)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2, node_features=12)).eval()
+    save_checkpoint(tmp_path / "best.pt", policy, None, {"objective": "cost"}, {})
+    engine = NumpyPolicy.from_checkpoint(tmp_path)
+    assert engine.node_features == 12
+    for inst, pos in states()[:4]:
+        tb, nb = build_batch([inst], [pos], node_features=12), build_state_arrays([inst], [pos], node_features=12)
+        with torch.no_grad():
+            assert np.allclose(engine.encode(nb), policy.encode(tb).pre.numpy(), atol=1e-4, rtol=1e-5)
+    insts = [generate_family("grid", 16, 3, seed=1), generate_family("roadmap", 40, 6, seed=2)]
+    theirs, ours = run_policy(policy, insts), run_policy(engine, insts)
+    assert [o.plan for o in ours] == [t.plan for t in theirs]
