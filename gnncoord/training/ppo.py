@@ -33,7 +33,7 @@ from ..instance import load_instances
 from ..policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ..policy.decoding import optimality, run_policy
 from ..policy.device import resolve_device
-from ..policy.features import concat_batches
+from ..policy.features import NODE_DIM, NODE_DIM_BASE, concat_batches
 from ..policy.network import GNNPolicy, PolicyConfig, evaluate_actions
 from ..reward import RewardConfig
 from . import imitation
@@ -131,7 +131,7 @@ class Args(PPOHyperparameters):
     """Message-passing layers."""
     conv: str = "gine"
     """gine | gatv2 | transformer."""
-    node_features: int = 10
+    node_features: int = NODE_DIM_BASE
     """Node feature columns the network reads: 10, or 12 with the support-demand fields (gnncoord.policy.features)."""
     imitation_steps: int = 0
     """Gradient steps of behaviour cloning on the teacher's plans before PPO, and per DAgger round (0: PPO only)."""
@@ -230,8 +230,8 @@ class Args(PPOHyperparameters):
                 check_address(self.rollout_ray)
             except ExecutorError as exc:
                 raise ValueError(str(exc).replace("--ray", "--rollout-ray", 1)) from None
-        if self.node_features not in (10, 12):
-            raise ValueError(f"--node-features: must be 10 or 12, got {self.node_features!r}")
+        if self.node_features not in (NODE_DIM_BASE, NODE_DIM):
+            raise ValueError(f"--node-features: must be {NODE_DIM_BASE} or {NODE_DIM}, got {self.node_features!r}")
         if self.teacher not in TEACHERS:
             raise ValueError(f"teacher must be one of {', '.join(TEACHERS)}, got {self.teacher!r}")
         allowed = set(CURRICULUM_KEYS) | {"timesteps"}
