@@ -9,6 +9,8 @@ recipes can be read against the spread of one recipe.
 
     python experiments/training_seeds.py --presets default ppo_only --seeds 1 2 3 \\
         --out docs/results/training_seeds.md
+
+``--compare A B`` adds recipe A's optimality minus recipe B's, paired by instance.
 """
 
 from __future__ import annotations
@@ -112,10 +114,37 @@ def score(checkpoint: Path) -> dict:
     out = {"train_seconds": data.get("train_seconds"), "best_step": data.get("best_step")}
     for group, pattern in EVAL_GROUPS.items():
         instances = [inst for path in sorted(glob.glob(str(ROOT / pattern))) for inst in load_instances(path)]
-        summary, _ = evaluate_policy(policy, instances)
+        summary, rows = evaluate_policy(policy, instances)
         out[group] = {"instances": summary["n_instances"], "optimality": summary["mean_optimality"],
-                      "success": summary["success_rate"], "worse_than_naive": summary["worse_than_naive_rate"]}
+                      "success": summary["success_rate"], "worse_than_naive": summary["worse_than_naive_rate"],
+                      "per_instance": [row["optimality"] for row in rows]}
     return out
+
+
+def compare(scored: dict, first: str, second: str) -> list[str]:
+    """Markdown lines: per group, ``first``'s mean optimality minus ``second``'s, paired by instance (each
+    instance's optimality averaged over a recipe's seeds) with its bootstrap 95% interval, and the range of the
+    seed-by-seed differences of the means (which says whether the seeds, not only the instances, agree)."""
+    from gnncoord.stats import bootstrap_mean
+
+    lines = [f"{first} minus {second}, paired by instance (each recipe's seeds averaged per instance); "
+             "95% bootstrap interval over instances; then the difference of every seed of one recipe against "
+             "every seed of the other.", "", "| group | instances | difference | 95% interval | "
+             f"instances {first} better / worse | seed-pair differences |", "|---|---|---|---|---|---|"]
+    for group in EVAL_GROUPS:
+        runs_a = [r[group] for r in scored[first].values() if "per_instance" in r.get(group, {})]
+        runs_b = [r[group] for r in scored[second].values() if "per_instance" in r.get(group, {})]
+        if not runs_a or not runs_b:
+            lines.append(f"| {group} | - | no per-instance scores (score the runs again) | | | |")
+            continue
+        a = np.mean([r["per_instance"] for r in runs_a], axis=0)
+        b = np.mean([r["per_instance"] for r in runs_b], axis=0)
+        diff = bootstrap_mean(a - b)
+        pairs = [ra["optimality"] - rb["optimality"] for ra in runs_a for rb in runs_b]
+        lines.append(f"| {group} | {len(a)} | {diff.estimate:+.4f} | [{diff.low:+.4f}, {diff.high:+.4f}] | "
+                     f"{int((a > b + 1e-9).sum())} / {int((a < b - 1e-9).sum())} | "
+                     f"[{min(pairs):+.4f}, {max(pairs):+.4f}] |")
+    return lines
 
 
 def spread(values: list[float]) -> str:
@@ -134,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="RECIPE:SEED=CHECKPOINT: a checkpoint trained elsewhere that counts as that recipe's seed "
                              "(e.g. default:1=models/default/best.pt, the shipped model)")
     parser.add_argument("--score-run", default="", help=argparse.SUPPRESS)  # one run's best.pt -> its score.json
+    parser.add_argument("--compare", nargs=2, default=None, metavar=("A", "B"),
+                        help="also give recipe A's optimality minus recipe B's, paired by instance")
     parser.add_argument("--out", default="")
     args = parser.parse_args(argv)
     if args.score_run:
@@ -193,6 +224,12 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"| {preset} | {len(rs)} | " + " | ".join(
             f"{spread([r[g]['optimality'] for r in rs])} | {spread([r[g]['worse_than_naive'] for r in rs])}"
             for g in groups) + " |")
+    if args.compare:
+        missing = [r for r in args.compare if r not in scored]
+        if missing:
+            print(f"error: --compare: no scored runs of {', '.join(missing)}", file=sys.stderr)
+            return 2
+        lines += [""] + compare(scored, *args.compare)
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:

@@ -4,6 +4,7 @@ import csv
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gnncoord import load_instances
@@ -151,3 +152,23 @@ def test_stopping_the_seed_runner_hands_every_run_ctrl_c_first(tmp_path):
     training_seeds.stop_runs([(polite, "a"), (stubborn, "b")], grace_s=2.0)
     assert polite.returncode == 130 and (tmp_path / "saved").exists()
     assert stubborn.returncode == -9
+
+
+def test_recipes_are_compared_instance_by_instance_with_seeds_averaged():
+    import training_seeds
+
+    def run(values):
+        return {group: {"optimality": float(np.mean(values)), "per_instance": list(values)}
+                for group in training_seeds.EVAL_GROUPS}
+
+    scored = {"new": {1: run([1.0, 0.9, 0.8, 1.0]), 2: run([1.0, 0.7, 0.8, 1.0])},
+              "old": {1: run([1.0, 0.8, 0.6, 1.0]), 2: run([0.9, 0.8, 0.6, 1.0])}}
+    lines = training_seeds.compare(scored, "new", "old")
+    row = next(line for line in lines if line.startswith("| data/ |"))
+    # seed-averaged per instance: new 1.0 0.8 0.8 1.0, old 0.95 0.8 0.6 1.0 -> differences 0.05 0 0.2 0
+    cells = [c.strip() for c in row.split("|")]
+    assert cells[2] == "4" and cells[3] == "+0.0625" and cells[5] == "2 / 0"
+    assert cells[6] == "[+0.0250, +0.1000]"  # seed pairs: 0.925-0.85, 0.925-0.825, 0.875-0.85, 0.875-0.825
+    scored["old"][1]["data/"].pop("per_instance")
+    scored["old"][2]["data/"].pop("per_instance")
+    assert "no per-instance scores" in " ".join(training_seeds.compare(scored, "new", "old"))
