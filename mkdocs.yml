@@ -130,6 +130,8 @@ nav:
           - Expert iteration: results/expert_iteration.md
           - Rollout workers: results/rollout_workers.md
           - "Rollout workers: Ray actors": results/rollout_workers_ray.md
+          - "Rollout workers: asynchronous": results/rollout_workers_async.md
+          - "Training seeds: support demand": results/training_seeds_demand.md
           - Decentralised execution: results/decentralised.md
           - "Policy speed": results/policy_speed.md
           - "Policy speed: default, after": results/policy_speed_default_plain.md
