@@ -104,9 +104,11 @@ class StaticGraph:
     support_cost: float  # c' / scale
     message_twin: np.ndarray  # (2m + 4S,) per edge row, the row whose message it always equals (itself for most)
     reduced_next_hop: np.ndarray  # (G, n) next node of a reduced-cost shortest path from v to the goal (< 0 at it)
-    reduced_next_edge: np.ndarray  # (G, n) the edge of that step (-1 at the goal)
     attr_twin: np.ndarray  # (2m + 4S,) per edge row, the row whose attributes it always equals (itself for most)
     serial: int = field(default_factory=lambda: next(_SERIALS))  # unique in this process: a cache key
+    #: (G, n) the edge of each reduced_next_hop step (-1 where there is none); built on first use
+    #: (:func:`_reduced_step_edges`), since only policies reading the support-demand columns need it.
+    reduced_next_edge: np.ndarray | None = None
 
 
 _CACHE: dict[int, tuple[Instance, StaticGraph]] = {}
@@ -156,8 +158,7 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
         is_support_node=inst.is_support_node.astype(np.float32), goals=goals, goal_row=goal_row.astype(np.int64),
         dist_nominal=dn / scale, dist_reduced=dr / scale, next_hop=next_hop, graph=graph,
         support_cost=inst.support_cost / scale, message_twin=message_twin,
-        reduced_next_hop=reduced_next.astype(np.int64), reduced_next_edge=_step_edges(inst, reduced_next),
-        attr_twin=attr_twin)
+        reduced_next_hop=reduced_next.astype(np.int64), attr_twin=attr_twin)
     if len(_CACHE) > 20_000:
         _CACHE.clear()
     _CACHE[id(inst)] = (inst, sg)
@@ -260,6 +261,7 @@ class _Layout:
     base: np.ndarray  # per agent: where its goal's row starts in the flat tables, less its node offset
     my_nom: np.ndarray  # per agent: nominal distance to its goal
     my_red: np.ndarray  # per agent: reduced-cost distance to its goal
+    instances: list  # the graphs' instances, in order
 
 
 def _layout(instances: list[Instance], positions: list, deadline: float | None) -> _Layout:
@@ -281,20 +283,31 @@ def _layout(instances: list[Instance], positions: list, deadline: float | None) 
     return _Layout(sgs, n_b, N_b, node_off, _offsets(N_b), _offsets(rows_b), P, int(N_b.sum()), int(rows_b.sum()),
                    graph_of_agent, np.repeat(np.arange(B), n_b), pos, goals,
                    np.array([sg.support_cost for sg in sgs]), pos != goals, np.bincount(pos, minlength=P),
-                   table_off, flat_nom, flat_red, goal_row, base, flat_nom[base + pos], flat_red[base + pos])
+                   table_off, flat_nom, flat_red, goal_row, base, flat_nom[base + pos], flat_red[base + pos],
+                   list(instances))
 
 
-def _step_edges(inst: Instance, next_hop: np.ndarray) -> np.ndarray:
-    """The edge of every step ``v -> next_hop[g, v]`` (-1 where there is no step)."""
-    n = inst.num_nodes
-    keys = np.concatenate([inst.edge_u * n + inst.edge_v, inst.edge_v * n + inst.edge_u]).astype(np.int64)
-    order = np.argsort(keys, kind="stable")
-    edges = np.concatenate([np.arange(inst.num_edges)] * 2)[order]
-    out = np.full(next_hop.shape, -1, dtype=np.int64)
-    g, v = np.nonzero(next_hop >= 0)
-    if len(keys):
-        out[g, v] = edges[np.searchsorted(keys[order], v * n + next_hop[g, v])]
-    return out
+def _reduced_step_edges(sg: StaticGraph, inst: Instance) -> np.ndarray:
+    """``sg.reduced_next_edge``, built (and kept) on first use."""
+    if sg.reduced_next_edge is None:
+        out = np.full(sg.reduced_next_hop.shape, -1, dtype=np.int64)
+        g, v = np.nonzero(sg.reduced_next_hop >= 0)
+        out[g, v] = inst.edge_between(v, sg.reduced_next_hop[g, v])
+        sg.reduced_next_edge = out
+    return sg.reduced_next_edge
+
+
+def _shifted(tables, offsets) -> np.ndarray:
+    """Index tables of consecutive graphs (< 0: none) flattened into one, each entry moved by its graph's offset."""
+    return _cat([t.ravel() if o == 0 else np.where(t >= 0, t + o, -1).ravel() for t, o in zip(tables, offsets)])
+
+
+def _joined_support(lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
+    """``(sup_ptr, sup_node)`` of the batch: edge ``e``'s support nodes are ``sup_node[sup_ptr[e]:sup_ptr[e + 1]]``."""
+    sgs = lay.sgs
+    sup_ptr = _joined_csr([sg.sup_ptr for sg in sgs], _offsets([len(sg.sup_node) for sg in sgs]),
+                          int(sum(len(sg.sup_node) for sg in sgs)))
+    return sup_ptr, _cat([sg.sup_node + o for sg, o in zip(sgs, lay.node_off)])
 
 
 def _support_demand(lay: _Layout, graph: csr_matrix | None) -> tuple[np.ndarray, np.ndarray]:
@@ -305,17 +318,11 @@ def _support_demand(lay: _Layout, graph: csr_matrix | None) -> tuple[np.ndarray,
     demand = np.zeros(P)
     agents = np.flatnonzero(lay.unfinished)
     if len(agents):
-        edge_off = _offsets([sg.m for sg in sgs])
-        hop = _cat([sg.reduced_next_hop.ravel() if o == 0 else np.where(sg.reduced_next_hop >= 0,
-                                                                         sg.reduced_next_hop + o, -1).ravel()
-                    for sg, o in zip(sgs, lay.node_off)])
-        step_edge = _cat([sg.reduced_next_edge.ravel() if o == 0 else np.where(sg.reduced_next_edge >= 0,
-                                                                                sg.reduced_next_edge + o, -1).ravel()
-                          for sg, o in zip(sgs, edge_off)])
+        hop = _shifted([sg.reduced_next_hop for sg in sgs], lay.node_off)
+        step_edge = _shifted([_reduced_step_edges(sg, inst) for sg, inst in zip(sgs, lay.instances)],
+                             _offsets([sg.m for sg in sgs]))
         risky = _cat([sg.base_attr[: sg.m, 2] > 0.5 for sg in sgs])
-        sup_ptr = _joined_csr([sg.sup_ptr for sg in sgs], _offsets([len(sg.sup_node) for sg in sgs]),
-                              int(sum(len(sg.sup_node) for sg in sgs)))
-        sup_node = _cat([sg.sup_node + o for sg, o in zip(sgs, lay.node_off)])
+        sup_ptr, sup_node = _joined_support(lay)
         base, here = lay.base[agents], lay.pos[agents]
         crossed = []
         for _ in range(int(lay.n_b.max())):  # a shortest route has fewer steps than its graph has nodes
@@ -408,14 +415,12 @@ class _Moves:
 def _moves(lay: _Layout, base_attr: np.ndarray) -> _Moves:
     sgs, K, P, pos = lay.sgs, lay.K, lay.P, lay.pos
     edge_off = _offsets([sg.m for sg in sgs])
-    pair_off = _offsets([len(sg.sup_node) for sg in sgs])
     indptr = _joined_csr([sg.indptr for sg in sgs], _offsets([len(sg.nbr) for sg in sgs]),
                          sum(len(sg.nbr) for sg in sgs))
     nbr = _cat([sg.nbr + o for sg, o in zip(sgs, lay.node_off)])
     nbr_row = _cat([sg.nbr_row + o for sg, o in zip(sgs, lay.row_off)])
     nbr_edge = _cat([sg.nbr_edge + o for sg, o in zip(sgs, edge_off)])
-    sup_ptr = _joined_csr([sg.sup_ptr for sg in sgs], pair_off, int(sum(len(sg.sup_node) for sg in sgs)))
-    sup_node = _cat([sg.sup_node + o for sg, o in zip(sgs, lay.node_off)])
+    sup_ptr, sup_node = _joined_support(lay)
     deg = indptr[pos + 1] - indptr[pos]
     nb_idx = ragged_range(indptr[pos], deg)
     move_agent = np.repeat(np.arange(K), deg)
