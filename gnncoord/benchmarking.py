@@ -28,7 +28,8 @@ from .stats import Interval, bootstrap_mean, paired_ratio, primal_integral, win_
 #: Benchmark method -> (``solve`` method, options): the classical solvers and the learned policy's searches
 #: (``gnn`` = its greedy decode alone; ``gnn-points`` = the same asking only agents at decision points; ``gnn-alns`` =
 #: ``alns`` with the policy's decodes of a neighbourhood (on its local region) as one more repair arm, decisions at
-#: points; ``gnn-alns-whole`` = the same arm decoding on the whole graph, its ablation;
+#: points; ``gnn-alns-whole`` = the same arm decoding on the whole graph, its ablation; ``gnn-alns-destroy`` = ``alns``
+#: with the policy's disputes of the plan as one more destroy arm instead, ``gnn-alns-both`` = with both arms;
 #: ``lns-without-policy`` = gnn-lns's code with the policy switched off, the ablation that says what the policy adds).
 BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "naive": ("naive", {}), "astar": ("astar", {}), "focal": ("focal", {}), "subteam": ("subteam", {}),
@@ -38,6 +39,8 @@ BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "gnn-beam": ("gnn", {"search": "beam"}), "gnn-lns": ("gnn", {"search": "lns"}),
     "gnn-alns": ("gnn", {"search": "alns", "decisions": "points"}),
     "gnn-alns-whole": ("gnn", {"search": "alns", "decisions": "points", "repair_view": "whole"}),
+    "gnn-alns-destroy": ("gnn", {"search": "alns", "decisions": "points", "alns_arms": "destroy"}),
+    "gnn-alns-both": ("gnn", {"search": "alns", "decisions": "points", "alns_arms": "both"}),
     "lns-without-policy": ("gnn", {"search": "lns-without-policy"}),
 }
 #: Row fields that measure time (or the machine): everything else repeats exactly under a work budget.

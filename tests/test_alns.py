@@ -232,3 +232,27 @@ def test_a_plugged_group_planner_is_one_more_bandit_arm_and_a_useless_one_costs_
     assert all(len(c) > 1 and list(c) == sorted(c) for c in calls)
     assert incumbent.cost <= solve(inst, "naive").cost + 1e-9
     assert replay(inst, incumbent.plan).cost == pytest.approx(incumbent.cost)
+
+
+def test_a_plugged_destroy_heuristic_is_one_more_bandit_arm_and_may_not_shadow_a_built_in_one():
+    from gnncoord.solvers.alns import DESTROYS, AdaptiveLNS
+    from gnncoord.solvers.anytime import Incumbent
+
+    inst = generate_family("roadmap", 60, 8, seed=2)
+    asked = []
+
+    def first_agents(size):
+        asked.append(size)
+        return list(range(size))
+
+    incumbent = Incumbent(inst, "alns", math.inf, 0.0, work_limit=120)
+    paths = incumbent.offer_naive()
+    search = AdaptiveLNS(inst, incumbent, paths, 0, destroy_heuristics={"first": first_agents})
+    stats = search.run()
+    arms = stats["bandit"]["destroy"]
+    # a size of the whole team takes everyone without asking the heuristic
+    assert set(arms) == {*DESTROYS, "first"} and arms["first"]["tries"] >= len(asked) > 0
+    assert all(size < inst.num_agents for size in asked)
+    assert replay(inst, incumbent.plan).cost == pytest.approx(incumbent.cost)
+    with pytest.raises(ValueError, match="shadow"):
+        AdaptiveLNS(inst, incumbent, paths, 0, destroy_heuristics={"random": first_agents})

@@ -95,17 +95,27 @@ def test_every_search_returns_a_replayed_plan_no_worse_than_naive_or_greedy(sear
         assert result.cost <= greedy.stats["greedy_completed_cost"] + 1e-9
 
 
-def test_the_policy_is_a_repair_arm_of_the_adaptive_lns_and_a_work_limit_repeats_the_run():
+@pytest.mark.parametrize("arms", ["repair", "destroy", "both"])
+def test_the_policy_is_a_repair_or_destroy_arm_of_the_adaptive_lns_and_a_work_limit_repeats_the_run(arms):
     inst = generate_family("roadmap", 60, 10, seed=3)
-    runs = [solve(inst, "gnn", search="alns", decisions="points", work_limit=300, seed=2) for _ in range(2)]
+    runs = [solve(inst, "gnn", search="alns", decisions="points", work_limit=300, seed=2, alns_arms=arms)
+            for _ in range(2)]
     first = runs[0]
     assert first.plan == runs[1].plan and first.stats["bandit"] == runs[1].stats["bandit"]
     rep = replay(inst, first.plan)
     assert rep.reached and rep.cost == pytest.approx(first.cost) and first.cost <= solve(inst, "naive").cost + 1e-9
-    arm = first.stats["bandit"]["repair"]["policy"]
-    assert arm["tries"] == first.stats["alns_policy_decodes"] > 0
-    assert first.stats["alns_policy_plans"] <= arm["tries"] and first.stats["work_used"] <= 300
+    assert first.stats["alns_policy_arms"] == arms and first.stats["work_used"] <= 300
     assert first.stats["alns_start_source"]  # which plan the search started from
+    bandit = first.stats["bandit"]
+    assert ("policy" in bandit["repair"]) == (arms != "destroy")
+    assert ("policy" in bandit["destroy"]) == (arms != "repair")
+    if arms != "destroy":
+        arm = bandit["repair"]["policy"]
+        assert arm["tries"] == first.stats["alns_policy_decodes"] > 0
+        assert first.stats["alns_policy_plans"] <= arm["tries"]
+    if arms != "repair":
+        assert bandit["destroy"]["policy"]["tries"] == first.stats["alns_policy_destroys"] > 0
+        assert first.stats["alns_policy_destroys_unscored"] == 0  # every planned action is one of its options
 
 
 def test_beam_search_is_deterministic_with_a_seed():
@@ -197,3 +207,30 @@ def test_a_local_instance_keeps_every_shortest_route_and_its_plans_cost_no_more_
         assert outside.cost <= inside.cost + 1e-9
         support = [[local.num_nodes if rng.random() < 0.3 else a for a in step] for step in plan]
         assert region.global_plan(support, inst.num_nodes)[0].count(inst.num_nodes) == support[0].count(local.num_nodes)
+
+
+def test_unknown_policy_arms_are_a_solver_input_error():
+    from gnncoord.solvers.base import SolverInputError
+
+    with pytest.raises(SolverInputError, match="alns_arms"):
+        solve(generate_family("roadmap", 30, 4, seed=0), "gnn", search="alns", work_limit=20, alns_arms="all")
+
+
+def test_agent_log_probs_are_the_factors_of_the_teams_log_probability():
+    import torch
+
+    from gnncoord.policy.features import build_batch
+    from gnncoord.policy.network import agent_log_probs, evaluate_actions
+    from gnncoord.policy.solver import load_policy
+
+    policy = load_policy(None, "cpu")
+    inst = generate_family("grid", 40, 6, seed=5)
+    batch = build_batch([inst], [np.asarray(inst.starts)], node_features=policy.config.node_features)
+    with torch.no_grad():
+        actions, logprob, _, _ = evaluate_actions(policy, batch, generator=torch.Generator().manual_seed(0))
+        per_agent, entropy = agent_log_probs(policy, batch, actions)
+        _, again, _, _ = evaluate_actions(policy, batch, actions=actions)
+    assert per_agent.shape == (inst.num_agents,) and bool((per_agent <= 0).all()) and bool((entropy >= 0).all())
+    assert float(per_agent.sum()) == pytest.approx(float(logprob[0]), abs=1e-4) == pytest.approx(float(again[0]))
+    with pytest.raises(ValueError, match="not one of its options"):
+        agent_log_probs(policy, batch, torch.full_like(actions, inst.num_nodes + 5))

@@ -309,13 +309,7 @@ def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor
         encoded = policy.encode(batch)
     num_agents = batch.rank.shape[0]
     if actions is not None:
-        chosen_slot = _slot_of(batch, actions)
-        chosen = batch.slots.gather(1, chosen_slot[:, None]).squeeze(1)
-        logits = policy.option_logits(batch, encoded, chosen, torch.ones(num_agents, dtype=torch.bool,
-                                                                         device=chosen.device))
-        logp = torch.log_softmax(logits, dim=1)
-        agent_logp = logp.gather(1, chosen_slot[:, None]).squeeze(1)
-        agent_entropy = -(logp.exp() * logp).sum(dim=1)
+        agent_logp, agent_entropy = agent_log_probs(policy, batch, actions, encoded)
     else:
         chosen = torch.full((num_agents,), -1, dtype=torch.long, device=batch.rank.device)
         if fixed is not None:
@@ -351,6 +345,21 @@ def evaluate_actions(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor
     logprob = scatter(agent_logp, batch.agent_graph, dim=0, dim_size=batch.num_graphs, reduce="sum")
     entropy = scatter(agent_entropy, batch.agent_graph, dim=0, dim_size=batch.num_graphs, reduce="sum")
     return actions, logprob, entropy, encoded.value
+
+
+def agent_log_probs(policy: GNNPolicy, batch: StateBatch, actions: torch.Tensor,
+                    encoded: Encoded | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per agent, the log-probability of its SPEC action in ``actions`` and the entropy of its options, each
+    agent seeing its earlier teammates' given actions as their decisions (the factors of the team's
+    log-probability); an action an agent does not have is a ``ValueError``."""
+    if encoded is None:
+        encoded = policy.encode(batch)
+    chosen_slot = _slot_of(batch, actions)
+    chosen = batch.slots.gather(1, chosen_slot[:, None]).squeeze(1)
+    logits = policy.option_logits(batch, encoded, chosen, torch.ones(batch.rank.shape[0], dtype=torch.bool,
+                                                                     device=chosen.device))
+    logp = torch.log_softmax(logits, dim=1)
+    return logp.gather(1, chosen_slot[:, None]).squeeze(1), -(logp.exp() * logp).sum(dim=1)
 
 
 def repeat_encoding(encoded: Encoded, times: int) -> Encoded:

@@ -17,7 +17,7 @@ from ..solvers.lns import Decomposition, Group, Proposer, Replanner, SubteamLNS
 from ..solvers.tables import CostTables
 from .features import build_batch, concat_batches
 from .incumbent import PolicyIncumbent, complete_naively, completed_cost, cost_tolerance
-from .network import GNNPolicy, evaluate_actions, repeat_encoding
+from .network import GNNPolicy, agent_log_probs, evaluate_actions, repeat_encoding
 from .region import local_instance
 
 #: Sampled decodes per round of ``sample`` (one batch of copies of the instance).
@@ -383,14 +383,53 @@ class PolicyRepair:
         return Group(agents, cost, plan if reached else complete_naively(sub, plan, tables))
 
 
+#: Which arms the policy adds to the adaptive LNS: its decodes as a repair, its disputes as a destroy, or both.
+ALNS_ARMS = ("repair", "destroy", "both")
+
+
+class PolicyDestroy:
+    """The ``policy`` destroy arm of :class:`~gnncoord.solvers.alns.AdaptiveLNS`: the agents whose planned
+    moves the policy disputes. At one step of the search's plan (drawn among the steps with a risky
+    crossing, any step when there is none) the policy scores every agent's planned action, each agent seeing
+    its earlier teammates' planned actions as their decisions (:func:`~.network.agent_log_probs`); agents
+    are drawn with weight ``1 - p(planned action)``, so the neighbourhood gathers those the policy would
+    have moved otherwise. One whole-graph encoding a call; the bandit times it with its repair."""
+
+    def __init__(self, policy: GNNPolicy):
+        self.policy = policy
+        self.search: AdaptiveLNS | None = None
+        self.calls = self.unscored = 0
+
+    def __call__(self, size: int) -> list[int]:
+        search = self.search
+        inst, timeline = search.inst, search.timeline
+        self.calls += 1
+        weight = np.ones(inst.num_agents)
+        if timeline.steps:
+            steps, _, _ = timeline.crossings()
+            t = int(steps[search.rng.integers(len(steps))]) if len(steps) else int(search.rng.integers(timeline.steps))
+            planned = np.where(timeline.supporting[t], inst.num_nodes, timeline.positions[t + 1])
+            batch = build_batch([inst], [timeline.positions[t]], search.incumbent.deadline,
+                                self.policy.config.node_features).to(self.policy.device)
+            try:
+                with torch.no_grad():
+                    logp, _ = agent_log_probs(self.policy, batch, torch.from_numpy(planned).to(self.policy.device))
+                weight = 1.0 - np.exp(logp.cpu().numpy().astype(np.float64))
+            except ValueError:  # a planned action outside the policy's options (not expected): drawn at random
+                self.unscored += 1
+        return search.draw(weight, size)
+
+
 def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, seed: int = 0,
-                generator: torch.Generator | None = None, decisions: str = "all", view: str = "local") -> dict:
+                generator: torch.Generator | None = None, decisions: str = "all", view: str = "local",
+                arms: str = "repair") -> dict:
     """``alns`` with the policy in it: the same ``subteam`` start (:func:`~gnncoord.solvers.alns.start_with_subteam`),
     then the adaptive search from the cheaper of the start's plan and the incumbent's (a greedy plan, where
     the solver's greedy share gave it time and it won), with the policy's decode of a neighbourhood
     (:class:`PolicyRepair`) as one more repair arm. The bandit weighs that arm by the savings it brings per
     second like every other, so the policy is trusted as far as it pays; without the arm this is ``alns``
-    itself. ``solve --method gnn --search alns`` gives the greedy decode no time (``GREEDY_SHARE``): on a
+    itself. ``arms`` (:data:`ALNS_ARMS`) adds the repair, the destroy (:class:`PolicyDestroy`) or both.
+    ``solve --method gnn --search alns`` gives the greedy decode no time (``GREEDY_SHARE``): on a
     few 500 x 64 instances a greedy start that beat ``subteam``'s ended the search above ``alns``
     (docs/learning_from_search.md)."""
     if inst.num_agents < 2 or best.expired() or best.solved():
@@ -405,11 +444,21 @@ def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, see
     stats["alns_start_source"] = best.source
     if best.expired() or best.remaining() <= SETUP_SECONDS_PER_ENTRY * plan_entries(plan or best.plan, inst):
         return stats
+    if arms not in ALNS_ARMS:
+        raise ValueError(f"arms must be one of {', '.join(ALNS_ARMS)}, got {arms!r}")
     repair = PolicyRepair(policy, best, generator or torch.Generator().manual_seed(seed), decisions, view)
-    repair.search = search = AdaptiveLNS(inst, best, best.paths, seed, plan, group_planners={"policy": repair})
+    destroy = PolicyDestroy(policy)
+    search = AdaptiveLNS(inst, best, best.paths, seed, plan,
+                         group_planners={"policy": repair} if arms != "destroy" else None,
+                         destroy_heuristics={"policy": destroy} if arms != "repair" else None)
+    repair.search = destroy.search = search
     stats.update(search.run())
-    stats.update({"alns_policy_decodes": repair.decodes, "alns_policy_plans": repair.plans,
-                  "alns_policy_view": view, "alns_policy_local_decodes": repair.local_decodes,
-                  "alns_policy_local_nodes_median": float(np.median(repair.local_nodes)) if repair.local_nodes
-                  else None})
+    stats["alns_policy_arms"] = arms
+    if arms != "destroy":
+        stats.update({"alns_policy_decodes": repair.decodes, "alns_policy_plans": repair.plans,
+                      "alns_policy_view": view, "alns_policy_local_decodes": repair.local_decodes,
+                      "alns_policy_local_nodes_median": float(np.median(repair.local_nodes)) if repair.local_nodes
+                      else None})
+    if arms != "repair":
+        stats.update({"alns_policy_destroys": destroy.calls, "alns_policy_destroys_unscored": destroy.unscored})
     return stats

@@ -105,7 +105,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
                    time_limit: float | None = None, seed: int = 0, search: str | None = None,
                    beam_max_width: int | None = None, work_limit: float | None = None,
                    decisions: str = "all", inference: str = "auto", repair_view: str = "local",
-                   **_ignored) -> list[SolveResult]:
+                   alns_arms: str = "repair", **_ignored) -> list[SolveResult]:
     """Every instance's best plan: the naive plan, the greedy decode (completed naively if it stops short of
     the goals) and what ``search`` finds within ``time_limit`` seconds per instance.
 
@@ -131,7 +131,8 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     plans at 1,000+ nodes in seconds, but it loses coordination the policy finds when asked for everyone,
     docs/decision_points.md); ``stats["decisions"]`` says which.
 
-    ``repair_view`` (``--search alns``): what the policy's repair arm decodes on, :data:`.search.REPAIR_VIEWS`.
+    ``repair_view`` (``--search alns``): what the policy's repair arm decodes on, :data:`.search.REPAIR_VIEWS`;
+    ``alns_arms``: the arms the policy adds to the search, :data:`.search.ALNS_ARMS` (its repair by default).
 
     ``inference`` (:data:`INFERENCE`): which implementation of the same weights decides; ``stats["inference"]``
     says which ran. ``auto`` (the default) takes numpy for the greedy decode without limits on the CPU
@@ -145,6 +146,10 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
         raise SolverInputError(f"--decisions: unknown mode {decisions!r}; choose from {', '.join(DECISIONS)}")
     if inference not in INFERENCE:
         raise SolverInputError(f"--inference: unknown engine {inference!r}; choose from {', '.join(INFERENCE)}")
+    if alns_arms != "repair":
+        from .search import ALNS_ARMS  # imported on use: it imports torch, which only the searches need
+        if alns_arms not in ALNS_ARMS:
+            raise SolverInputError(f"alns_arms: unknown arms {alns_arms!r}; choose from {', '.join(ALNS_ARMS)}")
     try:
         validate_time_limit(time_limit)
         if work_limit is not None:
@@ -170,7 +175,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     critic = critic_in_cost_units(policy)
     with _torch_threads(policy):
         results = _solve_all(policy, instances, search, time_limit, work_limit, seed, critic, beam_max_width,
-                             decisions, repair_view)
+                             decisions, repair_view, alns_arms)
     for result in results:
         result.stats.update(load_s=load_s, inference="numpy" if isinstance(policy, NumpyPolicy) else "torch")
     return results
@@ -186,7 +191,7 @@ def _torch_threads(policy):
 
 def _solve_all(policy, instances: list[Instance], search: str, time_limit: float | None, work_limit: float | None,
                seed: int, critic: bool, beam_max_width: int | None, decisions: str,
-               repair_view: str = "local") -> list[SolveResult]:
+               repair_view: str = "local", alns_arms: str = "repair") -> list[SolveResult]:
     """:func:`solve_gnn_many` with the policy loaded."""
     if time_limit is None and work_limit is None and search in ("sample", "greedy"):
         started = time.perf_counter()
@@ -204,8 +209,8 @@ def _solve_all(policy, instances: list[Instance], search: str, time_limit: float
         limit = math.inf if work_limit is not None else DEFAULT_TIME_LIMIT
     else:
         limit = float(time_limit)
-    return [_solve_one(policy, inst, search, limit, work_limit, seed, critic, beam_max_width, decisions, repair_view)
-            for inst in instances]
+    return [_solve_one(policy, inst, search, limit, work_limit, seed, critic, beam_max_width, decisions, repair_view,
+                       alns_arms) for inst in instances]
 
 
 def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
@@ -215,7 +220,8 @@ def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
 
 
 def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: float | None, seed: int, critic: bool,
-               beam_max_width: int | None, decisions: str, repair_view: str = "local") -> SolveResult:
+               beam_max_width: int | None, decisions: str, repair_view: str = "local",
+               alns_arms: str = "repair") -> SolveResult:
     # imported on use: the searches sample with torch, the greedy decode without limits needs none of them
     import torch
 
@@ -245,7 +251,7 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: fl
                                     generator=generator, use_policy=search == "lns"))
         elif search == "alns":
             stats.update(alns_search(policy, inst, best, seed=seed, generator=generator, decisions=decisions,
-                                     view=repair_view))
+                                     view=repair_view, arms=alns_arms))
         if search in ("beam", "lns") and not first.reached and len(first.plan) < default_max_steps(inst) \
                 and not best.expired() and not best.solved():
             # the search left time and the clock had stopped the greedy decode: it runs again with the rest

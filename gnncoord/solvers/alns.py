@@ -9,7 +9,8 @@ until the limit. Each step:
    crosses or cross risky edges whose support nodes it visits); ``region`` (the agents whose plans
    pass within :data:`REGION_HOPS` hops of a risky crossing of the plan); ``goal`` (the agents whose
    goals lie nearest a random agent's: a goal hub); ``excess`` (the agents whose cost lies furthest
-   above their own baseline bound ``d_w(s_k, g_k)``).
+   above their own baseline bound ``d_w(s_k, g_k)``). More heuristics plug in (``destroy_heuristics``:
+   name -> size -> agents), each one more arm of the bandit, timed with its repair.
 2. **Repair**, concurrently with everyone else: the neighbourhood is taken out and its agents are put
    back one at a time, in random order, each by its best response to the plans of the agents in the
    plan at that moment (:func:`~gnncoord.solvers.timeline.best_response`: time-indexed support, so an
@@ -109,7 +110,7 @@ class AdaptiveLNS:
     """The search over one :class:`Timeline`, from the incumbent's plan (module docstring)."""
 
     def __init__(self, inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int, start_plan=None,
-                 group_planners=None):
+                 group_planners=None, destroy_heuristics=None):
         self.inst = inst
         self.incumbent = incumbent
         self.rng = np.random.default_rng([seed, 1])
@@ -121,7 +122,12 @@ class AdaptiveLNS:
         self.groups.budget = min(self.groups.budget, JOINT_BUDGET_S)
         self.groups.max_expansions = min(self.groups.max_expansions, JOINT_EXPANSIONS)
         N = inst.num_agents
-        self.destroys = AdaptiveWeights(DESTROYS)
+        #: destroy name -> size -> the agents to take out (pluggable, beside the built-in :data:`DESTROYS`)
+        self.destroy_heuristics = dict(destroy_heuristics or {})
+        clash = set(self.destroy_heuristics) & set(DESTROYS)
+        if clash:
+            raise ValueError(f"destroy heuristics {sorted(clash)} would shadow built-in ones")
+        self.destroys = AdaptiveWeights((*DESTROYS, *self.destroy_heuristics))
         self.sizes = AdaptiveWeights([m for m in SIZES if m <= N] or [1])
         #: repair name -> agents -> a joint plan of the group (:class:`~gnncoord.solvers.lns.Group`) or None
         self.group_planners = {"joint": lambda agents: self.groups.solve(agents, math.inf), **(group_planners or {})}
@@ -141,6 +147,8 @@ class AdaptiveLNS:
         N = self.inst.num_agents
         if size >= N:
             return list(range(N))
+        if how in self.destroy_heuristics:
+            return [int(k) for k in self.destroy_heuristics[how](size)]
         if how == "random":
             return self.rng.choice(N, size=size, replace=False).tolist()
         if how == "excess":
@@ -239,12 +247,12 @@ class AdaptiveLNS:
                 break
             how, size = self.destroys.choose(self.rng), self.sizes.choose(self.rng)
             repair = self.repairs.choose(self.rng) if 1 < size <= EXACT_GROUP_SIZE else "prioritized"
-            agents = self.neighbourhood(how, size)
             before = self.timeline.copy()
-            began = time.perf_counter()
+            began = time.perf_counter()  # before the destroy: a plugged one may cost as much as a repair
             incumbent.spend()
             self.steps += 1
             try:
+                agents = self.neighbourhood(how, size)
                 self.repair(agents, repair)
             except BudgetExceeded:
                 self.timeline = before
