@@ -15,11 +15,13 @@ from __future__ import annotations
 import argparse
 import glob
 import platform
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
+
+# experiments/ is on sys.path when a script here runs
+from table1 import current_commit
 
 from gnncoord.files import atomic_write_text
 from gnncoord.instance import load_instances
@@ -90,7 +92,7 @@ def main() -> None:
     for cell in CELLS:
         rows += run_set(Path(cell).name.split("_v1_")[1].split(".")[0], load_instances(cell)[:args.per_cell],
                         args.radii, args.rounds, labelled=False)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    commit = current_commit()
     text = "\n".join([
         f"Machine: {platform.machine()}, Python {platform.python_version()}, commit {commit}; command: "
         f"`python experiments/decentralised.py --per-file {args.per_file} --per-cell {args.per_cell} "

@@ -16,11 +16,13 @@ from __future__ import annotations
 import argparse
 import glob
 import platform
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
+
+# experiments/ is on sys.path when a script here runs
+from table1 import current_commit
 
 from gnncoord.files import atomic_write_text
 from gnncoord.instance import load_instances
@@ -79,7 +81,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     policy = load_policy(args.checkpoint)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    commit = current_commit()
     lines = ["# Decision points: the greedy decode with every agent deciding and with only deciders",
              "", f"`python experiments/decision_points.py` at commit {commit}, {platform.processor() or 'CPU'}, "
              "one process, one thread.", "",

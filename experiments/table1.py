@@ -220,12 +220,16 @@ def summary(rows: list[dict]) -> list[str]:
 
 
 def current_commit() -> str:
-    """The checkout's short commit, read when a run starts (the code it measures), "unknown" outside git."""
+    """The checkout's short commit, read when a run starts (the code it measures), with ``+uncommitted`` when
+    tracked files differ from it (the run measured code no commit holds); "unknown" outside git."""
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True).stdout.strip() or "unknown"
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True).stdout.strip()
+        changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                                 capture_output=True, text=True).stdout.strip()
     except OSError:
         return "unknown"
+    return (head + "+uncommitted" if changed else head) if head else "unknown"
 
 
 def machine() -> str:

@@ -10,7 +10,12 @@ recipes can be read against the spread of one recipe.
     python experiments/training_seeds.py --presets default ppo_only --seeds 1 2 3 \\
         --out docs/results/training_seeds.md
 
-``--compare A B`` adds recipe A's optimality minus recipe B's, paired by instance.
+``--compare A B`` adds recipe A's optimality minus recipe B's, paired by instance. ``--eval NAME=GLOB``
+(repeatable) replaces the default groups, ``data/`` and ``data/shifted/``; a group a run's ``score.json`` lacks
+is scored and added to it, so a held-out set can be scored after training without re-scoring the rest:
+
+    python experiments/training_seeds.py --presets default --skip-training \
+        --eval unseen=runs/unseen_small/data/*.jsonl --out runs/unseen.md
 """
 
 from __future__ import annotations
@@ -27,6 +32,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+# experiments/ is on sys.path when a script here runs
+from table1 import current_commit
 
 ROOT = Path(__file__).resolve().parents[1]
 EVAL_GROUPS = {"data/": "data/n*_a*.jsonl", "data/shifted/": "data/shifted/*.jsonl"}
@@ -104,7 +112,23 @@ def _train_loop(pending: list, running: list, runs: Path, parallel: int, env: di
                 (runs / name / "done").write_text("")
 
 
-def score(checkpoint: Path) -> dict:
+def parse_groups(specs: list[str]) -> dict[str, str]:
+    """``NAME=GLOB`` specs as an ordered {group: pattern} (the default groups when there are none); a spec
+    without ``=``, or a pattern that matches no file, is a ``ValueError`` naming it."""
+    if not specs:
+        return dict(EVAL_GROUPS)
+    groups = {}
+    for spec in specs:
+        name, sep, pattern = spec.partition("=")
+        if not sep or not name or not pattern:
+            raise ValueError(f"--eval {spec!r}: expected NAME=GLOB")
+        if not glob.glob(str(ROOT / pattern)):
+            raise ValueError(f"--eval {spec!r}: no file matches {pattern}")
+        groups[name] = pattern
+    return groups
+
+
+def score(checkpoint: Path, groups: dict[str, str] = EVAL_GROUPS) -> dict:
     """``checkpoint``'s greedy summary on every eval group (:func:`gnncoord.evaluation.evaluate_policy`)."""
     from gnncoord.evaluation import evaluate_policy
     from gnncoord.instance import load_instances
@@ -112,7 +136,7 @@ def score(checkpoint: Path) -> dict:
 
     policy, data = load_checkpoint(checkpoint, "cpu")
     out = {"train_seconds": data.get("train_seconds"), "best_step": data.get("best_step")}
-    for group, pattern in EVAL_GROUPS.items():
+    for group, pattern in groups.items():
         instances = [inst for path in sorted(glob.glob(str(ROOT / pattern))) for inst in load_instances(path)]
         summary, rows = evaluate_policy(policy, instances)
         out[group] = {"instances": summary["n_instances"], "optimality": summary["mean_optimality"],
@@ -121,7 +145,7 @@ def score(checkpoint: Path) -> dict:
     return out
 
 
-def compare(scored: dict, first: str, second: str) -> list[str]:
+def compare(scored: dict, first: str, second: str, groups: dict[str, str] = EVAL_GROUPS) -> list[str]:
     """Markdown lines: per group, ``first``'s mean optimality minus ``second``'s, paired by instance (each
     instance's optimality averaged over a recipe's seeds) with its bootstrap 95% interval, and the range of the
     seed-by-seed differences of the means (which says whether the seeds, not only the instances, agree)."""
@@ -131,7 +155,7 @@ def compare(scored: dict, first: str, second: str) -> list[str]:
              "95% bootstrap interval over instances; then the difference of every seed of one recipe against "
              "every seed of the other.", "", "| group | instances | difference | 95% interval | "
              f"instances {first} better / worse | seed-pair differences |", "|---|---|---|---|---|---|"]
-    for group in EVAL_GROUPS:
+    for group in groups:
         runs_a = [r[group] for r in scored[first].values() if "per_instance" in r.get(group, {})]
         runs_b = [r[group] for r in scored[second].values() if "per_instance" in r.get(group, {})]
         if not runs_a or not runs_b:
@@ -165,8 +189,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--score-run", default="", help=argparse.SUPPRESS)  # one run's best.pt -> its score.json
     parser.add_argument("--compare", nargs=2, default=None, metavar=("A", "B"),
                         help="also give recipe A's optimality minus recipe B's, paired by instance")
+    parser.add_argument("--eval", nargs="*", default=[], metavar="NAME=GLOB",
+                        help="eval groups of labelled files (default: data/ and data/shifted/)")
     parser.add_argument("--out", default="")
     args = parser.parse_args(argv)
+    try:
+        groups = parse_groups(args.eval)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.score_run:
         from gnncoord.files import atomic_write_text
 
@@ -186,11 +217,18 @@ def main(argv: list[str] | None = None) -> int:
     for preset, seed in jobs:
         path = run_dir(runs, preset, seed)
         if (path / "score.json").exists():
-            scored.setdefault(preset, {})[seed] = json.loads((path / "score.json").read_text())
+            kept = json.loads((path / "score.json").read_text())
+            missing = {g: p for g, p in groups.items() if g not in kept}
+            if missing and (path / "best.pt").exists():
+                from gnncoord.files import atomic_write_text
+
+                kept.update({g: r for g, r in score(path / "best.pt", missing).items() if g in missing})
+                atomic_write_text(path / "score.json", json.dumps(kept))
+            scored.setdefault(preset, {})[seed] = kept
             if (path / "from.txt").exists():  # a checkpoint trained elsewhere, copied here (``--also`` scored anew)
                 shipped.add((preset, seed))
         elif (path / "best.pt").exists():
-            scored.setdefault(preset, {})[seed] = score(path / "best.pt")
+            scored.setdefault(preset, {})[seed] = score(path / "best.pt", groups)
             print(preset, seed, json.dumps(scored[preset][seed]), flush=True)
     for spec in args.also:
         name, sep, path = spec.partition("=")
@@ -198,12 +236,10 @@ def main(argv: list[str] | None = None) -> int:
         if not sep or not colon or not seed.isdigit():
             print(f"error: --also {spec!r}: expected RECIPE:SEED=CHECKPOINT", file=sys.stderr)
             return 2
-        scored.setdefault(recipe, {})[int(seed)] = score(ROOT / path)
+        scored.setdefault(recipe, {})[int(seed)] = score(ROOT / path, groups)
         shipped.add((recipe, int(seed)))
     scored = {recipe: dict(sorted(by_seed.items())) for recipe, by_seed in scored.items()}
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=ROOT).stdout.strip()
-    groups = list(EVAL_GROUPS)
+    commit = current_commit()
     lines = [f"Generated by `python experiments/training_seeds.py {' '.join(argv or sys.argv[1:])}` at commit {commit}; "
              f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, {args.parallel} runs at a time "
              f"({wall / 60:.0f} min of training wall time in this call). Greedy decoding of each run's best.pt; "
@@ -229,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
         if missing:
             print(f"error: --compare: no scored runs of {', '.join(missing)}", file=sys.stderr)
             return 2
-        lines += [""] + compare(scored, *args.compare)
+        lines += [""] + compare(scored, *args.compare, groups)
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:

@@ -255,3 +255,36 @@ def test_budget_pairs_pairs_one_method_across_two_budgets_instance_by_instance(t
     assert "| 50x8 | 5 | **0." in out and "| 5 / 0 / 0 |" in out
     assert budget_pairs.main([str(tmp_path / "a.jsonl"), "--method", "alns", "--budgets", "10s", "60s"]) == 2
     assert capsys.readouterr().err.startswith("error: no instance has alns rows at both 10s and 60s")
+
+
+def test_budget_pairs_against_pairs_two_runs_of_one_method_at_one_budget(tmp_path, capsys):
+    def row(position, cost):
+        return {"source": "s.jsonl", "position": position, "cell": "500x64", "method": "gnn", "budget": "1s",
+                "cost": cost}
+
+    (tmp_path / "old.jsonl").write_text("".join(json.dumps(row(i, 10.0)) + "\n" for i in range(6)))
+    # the new checkpoint is dearer on every instance: its ratio over the old one is above 1, all losses
+    (tmp_path / "new.jsonl").write_text("".join(json.dumps(row(i, 11.0 + i)) + "\n" for i in range(6)))
+    assert budget_pairs.main([str(tmp_path / "old.jsonl"), "--against", str(tmp_path / "new.jsonl"),
+                              "--method", "gnn", "--budgets", "1s"]) == 0
+    out = capsys.readouterr().out
+    assert "| 500x64 | 6 | **1." in out and "| 0 / 0 / 6 |" in out
+    # the same file on both sides ties everywhere
+    assert budget_pairs.main([str(tmp_path / "old.jsonl"), "--against", str(tmp_path / "old.jsonl"),
+                              "--method", "gnn", "--budgets", "1s"]) == 0
+    assert "| 0 / 6 / 0 |" in capsys.readouterr().out
+    assert budget_pairs.main([str(tmp_path / "old.jsonl"), "--method", "gnn", "--budgets", "1s"]) == 2
+    assert capsys.readouterr().err.startswith("error: --budgets")
+
+
+def test_budget_pairs_counts_an_instance_held_by_several_files_once_at_the_geometric_mean(tmp_path, capsys):
+    def row(position, cost):
+        return {"source": "s.jsonl", "position": position, "cell": "200x32", "method": "gnn", "budget": "w",
+                "cost": cost}
+
+    # two seeds of one recipe: costs 4 and 9 on every instance, geometric mean 6; the other recipe costs 6
+    for name, cost in (("a1", 4.0), ("a2", 9.0), ("b", 6.0)):
+        (tmp_path / f"{name}.jsonl").write_text("".join(json.dumps(row(i, cost)) + "\n" for i in range(4)))
+    assert budget_pairs.main([str(tmp_path / "b.jsonl"), "--against", str(tmp_path / "a1.jsonl"),
+                              str(tmp_path / "a2.jsonl"), "--method", "gnn", "--budgets", "w"]) == 0
+    assert "| 200x32 | 4 | 1.000 [1.000, 1.000] | 0 / 4 / 0 |" in capsys.readouterr().out

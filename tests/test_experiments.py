@@ -1,6 +1,8 @@
 """The experiment scripts: bad flags exit 2 with one error line, and a small Table I run is complete."""
 
 import csv
+import json
+import os
 import sys
 from pathlib import Path
 
@@ -172,3 +174,55 @@ def test_recipes_are_compared_instance_by_instance_with_seeds_averaged():
     scored["old"][1]["data/"].pop("per_instance")
     scored["old"][2]["data/"].pop("per_instance")
     assert "no per-instance scores" in " ".join(training_seeds.compare(scored, "new", "old"))
+
+
+def test_training_seeds_eval_groups_are_parsed_and_bad_ones_named():
+    import training_seeds
+
+    assert training_seeds.parse_groups([]) == training_seeds.EVAL_GROUPS
+    groups = training_seeds.parse_groups(["held=data/n5_a2_*.jsonl", "data/=data/n*_a*.jsonl"])
+    assert list(groups) == ["held", "data/"]
+    with pytest.raises(ValueError, match="expected NAME=GLOB"):
+        training_seeds.parse_groups(["data/n5_a2_*.jsonl"])
+    with pytest.raises(ValueError, match="no file matches"):
+        training_seeds.parse_groups(["held=data/none_*.jsonl"])
+    assert training_seeds.main(["--skip-training", "--eval", "held=nowhere/*.jsonl"]) == 2
+
+
+def test_training_seeds_scores_a_group_a_run_lacks_and_keeps_it(tmp_path):
+    import training_seeds
+
+    from gnncoord.policy.checkpoint import save_checkpoint
+    from gnncoord.policy.network import GNNPolicy, PolicyConfig
+    from gnncoord.training.ppo import Args
+
+    run = tmp_path / "runs" / "tiny_s1"
+    run.mkdir(parents=True)
+    save_checkpoint(run / "best.pt", GNNPolicy(PolicyConfig(hidden=8, layers=1)), None, Args(hidden=8, layers=1),
+                    {"iteration": 0})
+    (run / "score.json").write_text(json.dumps({"train_seconds": 1.0, "kept": {"optimality": 0.5}}))
+    rel = os.path.relpath(run.parent, training_seeds.ROOT)
+    assert training_seeds.main(["--presets", "tiny", "--seeds", "1", "--skip-training", "--runs", rel,
+                                "--eval", "held=data/n5_a2_dense_*.jsonl"]) == 0
+    kept = json.loads((run / "score.json").read_text())
+    assert kept["kept"] == {"optimality": 0.5}  # what was there stays
+    assert kept["held"]["instances"] == 50 and len(kept["held"]["per_instance"]) == 50
+
+
+def test_a_run_on_uncommitted_code_says_so_in_its_commit(tmp_path, monkeypatch):
+    import subprocess as sp
+
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git = ["git", "-c", "user.email=t@t", "-c", "user.name=t"]
+    sp.run(["git", "init", "-q"], cwd=repo, check=True)
+    (repo / "a.py").write_text("x = 1\n")
+    sp.run(git + ["add", "a.py"], cwd=repo, check=True)
+    sp.run(git + ["commit", "-qm", "a"], cwd=repo, check=True)
+    monkeypatch.setattr(table1, "ROOT", repo)
+    clean = table1.current_commit()
+    assert clean and "+" not in clean and clean != "unknown"
+    (repo / "b.py").write_text("untracked files do not count\n")
+    assert table1.current_commit() == clean
+    (repo / "a.py").write_text("x = 2\n")
+    assert table1.current_commit() == clean + "+uncommitted"
