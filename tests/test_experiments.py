@@ -207,6 +207,13 @@ def test_training_seeds_scores_a_group_a_run_lacks_and_keeps_it(tmp_path):
     kept = json.loads((run / "score.json").read_text())
     assert kept["kept"] == {"optimality": 0.5}  # what was there stays
     assert kept["held"]["instances"] == 50 and len(kept["held"]["per_instance"]) == 50
+    # the final weights are scored apart, and the best checkpoint's scores stay as they were
+    (run / "last.pt").write_bytes((run / "best.pt").read_bytes())
+    assert training_seeds.main(["--presets", "tiny", "--seeds", "1", "--skip-training", "--runs", rel,
+                                "--eval", "held=data/n5_a2_dense_*.jsonl", "--checkpoint", "last.pt"]) == 0
+    last = json.loads((run / "score_last.json").read_text())
+    assert last["held"]["per_instance"] == kept["held"]["per_instance"]
+    assert json.loads((run / "score.json").read_text()) == kept
 
 
 def test_a_run_on_uncommitted_code_says_so_in_its_commit(tmp_path, monkeypatch):
