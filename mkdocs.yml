@@ -101,6 +101,8 @@ nav:
           - "Decision points at 1 s (bench_points_1s)": results/bench_points_1s.md
           - "Decision points at 10 s (bench_points_10s)": results/bench_points_10s.md
           - "Unseen instances at 10 s (unseen_10s)": results/unseen_10s.md
+          - "Unseen instances at 1 s, learned methods (unseen_learned_1s)": results/unseen_learned_1s.md
+          - "The policy as an alns destroy arm (bench_alns_destroy_10s)": results/bench_alns_destroy_10s.md
           - "Work budget, run A (bench_work_a)": results/bench_work_a.md
           - "Work budget, run B (bench_work_b)": results/bench_work_b.md
           - "Work budget on Ray (bench_work_ray)": results/bench_work_ray.md
@@ -132,6 +134,8 @@ nav:
           - "Rollout workers: Ray actors": results/rollout_workers_ray.md
           - "Rollout workers: asynchronous": results/rollout_workers_async.md
           - "Training seeds: support demand": results/training_seeds_demand.md
+          - "Training seeds: fresh instances": results/training_seeds_unseen.md
+          - "The two recipes at scale": results/recipe_scale.md
           - Decentralised execution: results/decentralised.md
           - "Policy speed": results/policy_speed.md
           - "Policy speed: default, after": results/policy_speed_default_plain.md
