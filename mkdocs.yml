@@ -136,6 +136,7 @@ nav:
           - "Training seeds: support demand": results/training_seeds_demand.md
           - "Training seeds: fresh instances": results/training_seeds_unseen.md
           - "The two recipes at scale": results/recipe_scale.md
+          - "Training seeds: more PPO on large graphs": results/training_seeds_finetune_large.md
           - Decentralised execution: results/decentralised.md
           - "Policy speed": results/policy_speed.md
           - "Policy speed: default, after": results/policy_speed_default_plain.md
