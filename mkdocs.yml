@@ -102,6 +102,7 @@ nav:
           - "Decision points at 10 s (bench_points_10s)": results/bench_points_10s.md
           - "Unseen instances at 10 s (unseen_10s)": results/unseen_10s.md
           - "Unseen instances at 1 s, learned methods (unseen_learned_1s)": results/unseen_learned_1s.md
+          - "Unseen instances at 10 s, the policy in alns (unseen_learned_10s)": results/unseen_learned_10s.md
           - "The policy as an alns destroy arm (bench_alns_destroy_10s)": results/bench_alns_destroy_10s.md
           - "Work budget, run A (bench_work_a)": results/bench_work_a.md
           - "Work budget, run B (bench_work_b)": results/bench_work_b.md
