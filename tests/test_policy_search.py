@@ -98,13 +98,13 @@ def test_every_search_returns_a_replayed_plan_no_worse_than_naive_or_greedy(sear
 @pytest.mark.parametrize("arms", ["repair", "destroy", "both"])
 def test_the_policy_is_a_repair_or_destroy_arm_of_the_adaptive_lns_and_a_work_limit_repeats_the_run(arms):
     inst = generate_family("roadmap", 60, 10, seed=3)
-    runs = [solve(inst, "gnn", search="alns", decisions="points", work_limit=300, seed=2, alns_arms=arms)
+    runs = [solve(inst, "gnn", search="alns", decisions="points", work_limit=180, seed=2, alns_arms=arms)
             for _ in range(2)]
     first = runs[0]
     assert first.plan == runs[1].plan and first.stats["bandit"] == runs[1].stats["bandit"]
     rep = replay(inst, first.plan)
     assert rep.reached and rep.cost == pytest.approx(first.cost) and first.cost <= solve(inst, "naive").cost + 1e-9
-    assert first.stats["alns_policy_arms"] == arms and first.stats["work_used"] <= 300
+    assert first.stats["alns_policy_arms"] == arms and first.stats["work_used"] <= 180
     assert first.stats["alns_start_source"]  # which plan the search started from
     bandit = first.stats["bandit"]
     assert ("policy" in bandit["repair"]) == (arms != "destroy")
