@@ -38,8 +38,15 @@ def costs_by_cell(paths: list[str], method: str, budget: str) -> dict[str, dict]
         for r in rows:
             if r["method"] == method and r["budget"] == budget and r["cost"] is not None:
                 seen.setdefault(r["cell"], {}).setdefault(instance_key(r), []).append(float(r["cost"]))
-    return {cell: {key: float(np.exp(np.mean(np.log(np.maximum(costs, 1e-300))))) for key, costs in by_key.items()}
-            for cell, by_key in seen.items()}
+    return {cell: {key: geometric_mean(costs) for key, costs in by_key.items()} for cell, by_key in seen.items()}
+
+
+def geometric_mean(costs: list[float]) -> float:
+    """One file's cost as it is; several at their geometric mean (0 if any is 0, which the pairing rejects)."""
+    if len(costs) == 1:
+        return costs[0]
+    with np.errstate(divide="ignore"):
+        return float(np.exp(np.mean(np.log(costs))))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -36,6 +36,8 @@ import numpy as np
 # experiments/ is on sys.path when a script here runs
 from table1 import current_commit
 
+from gnncoord.files import atomic_write_text
+
 ROOT = Path(__file__).resolve().parents[1]
 EVAL_GROUPS = {"data/": "data/n*_a*.jsonl", "data/shifted/": "data/shifted/*.jsonl"}
 
@@ -201,8 +203,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.score_run:
-        from gnncoord.files import atomic_write_text
-
         atomic_write_text(Path(args.score_run) / "score.json", json.dumps(score(Path(args.score_run) / "best.pt")))
         return 0
     if args.parallel < 1 or not args.seeds:
@@ -220,18 +220,12 @@ def main(argv: list[str] | None = None) -> int:
     score_file = "score.json" if checkpoint == "best.pt" else "score_last.json"
     for preset, seed in jobs:
         path = run_dir(runs, preset, seed)
-        if not (path / score_file).exists() and (path / checkpoint).exists():
-            from gnncoord.files import atomic_write_text
-
-            atomic_write_text(path / score_file, json.dumps(score(path / checkpoint, groups)))
-        if (path / score_file).exists():
-            kept = json.loads((path / score_file).read_text())
-            missing = {g: p for g, p in groups.items() if g not in kept}
-            if missing and (path / checkpoint).exists():
-                from gnncoord.files import atomic_write_text
-
-                kept.update({g: r for g, r in score(path / checkpoint, missing).items() if g in missing})
-                atomic_write_text(path / score_file, json.dumps(kept))
+        kept = json.loads((path / score_file).read_text()) if (path / score_file).exists() else {}
+        missing = {g: p for g, p in groups.items() if g not in kept}
+        if missing and (path / checkpoint).exists():  # what is kept stays; the rest is scored and added
+            kept = {**score(path / checkpoint, missing), **kept}
+            atomic_write_text(path / score_file, json.dumps(kept))
+        if kept:
             scored.setdefault(preset, {})[seed] = kept
             if (path / "from.txt").exists():  # a checkpoint trained elsewhere, copied here (``--also`` scored anew)
                 shipped.add((preset, seed))
@@ -274,8 +268,6 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:
-        from gnncoord.files import atomic_write_text
-
         atomic_write_text(ROOT / args.out, text)
         atomic_write_text((ROOT / args.out).with_suffix(".json"),
                           json.dumps({"runs": {p: {str(s): r for s, r in b.items()} for p, b in scored.items()},
