@@ -199,10 +199,16 @@ class ProcessExecutor(Executor):
         Ctrl-C they would otherwise run the tasks already handed to them to the end)."""
         if self._pool is not None:
             processes = list((getattr(self._pool, "_processes", None) or {}).values())
+            manager = getattr(self._pool, "_executor_manager_thread", None)
             self._pool.shutdown(wait=False, cancel_futures=True)
             for process in processes:
                 if process.is_alive():
                     process.terminate()
+            # The pool's manager thread closes its wake-up pipe as it winds down; if the interpreter exits
+            # meanwhile, concurrent.futures' exit hook writes to that pipe and prints "Bad file descriptor"
+            # (a CPython race). With the workers terminated the thread ends at once, so wait for it here.
+            if manager is not None and manager.is_alive():
+                manager.join(timeout=10)
             self._pool = None
 
     def close(self) -> None:

@@ -107,6 +107,19 @@ def test_a_task_that_always_kills_its_worker_fails_the_job():
         engine.map(die_always, range(3), progress=False)
 
 
+def test_an_interrupted_job_leaves_no_pool_thread_running():
+    # A pool thread still winding down when the interpreter exits races concurrent.futures' exit hook,
+    # which then prints "Exception ignored ... Bad file descriptor" after the one error line.
+    import threading
+
+    engine = ProcessExecutor(2)
+    jobs = engine.imap(slow_square, range(200), progress=False)
+    next(jobs)
+    with pytest.raises(KeyboardInterrupt):
+        jobs.throw(KeyboardInterrupt)
+    assert not [t for t in threading.enumerate() if "ExecutorManager" in type(t).__name__ and t.is_alive()]
+
+
 @pytest.mark.parametrize("engine", [SerialExecutor(), ProcessExecutor(2)], ids=["serial", "processes"])
 def test_a_task_error_is_raised_not_retried(engine):
     with engine, pytest.raises(ValueError, match="bad item 1"):
