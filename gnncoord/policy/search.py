@@ -446,19 +446,22 @@ def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, see
         return stats
     if arms not in ALNS_ARMS:
         raise ValueError(f"arms must be one of {', '.join(ALNS_ARMS)}, got {arms!r}")
-    repair = PolicyRepair(policy, best, generator or torch.Generator().manual_seed(seed), decisions, view)
-    destroy = PolicyDestroy(policy)
+    repair = (PolicyRepair(policy, best, generator or torch.Generator().manual_seed(seed), decisions, view)
+              if arms != "destroy" else None)
+    destroy = PolicyDestroy(policy) if arms != "repair" else None
     search = AdaptiveLNS(inst, best, best.paths, seed, plan,
-                         group_planners={"policy": repair} if arms != "destroy" else None,
-                         destroy_heuristics={"policy": destroy} if arms != "repair" else None)
-    repair.search = destroy.search = search
+                         group_planners={"policy": repair} if repair else None,
+                         destroy_heuristics={"policy": destroy} if destroy else None)
+    for arm in (repair, destroy):
+        if arm is not None:
+            arm.search = search
     stats.update(search.run())
     stats["alns_policy_arms"] = arms
-    if arms != "destroy":
+    if repair is not None:
         stats.update({"alns_policy_decodes": repair.decodes, "alns_policy_plans": repair.plans,
                       "alns_policy_view": view, "alns_policy_local_decodes": repair.local_decodes,
                       "alns_policy_local_nodes_median": float(np.median(repair.local_nodes)) if repair.local_nodes
                       else None})
-    if arms != "repair":
+    if destroy is not None:
         stats.update({"alns_policy_destroys": destroy.calls, "alns_policy_destroys_unscored": destroy.unscored})
     return stats
