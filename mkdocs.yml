@@ -91,8 +91,10 @@ nav:
   - Results:
       - results/index.md
       - The benchmark suite:
-          - "1 s budget (bench_1s)": results/bench_1s.md
-          - "10 s budget (bench_10s)": results/bench_10s.md
+          - "The headline at 1 s (bench_head_1s)": results/bench_head_1s.md
+          - "The headline at 10 s (bench_head_10s)": results/bench_head_10s.md
+          - "The earlier headline at 1 s (bench_1s)": results/bench_1s.md
+          - "The earlier benchmark at 10 s (bench_10s)": results/bench_10s.md
           - "alns at 10 s (bench_alns_10s)": results/bench_alns_10s.md
           - "alns at 60 s (bench_alns_60s)": results/bench_alns_60s.md
           - "The policy as an alns arm (bench_alns_arm_10s)": results/bench_alns_arm_10s.md
