@@ -169,6 +169,19 @@ def test_the_bandit_draws_rewarded_arms_more_often_but_never_starves_one():
     assert draws.count("a") > 0 and draws.count("c") > 0
 
 
+def test_the_bandit_shares_out_effort_so_a_dear_arm_that_does_not_pay_explores_at_the_price_of_a_cheap_one():
+    wheel = AdaptiveWeights(["good", "cheap", "dear"])
+    for _ in range(20):
+        wheel.update("good", 1.0, 1.0, effort=1.0)
+        wheel.update("cheap", 0.0, 0.0, effort=1.0)
+        wheel.update("dear", 0.0, 0.0, effort=10.0)
+    rng = np.random.default_rng(0)
+    draws = [wheel.choose(rng) for _ in range(20000)]
+    cheap, dear = draws.count("cheap"), draws.count("dear")
+    assert 0 < dear and 7 < cheap / dear < 14  # the same share of effort: a tenth of the draws
+    assert wheel.stats()["dear"]["effort"] == pytest.approx(200.0)
+
+
 def test_a_timeline_round_trips_a_plan_and_compaction_keeps_its_cost():
     inst = generate_family("grid", 36, 5, seed=3)
     plan = solve(inst, "subteam", work_limit=20).plan

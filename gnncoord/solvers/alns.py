@@ -25,9 +25,11 @@ The **bandit** (adaptive weights, as in Ropke and Pisinger's ALNS): one roulette
 destroy heuristics, the neighbourhood sizes and the repairs; an arm's weight moves by
 :data:`REACTION` towards its last reward, the relative saving of the step per second (under a work
 limit alone, per re-planned agent: a function of the plan, so such a run repeats exactly), and an
-arm is drawn with
-probability proportional to its weight plus :data:`EXPLORATION` of the largest weight. The weights,
-tries, kept steps and savings of every arm are in ``stats["bandit"]``.
+arm's share is its weight plus :data:`EXPLORATION` of the largest weight. The wheel shares out effort,
+not draws: an arm is drawn with probability proportional to its share over its mean effort per try
+(seconds, or re-planned agents under a work limit alone), so a dear arm that does not pay costs the
+search its exploration share of the time, not that share of the draws times its price. The weights,
+tries, kept steps, savings and effort of every arm are in ``stats["bandit"]``.
 
 The bound reported is :func:`~gnncoord.solvers.bounds.detour_bound` (the baseline bound with the
 supporters' detours priced), proved within :data:`~gnncoord.solvers.bounds.DETOUR_SHARE` of the limit.
@@ -80,7 +82,8 @@ CORRIDOR_EDGES = 4.0
 
 
 class AdaptiveWeights:
-    """A roulette wheel over ``arms`` whose weights follow each arm's rewards (module docstring)."""
+    """A roulette wheel over ``arms`` whose weights follow each arm's rewards, sharing out effort rather than
+    choices (module docstring)."""
 
     def __init__(self, arms):
         self.arms = list(arms)
@@ -88,22 +91,33 @@ class AdaptiveWeights:
         self.tries = np.zeros(len(self.arms), dtype=np.int64)
         self.kept = np.zeros(len(self.arms), dtype=np.int64)
         self.saving = np.zeros(len(self.arms))
+        self.effort = np.zeros(len(self.arms))
 
     def choose(self, rng: np.random.Generator):
         top = float(self.weight.max())
-        p = self.weight + (EXPLORATION * top if top > 0 else 1.0)
+        share = self.weight + (EXPLORATION * top if top > 0 else 1.0)
+        # An arm's draws are its share over its mean effort per try, so that each arm's share of the *effort*
+        # follows its weight: an arm ten times dearer than the others explores at the same cost, not ten times
+        # it. Untried arms count the mean effort of the tried ones.
+        tried = self.tries > 0
+        mean = np.divide(self.effort, self.tries, out=np.zeros(len(self.arms)), where=tried)
+        typical = float(mean[tried].mean()) if tried.any() else 1.0
+        mean = np.where(tried, np.maximum(mean, 1e-9), max(typical, 1e-9))
+        p = share / mean
         return self.arms[int(rng.choice(len(self.arms), p=p / p.sum()))]
 
-    def update(self, arm, reward: float, saving: float) -> None:
+    def update(self, arm, reward: float, saving: float, effort: float = 1.0) -> None:
         i = self.arms.index(arm)
         self.tries[i] += 1
         self.kept[i] += saving > 0
         self.saving[i] += saving
+        self.effort[i] += effort
         self.weight[i] += REACTION * (reward - self.weight[i])
 
     def stats(self) -> dict:
-        return {str(a): {"tries": int(t), "kept": int(k), "saving": round(float(s), 6), "weight": float(f"{w:.4g}")}
-                for a, t, k, s, w in zip(self.arms, self.tries, self.kept, self.saving, self.weight)}
+        return {str(a): {"tries": int(t), "kept": int(k), "saving": round(float(s), 6), "weight": float(f"{w:.4g}"),
+                         "effort": round(float(e), 6)}
+                for a, t, k, s, w, e in zip(self.arms, self.tries, self.kept, self.saving, self.weight, self.effort)}
 
 
 class AdaptiveLNS:
@@ -119,7 +133,8 @@ class AdaptiveLNS:
         self.slack = CORRIDOR_EDGES * self.tables.scale
         self.own_bound = self.tables.bound[np.arange(inst.num_agents), list(inst.starts)]
         self.groups = Decomposition(inst, incumbent, seed, paths)
-        self.groups.budget = min(self.groups.budget, JOINT_BUDGET_S)
+        if incumbent.timed():  # under a work limit alone the expansions cap it: a clock would break the repeat
+            self.groups.budget = min(self.groups.budget, JOINT_BUDGET_S)
         self.groups.max_expansions = min(self.groups.max_expansions, JOINT_EXPANSIONS)
         N = inst.num_agents
         #: destroy name -> size -> the agents to take out (pluggable, beside the built-in :data:`DESTROYS`)
@@ -261,9 +276,9 @@ class AdaptiveLNS:
             agent_cost = self.timeline.costs()
             cost = float(agent_cost.sum())
             saving = self.cost - cost
+            # seconds where a clock runs; re-planned agents under a work limit alone (repeatable)
+            effort = time.perf_counter() - began if incumbent.timed() else float(len(agents))
             if saving > COST_TOLERANCE * max(1.0, self.cost):
-                # per second where a clock runs; per re-planned agent under a work limit alone (repeatable)
-                effort = time.perf_counter() - began if incumbent.timed() else len(agents)
                 reward = saving / self.cost / max(effort, 1e-6)
                 self.kept += 1
                 self.keep(agent_cost, cost)
@@ -271,13 +286,14 @@ class AdaptiveLNS:
                 reward, saving = 0.0, 0.0
                 self.timeline = before
             longest = max(longest, time.perf_counter() - began)
-            self.destroys.update(how, reward, saving)
-            self.sizes.update(size, reward, saving)
+            self.destroys.update(how, reward, saving, effort)
+            self.sizes.update(size, reward, saving, effort)
             if 1 < size <= EXACT_GROUP_SIZE:
-                self.repairs.update(repair, reward, saving)
+                self.repairs.update(repair, reward, saving, effort)
         return {"alns_steps": self.steps, "alns_kept": self.kept, "plan_steps": self.timeline.steps,
                 "corridor_slack": round(self.slack, 6), "stopped_in_repair": self.stopped_in_repair,
-                "bandit": {"rule": f"roulette over adaptive weights (reaction {REACTION}, exploration {EXPLORATION}); "
+                "bandit": {"rule": f"roulette over adaptive weights (reaction {REACTION}, exploration {EXPLORATION}), "
+                                   "each draw's odds divided by the arm's mean effort per try; "
                                    "reward: relative saving per second (per re-planned agent under a work limit alone)",
                            "destroy": self.destroys.stats(), "size": self.sizes.stats(),
                            "repair": self.repairs.stats()}}
