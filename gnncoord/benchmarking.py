@@ -30,7 +30,8 @@ from .stats import Interval, bootstrap_mean, paired_ratio, primal_integral, win_
 #: ``alns`` with the policy's decodes of a neighbourhood (on its local region) as one more repair arm, decisions at
 #: points; ``gnn-alns-whole`` = the same arm decoding on the whole graph, its ablation; ``gnn-alns-destroy`` = ``alns``
 #: with the policy's disputes of the plan as one more destroy arm instead, ``gnn-alns-both`` = with both arms;
-#: ``lns-without-policy`` = gnn-lns's code with the policy switched off, the ablation that says what the policy adds).
+#: ``lns-without-policy`` = gnn-lns's code with the policy switched off, the ablation that says what the policy adds;
+#: ``alns-draws`` / ``gnn-alns-draws`` = the two with the bandit's earlier draw rule, to measure both rules in one run).
 BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "naive": ("naive", {}), "astar": ("astar", {}), "focal": ("focal", {}), "subteam": ("subteam", {}),
     "alns": ("alns", {}), "mip": ("mip", {}),
@@ -41,6 +42,8 @@ BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "gnn-alns-whole": ("gnn", {"search": "alns", "decisions": "points", "repair_view": "whole"}),
     "gnn-alns-destroy": ("gnn", {"search": "alns", "decisions": "points", "alns_arms": "destroy"}),
     "gnn-alns-both": ("gnn", {"search": "alns", "decisions": "points", "alns_arms": "both"}),
+    "alns-draws": ("alns", {"bandit": "draws"}),
+    "gnn-alns-draws": ("gnn", {"search": "alns", "decisions": "points", "alns_bandit": "draws"}),
     "lns-without-policy": ("gnn", {"search": "lns-without-policy"}),
 }
 #: Row fields that measure time (or the machine): everything else repeats exactly under a work budget.

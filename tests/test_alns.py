@@ -15,7 +15,7 @@ from test_solvers import tiny_instances
 
 from gnncoord.dynamics import replay
 from gnncoord.families import generate_family
-from gnncoord.methods import solve
+from gnncoord.methods import SolverInputError, solve
 from gnncoord.solvers.alns import DESTROYS, REPAIRS, AdaptiveWeights
 from gnncoord.solvers.naive import agent_paths
 from gnncoord.solvers.tables import CostTables
@@ -180,6 +180,22 @@ def test_the_bandit_shares_out_effort_so_a_dear_arm_that_does_not_pay_explores_a
     cheap, dear = draws.count("cheap"), draws.count("dear")
     assert 0 < dear and 7 < cheap / dear < 14  # the same share of effort: a tenth of the draws
     assert wheel.stats()["dear"]["effort"] == pytest.approx(200.0)
+
+
+def test_the_earlier_draw_rule_ignores_effort_and_a_bad_rule_is_an_input_error():
+    wheel = AdaptiveWeights(["cheap", "dear"], rule="draws")
+    for _ in range(20):
+        wheel.update("cheap", 0.0, 0.0, effort=1.0)
+        wheel.update("dear", 0.0, 0.0, effort=10.0)
+    rng = np.random.default_rng(0)
+    draws = [wheel.choose(rng) for _ in range(4000)]
+    assert 0.45 < draws.count("dear") / len(draws) < 0.55
+    with pytest.raises(ValueError, match="rule"):
+        AdaptiveWeights(["a"], rule="time")
+    inst = generate_family("grid", 36, 5, seed=3)
+    with pytest.raises(SolverInputError, match="bandit"):
+        solve(inst, "alns", work_limit=20, bandit="time")
+    assert "odds by weight alone" in solve(inst, "alns", work_limit=60, bandit="draws").stats["bandit"]["rule"]
 
 
 def test_a_timeline_round_trips_a_plan_and_compaction_keeps_its_cost():

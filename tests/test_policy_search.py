@@ -214,6 +214,14 @@ def test_unknown_policy_arms_are_a_solver_input_error():
 
     with pytest.raises(SolverInputError, match="alns_arms"):
         solve(generate_family("roadmap", 30, 4, seed=0), "gnn", search="alns", work_limit=20, alns_arms="all")
+    with pytest.raises(SolverInputError, match="alns_bandit"):
+        solve(generate_family("roadmap", 30, 4, seed=0), "gnn", search="alns", work_limit=20, alns_bandit="time")
+
+
+def test_the_policy_in_alns_passes_the_draw_rule_on():
+    inst = generate_family("roadmap", 40, 6, seed=1)
+    result = solve(inst, "gnn", search="alns", decisions="points", work_limit=80, seed=0, alns_bandit="draws")
+    assert "odds by weight alone" in result.stats["bandit"]["rule"]
 
 
 def test_agent_log_probs_are_the_factors_of_the_teams_log_probability():

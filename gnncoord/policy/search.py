@@ -422,13 +422,14 @@ class PolicyDestroy:
 
 def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, seed: int = 0,
                 generator: torch.Generator | None = None, decisions: str = "all", view: str = "local",
-                arms: str = "repair") -> dict:
+                arms: str = "repair", bandit: str = "effort") -> dict:
     """``alns`` with the policy in it: the same ``subteam`` start (:func:`~gnncoord.solvers.alns.start_with_subteam`),
     then the adaptive search from the cheaper of the start's plan and the incumbent's (a greedy plan, where
     the solver's greedy share gave it time and it won), with the policy's decode of a neighbourhood
     (:class:`PolicyRepair`) as one more repair arm. The bandit weighs that arm by the savings it brings per
     second like every other, so the policy is trusted as far as it pays; without the arm this is ``alns``
-    itself. ``arms`` (:data:`ALNS_ARMS`) adds the repair, the destroy (:class:`PolicyDestroy`) or both.
+    itself. ``arms`` (:data:`ALNS_ARMS`) adds the repair, the destroy (:class:`PolicyDestroy`) or both;
+    ``bandit`` is the search's draw rule (:data:`~gnncoord.solvers.alns.BANDIT_RULES`).
     ``solve --method gnn --search alns`` gives the greedy decode no time (``GREEDY_SHARE``): on a
     few 500 x 64 instances a greedy start that beat ``subteam``'s ended the search above ``alns``
     (docs/learning_from_search.md)."""
@@ -451,7 +452,7 @@ def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, see
     destroy = PolicyDestroy(policy) if arms != "repair" else None
     search = AdaptiveLNS(inst, best, best.paths, seed, plan,
                          group_planners={"policy": repair} if repair else None,
-                         destroy_heuristics={"policy": destroy} if destroy else None)
+                         destroy_heuristics={"policy": destroy} if destroy else None, bandit=bandit)
     for arm in (repair, destroy):
         if arm is not None:
             arm.search = search

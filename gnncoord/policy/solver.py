@@ -13,6 +13,7 @@ from pathlib import Path
 from ..dynamics import default_max_steps
 from ..families import generate_family
 from ..instance import Instance
+from ..solvers.alns import BANDIT_RULES
 from ..solvers.anytime import DEFAULT_TIME_LIMIT, validate_time_limit
 from ..solvers.base import SolveResult, SolverInputError
 from ..solvers.clock import BudgetExceeded
@@ -105,7 +106,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
                    time_limit: float | None = None, seed: int = 0, search: str | None = None,
                    beam_max_width: int | None = None, work_limit: float | None = None,
                    decisions: str = "all", inference: str = "auto", repair_view: str = "local",
-                   alns_arms: str = "repair", **_ignored) -> list[SolveResult]:
+                   alns_arms: str = "repair", alns_bandit: str = "effort", **_ignored) -> list[SolveResult]:
     """Every instance's best plan: the naive plan, the greedy decode (completed naively if it stops short of
     the goals) and what ``search`` finds within ``time_limit`` seconds per instance.
 
@@ -132,7 +133,8 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     docs/decision_points.md); ``stats["decisions"]`` says which.
 
     ``repair_view`` (``--search alns``): what the policy's repair arm decodes on, :data:`.search.REPAIR_VIEWS`;
-    ``alns_arms``: the arms the policy adds to the search, :data:`.search.ALNS_ARMS` (its repair by default).
+    ``alns_arms``: the arms the policy adds to the search, :data:`.search.ALNS_ARMS` (its repair by default);
+    ``alns_bandit``: the search's draw rule, :data:`~gnncoord.solvers.alns.BANDIT_RULES`.
 
     ``inference`` (:data:`INFERENCE`): which implementation of the same weights decides; ``stats["inference"]``
     says which ran. ``auto`` (the default) takes numpy for the greedy decode without limits on the CPU
@@ -150,6 +152,9 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
         from .search import ALNS_ARMS  # imported on use: it imports torch, which only the searches need
         if alns_arms not in ALNS_ARMS:
             raise SolverInputError(f"alns_arms: unknown arms {alns_arms!r}; choose from {', '.join(ALNS_ARMS)}")
+    if alns_bandit not in BANDIT_RULES:
+        raise SolverInputError(f"alns_bandit: unknown rule {alns_bandit!r}; choose from {', '.join(BANDIT_RULES)}")
+    alns_options = {"view": repair_view, "arms": alns_arms, "bandit": alns_bandit}
     try:
         validate_time_limit(time_limit)
         if work_limit is not None:
@@ -175,7 +180,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     critic = critic_in_cost_units(policy)
     with _torch_threads(policy):
         results = _solve_all(policy, instances, search, time_limit, work_limit, seed, critic, beam_max_width,
-                             decisions, repair_view, alns_arms)
+                             decisions, alns_options)
     for result in results:
         result.stats.update(load_s=load_s, inference="numpy" if isinstance(policy, NumpyPolicy) else "torch")
     return results
@@ -191,7 +196,7 @@ def _torch_threads(policy):
 
 def _solve_all(policy, instances: list[Instance], search: str, time_limit: float | None, work_limit: float | None,
                seed: int, critic: bool, beam_max_width: int | None, decisions: str,
-               repair_view: str = "local", alns_arms: str = "repair") -> list[SolveResult]:
+               alns_options: dict | None = None) -> list[SolveResult]:
     """:func:`solve_gnn_many` with the policy loaded."""
     if time_limit is None and work_limit is None and search in ("sample", "greedy"):
         started = time.perf_counter()
@@ -209,8 +214,8 @@ def _solve_all(policy, instances: list[Instance], search: str, time_limit: float
         limit = math.inf if work_limit is not None else DEFAULT_TIME_LIMIT
     else:
         limit = float(time_limit)
-    return [_solve_one(policy, inst, search, limit, work_limit, seed, critic, beam_max_width, decisions, repair_view,
-                       alns_arms) for inst in instances]
+    return [_solve_one(policy, inst, search, limit, work_limit, seed, critic, beam_max_width, decisions,
+                       alns_options) for inst in instances]
 
 
 def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
@@ -220,8 +225,8 @@ def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
 
 
 def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: float | None, seed: int, critic: bool,
-               beam_max_width: int | None, decisions: str, repair_view: str = "local",
-               alns_arms: str = "repair") -> SolveResult:
+               beam_max_width: int | None, decisions: str, alns_options: dict | None = None) -> SolveResult:
+    """One instance under a limit; ``alns_options``: :func:`.search.alns_search`'s ``view``, ``arms``, ``bandit``."""
     # imported on use: the searches sample with torch, the greedy decode without limits needs none of them
     import torch
 
@@ -251,7 +256,7 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: fl
                                     generator=generator, use_policy=search == "lns"))
         elif search == "alns":
             stats.update(alns_search(policy, inst, best, seed=seed, generator=generator, decisions=decisions,
-                                     view=repair_view, arms=alns_arms))
+                                     **(alns_options or {})))
         if search in ("beam", "lns") and not first.reached and len(first.plan) < default_max_steps(inst) \
                 and not best.expired() and not best.solved():
             # the search left time and the clock had stopped the greedy decode: it runs again with the rest

@@ -26,9 +26,10 @@ destroy heuristics, the neighbourhood sizes and the repairs; an arm's weight mov
 :data:`REACTION` towards its last reward, the relative saving of the step per second (under a work
 limit alone, per re-planned agent: a function of the plan, so such a run repeats exactly), and an
 arm's share is its weight plus :data:`EXPLORATION` of the largest weight. The wheel shares out effort,
-not draws: an arm is drawn with probability proportional to its share over its mean effort per try
-(seconds, or re-planned agents under a work limit alone), so a dear arm that does not pay costs the
-search its exploration share of the time, not that share of the draws times its price. The weights,
+not draws (:data:`BANDIT_RULES`): an arm is drawn with probability proportional to its share over its
+mean effort per try (seconds; under a work limit alone one step, the budget's unit, so there the
+draws follow the shares), so a dear arm that does not pay costs the search its exploration share of
+the time, not that share of the draws times its price. The weights,
 tries, kept steps, savings and effort of every arm are in ``stats["bandit"]``.
 
 The bound reported is :func:`~gnncoord.solvers.bounds.detour_bound` (the baseline bound with the
@@ -46,7 +47,7 @@ import numpy as np
 
 from ..instance import Instance
 from .anytime import Incumbent
-from .base import SolveResult
+from .base import SolveResult, SolverInputError
 from .clock import BudgetExceeded
 from .lns import EXACT_GROUP_SIZE, WORK_UNIT, Decomposition, SubteamLNS
 from .naive import AgentPaths
@@ -68,6 +69,9 @@ REPAIRS = ("prioritized", "joint")
 REACTION = 0.2
 #: Share of the largest weight that every arm gets on top of its own (no arm starves).
 EXPLORATION = 0.1
+#: What a wheel shares out by its weights: ``effort`` (an arm's odds divided by its mean effort per try; the
+#: default) or ``draws`` (odds by weight alone, the rule before; kept to measure the two in one run).
+BANDIT_RULES = ("effort", "draws")
 #: Hops around a risky crossing that make the ``region`` neighbourhood.
 REGION_HOPS = 2
 #: A joint repair's group search: at most this many seconds, or expansions under a work limit (a
@@ -85,8 +89,11 @@ class AdaptiveWeights:
     """A roulette wheel over ``arms`` whose weights follow each arm's rewards, sharing out effort rather than
     choices (module docstring)."""
 
-    def __init__(self, arms):
+    def __init__(self, arms, rule: str = "effort"):
+        if rule not in BANDIT_RULES:
+            raise ValueError(f"rule must be one of {', '.join(BANDIT_RULES)}, got {rule!r}")
         self.arms = list(arms)
+        self.rule = rule
         self.weight = np.zeros(len(self.arms))
         self.tries = np.zeros(len(self.arms), dtype=np.int64)
         self.kept = np.zeros(len(self.arms), dtype=np.int64)
@@ -96,6 +103,8 @@ class AdaptiveWeights:
     def choose(self, rng: np.random.Generator):
         top = float(self.weight.max())
         share = self.weight + (EXPLORATION * top if top > 0 else 1.0)
+        if self.rule == "draws":
+            return self.arms[int(rng.choice(len(self.arms), p=share / share.sum()))]
         # An arm's draws are its share over its mean effort per try, so that each arm's share of the *effort*
         # follows its weight: an arm ten times dearer than the others explores at the same cost, not ten times
         # it. Untried arms count the mean effort of the tried ones.
@@ -124,7 +133,7 @@ class AdaptiveLNS:
     """The search over one :class:`Timeline`, from the incumbent's plan (module docstring)."""
 
     def __init__(self, inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int, start_plan=None,
-                 group_planners=None, destroy_heuristics=None):
+                 group_planners=None, destroy_heuristics=None, bandit: str = "effort"):
         self.inst = inst
         self.incumbent = incumbent
         self.rng = np.random.default_rng([seed, 1])
@@ -142,11 +151,11 @@ class AdaptiveLNS:
         clash = set(self.destroy_heuristics) & set(DESTROYS)
         if clash:
             raise ValueError(f"destroy heuristics {sorted(clash)} would shadow built-in ones")
-        self.destroys = AdaptiveWeights((*DESTROYS, *self.destroy_heuristics))
-        self.sizes = AdaptiveWeights([m for m in SIZES if m <= N] or [1])
+        self.destroys = AdaptiveWeights((*DESTROYS, *self.destroy_heuristics), bandit)
+        self.sizes = AdaptiveWeights([m for m in SIZES if m <= N] or [1], bandit)
         #: repair name -> agents -> a joint plan of the group (:class:`~gnncoord.solvers.lns.Group`) or None
         self.group_planners = {"joint": lambda agents: self.groups.solve(agents, math.inf), **(group_planners or {})}
-        self.repairs = AdaptiveWeights(("prioritized", *self.group_planners))
+        self.repairs = AdaptiveWeights(("prioritized", *self.group_planners), bandit)
         self.adopt(start_plan)
         self.steps = self.kept = self.stopped_in_repair = 0
 
@@ -276,10 +285,12 @@ class AdaptiveLNS:
             agent_cost = self.timeline.costs()
             cost = float(agent_cost.sum())
             saving = self.cost - cost
-            # seconds where a clock runs; re-planned agents under a work limit alone (repeatable)
-            effort = time.perf_counter() - began if incumbent.timed() else float(len(agents))
+            # what the budget counts: seconds where a clock runs, one step under a work limit alone (so there
+            # every arm's effort is the same and the draws follow the weights, as they always did)
+            effort = time.perf_counter() - began if incumbent.timed() else 1.0
             if saving > COST_TOLERANCE * max(1.0, self.cost):
-                reward = saving / self.cost / max(effort, 1e-6)
+                # per second where a clock runs; per re-planned agent under a work limit alone (repeatable)
+                reward = saving / self.cost / max(effort if incumbent.timed() else len(agents), 1e-6)
                 self.kept += 1
                 self.keep(agent_cost, cost)
             else:
@@ -293,8 +304,10 @@ class AdaptiveLNS:
         return {"alns_steps": self.steps, "alns_kept": self.kept, "plan_steps": self.timeline.steps,
                 "corridor_slack": round(self.slack, 6), "stopped_in_repair": self.stopped_in_repair,
                 "bandit": {"rule": f"roulette over adaptive weights (reaction {REACTION}, exploration {EXPLORATION}), "
-                                   "each draw's odds divided by the arm's mean effort per try; "
-                                   "reward: relative saving per second (per re-planned agent under a work limit alone)",
+                                   + ("each draw's odds divided by the arm's mean effort per try; "
+                                      if self.repairs.rule == "effort" else "odds by weight alone; ")
+                                   + "reward: relative saving per second (per re-planned agent under a work limit "
+                                     "alone)",
                            "destroy": self.destroys.stats(), "size": self.sizes.stats(),
                            "repair": self.repairs.stats()}}
 
@@ -339,8 +352,11 @@ def start_with_subteam(inst: Instance, incumbent: Incumbent, paths: AgentPaths, 
 
 
 def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0, work_limit: float | None = None,
-               **_ignored) -> SolveResult:
-    """Best plan within ``time_limit`` and ``work_limit`` LNS steps (module docstring)."""
+               bandit: str = "effort", **_ignored) -> SolveResult:
+    """Best plan within ``time_limit`` and ``work_limit`` LNS steps (module docstring); ``bandit``: the wheels'
+    rule, :data:`BANDIT_RULES`."""
+    if bandit not in BANDIT_RULES:
+        raise SolverInputError(f"bandit: unknown rule {bandit!r}; choose from {', '.join(BANDIT_RULES)}")
     imported = time.perf_counter()
     import networkx  # noqa: F401  (the start's subteam needs it; outside the limit, SPEC section 7)
 
@@ -355,10 +371,10 @@ def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0
             stats["start_source"] = incumbent.source
             if not incumbent.expired() and incumbent.remaining() > SETUP_SECONDS_PER_ENTRY * plan_entries(
                     start_plan or incumbent.plan, inst):
-                stats.update(AdaptiveLNS(inst, incumbent, paths, seed, start_plan).run())
+                stats.update(AdaptiveLNS(inst, incumbent, paths, seed, start_plan, bandit=bandit).run())
     except BudgetExceeded as exc:  # a table of a big team outlasted the limit: the plans so far stand
         stats["stopped"] = str(exc)
     return incumbent.result(stats)
 
 
-__all__ = ["solve_alns", "AdaptiveLNS", "AdaptiveWeights", "DESTROYS", "SIZES", "REPAIRS", "START_SHARE"]
+__all__ = ["solve_alns", "AdaptiveLNS", "AdaptiveWeights", "BANDIT_RULES", "DESTROYS", "SIZES", "REPAIRS", "START_SHARE"]
