@@ -13,7 +13,8 @@ files with the same lines whichever engine ran it; a progress bar counts finishe
 whose worker process dies (killed, out of memory, a crashed node) is re-run, up to ``max_retries``
 times; an exception raised by the task itself is a bug or bad input and is raised at once, never
 retried. On Ctrl-C, queued tasks are cancelled and the engine is shut down before the interrupt
-propagates, so callers (whose writes are atomic) leave no partial output.
+propagates, so callers (whose writes are atomic) leave no partial output; a worker whose parent was
+killed outright exits too.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ import signal
 import socket
 import sys
 import tempfile
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -109,11 +112,25 @@ def warn(message: str) -> None:
     print(f"warning: {message}", file=sys.stderr)
 
 
-def _ignore_interrupts() -> None:
-    """Worker initializer: Ctrl-C is the parent's to handle (it terminates the workers); a worker that
-    took it too would print its own traceback for every task it was running."""
+#: Seconds between a worker's checks that the process that started it is still alive.
+PARENT_POLL_S = 0.5
 
+
+def _exit_with_parent(parent: int) -> None:
+    while True:
+        time.sleep(PARENT_POLL_S)
+        if os.getppid() != parent:
+            os._exit(1)  # no clean-up to run: the task's result has nobody to go to
+
+
+def _worker_init() -> None:
+    """Worker initializer. Ctrl-C is the parent's to handle (it terminates the workers); a worker that took
+    it too would print its own traceback for every task it was running. A parent killed outright (SIGTERM,
+    SIGKILL, out of memory) runs no clean-up, and its workers, which hold both ends of the task pipe, would
+    wait for tasks forever: each watches its parent and exits when it is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True,
+                     name="exit-with-parent").start()
 
 
 def _drain_in_order(results: dict, next_index: int) -> tuple[list, int]:
@@ -142,7 +159,7 @@ class ProcessExecutor(Executor):
     def _start(self):
         if self._pool is None:
 
-            self._pool = ProcessPoolExecutor(max_workers=self._wanted, initializer=_ignore_interrupts)
+            self._pool = ProcessPoolExecutor(max_workers=self._wanted, initializer=_worker_init)
             self._pool_size = self._wanted
         return self._pool
 

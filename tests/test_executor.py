@@ -120,6 +120,55 @@ def test_an_interrupted_job_leaves_no_pool_thread_running():
     assert not [t for t in threading.enumerate() if "ExecutorManager" in type(t).__name__ and t.is_alive()]
 
 
+HOLDING_JOB = """
+import os, sys, time
+from pathlib import Path
+from gnncoord.executor import ProcessExecutor
+
+def hold(path):
+    Path(path).write_text(str(os.getpid()))
+    time.sleep(120)
+
+if __name__ == "__main__":
+    with ProcessExecutor(2) as engine:
+        engine.map(hold, [str(Path(sys.argv[1]) / f"worker{i}") for i in range(2)], progress=False)
+"""
+
+
+def running(pid: int) -> bool:
+    """Whether ``pid`` is a live process (a zombie that nobody has reaped yet counts as gone)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return "\nState:\tZ" not in status
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads process states from /proc")
+@pytest.mark.parametrize("kill", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
+def test_workers_exit_when_their_parent_is_killed_outright(tmp_path, kill):
+    # A parent killed with no clean-up (a batch system's SIGTERM, the OOM killer) left its workers waiting
+    # for tasks forever, each holding memory and, here, a core.
+    script = tmp_path / "job.py"
+    script.write_text(HOLDING_JOB)
+    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path)], env={**os.environ, "PYTHONPATH": str(ROOT)})
+    files = [tmp_path / "worker0", tmp_path / "worker1"]
+    deadline = time.monotonic() + 60
+    while not all(f.exists() and f.read_text() for f in files):
+        assert proc.poll() is None and time.monotonic() < deadline, "the workers never started their tasks"
+        time.sleep(0.1)
+    workers = [int(f.read_text()) for f in files]
+    proc.send_signal(kill)
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 10
+    while any(map(running, workers)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = [pid for pid in workers if running(pid)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"workers {left} outlived their parent"
+
+
 @pytest.mark.parametrize("engine", [SerialExecutor(), ProcessExecutor(2)], ids=["serial", "processes"])
 def test_a_task_error_is_raised_not_retried(engine):
     with engine, pytest.raises(ValueError, match="bad item 1"):
