@@ -36,6 +36,7 @@ import numpy as np
 # experiments/ is on sys.path when a script here runs
 from table1 import current_commit
 
+from gnncoord.arguments import terminate_as_interrupt
 from gnncoord.files import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,19 +58,13 @@ def train_all(jobs: list[tuple[str, int]], runs: Path, parallel: int) -> None:
     pending = [(p, s) for p, s in jobs if not finished(run_dir(runs, p, s))]
     running: list[tuple[subprocess.Popen, str]] = []
     env = {**os.environ, "GNNCOORD_NO_PROGRESS": "1"}
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        _train_loop(pending, running, runs, parallel, env)
+        with terminate_as_interrupt():
+            _train_loop(pending, running, runs, parallel, env)
     except KeyboardInterrupt:
         stop_runs(running)
         raise SystemExit("interrupted: every run saved its last iteration; run the same command again to "
                          "continue") from None
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
 
 
 def stop_runs(running: list, grace_s: float = 120.0) -> None:

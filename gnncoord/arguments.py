@@ -1,18 +1,21 @@
 """The argument layer every command shares: one-line parser errors, number types, JSON files, engine flags.
 
 Bad input leaves a command through :class:`UsageError` (``error: ...``, exit 2); a solver out of
-budget through :class:`BudgetError` (exit 3); Ctrl-C through :func:`interrupted` (exit 130).
+budget through :class:`BudgetError` (exit 3); Ctrl-C, and SIGTERM inside :func:`terminate_as_interrupt`,
+through :func:`interrupted` (exit 130).
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import dataclasses
 import inspect
 import json
 import signal
 import sys
+import threading
 import types
 import typing
 from pathlib import Path
@@ -90,6 +93,27 @@ def interrupted(what: str = "") -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     print(f"error: interrupted{f' ({what})' if what else ''}", file=sys.stderr)
     return 130
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt():
+    """SIGTERM handled as Ctrl-C while the block runs: a batch system's stop or ``kill PID`` then takes the
+    command's Ctrl-C path (workers stopped, finished work kept, one ``error: interrupted`` line) instead
+    of killing the process with no clean-up. Signal handlers belong to the main thread; elsewhere the
+    block runs unchanged."""
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _raise_keyboard_interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def require_writable(path, flag: str, folder: bool) -> None:

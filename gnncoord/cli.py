@@ -29,6 +29,7 @@ from .arguments import (
     printable,
     read_json_file,
     require_writable,
+    terminate_as_interrupt,
 )
 from .dynamics import InvalidActionError, replay
 from .families import FAMILIES, MIN_NODES, generate_family
@@ -607,6 +608,7 @@ def build_parser() -> Parser:
     return parser
 
 
+@terminate_as_interrupt()
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)

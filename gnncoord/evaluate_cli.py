@@ -16,6 +16,7 @@ from .arguments import (
     open_engine,
     printable,
     require_writable,
+    terminate_as_interrupt,
 )
 
 REPO = Path(__file__).resolve().parent.parent
@@ -122,6 +123,7 @@ def run(args) -> dict:
     return summary
 
 
+@terminate_as_interrupt()
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)

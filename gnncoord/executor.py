@@ -127,8 +127,11 @@ def _worker_init() -> None:
     """Worker initializer. Ctrl-C is the parent's to handle (it terminates the workers); a worker that took
     it too would print its own traceback for every task it was running. A parent killed outright (SIGTERM,
     SIGKILL, out of memory) runs no clean-up, and its workers, which hold both ends of the task pipe, would
-    wait for tasks forever: each watches its parent and exits when it is gone."""
+    wait for tasks forever: each watches its parent and exits when it is gone. A forked worker inherits the
+    parent's SIGTERM handler (a command turns SIGTERM into Ctrl-C); the pool's terminate is a SIGTERM, so
+    the default action comes back: the worker ends at once, with no traceback."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True,
                      name="exit-with-parent").start()
 

@@ -17,6 +17,7 @@ from .arguments import (
     printable,
     read_json_file,
     require_writable,
+    terminate_as_interrupt,
 )
 from .executor import ExecutorError
 from .instance import MAX_AGENTS, MAX_NODES, InstanceError
@@ -120,6 +121,7 @@ def resolve_args(ns: argparse.Namespace):
     return args
 
 
+@terminate_as_interrupt()
 def main(argv: list[str] | None = None) -> int:
     try:
         ns = build_parser().parse_args(argv)

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -203,6 +206,31 @@ def test_the_runner_scores_any_file_writes_its_report_and_resumes(tmp_path, caps
     assert bench.main([*flags, "--resume"]) == 0  # nothing left to run
     again = [json.loads(x) for x in (tmp_path / "out" / "t.jsonl").read_text().splitlines()]
     assert len(again) == len(rows)
+    capsys.readouterr()
+
+
+def test_a_bench_stopped_by_sigterm_keeps_its_rows_and_resumes(tmp_path, capsys):
+    path = tmp_path / "mine.jsonl"
+    save_instances(path, [draw(50, 8, i) for i in range(8)])
+    rows_path = tmp_path / "out" / "t.jsonl"
+    flags = ["--instances", str(path), "--methods", "subteam", "--budgets", "1", "--workers", "2",
+             "--out", str(tmp_path / "out"), "--name", "t"]
+    proc = subprocess.Popen([sys.executable, str(ROOT / "experiments" / "bench.py"), *flags],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not rows_path.exists() or len(rows_path.read_text().splitlines()) < 4):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)  # `kill PID`, or a batch system's stop
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err, err
+    assert [x for x in err.splitlines() if x.startswith("error:")] == [
+        "error: interrupted (the finished runs are kept in the rows file; continue with --resume)"]
+    kept = [json.loads(x) for x in rows_path.read_text().splitlines()]
+    assert 4 <= len(kept) < 16 and not (tmp_path / "out" / "t.md").exists()
+    assert bench.main([*flags, "--resume"]) == 0
+    rows = [json.loads(x) for x in rows_path.read_text().splitlines()]
+    assert len(rows) == 16 and rows[:len(kept)] == kept  # naive and subteam per instance, the kept ones first
     capsys.readouterr()
 
 

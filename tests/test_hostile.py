@@ -7,6 +7,7 @@ import pickle
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from test_cli import call as cli_call
 from test_instance import VALID
 
 from gnncoord import evaluate_cli, train_cli
+from gnncoord.arguments import terminate_as_interrupt
 from gnncoord.executor import ProcessExecutor, captured_stderr, open_executor, usable_cpus
 from gnncoord.files import atomic_write_text
 from gnncoord.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -279,7 +281,38 @@ def test_evaluate_interrupt_is_one_error_line(capsys, monkeypatch):
 
 
 @pytest.mark.slow
-def test_ctrl_c_during_a_parallel_solve_prints_one_line(tmp_path, deliverable_ctrl_c):
+def test_sigterm_inside_terminate_as_interrupt_is_a_ctrl_c_and_the_handler_comes_back():
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt):
+        with terminate_as_interrupt():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)  # the handler runs at the next bytecode; never reached
+    assert signal.getsignal(signal.SIGTERM) is before
+    seen = []
+
+    def off_the_main_thread():
+        with terminate_as_interrupt():  # handlers belong to the main thread: a no-op here, not a ValueError
+            seen.append(signal.getsignal(signal.SIGTERM))
+
+    thread = threading.Thread(target=off_the_main_thread)
+    thread.start()
+    thread.join()
+    assert seen == [before]
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+# A terminal's Ctrl-C reaches the whole process group; `kill PID` the command alone; a batch system's stop
+# (`kill -- -PGID`, a job scheduler's SIGTERM) the whole group again.
+@pytest.mark.parametrize("stop", [("group", signal.SIGINT), ("parent", signal.SIGTERM), ("group", signal.SIGTERM)],
+                         ids=["ctrl-c", "sigterm-parent", "sigterm-group"])
+def test_a_stopped_parallel_solve_prints_one_line_and_leaves_no_worker(tmp_path, deliverable_ctrl_c, stop):
     path = tmp_path / "many.jsonl"
     subprocess.run([sys.executable, "-m", "gnncoord", "generate", "--family", "grid", "--nodes", "100", "--agents",
                     "6", "--seed", "3", "--count", "40", "--out", path], check=True)
@@ -287,12 +320,20 @@ def test_ctrl_c_during_a_parallel_solve_prints_one_line(tmp_path, deliverable_ct
                              "2", "--workers", "2", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     time.sleep(6)
-    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C does: the whole process group
+    whom, signum = stop
+    if whom == "group":
+        os.killpg(proc.pid, signum)
+    else:
+        os.kill(proc.pid, signum)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert out == ""
     assert "Traceback" not in err and "Exception ignored" not in err, err
     assert [line for line in err.splitlines() if line.startswith("error:")] == ["error: interrupted"]
+    deadline = time.monotonic() + 10
+    while _group_alive(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _group_alive(proc.pid), "a worker outlived the stopped command"
 
 
 # ---------------------------------------------------------------------- fuzzing instance files
