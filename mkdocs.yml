@@ -91,9 +91,16 @@ nav:
   - Results:
       - results/index.md
       - The benchmark suite:
-          - "The headline at 1 s (bench_head_1s)": results/bench_head_1s.md
-          - "The headline at 10 s (bench_head_10s)": results/bench_head_10s.md
-          - "The earlier headline at 1 s (bench_1s)": results/bench_1s.md
+          - "The headline at 1 s (bench_effort_1s)": results/bench_effort_1s.md
+          - "The headline at 10 s, both bandit rules (bench_bandit_ab_10s)": results/bench_bandit_ab_10s.md
+          - "alns and gnn-alns at 1 s, effort rule (bench_bandit_1s)": results/bench_bandit_1s.md
+          - "alns and gnn-alns at 10 s, effort rule (bench_bandit_10s)": results/bench_bandit_10s.md
+          - "Unseen instances at 10 s, effort rule (unseen_bandit_10s)": results/unseen_bandit_10s.md
+          - "bench_head_1s with alns and gnn-alns rerun (headline_1s)": results/headline_1s.md
+          - "bench_head_10s with alns and gnn-alns rerun (headline_10s)": results/headline_10s.md
+          - "The earlier headline at 1 s (bench_head_1s)": results/bench_head_1s.md
+          - "The earlier headline at 10 s (bench_head_10s)": results/bench_head_10s.md
+          - "An older headline at 1 s (bench_1s)": results/bench_1s.md
           - "The earlier benchmark at 10 s (bench_10s)": results/bench_10s.md
           - "alns at 10 s (bench_alns_10s)": results/bench_alns_10s.md
           - "alns at 60 s (bench_alns_60s)": results/bench_alns_60s.md
