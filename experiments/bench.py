@@ -25,7 +25,7 @@ from pathlib import Path
 # experiments/ is on sys.path when a script here runs
 from table1 import current_commit, machine
 
-from gnncoord.arguments import add_engine_arguments, executor_from_args, interrupted, terminate_as_interrupt
+from gnncoord.arguments import add_engine_arguments, executor_from_args, stops_on_interrupt
 from gnncoord.bench_suite import SUITE_NAME
 from gnncoord.benchmarking import (
     BENCH_METHODS,
@@ -244,16 +244,8 @@ def figure(rows, bounds, naive, methods, budget, cells, path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- main
+@stops_on_interrupt("the finished runs are kept in the rows file; continue with --resume")
 def main(argv: list[str] | None = None) -> int:
-    """The benchmark command; Ctrl-C or SIGTERM stops it with the finished runs' rows kept for ``--resume``."""
-    try:
-        with terminate_as_interrupt():
-            return run_benchmark(argv)
-    except KeyboardInterrupt:
-        return interrupted("the finished runs are kept in the rows file; continue with --resume")
-
-
-def run_benchmark(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     methods = [m for m in args.methods.split(",") if m]
     unknown = [m for m in methods if m not in BENCH_METHODS]

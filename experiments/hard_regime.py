@@ -25,7 +25,7 @@ from pathlib import Path
 # experiments/ is on sys.path when a script here runs
 from table1 import current_commit, machine
 
-from gnncoord.arguments import add_engine_arguments, executor_from_args
+from gnncoord.arguments import add_engine_arguments, executor_from_args, stops_on_interrupt
 from gnncoord.benchmarking import BENCH_METHODS
 from gnncoord.executor import ExecutorError
 from gnncoord.files import atomic_write_text
@@ -350,6 +350,7 @@ def figure(rows, bounds, naive, methods, budget: float, path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- main
+@stops_on_interrupt("the finished runs are kept in the CSV; continue with --resume")
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default=str(DATA), help="folder of hard_*.jsonl suites")

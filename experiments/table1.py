@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from gnncoord import load_instances
-from gnncoord.arguments import add_engine_arguments, executor_from_args
+from gnncoord.arguments import add_engine_arguments, executor_from_args, stops_on_interrupt
 from gnncoord.executor import ExecutorError
 from gnncoord.files import atomic_write_bytes, atomic_write_text
 from gnncoord.instance import InstanceError
@@ -279,6 +279,7 @@ def figure2(rows: list[dict], path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+@stops_on_interrupt("the finished graphs are kept in the CSV; continue with --resume")
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--graphs", default=str(GRAPHS), help="JSON Lines of the seed's graphs")

@@ -11,6 +11,7 @@ import argparse
 import ast
 import contextlib
 import dataclasses
+import functools
 import inspect
 import json
 import signal
@@ -114,6 +115,22 @@ def terminate_as_interrupt():
 
 def _raise_keyboard_interrupt(signum, frame):
     raise KeyboardInterrupt
+
+
+def stops_on_interrupt(what: str = ""):
+    """Decorator for a long command's ``main``: Ctrl-C or SIGTERM ends it through :func:`interrupted` (one
+    ``error: interrupted (what)`` line, exit 130), ``what`` saying what was kept and how to go on."""
+
+    def decorate(main):
+        @functools.wraps(main)
+        def stoppable(*args, **kwargs):
+            try:
+                with terminate_as_interrupt():
+                    return main(*args, **kwargs)
+            except KeyboardInterrupt:
+                return interrupted(what)
+        return stoppable
+    return decorate
 
 
 def require_writable(path, flag: str, folder: bool) -> None:

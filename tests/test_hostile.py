@@ -20,7 +20,7 @@ from test_cli import call as cli_call
 from test_instance import VALID
 
 from gnncoord import evaluate_cli, train_cli
-from gnncoord.arguments import terminate_as_interrupt
+from gnncoord.arguments import stops_on_interrupt, terminate_as_interrupt
 from gnncoord.executor import ProcessExecutor, captured_stderr, open_executor, usable_cpus
 from gnncoord.files import atomic_write_text
 from gnncoord.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -300,6 +300,22 @@ def test_sigterm_inside_terminate_as_interrupt_is_a_ctrl_c_and_the_handler_comes
     assert seen == [before]
 
 
+def test_a_stoppable_main_turns_sigterm_into_one_line_and_exit_130(capsys):
+    @stops_on_interrupt("rows kept; continue with --resume")
+    def main(seconds):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(seconds)
+        return 0
+
+    before, ctrl_c = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    try:
+        assert main(5) == 130
+    finally:
+        signal.signal(signal.SIGINT, ctrl_c)  # interrupted() ignores later Ctrl-Cs
+    assert capsys.readouterr().err == "error: interrupted (rows kept; continue with --resume)\n"
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
 def _group_alive(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)
@@ -315,7 +331,8 @@ def _group_alive(pgid: int) -> bool:
 def test_a_stopped_parallel_solve_prints_one_line_and_leaves_no_worker(tmp_path, deliverable_ctrl_c, stop):
     path = tmp_path / "many.jsonl"
     subprocess.run([sys.executable, "-m", "gnncoord", "generate", "--family", "grid", "--nodes", "100", "--agents",
-                    "6", "--seed", "3", "--count", "40", "--out", path], check=True)
+                    "6", "--seed", "3", "--count", "400", "--out", path], check=True)
+    # 400 instances: many of them are solved to optimality early, and the solve must still be running at 6 s
     proc = subprocess.Popen([sys.executable, "-m", "gnncoord", "solve", path, "--method", "subteam", "--time-limit",
                              "2", "--workers", "2", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
