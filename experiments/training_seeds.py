@@ -36,7 +36,7 @@ import numpy as np
 # experiments/ is on sys.path when a script here runs
 from table1 import current_commit
 
-from gnncoord.arguments import terminate_as_interrupt
+from gnncoord.arguments import interrupted, terminate_as_interrupt
 from gnncoord.files import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,8 +63,8 @@ def train_all(jobs: list[tuple[str, int]], runs: Path, parallel: int) -> None:
             _train_loop(pending, running, runs, parallel, env)
     except KeyboardInterrupt:
         stop_runs(running)
-        raise SystemExit("interrupted: every run saved its last iteration; run the same command again to "
-                         "continue") from None
+        raise SystemExit(interrupted("every run saved its last iteration; run the same command again to "
+                                     "continue")) from None
 
 
 def stop_runs(running: list, grace_s: float = 120.0) -> None:

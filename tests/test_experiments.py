@@ -156,6 +156,28 @@ def test_stopping_the_seed_runner_hands_every_run_ctrl_c_first(tmp_path):
     assert stubborn.returncode == -9
 
 
+def test_a_stopped_seed_runner_ends_with_one_error_line_and_exit_130(tmp_path, monkeypatch, capsys):
+    import signal
+
+    import training_seeds
+
+    stopped = []
+
+    def interrupted_loop(pending, running, runs, parallel, env):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(training_seeds, "_train_loop", interrupted_loop)
+    monkeypatch.setattr(training_seeds, "stop_runs", lambda running: stopped.append(running))
+    ctrl_c = signal.getsignal(signal.SIGINT)
+    try:
+        with pytest.raises(SystemExit) as exc:
+            training_seeds.train_all([("quick", 1)], tmp_path, parallel=1)
+    finally:
+        signal.signal(signal.SIGINT, ctrl_c)  # interrupted() ignores later Ctrl-Cs
+    assert exc.value.code == 130 and stopped == [[]]
+    assert capsys.readouterr().err.startswith("error: interrupted (every run saved its last iteration")
+
+
 def test_recipes_are_compared_instance_by_instance_with_seeds_averaged():
     import training_seeds
 
