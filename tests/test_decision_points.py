@@ -96,6 +96,21 @@ def test_the_points_decoder_asks_only_deciders_and_reaches_the_goals():
             positions = after
 
 
+@pytest.mark.parametrize("decisions", ["all", "points"])
+def test_a_lone_agent_walks_its_shortest_path_which_is_optimal(decisions):
+    from gnncoord.solvers.astar import solve_astar
+
+    torch.manual_seed(0)
+    policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).eval()  # untrained: it wanders if asked
+    lone = [generate_family(f, 20, 1, seed=s) for s in range(3) for f in ["roadmap", "grid", "random"]]
+    team = generate_family("grid", 20, 3, seed=0)
+    outcomes = run_policy(policy, lone + [team], greedy=True, decisions=decisions)
+    for inst, out in zip(lone, outcomes):
+        assert out.reached and out.cost == pytest.approx(solve_astar(inst).cost)
+        assert out.cost == pytest.approx(replay(inst, out.plan).cost)
+    assert outcomes[-1].plan != [] and outcomes[-1].cost == pytest.approx(replay(team, outcomes[-1].plan).cost)
+
+
 def test_an_unknown_decisions_mode_is_refused():
     with pytest.raises(ValueError, match="decisions"):
         run_policy(GNNPolicy(), [line_with_a_risky_edge()], decisions="some")
