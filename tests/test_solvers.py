@@ -143,3 +143,32 @@ def test_a_sub_teams_tables_from_the_teams_equal_its_own():
     assert all(derived.path_home(k, v) == own.path_home(k, v) for k in range(len(agents)) for v in range(0, 30, 7))
     with pytest.raises(ValueError, match="sub-team"):
         CostTables(inst).of_agents(sub, (4, 1))
+
+
+def test_goal_trees_are_computed_once_and_shared_by_tables_features_compass_and_model():
+    """One Dijkstra per distinct goal serves the naive completion, the policy's defaults, the decentralised
+    compass and the CP-SAT model; the shared arrays cannot be written; a build cut by its deadline keeps nothing."""
+    import time
+
+    import numpy as np
+
+    from gnncoord.policy.features import static_graph
+    from gnncoord.solvers.clock import Deadline
+    from gnncoord.solvers.tables import CostTables, goal_trees
+    from gnncoord.solvers.views import Compass
+
+    inst = generate(num_nodes=40, num_agents=6, density="moderate", seed=2)
+    expired = Deadline(0.0, "test", end=time.perf_counter() - 1)
+    with pytest.raises(BudgetExceeded):
+        goal_trees(inst, expired)
+    assert "_goal_trees" not in inst.__dict__
+    trees = goal_trees(inst)
+    distinct = sorted(set(inst.goals))
+    dist, pred = nominal_shortest_paths(inst, sources=distinct)
+    assert trees.goals.tolist() == distinct and np.array_equal(trees.dist, dist) and np.array_equal(trees.pred, pred)
+    assert [distinct[r] for r in trees.row_of_agent] == list(inst.goals)
+    with pytest.raises(ValueError, match="read-only"):
+        trees.pred[0, 0] = 0
+    assert static_graph(inst).next_hop is trees.pred
+    assert np.array_equal(CostTables(inst).naive, trees.dist[trees.row_of_agent])
+    assert np.array_equal(Compass.of(inst).next_hop, trees.pred)

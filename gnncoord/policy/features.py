@@ -50,7 +50,7 @@ from scipy.sparse.csgraph import dijkstra
 from ..arrays import ragged_range
 from ..instance import Instance
 from ..solvers.clock import BudgetExceeded, Deadline
-from ..solvers.tables import cost_graph, nominal_shortest_paths
+from ..solvers.tables import cost_graph, goal_trees, nominal_shortest_paths
 
 if TYPE_CHECKING:  # annotations only: featurising needs no torch
     import torch
@@ -135,10 +135,10 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
                                                                  for k in range(4)]),
                             np.tile(z_sup, 6)])
     goals = np.asarray(inst.goals, dtype=np.int64)
-    distinct, goal_row = np.unique(goals, return_inverse=True)
     clock = Deadline(None, "policy features", end=deadline)
-    # undirected: v's predecessor in the goal's shortest-path tree is v's next step towards the goal
-    dn, next_hop = nominal_shortest_paths(inst, sources=distinct.tolist(), deadline=clock)
+    trees = goal_trees(inst, clock)
+    distinct, goal_row, dn, next_hop = trees.goals, trees.row_of_agent, trees.dist, trees.pred
+    # undirected: v's predecessor in the goal's reduced-cost tree is v's next step towards the goal
     dr, reduced_next = nominal_shortest_paths(inst, inst.edge_reduced_cost, sources=distinct.tolist(), deadline=clock)
     indptr, nbr, nbr_edge = inst.csr
     graph = cost_graph(inst, inst.edge_cost / scale)

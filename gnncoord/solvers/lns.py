@@ -26,7 +26,7 @@ from .anytime import Incumbent
 from .astar import SearchModel, best_first_search
 from .clock import BudgetExceeded, Deadline
 from .naive import AgentPaths
-from .tables import heuristic_weights, nominal_shortest_paths, path_from_row
+from .tables import goal_trees, heuristic_weights, nominal_shortest_paths, path_from_row
 
 #: Largest group solved by exact A* (larger neighbourhoods use weighted A*).
 EXACT_GROUP_SIZE = 4
@@ -124,7 +124,7 @@ class Decomposition:
         on_path = csr_matrix((np.ones(len(on_path_agent)), (on_path_agent, on_path_edge)), shape=(N, len(risky)))
         del supported_pred
         # Each partner's cheapest detour to some support node of each risky edge, as the gain it allows.
-        to_goal, _ = nominal_shortest_paths(inst, sources=goals, deadline=clock)
+        to_goal = goal_trees(inst, clock).dist  # rows in ``goals`` order: the distinct goals, ascending
         saving = np.array([cost_of[(r.u, r.v)] - weights[(r.u, r.v)] for r in risky])
         support = np.concatenate([np.asarray(r.support_nodes, dtype=np.int64) for r in risky])
         first_support = np.cumsum([0] + [len(r.support_nodes) for r in risky[:-1]])

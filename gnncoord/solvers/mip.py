@@ -26,7 +26,7 @@ from ..instance import Instance
 from .anytime import Incumbent, validate_time_limit
 from .base import SolveResult, walk_plan
 from .clock import NO_DEADLINE, BudgetExceeded, Deadline
-from .tables import goal_classes, nominal_shortest_paths, path_from_row
+from .tables import goal_classes, goal_trees, nominal_shortest_paths, path_from_row
 
 #: A model with more variables than this is not built.
 MAX_VARIABLES = 2_000_000
@@ -154,9 +154,10 @@ class _Tables:
             states *= math.comb(n + size - 1, size)
         self.t_states = states - 1
         # Nominal distances to the goals only (undirected: a row from g gives every d(x, g)): k x n.
-        self.nom_sources = sorted(set(inst.goals))
+        trees = goal_trees(inst, clock)
+        self.nom_sources = trees.goals.tolist()
         self.nom_row = {g: i for i, g in enumerate(self.nom_sources)}
-        self.nom_dist, self.nom_pred = nominal_shortest_paths(inst, sources=self.nom_sources, deadline=clock)
+        self.nom_dist, self.nom_pred = trees.dist, trees.pred
 
     def t_exact(self, ub: float) -> float:
         """A horizon at which the model's optimum is the true optimum (docs/mip_model.md)."""

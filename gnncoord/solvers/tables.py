@@ -1,14 +1,17 @@
 """Distance tables at the bottom of the solvers, shared by planners, bounds, heuristics and the policy.
 
 The EG as a scipy graph, shortest paths from chosen sources in deadline-checked chunks, the
-supported edge weights ``w_e`` of the baseline bound (:mod:`gnncoord.solvers.bounds` proves it), and
-:class:`CostTables`: per-agent bound and nominal distances to the goals of one instance.
+supported edge weights ``w_e`` of the baseline bound (:mod:`gnncoord.solvers.bounds` proves it), each
+instance's nominal goal trees (:func:`goal_trees`, computed once and shared by the naive completion, the
+policy's features and defaults, the decentralised compass and the CP-SAT model), and :class:`CostTables`:
+per-agent bound and nominal distances to the goals of one instance.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -132,6 +135,31 @@ def distances_to(inst: Instance, goal: int, weights: dict[tuple[int, int], float
     return dist
 
 
+@dataclass(frozen=True)
+class GoalTrees:
+    """Nominal shortest paths to every distinct goal of one instance (read-only arrays)."""
+
+    goals: np.ndarray  # (G,) the distinct goal nodes, ascending
+    row_of_agent: np.ndarray  # (N,) agent k's row
+    dist: np.ndarray  # (G, n) nominal d(v, goal)
+    pred: np.ndarray  # (G, n) v's predecessor in the goal's tree: v's next step towards it (< 0 at the goal)
+
+
+def goal_trees(inst: Instance, deadline: Deadline = NO_DEADLINE) -> GoalTrees:
+    """The instance's :class:`GoalTrees`, computed on first use under ``deadline`` and kept on the instance.
+
+    The EG is undirected, so one Dijkstra from each goal gives every node's distance to it and, through the
+    predecessors, its next hop. A build stopped by ``deadline`` keeps nothing."""
+    trees = inst.__dict__.get("_goal_trees")
+    if trees is None:
+        distinct, row = np.unique(np.asarray(inst.goals, dtype=np.int64), return_inverse=True)
+        dist, pred = nominal_shortest_paths(inst, sources=distinct.tolist(), deadline=deadline)
+        for table in (distinct, dist, pred):
+            table.setflags(write=False)
+        trees = inst.__dict__["_goal_trees"] = GoalTrees(distinct, row.astype(np.int64), dist, pred)
+    return trees
+
+
 class CostTables:
     """Per-agent distances to the goals of one instance, in cost units: the baseline bound's and the
     nominal ones, with each goal's nominal shortest-path tree (two Dijkstra runs per distinct goal).
@@ -148,9 +176,10 @@ class CostTables:
         self._tree_of_agent = row
         bound, _ = nominal_shortest_paths(inst, heuristic_weight_array(inst), sources=distinct.tolist(),
                                           deadline=deadline)
-        naive, self._pred = nominal_shortest_paths(inst, sources=distinct.tolist(), deadline=deadline)
+        trees = goal_trees(inst, deadline)
+        self._pred = trees.pred
         self.bound = bound[row]  # (N, n) d_w(v, g_k)
-        self.naive = naive[row]  # (N, n) d_c(v, g_k)
+        self.naive = trees.dist[row]  # (N, n) d_c(v, g_k)
 
     def of_agents(self, sub: Instance, agents) -> CostTables:
         """The tables of ``sub``, the sub-team ``agents`` of this instance (their starts and goals in that order,

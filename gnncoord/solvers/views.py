@@ -26,7 +26,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from ..instance import Instance
-from .tables import cost_graph, nominal_shortest_paths
+from .tables import cost_graph, goal_trees
 
 #: Radius or message range meaning "no limit" (SPEC section 9).
 UNLIMITED = 0
@@ -66,11 +66,8 @@ class Compass:
     def of(cls, inst: Instance) -> Compass:
         compass = inst.__dict__.get("_compass")
         if compass is None:
-            goals = np.asarray(inst.goals, dtype=np.int64)
-            distinct, goal_row = np.unique(goals, return_inverse=True)
-            # undirected: v's predecessor in the goal's shortest-path tree is v's next step towards the goal
-            _, pred = nominal_shortest_paths(inst, sources=distinct.tolist())
-            compass = cls(pred.astype(np.int64), goal_row.astype(np.int64), goals)
+            trees = goal_trees(inst)
+            compass = cls(trees.pred.astype(np.int64), trees.row_of_agent, np.asarray(inst.goals, dtype=np.int64))
             inst.__dict__["_compass"] = compass
         return compass
 
