@@ -147,6 +147,10 @@ nav:
           - "Training seeds: support demand": results/training_seeds_demand.md
           - "Training seeds: fresh instances": results/training_seeds_unseen.md
           - "The two recipes at scale": results/recipe_scale.md
+          - "763,904 large-graph steps: data/": results/finetune_1m/eval_data/table.md
+          - "763,904 large-graph steps: data/shifted/": results/finetune_1m/eval_shifted/table.md
+          - "763,904 large-graph steps at scale": results/finetune_1m/ckw_ft1m.md
+          - "models/default at scale (the same run)": results/finetune_1m/ckw_default.md
           - "Training seeds: more PPO on large graphs": results/training_seeds_finetune_large.md
           - Decentralised execution: results/decentralised.md
           - "Policy speed": results/policy_speed.md
