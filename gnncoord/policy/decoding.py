@@ -11,7 +11,8 @@ import numpy as np
 from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
 from ..solvers.clock import BudgetExceeded
-from .decision_points import decision_points, default_actions
+from ..solvers.naive import agent_paths
+from .decision_points import decision_points
 from .features import static_graph
 from .numpy_policy import NumpyPolicy
 
@@ -55,7 +56,7 @@ def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_st
     ``decisions``: see :data:`DECISIONS`. With ``points``, a joint step in which nobody decides costs no
     policy call, and a step that would re-enter a visited state is replaced by everyone's default.
 
-    A team of one agent is never decoded: it walks its shortest path (:func:`default_walk`), its optimum.
+    A team of one agent is never decoded: it walks its shortest path (:func:`lone_plan`), its optimum.
     """
     if decisions not in DECISIONS:
         raise ValueError(f"decisions must be one of {', '.join(DECISIONS)}, got {decisions!r}")
@@ -77,19 +78,14 @@ def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, dead
         by_size.setdefault((inst.num_nodes, inst.num_agents), []).append(i)
     outcomes: list[PolicyOutcome | None] = [None] * len(instances)
     decode = _decode if decisions == "all" else _decode_points
-    for size, members in by_size.items():
-        if size[1] == 1:  # a team of one has nothing to coordinate: its shortest path is optimal
-            for i in members:
-                started = time.perf_counter()
-                plan = default_walk(instances[i], max_steps)
-                rep = replay(instances[i], plan)
-                outcomes[i] = PolicyOutcome(plan, rep.cost if rep.reached else None, rep.reached,
-                                            time.perf_counter() - started)
-            continue
+    for (_, agents), members in by_size.items():
         for lo in range(0, len(members), chunk):
             part = members[lo: lo + chunk]
             started = time.perf_counter()
-            plans = decode(decider, [instances[i] for i in part], greedy, max_steps, break_cycles, deadline)
+            if agents == 1:  # a team of one has nothing to coordinate: its shortest path is optimal
+                plans = [lone_plan(instances[i], max_steps) for i in part]
+            else:
+                plans = decode(decider, [instances[i] for i in part], greedy, max_steps, break_cycles, deadline)
             per_instance = (time.perf_counter() - started) / len(part)
             for i, plan in zip(part, plans):
                 rep = replay(instances[i], plan)
@@ -97,19 +93,11 @@ def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, dead
     return outcomes
 
 
-def default_walk(inst: Instance, max_steps: int | None = None) -> list[list[int]]:
-    """Every agent's default moves (:func:`~.decision_points.default_actions`, its nominal shortest path
-    home) until the team is home or out of steps: the naive plan. A lone agent's optimum: with nobody to
-    support it every risky edge costs its full price, so no plan is cheaper than its shortest path."""
-    sg = static_graph(inst)
-    positions, goals = np.array(inst.starts, dtype=np.int64), np.asarray(inst.goals, dtype=np.int64)
-    horizon = max_steps or default_max_steps(inst)
-    plan: list[list[int]] = []
-    while not np.array_equal(positions, goals) and len(plan) < horizon:
-        action = default_actions(sg, positions)
-        plan.append(action.tolist())
-        positions = joint_step(inst, positions, action).next_positions
-    return plan
+def lone_plan(inst: Instance, max_steps: int | None = None) -> list[list[int]]:
+    """The naive plan (:func:`~gnncoord.solvers.naive.agent_paths`), cut at the step limit. A lone agent's
+    optimum: with nobody to support it every risky edge costs its full price, so no plan is cheaper than its
+    shortest path."""
+    return agent_paths(inst).plan()[: max_steps or default_max_steps(inst)]
 
 
 def team_actions(actions: np.ndarray, instances: list[Instance], members: list[int]) -> dict[int, np.ndarray]:

@@ -171,12 +171,12 @@ class CostTables:
     def __init__(self, inst: Instance, deadline: Deadline = NO_DEADLINE):
         self.inst = inst
         self.scale = float(inst.edge_cost.mean()) if inst.num_edges else 1.0  # mean nominal edge cost
-        distinct, row = np.unique(np.asarray(inst.goals, dtype=np.int64), return_inverse=True)
+        trees = goal_trees(inst, deadline)
+        row = trees.row_of_agent
         self._agents = np.arange(inst.num_agents)
         self._tree_of_agent = row
-        bound, _ = nominal_shortest_paths(inst, heuristic_weight_array(inst), sources=distinct.tolist(),
+        bound, _ = nominal_shortest_paths(inst, heuristic_weight_array(inst), sources=trees.goals.tolist(),
                                           deadline=deadline)
-        trees = goal_trees(inst, deadline)
         self._pred = trees.pred
         self.bound = bound[row]  # (N, n) d_w(v, g_k)
         self.naive = trees.dist[row]  # (N, n) d_c(v, g_k)

@@ -67,7 +67,7 @@ class Compass:
         compass = inst.__dict__.get("_compass")
         if compass is None:
             trees = goal_trees(inst)
-            compass = cls(trees.pred.astype(np.int64), trees.row_of_agent, np.asarray(inst.goals, dtype=np.int64))
+            compass = cls(trees.pred, trees.row_of_agent, np.asarray(inst.goals, dtype=np.int64))
             inst.__dict__["_compass"] = compass
         return compass
 
