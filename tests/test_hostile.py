@@ -1,6 +1,7 @@
 """Hostile input (issue 25): checkpoints that try to run code, process storms, malformed labels, flags and
 names, interrupts. Every case ends as exit 2 (or 3, or 130) with one ``error:`` line and no partial file."""
 
+import copy
 import json
 import os
 import pickle
@@ -280,7 +281,6 @@ def test_evaluate_interrupt_is_one_error_line(capsys, monkeypatch):
     assert_one_error_line(code, err, 130, "interrupted")
 
 
-@pytest.mark.slow
 def test_sigterm_inside_terminate_as_interrupt_is_a_ctrl_c_and_the_handler_comes_back():
     before = signal.getsignal(signal.SIGTERM)
     with pytest.raises(KeyboardInterrupt):
@@ -326,6 +326,7 @@ def _group_alive(pgid: int) -> bool:
 
 # A terminal's Ctrl-C reaches the whole process group; `kill PID` the command alone; a batch system's stop
 # (`kill -- -PGID`, a job scheduler's SIGTERM) the whole group again.
+@pytest.mark.slow
 @pytest.mark.parametrize("stop", [("group", signal.SIGINT), ("parent", signal.SIGTERM), ("group", signal.SIGTERM)],
                          ids=["ctrl-c", "sigterm-parent", "sigterm-group"])
 def test_a_stopped_parallel_solve_prints_one_line_and_leaves_no_worker(tmp_path, deliverable_ctrl_c, stop):
@@ -364,7 +365,8 @@ def hostile_instances(draw):
     d = json.loads(json.dumps(VALID))
     for _ in range(draw(st.integers(1, 3))):
         key = draw(st.sampled_from(FIELDS))
-        value = draw(st.sampled_from(HOSTILE_VALUES))
+        # a fresh copy: one shared list put inside itself would be a circular document, not a JSON one
+        value = copy.deepcopy(draw(st.sampled_from(HOSTILE_VALUES)))
         target = d
         if key in ("edges", "risky_edges", "starts", "goals") and d.get(key) and isinstance(d[key], list) \
                 and draw(st.booleans()):
