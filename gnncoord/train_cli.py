@@ -87,25 +87,19 @@ def resolve_args(ns: argparse.Namespace):
     for path in args.eval_sets:
         if not Path(path).exists():
             raise UsageError(f"eval_sets: no such file {path}")
-    if args.max_nodes > MAX_NODES or args.max_agents > MAX_AGENTS:
-        raise UsageError(f"max_nodes / max_agents: at most {MAX_NODES:,} nodes and {MAX_AGENTS:,} agents "
-                         f"(got {args.max_nodes:,} and {args.max_agents:,})")
     if args.total_timesteps < 1 or args.num_envs < 1 or args.num_steps < 1:
         raise UsageError("total_timesteps, num_envs and num_steps must be >= 1")
-    if not (2 <= args.min_nodes <= args.max_nodes and 1 <= args.min_agents <= args.max_agents):
-        raise UsageError("need 2 <= min_nodes <= max_nodes and 1 <= min_agents <= max_agents")
-    try:
-        # imported on use: torch loads only on learned paths
-        from .envs import InstanceSampler
-        from .training.rollout import generator_options
-
-        InstanceSampler(**generator_options(args))
-    except (TypeError, ValueError) as exc:
-        raise UsageError(f"generator_options: {exc}") from None
+    check_distribution(args, "")
     try:
         args.validate()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    # Every distribution a stage trains on, mixed-in ones included, fails here rather than mid-run.
+    for i in range(len(args.curriculum) or 1):
+        stage = args.stage(sum(args.stage_iterations()[:i]) + 1)[1]
+        for k, (_, part) in enumerate(stage.mixed_distributions()):
+            where = (f"curriculum stage {i + 1}: " if args.curriculum else "") + (f"mix entry {k}: " if k else "")
+            check_distribution(part, where)
     # imported on use: torch loads only on learned paths
     from .policy.network import CONV_LAYERS
 
@@ -119,6 +113,23 @@ def resolve_args(ns: argparse.Namespace):
     except DeviceError as exc:
         raise UsageError(str(exc)) from None
     return args
+
+
+def check_distribution(args, where: str) -> None:
+    """A usage error, prefixed by ``where``, unless ``args``'s own training distribution can be drawn from."""
+    if args.max_nodes > MAX_NODES or args.max_agents > MAX_AGENTS:
+        raise UsageError(f"{where}max_nodes / max_agents: at most {MAX_NODES:,} nodes and {MAX_AGENTS:,} agents "
+                         f"(got {args.max_nodes:,} and {args.max_agents:,})")
+    if not (2 <= args.min_nodes <= args.max_nodes and 1 <= args.min_agents <= args.max_agents):
+        raise UsageError(f"{where}need 2 <= min_nodes <= max_nodes and 1 <= min_agents <= max_agents")
+    try:
+        # imported on use: torch loads only on learned paths
+        from .envs import InstanceSampler
+        from .training.rollout import generator_options
+
+        InstanceSampler(**generator_options(dataclasses.replace(args, mix=[])))
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"{where}generator_options: {exc}") from None
 
 
 @terminate_as_interrupt()

@@ -1,6 +1,7 @@
 """The objective-aligned RL signal: its returns are minus the plan's excess cost over the bound, exactly."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from gnncoord.methods import solve
 from gnncoord.solvers.bounds import baseline_lower_bound, joint_heuristic
 from gnncoord.training.cost_signal import CostSignal, CostTables
 from gnncoord.training.ppo import Args, train
+from gnncoord.training.rollout import generator_options
 
 
 def episode_return(signal, inst, plan, truncate_after=None):
@@ -148,3 +150,34 @@ def test_a_bad_curriculum_stage_is_refused_on_the_command_line(tmp_path, stage, 
     code = main(["--preset", "smoke", "--run-dir", str(tmp_path / "r"), "--curriculum", json.dumps(stage)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and err[0].startswith("error: curriculum stage 1") and message in err[0]
+
+
+def test_mixed_distributions_give_each_its_share_and_train(tmp_path):
+    small = {"share": 0.25, "min_nodes": 4, "max_nodes": 5, "min_agents": 1, "max_agents": 2, "generator_options": {}}
+    args = Args(num_envs=8, num_steps=8, hidden=16, layers=1, min_nodes=20, max_nodes=24, min_agents=3, max_agents=4,
+                generator_options={"family": "roadmap"}, mix=[small], total_timesteps=128, run_dir=str(tmp_path / "r"))
+    args.validate()
+    (own_share, own), (share, part) = args.mixed_distributions()
+    assert (own_share, share) == (0.75, 0.25)
+    assert (own.min_nodes, own.generator_options, own.mix) == (20, {"family": "roadmap"}, [])
+    assert (part.min_nodes, part.max_nodes, part.min_agents, part.max_agents, part.generator_options) == (4, 5, 1, 2, {})
+    mixture = generator_options(args)["mixture"]
+    assert [s for s, _ in mixture] == [0.75, 0.25] and mixture[1][1]["num_nodes"] == (4, 5)
+    # A curriculum stage keeps the run's mix unless it sets its own.
+    staged = dataclasses.replace(args, curriculum=[{"timesteps": 64}, {"timesteps": 64, "mix": []}])
+    assert staged.stage(1)[1].mix == [small] and staged.stage(2)[1].mix == []
+    assert (Path(train(args)) / "last.pt").exists()
+
+
+@pytest.mark.parametrize("mix, message", [
+    ([{"min_nodes": 5}], "share"), ([{"share": 0.5, "gamma": 0.5}], "gamma"), ([{"share": 1.0}], "share"),
+    ([{"share": 0.6}, {"share": 0.5}], "sum"), ([{"share": 0.5, "min_nodes": 9, "max_nodes": 4}], "mix entry 1"),
+    ([{"share": 0.5, "generator_options": {"risky_ratio": 7}}], "mix entry 1")])
+def test_a_bad_mix_is_refused_on_the_command_line(tmp_path, mix, message, capsys):
+    import json
+
+    from gnncoord.train_cli import main
+
+    code = main(["--preset", "smoke", "--run-dir", str(tmp_path / "r"), "--mix", *map(json.dumps, mix)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("error: ") and message in err[0], err

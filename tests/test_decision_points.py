@@ -129,3 +129,16 @@ def test_solve_takes_the_mode_and_refuses_an_unknown_one():
         assert result.cost <= solve_naive(inst).cost + 1e-9
     with pytest.raises(SolverInputError, match="--decisions"):
         solve_gnn(inst, decisions="some")
+
+
+def test_the_static_graph_lives_on_its_instance_and_dies_with_it():
+    import gc
+    import weakref
+
+    inst = line_with_a_risky_edge()
+    assert static_graph(inst) is static_graph(inst)
+    assert static_graph(line_with_a_risky_edge()) is not static_graph(inst)  # per instance, not per content
+    alive = weakref.ref(inst)
+    del inst
+    gc.collect()
+    assert alive() is None  # no module-level cache keeps training's episode instances (and their tables) alive

@@ -467,3 +467,30 @@ def test_reset_can_start_the_team_elsewhere():
     for bad in ([0], [0, 6], [-1, 0]):
         with pytest.raises(ValueError, match="options\\['positions'\\]"):
             env.reset(options={"positions": bad})
+
+
+def test_a_mixture_draws_each_component_by_weight_and_repeats_for_a_seed():
+    from gnncoord.envs import MixtureSampler
+
+    small = {"num_nodes": (5, 8), "num_agents": 2}
+    large = {"num_nodes": (40, 50), "num_agents": (6, 8), "family": "roadmap"}
+    sampler = MixtureSampler([(0.25, small), (0.75, large)])
+    sizes = [sampler.sample(np.random.default_rng(seed)).num_nodes for seed in range(400)]
+    drawn_large = sum(n >= 40 for n in sizes)
+    assert all(5 <= n <= 8 or 40 <= n <= 50 for n in sizes)
+    assert 0.65 * 400 < drawn_large < 0.85 * 400
+    assert (sampler.max_nodes, sampler.max_agents, sampler.fixed_size) == (50, 8, False)
+    again = MixtureSampler([(1, small), (3, large)])  # weights need not sum to 1
+    assert [again.sample(np.random.default_rng(seed)).num_nodes for seed in range(400)] == sizes
+
+
+def test_the_batched_env_takes_a_mixture_and_refuses_one_beside_other_options():
+    env = BatchedTeamCoordEnv(16, seed=3, mixture=[(0.5, {"num_nodes": 6, "num_agents": 2}),
+                                                   (0.5, {"num_nodes": 30, "num_agents": 5})])
+    env.reset()
+    assert {inst.num_nodes for inst in env.instances} == {6, 30}
+    assert env.num_agents.max() == 5
+    with pytest.raises(ValueError, match="mixture"):
+        BatchedTeamCoordEnv(4, mixture=[(1.0, {"num_nodes": 6})], num_agents=2)
+    with pytest.raises(ValueError, match="weight"):
+        BatchedTeamCoordEnv(4, mixture=[(0.0, {"num_nodes": 6})])

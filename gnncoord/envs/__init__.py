@@ -3,7 +3,7 @@
 from ..dynamics import default_max_steps
 from .batched import BatchedTeamCoordEnv
 from .graph import EDGE_FEATURES, NODE_FEATURES, GraphObservationSpace, graph_observation, graph_static
-from .sampling import InstanceSampler
+from .sampling import InstanceSampler, MixtureSampler, make_sampler
 from .team_coord import OBSERVATIONS, TeamCoordEnv
 
 ENV_ID = "gnncoord/TeamCoord-v0"
@@ -18,5 +18,5 @@ def to_pyg(obs):
 
 
 __all__ = ["BatchedTeamCoordEnv", "ENV_ID", "EDGE_FEATURES", "GraphObservationSpace", "InstanceSampler",
-           "NODE_FEATURES", "OBSERVATIONS", "TeamCoordEnv", "default_max_steps", "graph_observation",
-           "graph_static", "to_pyg"]
+           "MixtureSampler", "NODE_FEATURES", "OBSERVATIONS", "TeamCoordEnv", "default_max_steps", "graph_observation",
+           "graph_static", "make_sampler", "to_pyg"]

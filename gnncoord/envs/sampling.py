@@ -133,3 +133,57 @@ class InstanceSampler:
         top = max(float(self._bound(k)) for k in ("normal_cost", "risky_cost", "reduced_cost"))
         # The generator rounds jittered costs to 4 decimals, hence the small margin.
         return max(top * (1 + jitter) + 1e-3, float(self._bound("support_cost")))
+
+
+class MixtureSampler:
+    """Draws each episode's instance from one of several generator distributions, chosen by weight.
+
+    ``components`` are ``(weight, options)`` pairs, each ``options`` as :class:`InstanceSampler`'s generator
+    options; weights are positive and need not sum to 1. E.g. small graphs mixed into a large-graph stage, so
+    a policy trained at scale keeps what it knew on small ones.
+    """
+
+    instances = None
+
+    def __init__(self, components: Sequence[tuple[float, dict[str, Any]]], generator: GeneratorConfig | None = None):
+        if not components:
+            raise ValueError("mixture: at least one component is needed")
+        weights = [float(weight) for weight, _ in components]
+        if not all(np.isfinite(w) and w > 0 for w in weights):
+            raise ValueError(f"mixture: every weight must be a positive number, got {weights}")
+        self.samplers = [InstanceSampler(generator=generator, **options) for _, options in components]
+        self.weights = np.array(weights) / sum(weights)
+
+    def sample(self, rng: np.random.Generator) -> Instance:
+        """The next episode's instance: a component drawn by weight, then its instance."""
+        index = int(rng.choice(len(self.samplers), p=self.weights)) if len(self.samplers) > 1 else 0
+        return self.samplers[index].sample(rng)
+
+    @property
+    def max_nodes(self) -> int:
+        return max(s.max_nodes for s in self.samplers)
+
+    @property
+    def max_agents(self) -> int:
+        return max(s.max_agents for s in self.samplers)
+
+    @property
+    def fixed_size(self) -> bool:
+        sizes = {(s.fixed.get("num_nodes"), s.fixed.get("num_agents")) for s in self.samplers}
+        return all(s.fixed_size for s in self.samplers) and len(sizes) == 1
+
+    @property
+    def max_cost(self) -> float:
+        return max(s.max_cost for s in self.samplers)
+
+
+def make_sampler(instance: Instance | None = None, instances: Sequence[Instance] | None = None,
+                 generator: GeneratorConfig | None = None, mixture: Sequence | None = None,
+                 **options: Any) -> InstanceSampler | MixtureSampler:
+    """An env's instance source from its keywords: ``mixture`` (a list of ``(weight, options)``) or the rest."""
+    if mixture is None:
+        return InstanceSampler(instance, instances, generator, **options)
+    if instance is not None or instances is not None or options:
+        raise ValueError("mixture: give its components' options inside it, without fixed instances or other "
+                         f"generator options (got {sorted(options) or 'fixed instances'})")
+    return MixtureSampler(mixture, generator)

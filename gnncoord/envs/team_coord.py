@@ -52,7 +52,7 @@ from ..generator import GeneratorConfig
 from ..instance import MAX_DENSE_NODES, Instance
 from ..reward import RewardConfig
 from .graph import GraphObservationSpace, graph_observation, graph_static
-from .sampling import InstanceSampler, is_generator_option
+from .sampling import InstanceSampler, MixtureSampler, is_generator_option, make_sampler
 
 OBSERVATIONS = ("positions", "full", "edges", "local", "graph")
 #: Largest ``n`` of the ``full`` observation (``n^3`` SUP entries: 4 MB of float32 at 100 nodes,
@@ -66,20 +66,20 @@ def split_options(options: dict[str, Any]) -> tuple[dict[str, Any], dict[str, An
     """Split env keywords into ``RewardConfig`` fields and generator options; reject the rest."""
     reward = {k: v for k, v in options.items() if k in _REWARD_FIELDS}
     generator = {k: v for k, v in options.items() if k not in _REWARD_FIELDS}
-    unknown = sorted(k for k in generator if not is_generator_option(k))
+    unknown = sorted(k for k in generator if not is_generator_option(k) and k != "mixture")
     if unknown:
         raise TypeError(f"unknown option(s) {', '.join(unknown)}: not a reward weight nor a generator option")
     return reward, generator
 
 
 def reward_and_sampler(options: dict[str, Any], reward: RewardConfig | None, instance, instances,
-                       generator) -> tuple[RewardConfig, InstanceSampler]:
+                       generator) -> tuple[RewardConfig, InstanceSampler | MixtureSampler]:
     """The reward and the instance source of an env from its keywords (shared by both envs)."""
     reward_options, generator_options = split_options(options)
     if reward is not None and reward_options:
         raise ValueError(f"give reward=RewardConfig(...) or reward options {sorted(reward_options)}, not both")
-    return reward or RewardConfig(**reward_options), InstanceSampler(instance, instances, generator,
-                                                                     **generator_options)
+    return reward or RewardConfig(**reward_options), make_sampler(instance, instances, generator,
+                                                                  **generator_options)
 
 
 class EpisodeTables:

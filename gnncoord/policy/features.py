@@ -111,15 +111,14 @@ class StaticGraph:
     reduced_next_edge: np.ndarray | None = None
 
 
-_CACHE: dict[int, tuple[Instance, StaticGraph]] = {}
-
-
 def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
-    """The cached :class:`StaticGraph` of ``inst``; its distance tables are built under ``deadline``
-    (a ``time.perf_counter()`` value; :class:`~gnncoord.solvers.base.BudgetExceeded` once it has passed)."""
-    hit = _CACHE.get(id(inst))
-    if hit is not None and hit[0] is inst:
-        return hit[1]
+    """The :class:`StaticGraph` of ``inst``, built once and kept on the instance (so it lives exactly as long
+    as the instance: training's stream of episode instances holds no memory); its distance tables are built
+    under ``deadline`` (a ``time.perf_counter()`` value; :class:`~gnncoord.solvers.base.BudgetExceeded` once
+    it has passed), and a build stopped by it keeps nothing."""
+    cached = inst.__dict__.get("_static_graph")
+    if cached is not None:
+        return cached
     n, m = inst.num_nodes, inst.num_edges
     scale = float(inst.edge_cost.mean()) if m else 1.0
     e_sup, z_sup = inst.support_index
@@ -159,9 +158,7 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
         dist_nominal=dn / scale, dist_reduced=dr / scale, next_hop=next_hop, graph=graph,
         support_cost=inst.support_cost / scale, message_twin=message_twin,
         reduced_next_hop=reduced_next.astype(np.int64), attr_twin=attr_twin)
-    if len(_CACHE) > 20_000:
-        _CACHE.clear()
-    _CACHE[id(inst)] = (inst, sg)
+    inst.__dict__["_static_graph"] = sg
     return sg
 
 

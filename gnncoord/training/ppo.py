@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from ..datasets import check_labels
-from ..envs import InstanceSampler
+from ..envs import make_sampler
 from ..executor import ExecutorError, check_address
 from ..generator import DENSITIES
 from ..instance import load_instances
@@ -50,7 +50,9 @@ from .rollout import InProcessRollouts, Rollout, generator_options
 from .rollout_workers import RayRolloutWorkers, RolloutWorkers
 
 #: What a curriculum stage may change: the training distribution, nothing else.
-CURRICULUM_KEYS = ("min_nodes", "max_nodes", "min_agents", "max_agents", "densities", "generator_options")
+CURRICULUM_KEYS = ("min_nodes", "max_nodes", "min_agents", "max_agents", "densities", "generator_options", "mix")
+#: What a mixed-in distribution may change (see ``Args.mix``).
+MIX_KEYS = CURRICULUM_KEYS[:-1]
 
 
 #: ``(low, high, low_is_strict)`` of each numeric option; a value outside is a usage error.
@@ -68,6 +70,27 @@ OPTION_RANGES = {
     "teacher_time_limit": (0.0, math.inf, True), "teacher_work_limit": (0.0, math.inf, False),
     "eval_instances": (1, math.inf, False), "eval_every": (1, math.inf, False),
 }
+
+
+def check_mix(mix, where: str) -> None:
+    """Raise ``ValueError`` unless ``mix`` is a list of distributions as ``Args.mix`` describes."""
+    if not isinstance(mix, list):
+        raise ValueError(f"{where}: a list of JSON objects is needed, got {mix!r}")
+    total = 0.0
+    for k, entry in enumerate(mix):
+        if not isinstance(entry, dict) or "share" not in entry:
+            raise ValueError(f"{where} entry {k + 1}: a JSON object with \"share\" is needed, got {entry!r}")
+        unknown = sorted(set(entry) - set(MIX_KEYS) - {"share"})
+        if unknown:
+            raise ValueError(f"{where} entry {k + 1}: unknown key(s) {', '.join(unknown)} "
+                             f"(allowed: share, {', '.join(MIX_KEYS)})")
+        share = entry["share"]
+        if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0 < share < 1:
+            raise ValueError(f"{where} entry {k + 1}: share must be a number in (0, 1), got {share!r}")
+        total += share
+    if total >= 1:
+        raise ValueError(f"{where}: the shares sum to {total:g}; they must leave the stage's own distribution "
+                         "a share (sum < 1)")
 
 
 @dataclass
@@ -117,6 +140,12 @@ class Args(PPOHyperparameters):
     generator_options: dict = field(default_factory=dict)
     """More generator options for training EGs, each a value or a list of choices (JSON), e.g.
     {"common_endpoints": [true, false], "support": ["endpoints", "neighbors", "any"]}."""
+    mix: list[dict] = field(default_factory=list)
+    """Other distributions mixed into the training episodes: each a JSON object with "share" (the fraction of
+    episodes drawn from it; the shares sum to less than 1) and any of min_nodes, max_nodes, min_agents,
+    max_agents, densities, generator_options (overriding the stage's own). The stage's own distribution keeps
+    the remaining share. E.g. small graphs in a large-graph stage, so that the small ones are not forgotten.
+    A curriculum stage may set its own. Empty: the stage's distribution only."""
     objective: str = "cost"
     """cost: minus team cost, shaped by phi = -LB, undiscounted (gamma is ignored), see
     gnncoord.training.cost_signal; spec: SPEC section 2's reward with goal_bonus and gamma."""
@@ -155,7 +184,7 @@ class Args(PPOHyperparameters):
     LNS steps for subteam and alns): no clock, so the labels and the run repeat exactly."""
     curriculum: list[dict] = field(default_factory=list)
     """PPO stages, in order: each a JSON object with "timesteps" and any of min_nodes, max_nodes, min_agents,
-    max_agents, densities, generator_options (overriding the run's). Empty: one stage of total_timesteps on
+    max_agents, densities, generator_options, mix (overriding the run's). Empty: one stage of total_timesteps on
     the run's own distribution (which the imitation warm start always uses). With stages, total_timesteps
     is their sum."""
     eval_sets: list[str] = field(default_factory=list)
@@ -244,6 +273,17 @@ class Args(PPOHyperparameters):
                                  f"(allowed: timesteps, {', '.join(CURRICULUM_KEYS)})")
             if not isinstance(stage["timesteps"], int) or stage["timesteps"] < 1:
                 raise ValueError(f"curriculum stage {i + 1}: timesteps must be an integer >= 1")
+            if "mix" in stage:
+                check_mix(stage["mix"], f"curriculum stage {i + 1}: mix")
+        check_mix(self.mix, "mix")
+
+    def mixed_distributions(self) -> list[tuple[float, Args]]:
+        """``(share, options)`` of each distribution the episodes are drawn from: the run's (or stage's) own
+        first, then each of ``mix``'s."""
+        own = dataclasses.replace(self, mix=[])
+        parts = [(float(entry["share"]), dataclasses.replace(own, **{k: v for k, v in entry.items() if k != "share"}))
+                 for entry in self.mix]
+        return [(1.0 - sum(share for share, _ in parts), own), *parts]
 
     def value_signal(self):
         """What the imitation warm start fits the value head to: the training signal's returns."""
@@ -285,7 +325,7 @@ def warm_start(policy: GNNPolicy, optimizer, args: Args, writer, rng: np.random.
     reward = args.value_signal()
     for group in optimizer.param_groups:
         group["lr"] = args.imitation_learning_rate
-    sampler = InstanceSampler(**generator_options(args))
+    sampler = make_sampler(**generator_options(args))
     draw = lambda count: [sampler.sample(rng) for _ in range(count)]
     work_limit = args.teacher_work_limit or None
     samples = imitation.expert_samples(draw(args.imitation_instances), reward, args.teacher, args.teacher_time_limit,

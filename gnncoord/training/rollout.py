@@ -19,7 +19,10 @@ from .cost_signal import CostSignal
 
 
 def generator_options(args) -> dict:
-    """The training distribution as InstanceSampler options (a tuple = range, a list = choices)."""
+    """The training distribution as env sampler options (a tuple = range, a list = choices; with ``args.mix``,
+    one ``mixture`` of ``(share, options)``)."""
+    if args.mix:
+        return {"mixture": [(share, generator_options(part)) for share, part in args.mixed_distributions()]}
     options = {key: (list(value) if isinstance(value, list) else value)
                for key, value in args.generator_options.items()}
     return {"num_nodes": (args.min_nodes, args.max_nodes), "num_agents": (args.min_agents, args.max_agents),
