@@ -91,7 +91,9 @@ nav:
   - Results:
       - results/index.md
       - The benchmark suite:
-          - "The headline at 1 s (bench_effort_1s)": results/bench_effort_1s.md
+          - "The headline at 1 s (bench_rerun_1s)": results/bench_rerun_1s.md
+          - "alns and gnn-alns at 10 s, rerun (bench_rerun_10s)": results/bench_rerun_10s.md
+          - "The previous headline at 1 s (bench_effort_1s)": results/bench_effort_1s.md
           - "The headline at 10 s, both bandit rules (bench_bandit_ab_10s)": results/bench_bandit_ab_10s.md
           - "alns and gnn-alns at 1 s, effort rule (bench_bandit_1s)": results/bench_bandit_1s.md
           - "alns and gnn-alns at 10 s, effort rule (bench_bandit_10s)": results/bench_bandit_10s.md
@@ -151,6 +153,21 @@ nav:
           - "763,904 large-graph steps: data/shifted/": results/finetune_1m/eval_shifted/table.md
           - "763,904 large-graph steps at scale": results/finetune_1m/ckw_ft1m.md
           - "models/default at scale (the same run)": results/finetune_1m/ckw_default.md
+          - "1M large-graph steps at scale": results/finetune_mixed/sc_ft1m.md
+          - "1M large-graph steps: data/": results/finetune_mixed/ft1m_eval_data/table.md
+          - "1M large-graph steps: data/shifted/": results/finetune_mixed/ft1m_eval_shifted/table.md
+          - "Small graphs mixed back in, seed 1, at scale": results/finetune_mixed/sc_mix.md
+          - "Mixed, seed 2, at scale": results/finetune_mixed/sc_mix_s2.md
+          - "Mixed, seed 3, at scale": results/finetune_mixed/sc_mix_s3.md
+          - "Mixed, seed 1: data/": results/finetune_mixed/mix_s1_eval_data/table.md
+          - "Mixed, seed 1: data/shifted/": results/finetune_mixed/mix_s1_eval_shifted/table.md
+          - "Mixed, seed 2: data/": results/finetune_mixed/mix_s2_eval_data/table.md
+          - "Mixed, seed 2: data/shifted/": results/finetune_mixed/mix_s2_eval_shifted/table.md
+          - "Mixed, seed 3: data/": results/finetune_mixed/mix_s3_eval_data/table.md
+          - "Mixed, seed 3: data/shifted/": results/finetune_mixed/mix_s3_eval_shifted/table.md
+          - "models/default at scale, 32 a cell": results/finetune_mixed/sc_default.md
+          - "models/default against alns at 1 s": results/finetune_mixed/default_alns_1s.md
+          - "models/finetune_mixed against alns at 1 s": results/finetune_mixed/mixed_alns_1s.md
           - "Training seeds: more PPO on large graphs": results/training_seeds_finetune_large.md
           - Decentralised execution: results/decentralised.md
           - "Policy speed": results/policy_speed.md
