@@ -95,8 +95,7 @@ def resolve_args(ns: argparse.Namespace):
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     # Every distribution a stage trains on, mixed-in ones included, fails here rather than mid-run.
-    for i in range(len(args.curriculum) or 1):
-        stage = args.stage(sum(args.stage_iterations()[:i]) + 1)[1]
+    for i, stage in enumerate([args.stage_options(i) for i in range(len(args.curriculum))] or [args]):
         for k, (_, part) in enumerate(stage.mixed_distributions()):
             where = (f"curriculum stage {i + 1}: " if args.curriculum else "") + (f"mix entry {k}: " if k else "")
             check_distribution(part, where)

@@ -141,7 +141,8 @@ def test_a_curriculum_trains_its_stages_in_order(tmp_path):
 
 
 @pytest.mark.parametrize("stage, message", [({"min_nodes": 5}, "timesteps"), ({"timesteps": 64, "gamma": 0.5}, "gamma"),
-                                             ({"timesteps": 0}, "timesteps")])
+                                             ({"timesteps": 0}, "timesteps"),
+                                             ({"timesteps": 64, "min_nodes": 9, "max_nodes": 4}, "min_nodes")])
 def test_a_bad_curriculum_stage_is_refused_on_the_command_line(tmp_path, stage, message, capsys):
     import json
 

@@ -218,8 +218,12 @@ class Args(PPOHyperparameters):
             return 0, self
         ends = np.cumsum(self.stage_iterations())
         index = int(min(np.searchsorted(ends, iteration), len(ends) - 1))
+        return index, self.stage_options(index)
+
+    def stage_options(self, index: int) -> Args:
+        """The options curriculum stage ``index`` (0-based) trains on: the run's, with the stage's overrides."""
         overrides = {k: v for k, v in self.curriculum[index].items() if k != "timesteps"}
-        return index, dataclasses.replace(self, **overrides)
+        return dataclasses.replace(self, **overrides)
 
     def policy_config(self) -> PolicyConfig:
         return PolicyConfig(hidden=self.hidden, layers=self.layers, conv=self.conv, node_features=self.node_features)
