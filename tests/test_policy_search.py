@@ -118,6 +118,37 @@ def test_the_policy_is_a_repair_or_destroy_arm_of_the_adaptive_lns_and_a_work_li
         assert first.stats["alns_policy_destroys_unscored"] == 0  # every planned action is one of its options
 
 
+def test_the_policy_in_alns_starts_its_search_where_alns_does_when_the_start_did_not_beat_naive(monkeypatch):
+    """Without the policy's arm the search is ``alns`` itself: from the start's plan even where that plan is
+    no cheaper than naive (it used to start from the naive plan then, 4% dearer at 1 s with 128 agents)."""
+    import gnncoord.policy.search as policy_search
+    import gnncoord.solvers.alns as alns
+
+    inst = generate_family("roadmap", 60, 10, seed=3)
+    naive = solve(inst, "naive").plan
+    delayed = [[inst.num_nodes] + naive[0][1:]] + [[naive[t - 1][0]] + naive[t][1:] for t in range(1, len(naive))]
+    delayed += [[naive[-1][0]] + naive[-1][1:]]  # agent 0 supports first, then walks its path a step late
+    assert replay(inst, delayed).reached
+
+    def start_that_offers_nothing(inst, incumbent, paths, seed):
+        return {"cost": incumbent.cost, "work_used": 0, "group_solves": 0, "lns_kept": 0}, delayed
+
+    monkeypatch.setattr(alns, "start_with_subteam", start_that_offers_nothing)
+    monkeypatch.setattr(policy_search, "start_with_subteam", start_that_offers_nothing)
+    first_plans = []
+    adaptive_init = alns.AdaptiveLNS.__init__
+
+    def recording_init(self, *args, **kwargs):
+        adaptive_init(self, *args, **kwargs)
+        first_plans.append(self.timeline.plan())
+
+    monkeypatch.setattr(alns.AdaptiveLNS, "__init__", recording_init)
+    solve(inst, "alns", work_limit=40, seed=0)
+    result = solve(inst, "gnn", search="alns", decisions="points", work_limit=40, seed=0)
+    assert result.stats["alns_start_source"] == "naive"
+    assert len(first_plans) == 2 and first_plans[0] == first_plans[1] == delayed
+
+
 def test_beam_search_is_deterministic_with_a_seed():
     inst = SPARSE[8]
     runs = [solve(inst, "gnn", search="beam", time_limit=20.0, seed=5, beam_max_width=4) for _ in range(2)]

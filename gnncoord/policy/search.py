@@ -424,24 +424,22 @@ def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, see
                 generator: torch.Generator | None = None, decisions: str = "all", view: str = "local",
                 arms: str = "repair", bandit: str = "effort") -> dict:
     """``alns`` with the policy in it: the same ``subteam`` start (:func:`~gnncoord.solvers.alns.start_with_subteam`),
-    then the adaptive search from the cheaper of the start's plan and the incumbent's (a greedy plan, where
-    the solver's greedy share gave it time and it won), with the policy's decode of a neighbourhood
-    (:class:`PolicyRepair`) as one more repair arm. The bandit weighs that arm by the savings it brings per
-    second like every other, so the policy is trusted as far as it pays; without the arm this is ``alns``
-    itself. ``arms`` (:data:`ALNS_ARMS`) adds the repair, the destroy (:class:`PolicyDestroy`) or both;
-    ``bandit`` is the search's draw rule (:data:`~gnncoord.solvers.alns.BANDIT_RULES`).
-    ``solve --method gnn --search alns`` gives the greedy decode no time (``GREEDY_SHARE``): on a
-    few 500 x 64 instances a greedy start that beat ``subteam``'s ended the search above ``alns``
-    (docs/learning_from_search.md)."""
+    then the adaptive search from the plan ``alns`` starts from (the start's groups side by side, else the
+    incumbent), or from the greedy plan where the solver's greedy share gave it time and it is the incumbent, with
+    the policy's decode of a neighbourhood (:class:`PolicyRepair`) as one more repair arm. The bandit weighs that arm
+    by the savings it brings per second like every other, so the policy is trusted as far as it pays; without the arm
+    this is ``alns`` itself. ``arms`` (:data:`ALNS_ARMS`) adds the repair, the destroy (:class:`PolicyDestroy`) or
+    both; ``bandit`` is the search's draw rule (:data:`~gnncoord.solvers.alns.BANDIT_RULES`). ``solve --method gnn
+    --search alns`` gives the greedy decode no time (``GREEDY_SHARE``): on a few 500 x 64 instances a greedy start
+    that beat ``subteam``'s ended the search above ``alns`` (docs/learning_from_search.md)."""
     if inst.num_agents < 2 or best.expired() or best.solved():
         return {}
     stats: dict = {}
-    before = best.cost
     stats["alns_start"], start_plan = start_with_subteam(inst, best, best.paths, seed)
-    if best.cost < before - cost_tolerance(before) and best.source == "subteam":
-        plan = start_plan  # the start's groups side by side (shorter than its composition)
-    else:
-        plan = None  # the incumbent: the greedy plan, or the naive one
+    # Where alns starts (its groups side by side, even when their cost does not beat naive: a coordinated plan
+    # that the search improves faster), unless the greedy plan is the incumbent. Starting from the naive plan
+    # whenever the start had not beaten it cost 4% at 1 s with 128 agents, where the start's share rarely does.
+    plan = None if best.source.startswith("greedy") else start_plan
     stats["alns_start_source"] = best.source
     if best.expired() or best.remaining() <= SETUP_SECONDS_PER_ENTRY * plan_entries(plan or best.plan, inst):
         return stats
