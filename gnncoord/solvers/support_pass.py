@@ -12,6 +12,8 @@ sub-teams one after another leave many agents idle, so this often helps them.
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..instance import Instance
 from .clock import Deadline
 
@@ -20,54 +22,71 @@ def improve_support(inst: Instance, plan: list[list[int]], deadline: Deadline | 
     """``plan`` with the support switches of the module docstring (a new list; the input is kept).
 
     Each step's switches change nobody's position, so the pass may stop after any step: once
-    ``deadline`` has passed, the remaining steps are kept as they are (valid, never worse).
+    ``deadline`` has passed, the remaining steps are kept as they are (valid, never worse). The risky
+    crossings of every step are found at once (arrays); only the steps with one (or, with ``c' > 0``,
+    with a supporter) are visited, and there only the idle agents on the support nodes that matter.
     """
     n, cs = inst.num_nodes, inst.support_cost
-    risky = {}
-    cost_of = {(u, v): c for u, v, c in inst.edges}
-    for r in inst.risky_edges:
-        if r.reduced_cost < cost_of[(r.u, r.v)]:
-            risky[(r.u, r.v)] = (cost_of[(r.u, r.v)] - r.reduced_cost, frozenset(r.support_nodes))
-    positions = list(inst.starts)
-    out = []
-    for t, joint in enumerate(plan):
+    out = [list(step) for step in plan]
+    T, N = len(plan), inst.num_agents
+    if not T or not N:
+        return out
+    actions = np.asarray(plan, dtype=np.int64).reshape(T, N)
+    supporting = actions == n
+    positions = np.empty((T + 1, N), dtype=np.int64)  # the switches move nobody: the input's positions hold
+    positions[0] = inst.starts
+    for t in range(T):
+        positions[t + 1] = np.where(supporting[t], positions[t], actions[t])
+    before = positions[:-1]
+    steps, movers = np.nonzero(~supporting & (actions != before))  # by step, then agent (the pass's order)
+    edges = inst.edge_between(before[steps, movers], actions[steps, movers])
+    cheaper = inst.edge_reduced_cost < inst.edge_cost
+    risky = (edges >= 0) & cheaper[np.maximum(edges, 0)]
+    steps, edges = steps[risky], edges[risky]
+    saving = (inst.edge_cost - inst.edge_reduced_cost).tolist()
+    indptr, nodes = inst.support_indptr, inst.support_index[1]
+    support_nodes: dict[int, frozenset] = {}
+    visit = np.zeros(T, dtype=bool)
+    visit[steps] = True
+    if cs > 0:
+        visit |= supporting.any(axis=1)
+    first = np.searchsorted(steps, np.arange(T + 1))
+    for t in np.flatnonzero(visit).tolist():
         if deadline is not None and deadline.expired():
-            out += [list(step) for step in plan[t:]]
             break
-        joint = list(joint)
+        joint, at = out[t], before[t]
         crossings = []  # (saving, support nodes) of risky moves this step (a mover never supports itself)
-        for v, a in zip(positions, joint):
-            if a != n and a != v:
-                edge = risky.get((min(v, a), max(v, a)))
-                if edge is not None:
-                    crossings.append(edge)
-        supporters = [k for k, a in enumerate(joint) if a == n]
+        for e in edges[first[t]:first[t + 1]].tolist():
+            if e not in support_nodes:
+                support_nodes[e] = frozenset(nodes[indptr[e]:indptr[e + 1]].tolist())
+            crossings.append((saving[e], support_nodes[e]))
+        supporters = np.flatnonzero(supporting[t]).tolist()
         if cs > 0:  # drop paid supporters that cover nobody
-            wanted = frozenset().union(*(nodes for _, nodes in crossings))
+            wanted = frozenset().union(*(z for _, z in crossings))
             for k in supporters:
-                if positions[k] not in wanted:
-                    joint[k] = positions[k]
+                if int(at[k]) not in wanted:
+                    joint[k] = int(at[k])
             supporters = [k for k in supporters if joint[k] == n]
-        supported_at = {positions[k] for k in supporters}
+        supported_at = {int(at[k]) for k in supporters}
         uncovered = [c for c in crossings if c[1].isdisjoint(supported_at)]
         if uncovered:
-            _add_supporters(joint, positions, uncovered, cs, n)
-        out.append(joint)
-        positions = [p if a == n else a for p, a in zip(positions, joint)]
+            _add_supporters(joint, at, uncovered, cs, n)
     return out
 
 
-def _add_supporters(joint: list[int], positions: list[int], uncovered: list, cs: float, n: int) -> None:
+def _add_supporters(joint: list[int], at: np.ndarray, uncovered: list, cs: float, n: int) -> None:
     """Greedily turn idle agents into supporters while one saves more than ``c'`` (in ``joint``).
 
     Each round takes the idle agent whose node covers the largest saving of the uncovered crossings,
     the lowest-numbered one on a tie. Agents on one node gain the same, so gains are kept per node
     (a large team has thousands of idle agents): only the nodes of newly covered crossings change.
+    Only the idle agents on those crossings' support nodes are looked at (``at``: everyone's node).
     """
+    wanted = np.fromiter(frozenset().union(*(z for _, z in uncovered)), dtype=np.int64)
+    idle = np.flatnonzero((np.asarray(joint, dtype=np.int64) == at) & np.isin(at, wanted))
     idle_at: dict[int, list[int]] = {}  # node -> idle agents there, in agent order
-    for k, a in enumerate(joint):
-        if a == positions[k]:
-            idle_at.setdefault(a, []).append(k)
+    for k, a in zip(idle.tolist(), at[idle].tolist()):
+        idle_at.setdefault(a, []).append(k)
     crossings_at: dict[int, list[int]] = {}  # node -> uncovered crossings it could support, in order
     for i, (_, nodes) in enumerate(uncovered):
         for z in nodes:
