@@ -91,7 +91,9 @@ nav:
   - Results:
       - results/index.md
       - The benchmark suite:
-          - "The headline at 1 s (bench_rerun_1s)": results/bench_rerun_1s.md
+          - "The headline at 1 s (bench_start_1s)": results/bench_start_1s.md
+          - "The headline at 10 s (bench_start_10s)": results/bench_start_10s.md
+          - "The previous headline at 1 s, before the start fix (bench_rerun_1s)": results/bench_rerun_1s.md
           - "alns and gnn-alns at 10 s, rerun (bench_rerun_10s)": results/bench_rerun_10s.md
           - "The previous headline at 1 s (bench_effort_1s)": results/bench_effort_1s.md
           - "The headline at 10 s, both bandit rules (bench_bandit_ab_10s)": results/bench_bandit_ab_10s.md
