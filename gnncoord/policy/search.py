@@ -429,9 +429,9 @@ def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, see
     the policy's decode of a neighbourhood (:class:`PolicyRepair`) as one more repair arm. The bandit weighs that arm
     by the savings it brings per second like every other, so the policy is trusted as far as it pays; without the arm
     this is ``alns`` itself. ``arms`` (:data:`ALNS_ARMS`) adds the repair, the destroy (:class:`PolicyDestroy`) or
-    both; ``bandit`` is the search's draw rule (:data:`~gnncoord.solvers.alns.BANDIT_RULES`). ``solve --method gnn
-    --search alns`` gives the greedy decode no time (``GREEDY_SHARE``): on a few 500 x 64 instances a greedy start
-    that beat ``subteam``'s ended the search above ``alns`` (docs/learning_from_search.md)."""
+    both; ``bandit`` is the search's draw rule (:data:`~gnncoord.solvers.alns.BANDIT_RULES`).
+    ``solve --method gnn --search alns`` gives the greedy decode no time (``GREEDY_SHARE``): on a few 500 x 64
+    instances a greedy start that beat ``subteam``'s ended the search above ``alns`` (docs/learning_from_search.md)."""
     if inst.num_agents < 2 or best.expired() or best.solved():
         return {}
     stats: dict = {}
