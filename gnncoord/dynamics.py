@@ -205,6 +205,16 @@ class Replay:
     positions: np.ndarray  # (steps + 1, N) trajectory, starts first
 
 
+def plan_positions(inst: Instance, actions: np.ndarray) -> np.ndarray:
+    """Every agent's node before and after each joint action, ``(T + 1, N)`` from the starts, for ``actions``
+    ``(T, N)`` in SPEC's encoding (a supporter stands still). No action is checked: :func:`replay` does that."""
+    positions = np.empty((len(actions) + 1, inst.num_agents), dtype=np.int64)
+    positions[0] = inst.starts
+    for t, step in enumerate(actions):
+        positions[t + 1] = np.where(step == inst.num_nodes, positions[t], step)
+    return positions
+
+
 def replay(inst: Instance, plan, *, strict: bool = True) -> Replay:
     """Replay ``plan`` (a list of joint actions) through :func:`joint_step`.
 

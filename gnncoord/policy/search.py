@@ -11,7 +11,7 @@ import torch
 from ..disjoint_sets import DisjointSets
 from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
-from ..solvers.alns import JOINT_BUDGET_S, SETUP_SECONDS_PER_ENTRY, AdaptiveLNS, plan_entries, start_with_subteam
+from ..solvers.alns import JOINT_BUDGET_S, AdaptiveLNS, search_affordable, start_with_subteam
 from ..solvers.clock import BudgetExceeded
 from ..solvers.lns import Decomposition, Group, Proposer, Replanner, SubteamLNS
 from ..solvers.tables import CostTables
@@ -441,7 +441,7 @@ def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, see
     # whenever the start had not beaten it cost 4% at 1 s with 128 agents, where the start's share rarely does.
     plan = None if best.source.startswith("greedy") else start_plan
     stats["alns_start_source"] = best.source
-    if best.expired() or best.remaining() <= SETUP_SECONDS_PER_ENTRY * plan_entries(plan or best.plan, inst):
+    if not search_affordable(best, plan or best.plan, inst):
         return stats
     if arms not in ALNS_ARMS:
         raise ValueError(f"arms must be one of {', '.join(ALNS_ARMS)}, got {arms!r}")

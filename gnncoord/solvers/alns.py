@@ -320,8 +320,10 @@ class AdaptiveLNS:
                 self.adopt()
 
 
-def plan_entries(plan, inst: Instance) -> int:
-    return len(plan) * inst.num_agents
+def search_affordable(incumbent: Incumbent, plan, inst: Instance) -> bool:
+    """Whether the time left affords setting the search up on ``plan`` (:data:`SETUP_SECONDS_PER_ENTRY` a plan
+    entry; always under a work limit alone, whose time left is unbounded)."""
+    return not incumbent.expired() and incumbent.remaining() > SETUP_SECONDS_PER_ENTRY * len(plan) * inst.num_agents
 
 
 def start_with_subteam(inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int) -> tuple[dict, list]:
@@ -369,8 +371,7 @@ def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0
         if inst.num_agents > 1 and not incumbent.solved():
             stats["start"], start_plan = start_with_subteam(inst, incumbent, paths, seed)
             stats["start_source"] = incumbent.source
-            if not incumbent.expired() and incumbent.remaining() > SETUP_SECONDS_PER_ENTRY * plan_entries(
-                    start_plan or incumbent.plan, inst):
+            if search_affordable(incumbent, start_plan or incumbent.plan, inst):
                 stats.update(AdaptiveLNS(inst, incumbent, paths, seed, start_plan, bandit=bandit).run())
     except BudgetExceeded as exc:  # a table of a big team outlasted the limit: the plans so far stand
         stats["stopped"] = str(exc)

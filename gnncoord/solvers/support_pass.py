@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..dynamics import plan_positions
 from ..instance import Instance
 from .clock import Deadline
 
@@ -33,19 +34,14 @@ def improve_support(inst: Instance, plan: list[list[int]], deadline: Deadline | 
         return out
     actions = np.asarray(plan, dtype=np.int64).reshape(T, N)
     supporting = actions == n
-    positions = np.empty((T + 1, N), dtype=np.int64)  # the switches move nobody: the input's positions hold
-    positions[0] = inst.starts
-    for t in range(T):
-        positions[t + 1] = np.where(supporting[t], positions[t], actions[t])
-    before = positions[:-1]
+    before = plan_positions(inst, actions)[:-1]  # the switches move nobody: the input's positions hold
     steps, movers = np.nonzero(~supporting & (actions != before))  # by step, then agent (the pass's order)
     edges = inst.edge_between(before[steps, movers], actions[steps, movers])
     cheaper = inst.edge_reduced_cost < inst.edge_cost
     risky = (edges >= 0) & cheaper[np.maximum(edges, 0)]
     steps, edges = steps[risky], edges[risky]
-    saving = (inst.edge_cost - inst.edge_reduced_cost).tolist()
     indptr, nodes = inst.support_indptr, inst.support_index[1]
-    support_nodes: dict[int, frozenset] = {}
+    crossing_of: dict[int, tuple[float, frozenset]] = {}  # edge -> (saving, support nodes), for the edges crossed
     visit = np.zeros(T, dtype=bool)
     visit[steps] = True
     if cs > 0:
@@ -57,9 +53,10 @@ def improve_support(inst: Instance, plan: list[list[int]], deadline: Deadline | 
         joint, at = out[t], before[t]
         crossings = []  # (saving, support nodes) of risky moves this step (a mover never supports itself)
         for e in edges[first[t]:first[t + 1]].tolist():
-            if e not in support_nodes:
-                support_nodes[e] = frozenset(nodes[indptr[e]:indptr[e + 1]].tolist())
-            crossings.append((saving[e], support_nodes[e]))
+            if e not in crossing_of:
+                crossing_of[e] = (float(inst.edge_cost[e] - inst.edge_reduced_cost[e]),
+                                  frozenset(nodes[indptr[e]:indptr[e + 1]].tolist()))
+            crossings.append(crossing_of[e])
         supporters = np.flatnonzero(supporting[t]).tolist()
         if cs > 0:  # drop paid supporters that cover nobody
             wanted = frozenset().union(*(z for _, z in crossings))

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 
 from ..arrays import ragged_range
-from ..dynamics import joint_step
+from ..dynamics import joint_step, plan_positions
 from ..instance import Instance
 from .tables import CostTables
 
@@ -88,14 +88,8 @@ class Timeline:
     @classmethod
     def from_plan(cls, geometry: Geometry, plan) -> Timeline:
         inst = geometry.inst
-        n = inst.num_nodes
         actions = np.asarray(plan, dtype=np.int64).reshape(-1, inst.num_agents)
-        supporting = actions == n
-        positions = np.empty((len(actions) + 1, inst.num_agents), dtype=np.int64)
-        positions[0] = inst.starts
-        for t, step in enumerate(actions):
-            positions[t + 1] = np.where(supporting[t], positions[t], step)
-        return cls(geometry, positions, supporting)
+        return cls(geometry, plan_positions(inst, actions), actions == inst.num_nodes)
 
     def copy(self) -> Timeline:
         other = object.__new__(Timeline)
