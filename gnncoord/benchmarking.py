@@ -31,7 +31,9 @@ from .stats import Interval, bootstrap_mean, paired_ratio, primal_integral, win_
 #: points; ``gnn-alns-whole`` = the same arm decoding on the whole graph, its ablation; ``gnn-alns-destroy`` = ``alns``
 #: with the policy's disputes of the plan as one more destroy arm instead, ``gnn-alns-both`` = with both arms;
 #: ``lns-without-policy`` = gnn-lns's code with the policy switched off, the ablation that says what the policy adds;
-#: ``alns-draws`` / ``gnn-alns-draws`` = the two with the bandit's earlier draw rule, to measure both rules in one run).
+#: ``alns-draws`` / ``gnn-alns-draws`` = the two with the bandit's earlier draw rule, to measure both rules in one run;
+#: ``alns-eager`` / ``gnn-alns-eager`` = the two offering every kept plan at once, the rule before ``OFFER_OVERHEAD``;
+#: ``alns-offer-N`` = ``alns`` with offers taking at most N% of its time, the variants that chose the default).
 BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "naive": ("naive", {}), "astar": ("astar", {}), "focal": ("focal", {}), "subteam": ("subteam", {}),
     "alns": ("alns", {}), "mip": ("mip", {}),
@@ -45,6 +47,9 @@ BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "alns-draws": ("alns", {"bandit": "draws"}),
     "gnn-alns-draws": ("gnn", {"search": "alns", "decisions": "points", "alns_bandit": "draws"}),
     "lns-without-policy": ("gnn", {"search": "lns-without-policy"}),
+    "alns-eager": ("alns", {"offer_overhead": 0.0}),
+    "gnn-alns-eager": ("gnn", {"search": "alns", "decisions": "points", "alns_offer_overhead": 0.0}),
+    **{f"alns-offer-{pct}": ("alns", {"offer_overhead": pct / 100}) for pct in (2, 5, 10, 25)},
 }
 #: Row fields that measure time (or the machine): everything else repeats exactly under a work budget.
 TIMING_FIELDS = ("time_s", "wall_s", "load_s", "time_to_first_s", "time_to_best_s", "trace", "kept_limit",

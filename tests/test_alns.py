@@ -285,3 +285,41 @@ def test_a_plugged_destroy_heuristic_is_one_more_bandit_arm_and_may_not_shadow_a
     assert replay(inst, incumbent.plan).cost == pytest.approx(incumbent.cost)
     with pytest.raises(ValueError, match="shadow"):
         AdaptiveLNS(inst, incumbent, paths, 0, destroy_heuristics={"random": first_agents})
+
+
+def test_under_a_clock_a_deferred_offer_is_made_when_the_search_ends():
+    import time
+
+    from gnncoord.solvers.alns import AdaptiveLNS
+    from gnncoord.solvers.anytime import Incumbent
+
+    inst = generate_family("roadmap", 120, 16, seed=4)
+    incumbent = Incumbent(inst, "alns", 1.0, time.perf_counter())
+    paths = incumbent.offer_naive()
+    naive = incumbent.cost
+    search = AdaptiveLNS(inst, incumbent, paths, 0, offer_overhead=0.5)
+    search.offer_due = math.inf  # every kept plan waits: only the offer at the end can reach the incumbent
+    stats = search.run()
+    assert stats["alns_kept"] > 0 and stats["alns_offers_deferred"] == stats["alns_kept"]
+    assert stats["alns_offers"] == 1 and not search.pending
+    assert incumbent.source == "alns" and incumbent.cost < naive
+    assert incumbent.cost <= search.cost * (1 + 1e-9)  # the support pass only ever lowers what was kept
+    assert replay(inst, incumbent.plan).cost == pytest.approx(incumbent.cost)
+
+
+def test_every_kept_plan_is_offered_at_once_under_a_work_limit_or_a_share_of_0_and_a_bad_share_is_refused():
+    inst = generate_family("roadmap", 80, 12, seed=5)
+    eager, lazy = (solve(inst, "alns", work_limit=400, seed=0, offer_overhead=share) for share in (0.0, 0.5))
+    assert eager.plan == lazy.plan and eager.stats["bandit"] == lazy.stats["bandit"]
+    assert lazy.stats["alns_offers_deferred"] == 0 and lazy.stats["alns_offers"] == lazy.stats["alns_kept"] > 0
+    timed = solve(inst, "alns", time_limit=1.0, seed=3, offer_overhead=0.0)
+    assert timed.stats["alns_offers_deferred"] == 0 and timed.stats["alns_offers"] == timed.stats["alns_kept"]
+    for share in (-0.1, 1.0, math.nan):
+        with pytest.raises(SolverInputError, match="offer_overhead"):
+            solve(inst, "alns", work_limit=20, offer_overhead=share)
+    with pytest.raises(ValueError, match="offer_overhead"):
+        from gnncoord.solvers.alns import AdaptiveLNS
+        from gnncoord.solvers.anytime import Incumbent
+
+        incumbent = Incumbent(inst, "alns", math.inf, 0.0, work_limit=10)
+        AdaptiveLNS(inst, incumbent, incumbent.offer_naive(), 0, offer_overhead=1.0)

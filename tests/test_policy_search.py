@@ -240,19 +240,38 @@ def test_a_local_instance_keeps_every_shortest_route_and_its_plans_cost_no_more_
         assert region.global_plan(support, inst.num_nodes)[0].count(inst.num_nodes) == support[0].count(local.num_nodes)
 
 
-def test_unknown_policy_arms_are_a_solver_input_error():
+def test_unknown_policy_arms_rules_and_offer_shares_are_a_solver_input_error():
     from gnncoord.solvers.base import SolverInputError
 
     with pytest.raises(SolverInputError, match="alns_arms"):
         solve(generate_family("roadmap", 30, 4, seed=0), "gnn", search="alns", work_limit=20, alns_arms="all")
     with pytest.raises(SolverInputError, match="alns_bandit"):
         solve(generate_family("roadmap", 30, 4, seed=0), "gnn", search="alns", work_limit=20, alns_bandit="time")
+    with pytest.raises(SolverInputError, match="alns_offer_overhead"):
+        solve(generate_family("roadmap", 30, 4, seed=0), "gnn", search="alns", work_limit=20, alns_offer_overhead=1)
 
 
 def test_the_policy_in_alns_passes_the_draw_rule_on():
     inst = generate_family("roadmap", 40, 6, seed=1)
     result = solve(inst, "gnn", search="alns", decisions="points", work_limit=80, seed=0, alns_bandit="draws")
     assert "odds by weight alone" in result.stats["bandit"]["rule"]
+
+
+def test_the_policy_in_alns_passes_the_offer_share_on(monkeypatch):
+    import gnncoord.policy.search as policy_search
+
+    shares = []
+    real = policy_search.AdaptiveLNS
+
+    def recording(*args, **kwargs):
+        shares.append(kwargs["offer_overhead"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(policy_search, "AdaptiveLNS", recording)
+    inst = generate_family("roadmap", 40, 6, seed=1)
+    for share in (0.0, 0.3):
+        solve(inst, "gnn", search="alns", decisions="points", work_limit=80, seed=0, alns_offer_overhead=share)
+    assert shares == [0.0, 0.3]
 
 
 def test_agent_log_probs_are_the_factors_of_the_teams_log_probability():

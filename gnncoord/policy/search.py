@@ -11,7 +11,7 @@ import torch
 from ..disjoint_sets import DisjointSets
 from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
-from ..solvers.alns import JOINT_BUDGET_S, AdaptiveLNS, search_affordable, start_with_subteam
+from ..solvers.alns import JOINT_BUDGET_S, OFFER_OVERHEAD, AdaptiveLNS, search_affordable, start_with_subteam
 from ..solvers.clock import BudgetExceeded
 from ..solvers.lns import Decomposition, Group, Proposer, Replanner, SubteamLNS
 from ..solvers.tables import CostTables
@@ -422,14 +422,15 @@ class PolicyDestroy:
 
 def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, seed: int = 0,
                 generator: torch.Generator | None = None, decisions: str = "all", view: str = "local",
-                arms: str = "repair", bandit: str = "effort") -> dict:
+                arms: str = "repair", bandit: str = "effort", offer_overhead: float = OFFER_OVERHEAD) -> dict:
     """``alns`` with the policy in it: the same ``subteam`` start (:func:`~gnncoord.solvers.alns.start_with_subteam`),
     then the adaptive search from the plan ``alns`` starts from (the start's groups side by side, else the
     incumbent), or from the greedy plan where the solver's greedy share gave it time and it is the incumbent, with
     the policy's decode of a neighbourhood (:class:`PolicyRepair`) as one more repair arm. The bandit weighs that arm
     by the savings it brings per second like every other, so the policy is trusted as far as it pays; without the arm
     this is ``alns`` itself. ``arms`` (:data:`ALNS_ARMS`) adds the repair, the destroy (:class:`PolicyDestroy`) or
-    both; ``bandit`` is the search's draw rule (:data:`~gnncoord.solvers.alns.BANDIT_RULES`).
+    both; ``bandit`` is the search's draw rule (:data:`~gnncoord.solvers.alns.BANDIT_RULES`), ``offer_overhead`` the
+    share of its time that offering kept plans may take (:data:`~gnncoord.solvers.alns.OFFER_OVERHEAD`).
     ``solve --method gnn --search alns`` gives the greedy decode no time (``GREEDY_SHARE``): on a few 500 x 64
     instances a greedy start that beat ``subteam``'s ended the search above ``alns`` (docs/learning_from_search.md)."""
     if inst.num_agents < 2 or best.expired() or best.solved():
@@ -450,7 +451,8 @@ def alns_search(policy: GNNPolicy, inst: Instance, best: PolicyIncumbent, *, see
     destroy = PolicyDestroy(policy) if arms != "repair" else None
     search = AdaptiveLNS(inst, best, best.paths, seed, plan,
                          group_planners={"policy": repair} if repair else None,
-                         destroy_heuristics={"policy": destroy} if destroy else None, bandit=bandit)
+                         destroy_heuristics={"policy": destroy} if destroy else None, bandit=bandit,
+                         offer_overhead=offer_overhead)
     for arm in (repair, destroy):
         if arm is not None:
             arm.search = search

@@ -13,7 +13,7 @@ from pathlib import Path
 from ..dynamics import default_max_steps
 from ..families import generate_family
 from ..instance import Instance
-from ..solvers.alns import BANDIT_RULES
+from ..solvers.alns import BANDIT_RULES, OFFER_OVERHEAD
 from ..solvers.anytime import DEFAULT_TIME_LIMIT, validate_time_limit
 from ..solvers.base import SolveResult, SolverInputError
 from ..solvers.clock import BudgetExceeded
@@ -106,7 +106,8 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
                    time_limit: float | None = None, seed: int = 0, search: str | None = None,
                    beam_max_width: int | None = None, work_limit: float | None = None,
                    decisions: str = "all", inference: str = "auto", repair_view: str = "local",
-                   alns_arms: str = "repair", alns_bandit: str = "effort", **_ignored) -> list[SolveResult]:
+                   alns_arms: str = "repair", alns_bandit: str = "effort",
+                   alns_offer_overhead: float = OFFER_OVERHEAD, **_ignored) -> list[SolveResult]:
     """Every instance's best plan: the naive plan, the greedy decode (completed naively if it stops short of
     the goals) and what ``search`` finds within ``time_limit`` seconds per instance.
 
@@ -134,7 +135,8 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
 
     ``repair_view`` (``--search alns``): what the policy's repair arm decodes on, :data:`.search.REPAIR_VIEWS`;
     ``alns_arms``: the arms the policy adds to the search, :data:`.search.ALNS_ARMS` (its repair by default);
-    ``alns_bandit``: the search's draw rule, :data:`~gnncoord.solvers.alns.BANDIT_RULES`.
+    ``alns_bandit``: the search's draw rule, :data:`~gnncoord.solvers.alns.BANDIT_RULES`; ``alns_offer_overhead``:
+    the share of its time that offering kept plans may take, :data:`~gnncoord.solvers.alns.OFFER_OVERHEAD`.
 
     ``inference`` (:data:`INFERENCE`): which implementation of the same weights decides; ``stats["inference"]``
     says which ran. ``auto`` (the default) takes numpy for the greedy decode without limits on the CPU
@@ -154,7 +156,10 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
             raise SolverInputError(f"alns_arms: unknown arms {alns_arms!r}; choose from {', '.join(ALNS_ARMS)}")
     if alns_bandit not in BANDIT_RULES:
         raise SolverInputError(f"alns_bandit: unknown rule {alns_bandit!r}; choose from {', '.join(BANDIT_RULES)}")
-    alns_options = {"view": repair_view, "arms": alns_arms, "bandit": alns_bandit}
+    if not 0.0 <= alns_offer_overhead < 1.0:
+        raise SolverInputError(f"alns_offer_overhead: must lie in [0, 1), got {alns_offer_overhead!r}")
+    alns_options = {"view": repair_view, "arms": alns_arms, "bandit": alns_bandit,
+                    "offer_overhead": alns_offer_overhead}
     try:
         validate_time_limit(time_limit)
         if work_limit is not None:
@@ -226,7 +231,8 @@ def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
 
 def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: float | None, seed: int, critic: bool,
                beam_max_width: int | None, decisions: str, alns_options: dict | None = None) -> SolveResult:
-    """One instance under a limit; ``alns_options``: :func:`.search.alns_search`'s ``view``, ``arms``, ``bandit``."""
+    """One instance under a limit; ``alns_options``: :func:`.search.alns_search`'s ``view``, ``arms``, ``bandit``,
+    ``offer_overhead``."""
     # imported on use: the searches sample with torch, the greedy decode without limits needs none of them
     import torch
 

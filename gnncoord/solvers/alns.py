@@ -18,8 +18,13 @@ until the limit. Each step:
    first plans a neighbourhood of up to ``lns.EXACT_GROUP_SIZE`` agents together (``subteam``'s group
    search), lays that plan over the others from the first step, then lets each member respond.
 3. **Accept** when the team cost, recomputed by the one-step rule, is lower; otherwise the plan is
-   restored. Kept plans are offered to the incumbent (replayed, support pass) and the search carries
-   on from the incumbent's plan.
+   restored. Kept plans are offered to the incumbent (replayed, support pass, replayed again) and the
+   search carries on from the incumbent's plan where the support pass bettered it. Under a clock an
+   offer costs as much as a few LNS steps on a big team (about 4 ms at 1,000 x 128), so a kept plan
+   is offered only once the time since the last offer is at least the last offer's duration times
+   ``(1 - OFFER_OVERHEAD) / OFFER_OVERHEAD`` (offers take at most :data:`OFFER_OVERHEAD` of the
+   search's time), and the last kept plan is always offered when the search ends. Under a work limit
+   alone every kept plan is offered at once, so such a run repeats exactly.
 
 The **bandit** (adaptive weights, as in Ropke and Pisinger's ALNS): one roulette wheel each over the
 destroy heuristics, the neighbourhood sizes and the repairs; an arm's weight moves by
@@ -83,6 +88,10 @@ JOINT_EXPANSIONS = 2_000
 SETUP_SECONDS_PER_ENTRY = 3e-6
 #: The corridor of a best response, in mean nominal edge costs of detour beyond the agent's shortest path.
 CORRIDOR_EDGES = 4.0
+#: Under a clock, the share of the search's time that offering kept plans to the incumbent may take (module
+#: docstring); 0 offers every kept plan at once, as under a work limit alone. Chosen by measurement
+#: (docs/alns.md, "Offering kept plans").
+OFFER_OVERHEAD = 0.1
 
 
 class AdaptiveWeights:
@@ -133,8 +142,15 @@ class AdaptiveLNS:
     """The search over one :class:`Timeline`, from the incumbent's plan (module docstring)."""
 
     def __init__(self, inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int, start_plan=None,
-                 group_planners=None, destroy_heuristics=None, bandit: str = "effort"):
+                 group_planners=None, destroy_heuristics=None, bandit: str = "effort",
+                 offer_overhead: float = OFFER_OVERHEAD):
+        if not 0.0 <= offer_overhead < 1.0:
+            raise ValueError(f"offer_overhead must lie in [0, 1), got {offer_overhead!r}")
         self.inst = inst
+        self.offer_overhead = offer_overhead
+        #: when the next kept plan may be offered (perf_counter seconds), and whether a kept plan awaits its offer
+        self.offer_due, self.pending = -math.inf, False
+        self.offers = self.offers_deferred = 0
         self.incumbent = incumbent
         self.rng = np.random.default_rng([seed, 1])
         self.tables = CostTables(inst, incumbent.clock)
@@ -301,7 +317,10 @@ class AdaptiveLNS:
             self.sizes.update(size, reward, saving, effort)
             if 1 < size <= EXACT_GROUP_SIZE:
                 self.repairs.update(repair, reward, saving, effort)
+        if self.pending:  # the last kept plan, whatever ended the search
+            self.offer_kept()
         return {"alns_steps": self.steps, "alns_kept": self.kept, "plan_steps": self.timeline.steps,
+                "alns_offers": self.offers, "alns_offers_deferred": self.offers_deferred,
                 "corridor_slack": round(self.slack, 6), "stopped_in_repair": self.stopped_in_repair,
                 "bandit": {"rule": f"roulette over adaptive weights (reaction {REACTION}, exploration {EXPLORATION}), "
                                    + ("each draw's odds divided by the arm's mean effort per try; "
@@ -312,12 +331,29 @@ class AdaptiveLNS:
                            "repair": self.repairs.stats()}}
 
     def keep(self, agent_cost: np.ndarray, cost: float) -> None:
-        """Keep the improved timeline and offer it; carry on from the incumbent's plan when the support pass bettered it."""
+        """Keep the improved timeline and offer it, or under a clock defer the offer while offers would take more
+        than :data:`OFFER_OVERHEAD` of the time (module docstring)."""
         self.agent_cost, self.cost = agent_cost, cost
+        if self.incumbent.timed() and time.perf_counter() < self.offer_due:
+            self.pending = True
+            self.offers_deferred += 1
+            return
+        self.offer_kept()
+
+    def offer_kept(self) -> None:
+        """Offer the kept timeline's plan; carry on from the incumbent's plan when the support pass bettered it."""
+        began = time.perf_counter()
+        self.pending = False
         plan = self.timeline.plan()
-        if self.incumbent.affords(plan) and self.incumbent.offer(plan, cost, source="alns"):
-            if self.incumbent.cost < cost - COST_TOLERANCE * max(1.0, cost):
+        cost = self.cost
+        if self.incumbent.affords(plan):
+            self.offers += 1
+            if self.incumbent.offer(plan, cost, source="alns") and \
+                    self.incumbent.cost < cost - COST_TOLERANCE * max(1.0, cost):
                 self.adopt()
+        if self.offer_overhead > 0:
+            ended = time.perf_counter()
+            self.offer_due = ended + (ended - began) * (1 - self.offer_overhead) / self.offer_overhead
 
 
 def search_affordable(incumbent: Incumbent, plan, inst: Instance) -> bool:
@@ -354,11 +390,13 @@ def start_with_subteam(inst: Instance, incumbent: Incumbent, paths: AgentPaths, 
 
 
 def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0, work_limit: float | None = None,
-               bandit: str = "effort", **_ignored) -> SolveResult:
+               bandit: str = "effort", offer_overhead: float = OFFER_OVERHEAD, **_ignored) -> SolveResult:
     """Best plan within ``time_limit`` and ``work_limit`` LNS steps (module docstring); ``bandit``: the wheels'
-    rule, :data:`BANDIT_RULES`."""
+    rule, :data:`BANDIT_RULES`; ``offer_overhead``: :data:`OFFER_OVERHEAD`."""
     if bandit not in BANDIT_RULES:
         raise SolverInputError(f"bandit: unknown rule {bandit!r}; choose from {', '.join(BANDIT_RULES)}")
+    if not 0.0 <= offer_overhead < 1.0:
+        raise SolverInputError(f"offer_overhead: must lie in [0, 1), got {offer_overhead!r}")
     imported = time.perf_counter()
     import networkx  # noqa: F401  (the start's subteam needs it; outside the limit, SPEC section 7)
 
@@ -372,10 +410,12 @@ def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0
             stats["start"], start_plan = start_with_subteam(inst, incumbent, paths, seed)
             stats["start_source"] = incumbent.source
             if search_affordable(incumbent, start_plan or incumbent.plan, inst):
-                stats.update(AdaptiveLNS(inst, incumbent, paths, seed, start_plan, bandit=bandit).run())
+                stats.update(AdaptiveLNS(inst, incumbent, paths, seed, start_plan, bandit=bandit,
+                                         offer_overhead=offer_overhead).run())
     except BudgetExceeded as exc:  # a table of a big team outlasted the limit: the plans so far stand
         stats["stopped"] = str(exc)
     return incumbent.result(stats)
 
 
-__all__ = ["solve_alns", "AdaptiveLNS", "AdaptiveWeights", "BANDIT_RULES", "DESTROYS", "SIZES", "REPAIRS", "START_SHARE"]
+__all__ = ["solve_alns", "AdaptiveLNS", "AdaptiveWeights", "BANDIT_RULES", "DESTROYS", "SIZES", "REPAIRS", "START_SHARE",
+           "OFFER_OVERHEAD"]
