@@ -91,7 +91,7 @@ CORRIDOR_EDGES = 4.0
 #: Under a clock, the share of the search's time that offering kept plans to the incumbent may take (module
 #: docstring); 0 offers every kept plan at once, as under a work limit alone. Chosen by measurement
 #: (docs/alns.md, "Offering kept plans").
-OFFER_OVERHEAD = 0.1
+OFFER_OVERHEAD = 0.05
 
 
 class AdaptiveWeights:
