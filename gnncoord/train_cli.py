@@ -97,6 +97,8 @@ def resolve_args(ns: argparse.Namespace):
     # Every distribution a stage trains on, mixed-in ones included, fails here rather than mid-run.
     for i, stage in enumerate([args.stage_options(i) for i in range(len(args.curriculum))] or [args]):
         for k, (_, part) in enumerate(stage.mixed_distributions()):
+            if k == 0 and not args.curriculum:  # the run's own distribution, checked above
+                continue
             where = (f"curriculum stage {i + 1}: " if args.curriculum else "") + (f"mix entry {k}: " if k else "")
             check_distribution(part, where)
     # imported on use: torch loads only on learned paths

@@ -182,3 +182,19 @@ def test_a_bad_mix_is_refused_on_the_command_line(tmp_path, mix, message, capsys
     code = main(["--preset", "smoke", "--run-dir", str(tmp_path / "r"), "--mix", *map(json.dumps, mix)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
+
+
+@pytest.mark.parametrize("extra, checked", [
+    ([], [""]),
+    (["--mix", '{"share": 0.5, "min_nodes": 4, "max_nodes": 5}'], ["", "mix entry 1: "]),
+    (["--curriculum", '{"timesteps": 64}', '{"timesteps": 64, "max_nodes": 12}'],
+     ["", "curriculum stage 1: ", "curriculum stage 2: "])])
+def test_every_training_distribution_is_checked_once_before_a_run(tmp_path, monkeypatch, extra, checked):
+    import gnncoord.train_cli as train_cli
+
+    seen = []
+    real = train_cli.check_distribution
+    monkeypatch.setattr(train_cli, "check_distribution", lambda args, where: (seen.append(where), real(args, where)))
+    train_cli.resolve_args(train_cli.build_parser().parse_args(["--preset", "smoke", "--run-dir", str(tmp_path / "r"),
+                                                                *extra]))
+    assert seen == checked
