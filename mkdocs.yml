@@ -91,8 +91,11 @@ nav:
   - Results:
       - results/index.md
       - The benchmark suite:
-          - "The headline at 1 s (bench_start_1s)": results/bench_start_1s.md
-          - "The headline at 10 s (bench_start_10s)": results/bench_start_10s.md
+          - "The headline at 1 s (bench_offer_1s)": results/bench_offer_1s.md
+          - "The headline at 10 s (bench_offer_10s)": results/bench_offer_10s.md
+          - "alns's offer shares at 1 s (exp_offer_1s)": results/exp_offer_1s.md
+          - "The previous headline at 1 s, before the lazy offers (bench_start_1s)": results/bench_start_1s.md
+          - "The previous headline at 10 s, before the lazy offers (bench_start_10s)": results/bench_start_10s.md
           - "The previous headline at 1 s, before the start fix (bench_rerun_1s)": results/bench_rerun_1s.md
           - "alns and gnn-alns at 10 s, rerun (bench_rerun_10s)": results/bench_rerun_10s.md
           - "The previous headline at 1 s (bench_effort_1s)": results/bench_effort_1s.md
