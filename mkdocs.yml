@@ -94,6 +94,7 @@ nav:
           - "The headline at 1 s (bench_offer_1s)": results/bench_offer_1s.md
           - "The headline at 10 s (bench_offer_10s)": results/bench_offer_10s.md
           - "alns's offer shares at 1 s (exp_offer_1s)": results/exp_offer_1s.md
+          - "Lazy offers on unseen instances to 2,500 x 160 (unseen_offer)": results/unseen_offer.md
           - "The previous headline at 1 s, before the lazy offers (bench_start_1s)": results/bench_start_1s.md
           - "The previous headline at 10 s, before the lazy offers (bench_start_10s)": results/bench_start_10s.md
           - "The previous headline at 1 s, before the start fix (bench_rerun_1s)": results/bench_rerun_1s.md
