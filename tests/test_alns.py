@@ -94,6 +94,30 @@ def test_a_best_response_is_the_cheapest_plan_against_the_others(inst, seed, ste
     assert replay(inst, timeline.plan()).cost == pytest.approx(cost, abs=1e-9)
 
 
+@SETTINGS
+@given(tiny_instances(agents=st.integers(2, 4)), st.integers(0, 2**31), st.integers(1, 6))
+def test_the_tables_team_cost_is_the_replayed_cost_through_every_change(inst, seed, steps):
+    # random plans support at steps where nobody moves, so compact() drops supports that cost c'
+    rng = np.random.default_rng(seed)
+    timeline = timeline_of(inst, random_plan(inst, rng, steps))
+    assert timeline.team_cost() == pytest.approx(float(timeline.costs().sum()), abs=1e-9)
+    for k in rng.permutation(inst.num_agents):
+        timeline.remove(int(k))
+        other = random_plan(inst, rng, int(rng.integers(0, 8)))
+        positions = np.array([inst.starts[k], *[row[k] for row in other]], dtype=np.int64)
+        supporting = np.array([row[k] == inst.num_nodes for row in other], dtype=bool)
+        positions = np.where(np.r_[False, supporting], -1, positions)
+        for t in range(1, len(positions)):  # a support keeps the agent where it stood
+            if positions[t] < 0:
+                positions[t] = positions[t - 1]
+        timeline.insert(int(k), positions, supporting)
+        assert timeline.team_cost() == pytest.approx(float(timeline.costs().sum()), abs=1e-9)
+    timeline.compact()
+    cost = replay(inst, timeline.plan()).cost
+    assert timeline.team_cost() == pytest.approx(cost, abs=1e-9)
+    assert timeline.copy().team_cost() == pytest.approx(cost, abs=1e-9)
+
+
 @pytest.mark.parametrize("family, seed, options", [("roadmap", 0, {}), ("grid", 1, {}), ("voronoi", 2, {}),
                                                    ("random", 3, {"support_cost": 0.2})])
 def test_a_best_response_is_never_dearer_than_the_plan_the_agent_had(family, seed, options):

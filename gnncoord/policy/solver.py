@@ -13,7 +13,8 @@ from pathlib import Path
 from ..dynamics import default_max_steps
 from ..families import generate_family
 from ..instance import Instance
-from ..solvers.alns import BANDIT_RULES, OFFER_OVERHEAD
+from ..solvers.alns import OFFER_OVERHEAD
+from ..solvers.alns import check_options as check_alns_options
 from ..solvers.anytime import DEFAULT_TIME_LIMIT, validate_time_limit
 from ..solvers.base import SolveResult, SolverInputError
 from ..solvers.clock import BudgetExceeded
@@ -154,10 +155,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
         from .search import ALNS_ARMS  # imported on use: it imports torch, which only the searches need
         if alns_arms not in ALNS_ARMS:
             raise SolverInputError(f"alns_arms: unknown arms {alns_arms!r}; choose from {', '.join(ALNS_ARMS)}")
-    if alns_bandit not in BANDIT_RULES:
-        raise SolverInputError(f"alns_bandit: unknown rule {alns_bandit!r}; choose from {', '.join(BANDIT_RULES)}")
-    if not 0.0 <= alns_offer_overhead < 1.0:
-        raise SolverInputError(f"alns_offer_overhead: must lie in [0, 1), got {alns_offer_overhead!r}")
+    check_alns_options(alns_bandit, alns_offer_overhead, prefix="alns_")
     alns_options = {"view": repair_view, "arms": alns_arms, "bandit": alns_bandit,
                     "offer_overhead": alns_offer_overhead}
     try:

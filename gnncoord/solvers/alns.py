@@ -17,7 +17,8 @@ until the limit. Each step:
    agent can wait for a supporter, be supported by anyone and support anyone). The ``joint`` repair
    first plans a neighbourhood of up to ``lns.EXACT_GROUP_SIZE`` agents together (``subteam``'s group
    search), lays that plan over the others from the first step, then lets each member respond.
-3. **Accept** when the team cost, recomputed by the one-step rule, is lower; otherwise the plan is
+3. **Accept** when the team cost, recomputed by the one-step rule from the timeline's tables
+   (:meth:`~gnncoord.solvers.timeline.Timeline.team_cost`, no replay), is lower; otherwise the plan is
    restored. Kept plans are offered to the incumbent (replayed, support pass, replayed again) and the
    search carries on from the incumbent's plan where the support pass bettered it. Under a clock an
    offer costs as much as a few LNS steps on a big team (about 4 ms at 1,000 x 128), so a kept plan
@@ -179,8 +180,8 @@ class AdaptiveLNS:
         """Carry on from ``plan``, by default the incumbent's (the support pass may have improved what was offered)."""
         self.timeline = Timeline.from_plan(self.geo, self.incumbent.plan if plan is None else plan)
         self.timeline.compact()
-        self.agent_cost = self.timeline.costs()
-        self.cost = float(self.agent_cost.sum())
+        self.cost = self.timeline.team_cost()
+        self.agent_cost = None  # per agent, replayed only when a destroy heuristic asks (:meth:`excess`)
 
     # ------------------------------------------------------------------ destroy heuristics
     def neighbourhood(self, how: str, size: int) -> list[int]:
@@ -215,6 +216,8 @@ class AdaptiveLNS:
 
     def excess(self) -> np.ndarray:
         """Each agent's cost in the plan above its own baseline bound."""
+        if self.agent_cost is None:
+            self.agent_cost = self.timeline.costs()
         return self.agent_cost - self.own_bound
 
     def interaction(self, k: int) -> np.ndarray:
@@ -298,8 +301,7 @@ class AdaptiveLNS:
                 self.timeline = before
                 self.stopped_in_repair += 1
                 break
-            agent_cost = self.timeline.costs()
-            cost = float(agent_cost.sum())
+            cost = self.timeline.team_cost()
             saving = self.cost - cost
             # what the budget counts: seconds where a clock runs, one step under a work limit alone (so there
             # every arm's effort is the same and the draws follow the weights, as they always did)
@@ -308,7 +310,7 @@ class AdaptiveLNS:
                 # per second where a clock runs; per re-planned agent under a work limit alone (repeatable)
                 reward = saving / self.cost / max(effort if incumbent.timed() else len(agents), 1e-6)
                 self.kept += 1
-                self.keep(agent_cost, cost)
+                self.keep(cost)
             else:
                 reward, saving = 0.0, 0.0
                 self.timeline = before
@@ -330,10 +332,10 @@ class AdaptiveLNS:
                            "destroy": self.destroys.stats(), "size": self.sizes.stats(),
                            "repair": self.repairs.stats()}}
 
-    def keep(self, agent_cost: np.ndarray, cost: float) -> None:
+    def keep(self, cost: float) -> None:
         """Keep the improved timeline and offer it, or under a clock defer the offer while offers would take more
         than :data:`OFFER_OVERHEAD` of the time (module docstring)."""
-        self.agent_cost, self.cost = agent_cost, cost
+        self.agent_cost, self.cost = None, cost
         if self.incumbent.timed() and time.perf_counter() < self.offer_due:
             self.pending = True
             self.offers_deferred += 1
@@ -354,6 +356,16 @@ class AdaptiveLNS:
         if self.offer_overhead > 0:
             ended = time.perf_counter()
             self.offer_due = ended + (ended - began) * (1 - self.offer_overhead) / self.offer_overhead
+
+
+def check_options(bandit: str, offer_overhead: float, prefix: str = "") -> None:
+    """:class:`SolverInputError` naming the option (``prefix`` + its name) unless ``bandit`` is one of
+    :data:`BANDIT_RULES` and ``offer_overhead`` lies in [0, 1): the checks of every solver that runs this search,
+    made before any work."""
+    if bandit not in BANDIT_RULES:
+        raise SolverInputError(f"{prefix}bandit: unknown rule {bandit!r}; choose from {', '.join(BANDIT_RULES)}")
+    if not 0.0 <= offer_overhead < 1.0:
+        raise SolverInputError(f"{prefix}offer_overhead: must lie in [0, 1), got {offer_overhead!r}")
 
 
 def search_affordable(incumbent: Incumbent, plan, inst: Instance) -> bool:
@@ -393,10 +405,7 @@ def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0
                bandit: str = "effort", offer_overhead: float = OFFER_OVERHEAD, **_ignored) -> SolveResult:
     """Best plan within ``time_limit`` and ``work_limit`` LNS steps (module docstring); ``bandit``: the wheels'
     rule, :data:`BANDIT_RULES`; ``offer_overhead``: :data:`OFFER_OVERHEAD`."""
-    if bandit not in BANDIT_RULES:
-        raise SolverInputError(f"bandit: unknown rule {bandit!r}; choose from {', '.join(BANDIT_RULES)}")
-    if not 0.0 <= offer_overhead < 1.0:
-        raise SolverInputError(f"offer_overhead: must lie in [0, 1), got {offer_overhead!r}")
+    check_options(bandit, offer_overhead)
     imported = time.perf_counter()
     import networkx  # noqa: F401  (the start's subteam needs it; outside the limit, SPEC section 7)
 
@@ -417,5 +426,6 @@ def solve_alns(inst: Instance, *, time_limit: float | None = None, seed: int = 0
     return incumbent.result(stats)
 
 
-__all__ = ["solve_alns", "AdaptiveLNS", "AdaptiveWeights", "BANDIT_RULES", "DESTROYS", "SIZES", "REPAIRS", "START_SHARE",
+__all__ = ["solve_alns", "check_options",
+           "AdaptiveLNS", "AdaptiveWeights", "BANDIT_RULES", "DESTROYS", "SIZES", "REPAIRS", "START_SHARE",
            "OFFER_OVERHEAD"]

@@ -84,6 +84,7 @@ class Timeline:
         np.add.at(self.crossing, (steps, columns), 1)
         steps, columns = self.covered()
         np.add.at(self.cover, (steps, columns), 1)
+        self.unsupported_cost = self.unsupported_costs()  # (N,): each agent's cost were nobody to support it
 
     @classmethod
     def from_plan(cls, geometry: Geometry, plan) -> Timeline:
@@ -94,7 +95,7 @@ class Timeline:
     def copy(self) -> Timeline:
         other = object.__new__(Timeline)
         other.geo, other.inst = self.geo, self.inst
-        for name in ("positions", "supporting", "crossing", "cover", "active"):
+        for name in ("positions", "supporting", "crossing", "cover", "active", "unsupported_cost"):
             setattr(other, name, getattr(self, name).copy())
         return other
 
@@ -112,6 +113,26 @@ class Timeline:
             return np.zeros(self.inst.num_agents)
         actions = np.where(self.supporting, self.inst.num_nodes, self.positions[1:])
         return joint_step(self.inst, self.positions[:-1], actions).agent_costs.sum(axis=0)
+
+    def team_cost(self) -> float:
+        """The team cost by the one-step rule, from the tables (every agent active): each agent's moves at their
+        nominal cost and its supports at ``c'``, less what a risky crossing saves at the steps some supporter
+        stands on a support node of its edge. The same sum as :meth:`costs` (a test), without replaying the
+        plan: O(T R) where the replay is O(T N) edge look-ups, so a search can judge every step by it."""
+        supported = (self.crossing * (self.cover > 0)).sum(axis=0)
+        return float(self.unsupported_cost.sum() - supported @ self.geo.saving)
+
+    def unsupported_costs(self, agents=None) -> np.ndarray:
+        """The cost of ``agents`` (default: all) were nobody to support them: their moves at nominal cost, their
+        supports at ``c'``."""
+        agents = np.arange(self.inst.num_agents) if agents is None else np.asarray(agents, dtype=np.int64)
+        inst = self.inst
+        before, after = self.positions[:-1, agents], self.positions[1:, agents]
+        moving = (before != after) & ~self.supporting[:, agents]
+        steps, which = np.nonzero(moving)
+        out = np.bincount(which, weights=inst.edge_cost[inst.edge_between(before[steps, which], after[steps, which])],
+                          minlength=len(agents))
+        return out + inst.support_cost * self.supporting[:, agents].sum(axis=0)
 
     # ------------------------------------------------------------------ the tables
     def crossings(self, agents=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -156,6 +177,7 @@ class Timeline:
         self.positions[len(positions):, k] = positions[-1]
         self.supporting[:, k] = False
         self.supporting[:len(supporting), k] = supporting
+        self.unsupported_cost[k] = self.unsupported_costs([k])[0]
         self.add(k)
 
     def compact(self) -> None:
@@ -163,10 +185,13 @@ class Timeline:
         moving = (self.positions[1:] != self.positions[:-1]).any(axis=1)
         if moving.all():
             return
+        idle_supporters = np.flatnonzero(self.supporting[~moving].any(axis=0))  # their supports there go, and c'
         self.positions = np.concatenate([self.positions[:1], self.positions[1:][moving]])
         self.supporting = self.supporting[moving]
         self.crossing = self.crossing[moving]
         self.cover = self.cover[moving]
+        if len(idle_supporters):
+            self.unsupported_cost[idle_supporters] = self.unsupported_costs(idle_supporters)
 
     # ------------------------------------------------------------------ what agents see
     def visited(self, k: int) -> np.ndarray:
@@ -214,11 +239,13 @@ def best_response(timeline: Timeline, k: int, slack: float) -> Response:
     covered = timeline.cover[:, columns[risky]] > 0  # (T, risky corridor moves)
     # what supporting at each corridor node earns per step: the crossings nobody else supports
     unsupported = (timeline.crossing * (timeline.cover == 0)) * geo.saving  # (T, R)
-    wanted = np.flatnonzero(unsupported.any(axis=0))
-    if len(wanted) and timeline.steps:
-        gain = np.asarray((geo.supports[nodes][:, wanted] @ unsupported[:, wanted].T).T)  # (T, corridor)
-    else:
-        gain = np.zeros((timeline.steps, len(nodes)))
+    gain = np.zeros((timeline.steps, len(nodes)))  # (T, corridor)
+    if timeline.steps:
+        # by index arithmetic over the corridor's (node, column) support pairs: scipy's row slicing of
+        # ``supports`` cost a fifth of a best response at 1,000 x 128
+        at, columns_there = geo.columns_at(nodes)
+        wanted = unsupported.any(axis=0)[columns_there]
+        np.add.at(gain, (slice(None), at[wanted]), unsupported[:, columns_there[wanted]])
     earn = cs - gain  # the value of supporting (negative where it pays)
     # After the last step at which support changes anything in the corridor, the agent walks home
     # (no dearer than any later walk); and where nothing changes over a stretch, the values settle.
