@@ -91,8 +91,10 @@ nav:
   - Results:
       - results/index.md
       - The benchmark suite:
-          - "The headline at 1 s (bench_offer_1s)": results/bench_offer_1s.md
-          - "The headline at 10 s (bench_offer_10s)": results/bench_offer_10s.md
+          - "The headline at 1 s (bench_tables_1s)": results/bench_tables_1s.md
+          - "The headline at 10 s (bench_tables_10s)": results/bench_tables_10s.md
+          - "The previous headline at 1 s, with eager offers beside (bench_offer_1s)": results/bench_offer_1s.md
+          - "The previous headline at 10 s, with eager offers beside (bench_offer_10s)": results/bench_offer_10s.md
           - "alns's offer shares at 1 s (exp_offer_1s)": results/exp_offer_1s.md
           - "Lazy offers on unseen instances to 2,500 x 160 (unseen_offer)": results/unseen_offer.md
           - "The previous headline at 1 s, before the lazy offers (bench_start_1s)": results/bench_start_1s.md
