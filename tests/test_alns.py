@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from test_anytime import check_answer
 from test_solvers import tiny_instances
 
-from gnncoord.dynamics import replay
+from gnncoord.dynamics import plan_positions, replay
 from gnncoord.families import generate_family
 from gnncoord.methods import SolverInputError, solve
 from gnncoord.solvers.alns import DESTROYS, REPAIRS, AdaptiveWeights
@@ -103,14 +103,8 @@ def test_the_tables_team_cost_is_the_replayed_cost_through_every_change(inst, se
     assert timeline.team_cost() == pytest.approx(float(timeline.costs().sum()), abs=1e-9)
     for k in rng.permutation(inst.num_agents):
         timeline.remove(int(k))
-        other = random_plan(inst, rng, int(rng.integers(0, 8)))
-        positions = np.array([inst.starts[k], *[row[k] for row in other]], dtype=np.int64)
-        supporting = np.array([row[k] == inst.num_nodes for row in other], dtype=bool)
-        positions = np.where(np.r_[False, supporting], -1, positions)
-        for t in range(1, len(positions)):  # a support keeps the agent where it stood
-            if positions[t] < 0:
-                positions[t] = positions[t - 1]
-        timeline.insert(int(k), positions, supporting)
+        other = np.asarray(random_plan(inst, rng, int(rng.integers(0, 8))), dtype=np.int64).reshape(-1, inst.num_agents)
+        timeline.insert(int(k), plan_positions(inst, other)[:, k], other[:, k] == inst.num_nodes)
         assert timeline.team_cost() == pytest.approx(float(timeline.costs().sum()), abs=1e-9)
     timeline.compact()
     cost = replay(inst, timeline.plan()).cost

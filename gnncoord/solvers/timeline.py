@@ -242,7 +242,7 @@ def best_response(timeline: Timeline, k: int, slack: float) -> Response:
     gain = np.zeros((timeline.steps, len(nodes)))  # (T, corridor)
     if timeline.steps:
         # by index arithmetic over the corridor's (node, column) support pairs: scipy's row slicing of
-        # ``supports`` cost a fifth of a best response at 1,000 x 128
+        # ``supports`` cost over a quarter of a best response at 1,000 x 128 (cProfile)
         at, columns_there = geo.columns_at(nodes)
         wanted = unsupported.any(axis=0)[columns_there]
         np.add.at(gain, (slice(None), at[wanted]), unsupported[:, columns_there[wanted]])
