@@ -334,12 +334,16 @@ def test_kept_edge_embeddings_equal_the_edge_mlp_and_follow_the_weights():
 
 
 def test_edge_rows_with_one_embedding_have_equal_attributes_and_its_gradient():
-    """The edge MLP runs once per set of rows that ``edge_twin`` says share attributes (the four rows of a
-    support pair); the twins must really be equal, and the embedding and its gradient the per-row MLP's."""
+    """The edge MLP runs once per set of rows that ``edge_twin`` says share attributes (both directions of an
+    edge, the four rows of a support pair); the twins must really be equal, and the embedding and its gradient
+    the per-row MLP's."""
     instances, positions = random_team_states(3, 12, (6, 14), "dense")
     batch = concat_batches([build_batch([i], [p]) for i, p in zip(instances, positions)])
     twin = batch.edge_twin
-    assert bool((twin != torch.arange(len(twin))).any())  # some rows share an embedding
+    m = instances[0].num_edges
+    assert torch.equal(twin[m: 2 * m], torch.arange(m))  # v -> u shares u -> v's embedding
+    assert bool((twin[2 * m:] != torch.arange(2 * m, len(twin))).any())  # support rows too
+    assert torch.equal(twin[twin], twin)  # every twin is a row with its own embedding
     assert torch.equal(batch.edge_attr[twin], batch.edge_attr)
     torch.manual_seed(0)
     policy = GNNPolicy(PolicyConfig(hidden=16, layers=2)).train()

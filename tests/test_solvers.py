@@ -123,6 +123,25 @@ def test_cjsg_rejects_other_team_sizes():
         solve(inst, "dijkstra")
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_the_cost_graph_holds_every_edge_both_ways_with_its_cost_and_explicit_zeros(seed):
+    """``cost_graph`` builds the matrix from the adjacency arrays: it must be the graph's weighted adjacency
+    (each edge both ways, nothing else), keep a zero cost as a stored entry, and have sorted rows."""
+    import numpy as np
+
+    from gnncoord.solvers.tables import cost_graph
+
+    inst = generate(num_nodes=8 + 7 * seed, num_agents=2, density=["sparse", "moderate", "dense"][seed % 3],
+                    seed=seed)
+    costs = np.arange(inst.num_edges, dtype=float)  # edge 0 costs 0
+    graph = cost_graph(inst, costs)
+    expected = np.zeros((inst.num_nodes, inst.num_nodes))
+    expected[inst.edge_u, inst.edge_v] = expected[inst.edge_v, inst.edge_u] = costs
+    assert np.array_equal(graph.toarray(), expected)
+    assert graph.nnz == 2 * inst.num_edges and graph.has_sorted_indices
+    assert graph[int(inst.edge_u[0]), int(inst.edge_v[0])] == 0 and graph.data.min() == 0
+
+
 def test_a_sub_teams_tables_from_the_teams_equal_its_own():
     """``CostTables.of_agents`` copies rows instead of running Dijkstra: the result must be the sub-team's own."""
     import dataclasses

@@ -104,7 +104,7 @@ class StaticGraph:
     support_cost: float  # c' / scale
     message_twin: np.ndarray  # (2m + 4S,) per edge row, the row whose message it always equals (itself for most)
     reduced_next_hop: np.ndarray  # (G, n) next node of a reduced-cost shortest path from v to the goal (< 0 at it)
-    attr_twin: np.ndarray  # (2m + 4S,) per edge row, the row whose attributes it always equals (itself for most)
+    attr_twin: np.ndarray  # (2m + 4S,) per edge row, the first row whose attributes it always equals
     serial: int = field(default_factory=lambda: next(_SERIALS))  # unique in this process: a cache key
     #: (G, n) the edge of each reduced_next_hop step (-1 where there is none); built on first use
     #: (:func:`_reduced_step_edges`), since only policies reading the support-demand columns need it.
@@ -145,8 +145,10 @@ def static_graph(inst: Instance, deadline: float | None = None) -> StaticGraph:
     S = len(e_sup)
     message_twin = np.arange(2 * m + 4 * S, dtype=np.int64)
     message_twin[2 * m + S: 2 * m + 2 * S] = np.arange(2 * m, 2 * m + S)
-    # and all four rows of the pair (z -> u, z -> v, u -> z, v -> z) share attributes and support column
+    # both directions of an EG edge share attributes and support column, and so do all four rows of a
+    # support pair (z -> u, z -> v, u -> z, v -> z)
     attr_twin = np.arange(2 * m + 4 * S, dtype=np.int64)
+    attr_twin[m: 2 * m] = np.arange(m)
     attr_twin[2 * m + S:] = np.tile(np.arange(2 * m, 2 * m + S), 3)
     sg = StaticGraph(
         n=n, m=m, scale=scale, src=src.astype(np.int64), dst=dst.astype(np.int64),
@@ -186,7 +188,7 @@ class StateBatch:
     node_graph: torch.Tensor  # (P,) graph of each node
     edge_index: torch.Tensor  # (2, E)
     edge_attr: torch.Tensor  # (E, EDGE_DIM)
-    edge_twin: torch.Tensor  # (E,) the edge row whose attributes this row's always equal (itself for most)
+    edge_twin: torch.Tensor  # (E,) the first edge row whose attributes this row's always equal
     agent_x: torch.Tensor  # (K, AGENT_DIM)
     agent_node: torch.Tensor  # (K,)
     agent_graph: torch.Tensor  # (K,)

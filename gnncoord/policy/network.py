@@ -204,8 +204,8 @@ class GNNPolicy(nn.Module):
         return torch.where(attr[:, -1:] > 0.5, both[len(static):], both[:len(static)])
 
     def distinct_edge_embedding(self, batch: StateBatch) -> torch.Tensor:
-        """``edge_in`` of every edge row, run once per set of rows with equal attributes (``batch.edge_twin``: the
-        four rows of a support pair): support rows are over half the rows of a small dense graph."""
+        """``edge_in`` of every edge row, run once per set of rows with equal attributes (``batch.edge_twin``: both
+        directions of an edge, the four rows of a support pair): a third of the rows of a small dense graph."""
         twin = batch.edge_twin
         distinct = twin == torch.arange(len(twin), device=twin.device)
         if bool(distinct.all()):
@@ -219,11 +219,11 @@ class GNNPolicy(nn.Module):
         dynamic, forced = dynamic_inputs(batch, chosen)
         slots = batch.slots[who]
         valid = slots >= 0
-        rows = slots.clamp(min=0)
-        z = (encoded.pre.index_select(0, rows.reshape(-1)) + self.option_dynamic(dynamic.index_select(0, rows.reshape(-1)))
-             ).view(*rows.shape, -1)
-        logits = self.option_out(nn.functional.silu(z)).squeeze(-1)
-        idle = batch.cand_kind[rows] != MOVE
+        # scored only where a slot holds an option: padding is over half the slots of a mixed-size batch
+        options = slots[valid]
+        z = encoded.pre.index_select(0, options) + self.option_dynamic(dynamic.index_select(0, options))
+        logits = encoded.pre.new_zeros(slots.shape).masked_scatter(valid, self.option_out(nn.functional.silu(z)).squeeze(-1))
+        idle = batch.cand_kind[slots.clamp(min=0)] != MOVE
         allowed = valid & ~(forced[who][:, None] & idle)
         return masked_logits(logits, allowed)
 

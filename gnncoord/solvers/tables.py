@@ -43,12 +43,13 @@ def goal_classes(inst: Instance, symmetry: bool = True) -> list[list[int]]:
 def cost_graph(inst: Instance, costs: np.ndarray | None = None) -> csr_matrix:
     """The EG as a scipy CSR matrix, both directions of every edge weighted by ``costs`` (default nominal).
 
-    scipy's csgraph keeps explicitly stored zeros as zero-cost edges (reduced costs may be 0).
+    scipy's csgraph keeps explicitly stored zeros as zero-cost edges (reduced costs may be 0). Built from the
+    instance's adjacency arrays (the same matrix as from coordinates, a third of the time: several are built per
+    training episode).
     """
     w = np.asarray(inst.edge_cost if costs is None else costs, dtype=np.float64)
-    n = inst.num_nodes
-    return csr_matrix((np.concatenate([w, w]), (np.concatenate([inst.edge_u, inst.edge_v]),
-                                                 np.concatenate([inst.edge_v, inst.edge_u]))), shape=(n, n))
+    indptr, neighbour, edge = inst.csr
+    return csr_matrix((w[edge], neighbour, indptr), shape=(inst.num_nodes, inst.num_nodes))
 
 
 def nominal_shortest_paths(inst: Instance, costs: np.ndarray | None = None, sources: list[int] | None = None,

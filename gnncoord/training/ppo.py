@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..allocator import keep_freed_memory
 from ..datasets import check_labels
 from ..envs import make_sampler
 from ..executor import ExecutorError, check_address
@@ -451,6 +452,7 @@ def train(args: Args, resume: bool = False) -> Path:
     args.validate()
     run_dir = Path(args.run_dir or f"runs/TeamCoord-v0__{args.exp_name}__{args.seed}__{int(time.time())}")
     device = resolve_device(args.device)
+    keep_freed_memory()
     torch.set_num_threads(args.torch_threads)
     torch.manual_seed(args.seed)
     sample_gen = torch.Generator().manual_seed(args.seed)

@@ -32,6 +32,7 @@ import traceback
 import numpy as np
 import torch
 
+from ..allocator import keep_freed_memory
 from ..executor import RayExecutor, usable_cpus
 from ..policy.features import concat_batches
 from ..policy.network import GNNPolicy
@@ -54,6 +55,7 @@ class Shard:
     """One worker's share of the run: its environments (and their open episodes) and its copy of the policy."""
 
     def __init__(self, policy_config, torch_threads: int):
+        keep_freed_memory()
         torch.set_num_threads(torch_threads)
         self.policy = GNNPolicy(policy_config)
         self.env = self.signal = self.args = self.episode_return = None
