@@ -255,3 +255,48 @@ def test_a_run_on_uncommitted_code_says_so_in_its_commit(tmp_path, monkeypatch):
     assert table1.current_commit() == clean
     (repo / "a.py").write_text("x = 2\n")
     assert table1.current_commit() == clean + "+uncommitted"
+
+
+def _training_speed_ab():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("training_speed_ab", ROOT / "benchmarks" / "training_speed_ab.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _fake_checkout(path, quick_rate: float, cell_rate: float):
+    """A checkout whose policy_speed.py writes fixed rates (and records the order it was run in)."""
+    (path / "benchmarks").mkdir(parents=True)
+    (path / "benchmarks" / "policy_speed.py").write_text(f"""
+import json, sys
+from pathlib import Path
+out = Path(sys.argv[sys.argv.index("--out") + 1])
+threads = sys.argv[sys.argv.index("--sps-threads") + 1].split(",")
+with open({str(path.parent / "order.txt")!r}, "a") as log:
+    log.write({path.name!r} + "\\n")
+out.with_suffix(".json").write_text(json.dumps({{"sps": {{t: {{"1": {quick_rate} * int(t)}} for t in threads}},
+                                                 "sized_sps": {{"16x100": {{"1": {cell_rate}}}}}}}))
+""")
+    return path
+
+
+def test_training_speed_ab_alternates_the_checkouts_and_reports_each_ratio(tmp_path, capsys):
+    module = _training_speed_ab()
+    base, new = _fake_checkout(tmp_path / "base", 100.0, 40.0), _fake_checkout(tmp_path / "new", 150.0, 50.0)
+    out = tmp_path / "ab.md"
+    assert module.main(["--base", str(base), "--new", str(new), "--rounds", "3", "--out", str(out)]) == 0
+    assert (tmp_path / "order.txt").read_text().split() == ["base", "new", "new", "base", "base", "new"]
+    text = out.read_text()
+    assert "| quick, 1 thread | 100 | 150 | 1.50 x | 1.50-1.50 |" in text
+    assert "| quick, 2 threads | 200 | 300 | 1.50 x |" in text
+    assert "| 16x100 | 40 | 50 | 1.25 x |" in text
+    assert json.loads(out.with_suffix(".json").read_text())["runs"]["16x100"]["ratios"] == [1.25] * 3
+
+
+def test_training_speed_ab_rejects_a_folder_that_is_not_a_checkout(tmp_path, capsys):
+    module = _training_speed_ab()
+    assert module.main(["--base", str(tmp_path), "--new", str(ROOT)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --base") and "not a gnncoord checkout" in err[0]
