@@ -109,7 +109,8 @@ class GINELayer(nn.Module):
         self.register_buffer("eps", torch.zeros(1))
 
     def forward(self, x: torch.Tensor, edge_index: torch.Tensor, edge_attr: torch.Tensor) -> torch.Tensor:
-        messages = (x.index_select(0, edge_index[0]) + edge_attr).relu_()
+        # in place on the gathered rows: one edge-row tensor less per layer (its backward needs neither)
+        messages = x.index_select(0, edge_index[0]).add_(edge_attr).relu_()
         aggregated = torch.zeros_like(x).index_add_(0, edge_index[1], messages)
         return self.nn(aggregated + (1 + self.eps) * x)
 
