@@ -23,8 +23,8 @@ def keep_freed_memory() -> bool:
 
     PPO's minibatches free and reallocate tensors of 10-30 MB at every layer (messages over every edge row).
     By default glibc serves those with ``mmap`` or gives the heap's free top back, so each reallocation
-    faults its pages in again: 3.7 times the page faults, and an update about 1.2 times slower on a
-    2-core machine (``docs/learning_from_search.md``). The cost is that a process keeps its peak heap.
+    faults its pages in again: 3.7 times the page faults of a kept heap in quick-preset updates
+    (``docs/learning_from_search.md``, section 3). The cost is that a process keeps its peak heap.
     """
     global _kept
     if _kept is not None:
