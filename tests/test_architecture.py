@@ -15,7 +15,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "gnncoord"
 #: without domain knowledge (files, the executor, the argument layer).
 CORE = {"gnncoord", "gnncoord.instance", "gnncoord.dynamics", "gnncoord.graphs",
         "gnncoord.generator", "gnncoord.families", "gnncoord.seed_distribution", "gnncoord.reward", "gnncoord.files",
-        "gnncoord.arrays", "gnncoord.disjoint_sets", "gnncoord.threads", "gnncoord.render", "gnncoord.executor",
+        "gnncoord.arrays", "gnncoord.disjoint_sets", "gnncoord.threads", "gnncoord.allocator", "gnncoord.render",
+        "gnncoord.executor",
         "gnncoord.arguments"}
 
 
