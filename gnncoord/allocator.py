@@ -8,8 +8,8 @@ import sys
 
 #: glibc's ``mallopt`` parameters (``malloc.h``).
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
-#: Allocations up to this size come from the heap, not from their own ``mmap`` (glibc's documented maximum on
-#: 64-bit systems, ``HEAP_MAX_SIZE / 2``).
+#: Allocations up to this size come from the heap, not from their own ``mmap`` (the largest threshold that
+#: ``mallopt(3)`` documents on 64-bit systems, ``DEFAULT_MMAP_THRESHOLD_MAX``).
 HEAP_ALLOCATION_LIMIT = 32 * 2**20
 #: Free memory at the heap's top is returned to the system only beyond this (about 2 GiB, the largest C int).
 TRIM_LIMIT = 2**31 - 1

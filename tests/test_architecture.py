@@ -16,8 +16,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "gnncoord"
 CORE = {"gnncoord", "gnncoord.instance", "gnncoord.dynamics", "gnncoord.graphs",
         "gnncoord.generator", "gnncoord.families", "gnncoord.seed_distribution", "gnncoord.reward", "gnncoord.files",
         "gnncoord.arrays", "gnncoord.disjoint_sets", "gnncoord.threads", "gnncoord.allocator", "gnncoord.render",
-        "gnncoord.executor",
-        "gnncoord.arguments"}
+        "gnncoord.executor", "gnncoord.arguments"}
 
 
 def layer(module: str) -> int:

@@ -109,7 +109,7 @@ class GINELayer(nn.Module):
         self.register_buffer("eps", torch.zeros(1))
 
     def forward(self, x: torch.Tensor, edge_index: torch.Tensor, edge_attr: torch.Tensor) -> torch.Tensor:
-        # in place on the gathered rows: one edge-row tensor less per layer (its backward needs neither)
+        # in place on the gathered rows (index_select's backward needs only the indices): one edge-row tensor less
         messages = x.index_select(0, edge_index[0]).add_(edge_attr).relu_()
         aggregated = torch.zeros_like(x).index_add_(0, edge_index[1], messages)
         return self.nn(aggregated + (1 + self.eps) * x)
@@ -223,7 +223,8 @@ class GNNPolicy(nn.Module):
         # scored only where a slot holds an option: padding is over half the slots of a mixed-size batch
         options = slots[valid]
         z = encoded.pre.index_select(0, options) + self.option_dynamic(dynamic.index_select(0, options))
-        logits = encoded.pre.new_zeros(slots.shape).masked_scatter(valid, self.option_out(nn.functional.silu(z)).squeeze(-1))
+        scores = self.option_out(nn.functional.silu(z)).squeeze(-1)
+        logits = encoded.pre.new_zeros(slots.shape).masked_scatter(valid, scores)
         idle = batch.cand_kind[slots.clamp(min=0)] != MOVE
         allowed = valid & ~(forced[who][:, None] & idle)
         return masked_logits(logits, allowed)
