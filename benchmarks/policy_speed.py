@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gnncoord.families import generate_family  # noqa: E402
-from gnncoord.files import atomic_write_text  # noqa: E402
+from gnncoord.files import write_report  # noqa: E402
 from gnncoord.methods import solve  # noqa: E402
 
 CELLS = ((8, 50), (16, 100), (32, 200), (64, 1000))
@@ -263,10 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:
-        atomic_write_text(args.out, text)
-        atomic_write_text(Path(args.out).with_suffix(".json"),
-                          json.dumps({"rows": rows, "sps": sps, "async_sps": async_sps, "sized_sps": sized_sps},
-                                     indent=2) + "\n")
+        write_report(args.out, text, {"rows": rows, "sps": sps, "async_sps": async_sps, "sized_sps": sized_sps})
     return 0
 
 

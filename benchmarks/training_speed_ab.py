@@ -25,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gnncoord.files import atomic_write_text  # noqa: E402
+from gnncoord.files import write_report  # noqa: E402
 
 
 def commit_of(tree: Path) -> str:
@@ -98,9 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:
-        atomic_write_text(args.out, text)
-        atomic_write_text(Path(args.out).with_suffix(".json"),
-                          json.dumps({"labels": labels, "rounds": args.rounds, "runs": table}, indent=2) + "\n")
+        write_report(args.out, text, {"labels": labels, "rounds": args.rounds, "runs": table})
     return 0
 
 

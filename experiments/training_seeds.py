@@ -37,7 +37,7 @@ import numpy as np
 from table1 import current_commit
 
 from gnncoord.arguments import interrupted, terminate_as_interrupt
-from gnncoord.files import atomic_write_text
+from gnncoord.files import atomic_write_text, write_report
 
 ROOT = Path(__file__).resolve().parents[1]
 EVAL_GROUPS = {"data/": "data/n*_a*.jsonl", "data/shifted/": "data/shifted/*.jsonl"}
@@ -263,10 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:
-        atomic_write_text(ROOT / args.out, text)
-        atomic_write_text((ROOT / args.out).with_suffix(".json"),
-                          json.dumps({"runs": {p: {str(s): r for s, r in b.items()} for p, b in scored.items()},
-                                      "also": sorted(f"{p}:{s}" for p, s in shipped)}, indent=2) + "\n")
+        write_report(ROOT / args.out, text, {"runs": {p: {str(s): r for s, r in b.items()} for p, b in scored.items()},
+                                             "also": sorted(f"{p}:{s}" for p, s in shipped)})
     return 0
 
 

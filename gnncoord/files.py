@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from contextlib import contextmanager
@@ -52,6 +53,14 @@ def unwritable_reason(path: str | os.PathLike, folder: bool) -> str | None:
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` via a temporary file and rename, so readers never see half a file."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_report(path: str | os.PathLike, text: str, data) -> None:
+    """A results table: ``text`` (markdown) at ``path`` and ``data`` as JSON beside it (``.json``), both atomically;
+    data that JSON cannot hold raises before either is written."""
+    payload = json.dumps(data, indent=2) + "\n"
+    atomic_write_text(path, text)
+    atomic_write_text(Path(path).with_suffix(".json"), payload)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:

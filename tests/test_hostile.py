@@ -254,6 +254,19 @@ def test_atomic_writes_follow_the_umask(tmp_path):
     assert (tmp_path / "b.txt").stat().st_mode & 0o777 == 0o600
 
 
+def test_a_report_is_its_table_and_the_json_beside_it_and_a_failed_dump_leaves_neither(tmp_path):
+    import json
+
+    from gnncoord.files import write_report
+
+    write_report(tmp_path / "speed.md", "| a |\n", {"rates": [1.5]})
+    assert (tmp_path / "speed.md").read_text() == "| a |\n"
+    assert json.loads((tmp_path / "speed.json").read_text()) == {"rates": [1.5]}
+    with pytest.raises(TypeError):
+        write_report(tmp_path / "bad.md", "| b |\n", {"rates": object()})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["speed.json", "speed.md"]
+
+
 # ---------------------------------------------------------------------- interrupts
 def test_interrupt_while_drawing_the_report_leaves_no_files(tmp_path, monkeypatch):
     from gnncoord import evaluation, plots
