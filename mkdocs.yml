@@ -157,6 +157,7 @@ nav:
           - "Rollout workers: asynchronous": results/rollout_workers_async.md
           - "Training speed on an AMD EPYC machine": results/training_speed_epyc.md
           - "Training speed: two commits, alternating rounds": results/training_speed_ab.md
+          - "Training speed: the same, half an hour later": results/training_speed_ab_second.md
           - "Training seeds: support demand": results/training_seeds_demand.md
           - "Training seeds: fresh instances": results/training_seeds_unseen.md
           - "The two recipes at scale": results/recipe_scale.md
