@@ -145,8 +145,7 @@ class AdaptiveLNS:
     def __init__(self, inst: Instance, incumbent: Incumbent, paths: AgentPaths, seed: int, start_plan=None,
                  group_planners=None, destroy_heuristics=None, bandit: str = "effort",
                  offer_overhead: float = OFFER_OVERHEAD):
-        if not 0.0 <= offer_overhead < 1.0:
-            raise ValueError(f"offer_overhead must lie in [0, 1), got {offer_overhead!r}")
+        check_options(bandit, offer_overhead)  # a SolverInputError, which is a ValueError, for direct callers too
         self.inst = inst
         self.offer_overhead = offer_overhead
         #: when the next kept plan may be offered (perf_counter seconds), and whether a kept plan awaits its offer
