@@ -24,17 +24,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "experiments"))
+
+from table1 import current_commit  # noqa: E402
 
 from gnncoord.files import write_report  # noqa: E402
-
-
-def commit_of(tree: Path) -> str:
-    """The checkout's short commit, with ``+uncommitted`` when its tracked files differ from it."""
-    def git(*args: str) -> str:
-        return subprocess.run(["git", *args], cwd=tree, capture_output=True, text=True).stdout.strip()
-
-    head = git("rev-parse", "--short", "HEAD") or "unknown"
-    return head + ("+uncommitted" if git("status", "--porcelain", "--untracked-files=no") else "")
 
 
 def rates(tree: Path, iterations: int, threads: str, cells: str) -> dict[str, float]:
@@ -82,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             print(f"round {round_ + 1} {name}: " + ", ".join(f"{k} {v:,.0f}" for k, v in runs[name][-1].items()),
                   file=sys.stderr, flush=True)
-    labels = {name: commit_of(tree) for name, tree in trees.items()}
+    labels = {name: current_commit(tree) for name, tree in trees.items()}
     lines = [f"Training throughput, {labels['new']} against {labels['base']}: {platform.machine()}, Python "
              f"{platform.python_version()}, {args.rounds} alternating rounds of {args.iterations} PPO iterations "
              f"per measure (env steps/s on the run's own training clock).", "",

@@ -219,13 +219,15 @@ def summary(rows: list[dict]) -> list[str]:
     return out
 
 
-def current_commit() -> str:
-    """The checkout's short commit, read when a run starts (the code it measures), with ``+uncommitted`` when
-    tracked files differ from it (the run measured code no commit holds); "unknown" outside git."""
+def current_commit(tree: Path | None = None) -> str:
+    """The short commit of the checkout at ``tree`` (this one by default), read when a run starts (the code it
+    measures), with ``+uncommitted`` when tracked files differ from it (the run measured code no commit holds);
+    "unknown" outside git."""
+    tree = ROOT if tree is None else tree
     try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tree, capture_output=True,
                               text=True).stdout.strip()
-        changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+        changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=tree,
                                  capture_output=True, text=True).stdout.strip()
     except OSError:
         return "unknown"
