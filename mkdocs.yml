@@ -95,6 +95,7 @@ nav:
           - "The headline at 10 s (bench_tables_10s)": results/bench_tables_10s.md
           - "alns and gnn-alns on unseen instances, steps judged from the tables (unseen_tables)": results/unseen_tables.md
           - "Its 1 s repeat (unseen_tables_repeat_1s)": results/unseen_tables_repeat_1s.md
+          - "What a longer budget buys alns, 1 s to 60 s (bench_headroom)": results/bench_headroom.md
           - "The previous headline at 1 s, with eager offers beside (bench_offer_1s)": results/bench_offer_1s.md
           - "The previous headline at 10 s, with eager offers beside (bench_offer_10s)": results/bench_offer_10s.md
           - "alns's offer shares at 1 s (exp_offer_1s)": results/exp_offer_1s.md
