@@ -11,11 +11,13 @@ from statistics import median
 import numpy as np
 
 from .datasets import label_all
+from .dynamics import joint_step
 from .files import atomic_write_bytes
 from .instance import Instance
 from .methods import solve_job
 from .policy.decoding import PolicyOutcome, best_of, optimality, run_policy
 from .solvers import solve
+from .solvers.tables import goal_trees
 
 
 def ensure_labels(instances: list[Instance], engine=2) -> list[Instance]:
@@ -52,6 +54,31 @@ def naive_cost_and_time(inst: Instance) -> tuple[float, float | None]:
 def worse_than_naive(policy_cost: float | None, naive_cost: float) -> bool:
     """A failure (no cost) or a cost above the naive one (beyond :data:`WORSE_TOL`) is worse than naive."""
     return policy_cost is None or not np.isfinite(policy_cost) or policy_cost > naive_cost + WORSE_TOL
+
+
+def unsupported_detours(inst: Instance, plan) -> list[dict]:
+    """The moves of ``plan`` that no teammate supports and that leave every cost-shortest path to the mover's goal,
+    with their ``step``, ``agent``, whether the edge is ``risky`` and the ``extra`` cost over the shortest path,
+    ``c + d(u, g) - d(v, g) > 0`` (nominal distances). Such a move pays for itself only by a support the mover gives
+    later; where the plan costs more than naive, they are what the plan lost (``experiments/naive_losses.py``)."""
+    trees = goal_trees(inst)
+    dist = trees.dist[trees.row_of_agent]  # (N, n): d(v, g_k)
+    risky_edge = inst.edge_reduced_cost < inst.edge_cost
+    positions = np.asarray(inst.starts, dtype=np.int64)
+    found = []
+    for t, step in enumerate(plan):
+        actions = np.asarray(step, dtype=np.int64)
+        out = joint_step(inst, positions, actions)
+        agents = np.arange(inst.num_agents)
+        moving = (actions != inst.num_nodes) & (actions != positions) & ~out.supported
+        for k in agents[moving]:
+            v, u = int(positions[k]), int(actions[k])
+            extra = float(out.agent_costs[k] + dist[k, u] - dist[k, v])
+            if extra > WORSE_TOL:
+                edge = int(inst.edge_between(np.array([v]), np.array([u]))[0])
+                found.append({"step": t, "agent": int(k), "risky": bool(risky_edge[edge]), "extra": extra})
+        positions = out.next_positions
+    return found
 
 
 def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy", samples: int = 1,

@@ -300,3 +300,24 @@ def test_training_speed_ab_rejects_a_folder_that_is_not_a_checkout(tmp_path, cap
     assert module.main(["--base", str(tmp_path), "--new", str(ROOT)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: --base") and "not a gnncoord checkout" in err[0]
+
+
+def test_naive_losses_scores_every_plan_and_names_bad_input(tmp_path, capsys):
+    import naive_losses
+
+    instances = [generate(num_nodes=8, num_agents=3, density="moderate", seed=s) for s in range(3)]
+    labelled = tmp_path / "set.jsonl"
+    save_instances(labelled, [inst.with_meta(optimal_cost=solve(inst, "astar").cost) for inst in instances])
+    out = tmp_path / "losses.md"
+    assert naive_losses.main(["--instances", str(labelled), "--out", str(out)]) == 0
+    assert " of 3 plans are worse than naive" in out.read_text()
+    data = json.loads(out.with_suffix(".json").read_text())
+    assert data["instances"] == 3 and all(r["excess"] > 0 for r in data["rows"])
+    capsys.readouterr()
+    unlabelled = tmp_path / "raw.jsonl"
+    save_instances(unlabelled, instances)
+    assert naive_losses.main(["--instances", str(unlabelled)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "no optimal_cost" in err and err.count("\n") == 1
+    assert naive_losses.main(["--instances", str(tmp_path / "none*.jsonl")]) == 2
+    assert capsys.readouterr().err.startswith("error: ")
