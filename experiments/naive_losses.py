@@ -1,10 +1,11 @@
-"""Where the greedy policy loses to the naive plan, and to what: its unsupported moves off the shortest paths.
+"""Where the greedy policy loses to the naive plan, and to what: detours, unsupported or not, and supports.
 
 Decodes ``--checkpoint`` greedily on labelled instance files, as ``evaluate.py`` does (the same plans), and for
-every plan worse than naive lists its unsupported detours (:func:`gnncoord.evaluation.unsupported_detours`):
-moves that no teammate supports and that leave every cost-shortest path to the mover's goal, split into risky
-crossings and ordinary moves, with their cost over the shortest path. A plan counts as *explained* when its
-detours cost at least its excess over naive: the loss lies in moves that a later support did not pay back.
+every plan worse than naive sums its detours (:func:`gnncoord.evaluation.detours`: moves that cost more than the
+way they bring the mover home) in three kinds: unsupported risky crossings, unsupported ordinary moves (a helper's
+walk, say) and supported crossings that are still dearer than the shortest way; and its supports' ``c'``. What
+the plan spent on them, less what its supports saved the movers, is its excess over naive; the table shows where
+the spending went.
 
     python experiments/naive_losses.py --instances 'data/shifted/*.jsonl' --out docs/results/naive_losses_shifted.md
 """
@@ -22,7 +23,7 @@ from table1 import current_commit  # noqa: E402
 from gnncoord.arguments import UsageError  # noqa: E402
 from gnncoord.datasets import check_labels  # noqa: E402
 from gnncoord.evaluate_cli import expand_instance_args  # noqa: E402
-from gnncoord.evaluation import WORSE_TOL, evaluate_policy, unsupported_detours  # noqa: E402
+from gnncoord.evaluation import detours, evaluate_policy  # noqa: E402
 from gnncoord.files import write_report  # noqa: E402
 from gnncoord.instance import InstanceError, load_instances  # noqa: E402
 
@@ -34,34 +35,38 @@ def losses(policy, instances, sets) -> list[dict]:
     for inst, row in zip(instances, rows):
         if not row["worse_than_naive"] or not row["reached"]:
             continue
-        found = unsupported_detours(inst, row["plan"])
-        risky = [d["extra"] for d in found if d["risky"]]
-        ordinary = [d["extra"] for d in found if not d["risky"]]
-        excess = row["policy_cost"] - row["naive_cost"]
+        found = detours(inst, row["plan"])
+        kinds = {"risky": [d["extra"] for d in found if d["risky"] and not d["supported"]],
+                 "ordinary": [d["extra"] for d in found if not d["risky"]],
+                 "supported": [d["extra"] for d in found if d["supported"]]}
+        supports = sum(a == inst.num_nodes for step in row["plan"] for a in step)
         out.append({"set": row["set"], "name": row["name"], "nodes": row["nodes"], "agents": row["agents"],
-                    "policy_cost": row["policy_cost"], "naive_cost": row["naive_cost"], "excess": excess,
-                    "risky_detours": len(risky), "risky_extra": sum(risky),
-                    "ordinary_detours": len(ordinary), "ordinary_extra": sum(ordinary),
-                    "supports": sum(a == inst.num_nodes for step in row["plan"] for a in step),
-                    "explained": sum(risky) + sum(ordinary) >= excess - WORSE_TOL})
+                    "policy_cost": row["policy_cost"], "naive_cost": row["naive_cost"],
+                    "excess": row["policy_cost"] - row["naive_cost"],
+                    **{f"{kind}_detours": len(extra) for kind, extra in kinds.items()},
+                    **{f"{kind}_extra": sum(extra) for kind, extra in kinds.items()},
+                    "supports": supports, "support_cost": supports * inst.support_cost})
     return out
 
 
 def markdown(rows: list[dict], total: int, command: str) -> str:
     lines = ["# Where the greedy policy loses to naive", "",
              f"`{command}` at commit {current_commit()}, {platform.processor() or 'CPU'}, one process.", "",
-             f"{len(rows)} of {total} plans are worse than naive; {sum(r['explained'] for r in rows)} of them are "
-             "explained (their unsupported detours cost at least their excess over naive); "
-             f"{sum(r['risky_detours'] > 0 for r in rows)} hold an unsupported risky detour, "
-             f"{sum(r['ordinary_detours'] > 0 for r in rows)} an ordinary one.", "",
-             "| set | instance | nodes | agents | policy | naive | excess | risky detours (cost) | "
-             "ordinary detours (cost) | supports | explained |",
+             f"{len(rows)} of {total} plans are worse than naive. Of those, "
+             f"{sum(r['risky_detours'] > 0 for r in rows)} cross a risky edge unsupported off the shortest way home, "
+             f"{sum(r['ordinary_detours'] > 0 for r in rows)} make an unsupported ordinary detour (a helper's walk), "
+             f"{sum(r['supported_detours'] > 0 for r in rows)} a supported crossing dearer than the shortest way, and "
+             f"{sum(r['supports'] > 0 for r in rows)} support at least once. Each entry: count (extra cost over the "
+             "shortest way home; supports: c' paid).", "",
+             "| set | instance | nodes | agents | policy | naive | excess | unsupported risky | unsupported ordinary | "
+             "supported | supports |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['set']} | {r['name']} | {r['nodes']} | {r['agents']} | {r['policy_cost']:.2f} | "
                      f"{r['naive_cost']:.2f} | {r['excess']:.2f} | {r['risky_detours']} ({r['risky_extra']:.2f}) | "
-                     f"{r['ordinary_detours']} ({r['ordinary_extra']:.2f}) | {r['supports']} | "
-                     f"{'yes' if r['explained'] else 'no'} |")
+                     f"{r['ordinary_detours']} ({r['ordinary_extra']:.2f}) | "
+                     f"{r['supported_detours']} ({r['supported_extra']:.2f}) | {r['supports']} "
+                     f"({r['support_cost']:.2f}) |")
     return "\n".join(lines) + "\n"
 
 

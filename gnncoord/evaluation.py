@@ -56,11 +56,12 @@ def worse_than_naive(policy_cost: float | None, naive_cost: float) -> bool:
     return policy_cost is None or not np.isfinite(policy_cost) or policy_cost > naive_cost + WORSE_TOL
 
 
-def unsupported_detours(inst: Instance, plan) -> list[dict]:
-    """The moves of ``plan`` that no teammate supports and that leave every cost-shortest path to the mover's goal,
-    with their ``step``, ``agent``, whether the edge is ``risky`` and the ``extra`` cost over the shortest path,
-    ``c + d(u, g) - d(v, g) > 0`` (nominal distances). Such a move pays for itself only by a support the mover gives
-    later; where the plan costs more than naive, they are what the plan lost (``experiments/naive_losses.py``)."""
+def detours(inst: Instance, plan) -> list[dict]:
+    """The moves of ``plan`` that cost more than the way they bring the mover home, ``c + d(u, g) - d(v, g) > 0``
+    (``c`` as paid: reduced where a teammate supports; ``d`` nominal), with their ``step``, ``agent``, whether the
+    edge is ``risky``, whether the move was ``supported``, and that ``extra`` cost. A helper's walk to a support node
+    is one; it pays only through the support it gives later. Where a plan costs more than naive, these and the
+    supports' ``c'`` are what it spent beyond the naive plan (``experiments/naive_losses.py``)."""
     trees = goal_trees(inst)
     dist = trees.dist[trees.row_of_agent]  # (N, n): d(v, g_k)
     risky_edge = inst.edge_reduced_cost < inst.edge_cost
@@ -69,14 +70,14 @@ def unsupported_detours(inst: Instance, plan) -> list[dict]:
     for t, step in enumerate(plan):
         actions = np.asarray(step, dtype=np.int64)
         out = joint_step(inst, positions, actions)
-        agents = np.arange(inst.num_agents)
-        moving = (actions != inst.num_nodes) & (actions != positions) & ~out.supported
-        for k in agents[moving]:
+        moving = (actions != inst.num_nodes) & (actions != positions)
+        for k in np.flatnonzero(moving):
             v, u = int(positions[k]), int(actions[k])
             extra = float(out.agent_costs[k] + dist[k, u] - dist[k, v])
             if extra > WORSE_TOL:
                 edge = int(inst.edge_between(np.array([v]), np.array([u]))[0])
-                found.append({"step": t, "agent": int(k), "risky": bool(risky_edge[edge]), "extra": extra})
+                found.append({"step": t, "agent": int(k), "risky": bool(risky_edge[edge]),
+                              "supported": bool(out.supported[k]), "extra": extra})
         positions = out.next_positions
     return found
 

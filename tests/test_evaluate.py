@@ -158,22 +158,24 @@ def test_the_points_decode_is_evaluated_and_named_in_the_summary(tmp_path, check
     assert summary["decisions"] == "points" and summary["success_rate"] == 1.0
 
 
-def test_unsupported_detours_counts_only_moves_off_every_shortest_path_without_support():
+def test_detours_are_the_moves_that_cost_more_than_the_way_home_they_make():
     from conftest import make
 
-    from gnncoord.evaluation import unsupported_detours
+    from gnncoord.evaluation import detours
 
     # 0 - 1 - 3 is the shortest way home (2.0); 0 - 2 costs 1 and 2 = 3 is risky (5.0, 4.0 when node 0 supports),
     # so from 2 the way home is back through 0 and 1 (3.0), and even a supported crossing is 1.0 over it
     inst = make(4, [(0, 1, 1.0), (1, 3, 1.0), (0, 2, 1.0), (2, 3, 5.0)], [(2, 3, 4.0, (0,))], starts=(0, 0),
                 goals=(3, 0))
-    assert unsupported_detours(inst, [[1, 0], [3, 0]]) == []  # the shortest path
+    assert detours(inst, [[1, 0], [3, 0]]) == []  # the shortest path
     # to 2 (1 + 3 - 2 = 2 over), then across 2 = 3 with nobody supporting (5 + 0 - 3 = 2 over)
-    found = unsupported_detours(inst, [[2, 0], [3, 0]])
-    assert [(d["step"], d["agent"], d["risky"]) for d in found] == [(0, 0, False), (1, 0, True)]
+    found = detours(inst, [[2, 0], [3, 0]])
+    assert [(d["step"], d["agent"], d["risky"], d["supported"]) for d in found] == [(0, 0, False, False),
+                                                                                     (1, 0, True, False)]
     assert [d["extra"] for d in found] == pytest.approx([2.0, 2.0])
-    # agent 1 supports from node 0 while agent 0 crosses: a supported move is not counted, only the walk to 2 is
-    found = unsupported_detours(inst, [[2, 0], [3, 4]])
-    assert [(d["step"], d["risky"]) for d in found] == [(0, False)]
+    # agent 1 supports from node 0 while agent 0 crosses: the crossing is supported and 1.0 over, at c~
+    found = detours(inst, [[2, 0], [3, 4]])
+    assert [(d["step"], d["risky"], d["supported"]) for d in found] == [(0, False, False), (1, True, True)]
+    assert found[1]["extra"] == pytest.approx(1.0)
     # a wait is no move, and a supporter's own support is none either
-    assert unsupported_detours(inst, [[0, 4], [1, 0], [3, 0]]) == []
+    assert detours(inst, [[0, 4], [1, 0], [3, 0]]) == []
