@@ -84,7 +84,8 @@ def detours(inst: Instance, plan) -> list[dict]:
 
 def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy", samples: int = 1,
                     seed: int = 0, sets: list[str] | None = None, checkpoint=None,
-                    time_limit: float = 1.0, engine=None, decisions: str = "all") -> tuple[dict, list[dict]]:
+                    time_limit: float = 1.0, engine=None, decisions: str = "all",
+                    risky_guard: bool = False) -> tuple[dict, list[dict]]:
     """``(summary, rows)``: SPEC section 6's summary keys plus per-group detail, one row per instance.
 
     ``decode``: ``greedy`` (the policy alone), ``sample`` (best of ``samples``), or ``beam`` / ``lns``:
@@ -93,13 +94,16 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
     task per instance on ``engine`` (an executor; None: this process) when the policy is on the CPU.
     ``sets`` names the set (file) of every instance; with it, the summary also has ``sets``, one
     summary per set in order of first appearance. ``decisions`` (greedy only): who the decode asks the
-    policy for, :data:`~gnncoord.policy.decoding.DECISIONS`."""
+    policy for, :data:`~gnncoord.policy.decoding.DECISIONS`; ``risky_guard`` (greedy only): every joint action
+    passes :func:`~gnncoord.policy.decoding.guard_risky_detours`."""
     if sets is not None and len(sets) != len(instances):
         raise ValueError(f"sets: {len(sets)} names for {len(instances)} instances")
     if decisions != "all" and decode != "greedy":
         raise ValueError(f"decisions={decisions!r} applies to the greedy decode only (got decode={decode!r})")
+    if risky_guard and decode != "greedy":
+        raise ValueError(f"risky_guard applies to the greedy decode only (got decode={decode!r})")
     if decode == "greedy":
-        outcomes = run_policy(policy, instances, decisions=decisions)
+        outcomes = run_policy(policy, instances, decisions=decisions, risky_guard=risky_guard)
     elif decode in ("beam", "lns"):
         outcomes = searched(instances, decode, checkpoint, time_limit, seed, str(policy.device), engine)
     else:
@@ -123,6 +127,7 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
     summary = summarise(rows, by_set=sets is not None, decode=decode, samples=samples)
     summary["time_limit_s"] = time_limit if decode in ("beam", "lns") else None
     summary["decisions"] = decisions
+    summary["risky_guard"] = risky_guard
     return summary, rows
 
 

@@ -109,6 +109,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, checkpoint, instances):
         (["--checkpoint", checkpoint, "--instances", good, "--decode", "sample", "--decisions", "points"],
          "--decisions"),
         (["--checkpoint", checkpoint, "--instances", good, "--decisions", "some"], "--decisions"),
+        (["--checkpoint", checkpoint, "--instances", good, "--decode", "sample", "--risky-guard"], "--risky-guard"),
     ]
     for args, words in cases:
         result = evaluate(*args, "--out", out)
@@ -179,3 +180,45 @@ def test_detours_are_the_moves_that_cost_more_than_the_way_home_they_make():
     assert found[1]["extra"] == pytest.approx(1.0)
     # a wait is no move, and a supporter's own support is none either
     assert detours(inst, [[0, 4], [1, 0], [3, 0]]) == []
+
+
+def detour_instance():
+    from conftest import make
+
+    # as in the test above: from node 2 the way home to 3 is back through 0 and 1 (3.0), not across 2 = 3 (5.0)
+    return make(4, [(0, 1, 1.0), (1, 3, 1.0), (0, 2, 1.0), (2, 3, 5.0)], [(2, 3, 4.0, (0,))], starts=(2, 0),
+                goals=(3, 0))
+
+
+def test_the_risky_guard_turns_an_unsupported_risky_detour_into_the_shortest_path_move(path4):
+    import numpy as np
+
+    from gnncoord.policy.decoding import guard_risky_detours
+
+    inst = detour_instance()
+    positions = np.array([2, 0])
+    assert guard_risky_detours(inst, positions, np.array([3, 0])).tolist() == [0, 0]  # home the short way
+    assert guard_risky_detours(inst, positions, np.array([3, 4])).tolist() == [3, 4]  # supported: it stands
+    assert guard_risky_detours(inst, positions, np.array([0, 0])).tolist() == [0, 0]  # not risky
+    # leaving the goal across the risky edge: it stays home
+    assert guard_risky_detours(inst, np.array([3, 0]), np.array([2, 0])).tolist() == [3, 0]
+    # an unsupported risky edge on the shortest path (0 - 1 = 2 - 3, nobody to support) is the naive move: it stands
+    assert guard_risky_detours(path4, np.array([1, 0]), np.array([2, 0])).tolist() == [2, 0]
+
+
+def test_guarded_greedy_plans_never_cross_a_risky_edge_unsupported_off_the_way_home(checkpoint):
+    from gnncoord.evaluation import detours
+    from gnncoord.families import generate_family
+
+    policy, _ = load_checkpoint(checkpoint)
+    instances = [generate_family(family, 12, 3, seed=s) for s, family in enumerate(["random", "grid"] * 4)]
+    # the cycle escapes come after the guard and are not guarded (a guarded escape could re-enter a visited state)
+    plain = run_policy(policy, instances, break_cycles=False, max_steps=40)
+    guarded = run_policy(policy, instances, risky_guard=True, break_cycles=False, max_steps=40)
+    assert sum(o.reached for o in guarded) >= sum(o.reached for o in plain) - 1  # an untrained policy wanders
+
+    def risky_unsupported(outcomes):
+        return sum(d["risky"] and not d["supported"] for inst, o in zip(instances, outcomes)
+                   for d in detours(inst, o.plan))
+    assert risky_unsupported(plain) > 0  # the untrained policy makes such crossings: the check can fail
+    assert risky_unsupported(guarded) == 0

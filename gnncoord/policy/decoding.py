@@ -12,6 +12,7 @@ from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
 from ..solvers.clock import BudgetExceeded
 from ..solvers.naive import agent_paths
+from ..solvers.tables import goal_trees
 from .decision_points import decision_points
 from .features import static_graph
 from .numpy_policy import NumpyPolicy
@@ -34,7 +35,7 @@ DECISIONS = ("all", "points")
 
 def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_steps: int | None = None,
                generator=None, chunk: int = 256, break_cycles: bool = True, deadline: float | None = None,
-               decisions: str = "all") -> list[PolicyOutcome]:
+               decisions: str = "all", risky_guard: bool = False) -> list[PolicyOutcome]:
     """Decode every instance in parallel batches of one size; time is the batch's wall time split evenly.
 
     ``policy`` is a :class:`~.network.GNNPolicy` (torch: greedy or sampled, on the device of its parameters)
@@ -57,6 +58,10 @@ def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_st
     policy call, and a step that would re-enter a visited state is replaced by everyone's default.
 
     A team of one agent is never decoded: it walks its shortest path (:func:`lone_plan`), its optimum.
+
+    ``risky_guard``: every joint action passes :func:`guard_risky_detours` before the cycle check (off by
+    default; ``evaluate.py --risky-guard``). A cycle's escape is taken as sampled, unguarded: guarding it could
+    lead back into a visited state.
     """
     if decisions not in DECISIONS:
         raise ValueError(f"decisions must be one of {', '.join(DECISIONS)}, got {decisions!r}")
@@ -68,10 +73,11 @@ def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_st
         from .torch_decider import TorchDecider  # imported on use: the numpy engine decodes without torch
         decider = TorchDecider(policy, generator)
     with decider.session():
-        return _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions)
+        return _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions,
+                           risky_guard)
 
 
-def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions):
+def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions, risky_guard):
     # Batches hold one (nodes, agents) size each, so a batch's time split evenly is that size's time.
     by_size: dict[tuple[int, int], list[int]] = {}
     for i, inst in enumerate(instances):
@@ -85,7 +91,8 @@ def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, dead
             if agents == 1:  # a team of one has nothing to coordinate: its shortest path is optimal
                 plans = [lone_plan(instances[i], max_steps) for i in part]
             else:
-                plans = decode(decider, [instances[i] for i in part], greedy, max_steps, break_cycles, deadline)
+                plans = decode(decider, [instances[i] for i in part], greedy, max_steps, break_cycles, deadline,
+                               risky_guard)
             per_instance = (time.perf_counter() - started) / len(part)
             for i, plan in zip(part, plans):
                 rep = replay(instances[i], plan)
@@ -98,6 +105,32 @@ def lone_plan(inst: Instance, max_steps: int | None = None) -> list[list[int]]:
     optimum: with nobody to support it every risky edge costs its full price, so no plan is cheaper than its
     shortest path."""
     return agent_paths(inst).plan()[: max_steps or default_max_steps(inst)]
+
+
+def guard_risky_detours(inst: Instance, positions: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """``actions`` with every unsupported risky crossing that leaves the mover's cost-shortest paths home
+    (``c_e + d(u, g) > d(v, g)``: nobody supports it this step) replaced by the mover's next hop on its shortest
+    path (a wait where it stands on its goal). Such a crossing pays the full price of a risky edge for a longer
+    way home; every greedy plan of ``data/shifted/``'s irregular-cost family that loses to naive holds one
+    (``experiments/naive_losses.py``). A replaced mover supports nobody, so the others' costs stand; what the rule
+    can lose is a helper that reaches its support node fastest across an unsupported risky edge."""
+    out = joint_step(inst, positions, actions)
+    trees = goal_trees(inst)
+    row = trees.row_of_agent
+    moving = (actions != inst.num_nodes) & (actions != positions) & ~out.supported
+    if not moving.any():
+        return actions
+    k = np.flatnonzero(moving)
+    edges = inst.edge_between(positions[k], actions[k])
+    dist = trees.dist
+    off_path = out.agent_costs[k] + dist[row[k], actions[k]] > dist[row[k], positions[k]] + 1e-9
+    replace = k[(inst.edge_reduced_cost[edges] < inst.edge_cost[edges]) & off_path]
+    if not len(replace):
+        return actions
+    guarded = np.array(actions, copy=True)
+    hop = trees.pred[row[replace], positions[replace]]
+    guarded[replace] = np.where(hop >= 0, hop, positions[replace])  # at its goal: it stays
+    return guarded
 
 
 def team_actions(actions: np.ndarray, instances: list[Instance], members: list[int]) -> dict[int, np.ndarray]:
@@ -130,7 +163,7 @@ class _Teams:
         self.active = still
 
 
-def _decode(decider, instances, greedy, max_steps, break_cycles, deadline=None):
+def _decode(decider, instances, greedy, max_steps, break_cycles, deadline=None, risky_guard=False):
     teams = _Teams(instances, max_steps)
     positions, visited = teams.positions, teams.visited
     while teams.active and (deadline is None or time.perf_counter() < deadline):
@@ -141,6 +174,8 @@ def _decode(decider, instances, greedy, max_steps, break_cycles, deadline=None):
         except BudgetExceeded:
             break
         chosen = team_actions(actions, instances, active)
+        if risky_guard:
+            chosen = {i: guard_risky_detours(instances[i], positions[i], chosen[i]) for i in active}
         following = {i: joint_step(instances[i], positions[i], chosen[i]).next_positions for i in active}
         if break_cycles:
             looping = [i for i in active if following[i].tobytes() in visited[i]]
@@ -158,7 +193,7 @@ def _decode(decider, instances, greedy, max_steps, break_cycles, deadline=None):
     return teams.plans
 
 
-def _decode_points(decider, instances, greedy, max_steps, break_cycles, deadline=None):
+def _decode_points(decider, instances, greedy, max_steps, break_cycles, deadline=None, risky_guard=False):
     """:func:`_decode` where only agents at decision points ask the policy (``decisions="points"``)."""
     teams = _Teams(instances, max_steps)
     positions = teams.positions
@@ -176,6 +211,8 @@ def _decode_points(decider, instances, greedy, max_steps, break_cycles, deadline
                                          defaults=np.concatenate([points[i].default for i in asking]),
                                          deciding=np.concatenate([points[i].deciding for i in asking]))
                 chosen.update(team_actions(actions, instances, asking))
+                if risky_guard:
+                    chosen.update({i: guard_risky_detours(instances[i], positions[i], chosen[i]) for i in asking})
         except BudgetExceeded:
             break
         following = {}
