@@ -21,11 +21,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from table1 import current_commit  # noqa: E402
 
 from gnncoord.arguments import UsageError  # noqa: E402
-from gnncoord.datasets import check_labels  # noqa: E402
-from gnncoord.evaluate_cli import expand_instance_args  # noqa: E402
+from gnncoord.evaluate_cli import load_labelled_files  # noqa: E402
 from gnncoord.evaluation import detours, evaluate_policy  # noqa: E402
 from gnncoord.files import write_report  # noqa: E402
-from gnncoord.instance import InstanceError, load_instances  # noqa: E402
 
 
 def losses(policy, instances, sets) -> list[dict]:
@@ -78,21 +76,14 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="markdown table (its JSON beside it)")
     args = parser.parse_args(argv)
     try:
-        files = expand_instance_args(args.instances)
         instances, sets = [], []
-        for path in files:
-            loaded = load_instances(path)
-            check_labels(loaded, [f"{path} instance {k + 1}" for k in range(len(loaded))])
-            unlabelled = [k + 1 for k, inst in enumerate(loaded) if inst.meta.get("optimal_cost") is None]
-            if unlabelled:
-                raise UsageError(f"{path} instance {unlabelled[0]}: no optimal_cost label "
-                                 "(label it with gnncoord make-eval-set, or evaluate.py labels it on the fly)")
+        for path, loaded in load_labelled_files(args.instances):
             instances += loaded
             sets += [Path(path).stem] * len(loaded)
         from gnncoord.policy.solver import load_policy  # imported on use: torch loads only after the input checks
 
         policy = load_policy(args.checkpoint)
-    except (UsageError, InstanceError, ValueError, OSError) as exc:
+    except (UsageError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     rows = losses(policy, instances, sets)

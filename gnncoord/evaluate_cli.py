@@ -73,6 +73,28 @@ def expand_instance_args(items: list[str]) -> list[str]:
     return files
 
 
+def load_labelled_files(items: list[str]) -> list[tuple[str, list]]:
+    """Each file of ``items`` (:func:`expand_instance_args`) with its instances, every one with a valid
+    ``optimal_cost`` label: a :class:`UsageError` naming the first file and instance that lacks one or has a
+    bad one (the experiment scripts that score against labels without solving first)."""
+    from .datasets import check_labels
+    from .instance import InstanceError, load_instances
+
+    out = []
+    for path in expand_instance_args(items):
+        try:
+            loaded = load_instances(path)
+            check_labels(loaded, [f"{path} instance {k + 1}" for k in range(len(loaded))])
+        except InstanceError as exc:
+            raise UsageError(str(exc)) from None
+        unlabelled = [k + 1 for k, inst in enumerate(loaded) if inst.meta.get("optimal_cost") is None]
+        if unlabelled:
+            raise UsageError(f"{path} instance {unlabelled[0]}: no optimal_cost label (label it with gnncoord "
+                             "make-eval-set, or let evaluate.py solve it first)")
+        out.append((path, loaded))
+    return out
+
+
 def run(args) -> dict:
     if args.decode not in DECODES:
         raise UsageError(f"--decode: unknown mode {args.decode!r} ({', '.join(DECODES)})")

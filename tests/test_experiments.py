@@ -321,3 +321,25 @@ def test_naive_losses_scores_every_plan_and_names_bad_input(tmp_path, capsys):
     assert err.startswith("error: ") and "no optimal_cost" in err and err.count("\n") == 1
     assert naive_losses.main(["--instances", str(tmp_path / "none*.jsonl")]) == 2
     assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_risky_guard_pairs_the_two_decodes_on_every_set_and_names_bad_sets(tmp_path, capsys):
+    import risky_guard
+
+    instances = [generate(num_nodes=8, num_agents=3, density="dense", seed=s) for s in range(4)]
+    labelled = tmp_path / "set.jsonl"
+    save_instances(labelled, [inst.with_meta(optimal_cost=solve(inst, "astar").cost) for inst in instances])
+    out = tmp_path / "guard.md"
+    assert risky_guard.main(["--set", f"tiny={labelled}", "--out", str(out)]) == 0
+    row = json.loads(out.with_suffix(".json").read_text())["rows"][0]
+    assert row["set"] == "tiny" and row["instances"] == 4
+    assert row["better"] + row["equal"] + row["worse"] == 4
+    assert row["low"] <= row["difference"] <= row["high"]
+    assert row["difference"] == pytest.approx(row["guard"] - row["plain"])
+    capsys.readouterr()
+    assert risky_guard.main(["--set", str(labelled)]) == 2  # no NAME=
+    assert "NAME=PATTERN" in capsys.readouterr().err
+    raw = tmp_path / "raw.jsonl"
+    save_instances(raw, instances)
+    assert risky_guard.main(["--set", f"raw={raw}"]) == 2
+    assert "no optimal_cost" in capsys.readouterr().err
