@@ -77,6 +77,7 @@ def load_labelled_files(items: list[str]) -> list[tuple[str, list]]:
     """Each file of ``items`` (:func:`expand_instance_args`) with its instances, every one with a valid
     ``optimal_cost`` label: a :class:`UsageError` naming the first file and instance that lacks one or has a
     bad one (the experiment scripts that score against labels without solving first)."""
+    # imported on use: each command loads only what it runs
     from .datasets import check_labels
     from .instance import InstanceError, load_instances
 
