@@ -149,6 +149,7 @@ nav:
           - "Evaluation on data/shifted/ with LNS": results/eval_shifted_lns/table.md
           - "Evaluation on data/ with the risky guard": results/eval_data_guard/table.md
           - "Evaluation on data/shifted/ with the risky guard": results/eval_shifted_guard/table.md
+          - "The greedy decode with and without the risky guard (risky_guard)": results/risky_guard.md
           - "Where the greedy policy loses to naive on data/shifted/ (naive_losses_shifted)": results/naive_losses_shifted.md
           - "Where the greedy policy loses to naive on data/ (naive_losses_data)": results/naive_losses_data.md
           - "Evaluation of models/ppo_only": results/eval_ppo_only/table.md
