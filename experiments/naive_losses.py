@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from table1 import current_commit  # noqa: E402
 
 from gnncoord.arguments import UsageError  # noqa: E402
-from gnncoord.evaluate_cli import load_labelled_files  # noqa: E402
+from gnncoord.evaluate_cli import expand_instance_args, load_instance_files  # noqa: E402
 from gnncoord.evaluation import detours, evaluate_policy  # noqa: E402
 from gnncoord.files import write_report  # noqa: E402
 
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         instances, sets = [], []
-        for path, loaded in load_labelled_files(args.instances):
+        for path, loaded in load_instance_files(expand_instance_args(args.instances), require_optimal=True):
             instances += loaded
             sets += [Path(path).stem] * len(loaded)
         from gnncoord.policy.solver import load_policy  # imported on use: torch loads only after the input checks

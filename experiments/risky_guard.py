@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from table1 import current_commit  # noqa: E402
 
 from gnncoord.arguments import UsageError  # noqa: E402
-from gnncoord.evaluate_cli import load_labelled_files  # noqa: E402
+from gnncoord.evaluate_cli import expand_instance_args, load_instance_files  # noqa: E402
 from gnncoord.evaluation import evaluate_policy  # noqa: E402
 from gnncoord.files import write_report  # noqa: E402
 
@@ -78,7 +78,8 @@ def main(argv=None) -> int:
             name, sep, pattern = spec.partition("=")
             if not sep or not name or not pattern:
                 raise UsageError(f"--set {spec!r}: expected NAME=PATTERN")
-            instances = [inst for _, loaded in load_labelled_files([pattern]) for inst in loaded]
+            files = load_instance_files(expand_instance_args([pattern]), require_optimal=True)
+            instances = [inst for _, loaded in files for inst in loaded]
             sets.append((name, instances))
         from gnncoord.policy.solver import load_policy  # imported on use: torch loads only after the input checks
 

@@ -73,23 +73,23 @@ def expand_instance_args(items: list[str]) -> list[str]:
     return files
 
 
-def load_labelled_files(items: list[str]) -> list[tuple[str, list]]:
-    """Each file of ``items`` (:func:`expand_instance_args`) with its instances, every one with a valid
-    ``optimal_cost`` label: a :class:`UsageError` naming the first file and instance that lacks one or has a
-    bad one (the experiment scripts that score against labels without solving first)."""
+def load_instance_files(files: list[str], require_optimal: bool = False) -> list[tuple[str, list]]:
+    """Each of ``files`` with its instances, their cost labels checked (a :class:`UsageError` naming the file and
+    instance of a bad one); with ``require_optimal``, also one naming the first instance without an
+    ``optimal_cost`` label (the experiment scripts that score against labels without solving first)."""
     # imported on use: each command loads only what it runs
     from .datasets import check_labels
     from .instance import InstanceError, load_instances
 
     out = []
-    for path in expand_instance_args(items):
+    for path in files:
         try:
             loaded = load_instances(path)
             check_labels(loaded, [f"{path} instance {k + 1}" for k in range(len(loaded))])
         except InstanceError as exc:
             raise UsageError(str(exc)) from None
         unlabelled = [k + 1 for k, inst in enumerate(loaded) if inst.meta.get("optimal_cost") is None]
-        if unlabelled:
+        if require_optimal and unlabelled:
             raise UsageError(f"{path} instance {unlabelled[0]}: no optimal_cost label (label it with gnncoord "
                              "make-eval-set, or let evaluate.py solve it first)")
         out.append((path, loaded))
@@ -107,20 +107,11 @@ def run(args) -> dict:
         raise UsageError(f"--train-nodes: MIN {args.train_nodes[0]} is above MAX {args.train_nodes[1]}")
     if not (args.time_limit > 0 and args.time_limit < float("inf")):
         raise UsageError(f"--time-limit: must be a finite number of seconds > 0, got {args.time_limit}")
-    # imported on use: each command loads only what it runs
-    from .datasets import check_labels
-    from .instance import InstanceError, load_instances
-
     files = expand_instance_args(args.instances) if args.instances else sorted(str(p) for p in DEFAULT_DATA.glob("*.jsonl"))
     if not files:
         raise UsageError(f"--instances: none given and no {DEFAULT_DATA}/*.jsonl")
     instances, sets = [], []
-    for path in files:
-        try:
-            loaded = load_instances(path)
-            check_labels(loaded, [f"{path} instance {k + 1}" for k in range(len(loaded))])
-        except InstanceError as exc:
-            raise UsageError(str(exc)) from None
+    for path, loaded in load_instance_files(files):
         instances += loaded
         sets += [Path(path).stem] * len(loaded)
     if args.out:
