@@ -17,7 +17,7 @@ from .instance import Instance
 from .methods import solve_job
 from .policy.decoding import PolicyOutcome, best_of, optimality, run_policy
 from .solvers import solve
-from .solvers.tables import goal_trees
+from .solvers.tables import DETOUR_TOLERANCE, detour_costs
 
 
 def ensure_labels(instances: list[Instance], engine=2) -> list[Instance]:
@@ -62,22 +62,17 @@ def detours(inst: Instance, plan) -> list[dict]:
     edge is ``risky``, whether the move was ``supported``, and that ``extra`` cost. A helper's walk to a support node
     is one; it pays only through the support it gives later. Where a plan costs more than naive, these and the
     supports' ``c'`` are what it spent beyond the naive plan (``experiments/naive_losses.py``)."""
-    trees = goal_trees(inst)
-    dist = trees.dist[trees.row_of_agent]  # (N, n): d(v, g_k)
     risky_edge = inst.edge_reduced_cost < inst.edge_cost
     positions = np.asarray(inst.starts, dtype=np.int64)
     found = []
     for t, step in enumerate(plan):
         actions = np.asarray(step, dtype=np.int64)
         out = joint_step(inst, positions, actions)
-        moving = (actions != inst.num_nodes) & (actions != positions)
-        for k in np.flatnonzero(moving):
-            v, u = int(positions[k]), int(actions[k])
-            extra = float(out.agent_costs[k] + dist[k, u] - dist[k, v])
-            if extra > WORSE_TOL:
-                edge = int(inst.edge_between(np.array([v]), np.array([u]))[0])
-                found.append({"step": t, "agent": int(k), "risky": bool(risky_edge[edge]),
-                              "supported": bool(out.supported[k]), "extra": extra})
+        extra = detour_costs(inst, positions, actions, out.agent_costs)
+        k = np.flatnonzero(extra > DETOUR_TOLERANCE)
+        edges = inst.edge_between(positions[k], actions[k])
+        found += [{"step": t, "agent": int(a), "risky": bool(risky_edge[e]), "supported": bool(out.supported[a]),
+                   "extra": float(extra[a])} for a, e in zip(k, edges)]
         positions = out.next_positions
     return found
 

@@ -12,7 +12,7 @@ from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
 from ..solvers.clock import BudgetExceeded
 from ..solvers.naive import agent_paths
-from ..solvers.tables import goal_trees
+from ..solvers.tables import DETOUR_TOLERANCE, detour_costs, goal_trees
 from .decision_points import decision_points
 from .features import static_graph
 from .numpy_policy import NumpyPolicy
@@ -115,20 +115,15 @@ def guard_risky_detours(inst: Instance, positions: np.ndarray, actions: np.ndarr
     (``experiments/naive_losses.py``). A replaced mover supports nobody, so the others' costs stand; what the rule
     can lose is a helper that reaches its support node fastest across an unsupported risky edge."""
     out = joint_step(inst, positions, actions)
-    trees = goal_trees(inst)
-    row = trees.row_of_agent
-    moving = (actions != inst.num_nodes) & (actions != positions) & ~out.supported
-    if not moving.any():
-        return actions
-    k = np.flatnonzero(moving)
+    unsupported_detour = (detour_costs(inst, positions, actions, out.agent_costs) > DETOUR_TOLERANCE) & ~out.supported
+    k = np.flatnonzero(unsupported_detour)
     edges = inst.edge_between(positions[k], actions[k])
-    dist = trees.dist
-    off_path = out.agent_costs[k] + dist[row[k], actions[k]] > dist[row[k], positions[k]] + 1e-9
-    replace = k[(inst.edge_reduced_cost[edges] < inst.edge_cost[edges]) & off_path]
+    replace = k[inst.edge_reduced_cost[edges] < inst.edge_cost[edges]]
     if not len(replace):
         return actions
     guarded = np.array(actions, copy=True)
-    hop = trees.pred[row[replace], positions[replace]]
+    trees = goal_trees(inst)
+    hop = trees.pred[trees.row_of_agent[replace], positions[replace]]
     guarded[replace] = np.where(hop >= 0, hop, positions[replace])  # at its goal: it stays
     return guarded
 

@@ -161,6 +161,22 @@ def goal_trees(inst: Instance, deadline: Deadline = NO_DEADLINE) -> GoalTrees:
     return trees
 
 
+#: A move's cost above the way it brings its agent home counts as a detour beyond this (float noise below it).
+DETOUR_TOLERANCE = 1e-9
+
+
+def detour_costs(inst: Instance, positions: np.ndarray, actions: np.ndarray, paid: np.ndarray) -> np.ndarray:
+    """Per agent of one joint step, what its move cost (``paid``, as the dynamics charged it) beyond the way it
+    brings the agent home: ``paid + d(u, g) - d(v, g)`` with nominal distances; 0 for a wait or a support. Above
+    :data:`DETOUR_TOLERANCE` the move is a detour (the policy's risky guard, the evaluation's loss accounting)."""
+    trees = goal_trees(inst)
+    extra = np.zeros(inst.num_agents)
+    k = np.flatnonzero((actions != inst.num_nodes) & (actions != positions))
+    row = trees.row_of_agent[k]
+    extra[k] = paid[k] + trees.dist[row, actions[k]] - trees.dist[row, positions[k]]
+    return extra
+
+
 class CostTables:
     """Per-agent distances to the goals of one instance, in cost units: the baseline bound's and the
     nominal ones, with each goal's nominal shortest-path tree (two Dijkstra runs per distinct goal).
