@@ -41,6 +41,9 @@ def build_parser():
     parser.add_argument("--risky-guard", action="store_true",
                         help="--decode greedy: replace each unsupported risky crossing off the mover's shortest paths "
                              "home by its shortest-path move (decoding.guard_risky_detours; docs/decision_points.md)")
+    parser.add_argument("--cut-walks", action="store_true",
+                        help="--decode greedy: an agent whose walk helps nobody after some step goes home from there by "
+                             "its shortest path where that lowers the plan's cost (walk_pass.cut_unpaid_walks)")
     parser.add_argument("--time-limit", type=float, default=1.0, help="seconds per instance with --decode beam or lns")
     parser.add_argument("--samples", type=int_at_least(1), default=8, help="decodes per instance with --decode sample")
     parser.add_argument("--seed", type=int_at_least(0), default=0, help="seed of sampled decoding")
@@ -103,6 +106,8 @@ def run(args) -> dict:
         raise UsageError(f"--decisions: only --decode greedy takes it (got --decode {args.decode})")
     if args.risky_guard and args.decode != "greedy":
         raise UsageError(f"--risky-guard: only --decode greedy takes it (got --decode {args.decode})")
+    if args.cut_walks and args.decode != "greedy":
+        raise UsageError(f"--cut-walks: only --decode greedy takes it (got --decode {args.decode})")
     if args.train_nodes and args.train_nodes[0] > args.train_nodes[1]:
         raise UsageError(f"--train-nodes: MIN {args.train_nodes[0]} is above MAX {args.train_nodes[1]}")
     if not (args.time_limit > 0 and args.time_limit < float("inf")):
@@ -130,7 +135,8 @@ def run(args) -> dict:
         instances = ensure_labels(instances, engine)
         summary, rows = evaluate_policy(policy, instances, decode=args.decode, samples=args.samples, seed=args.seed,
                                         sets=sets, checkpoint=args.checkpoint, time_limit=args.time_limit,
-                                        engine=engine, decisions=args.decisions, risky_guard=args.risky_guard)
+                                        engine=engine, decisions=args.decisions, risky_guard=args.risky_guard,
+                                        cut_walks=args.cut_walks)
     summary["checkpoint"] = str(args.checkpoint)
     summary["instance_files"] = files
     if args.out:

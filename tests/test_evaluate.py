@@ -110,6 +110,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, checkpoint, instances):
          "--decisions"),
         (["--checkpoint", checkpoint, "--instances", good, "--decisions", "some"], "--decisions"),
         (["--checkpoint", checkpoint, "--instances", good, "--decode", "sample", "--risky-guard"], "--risky-guard"),
+        (["--checkpoint", checkpoint, "--instances", good, "--decode", "beam", "--cut-walks"], "--cut-walks"),
     ]
     for args, words in cases:
         result = evaluate(*args, "--out", out)
@@ -222,3 +223,29 @@ def test_guarded_greedy_plans_never_cross_a_risky_edge_unsupported_off_the_way_h
                    for d in detours(inst, o.plan))
     assert risky_unsupported(plain) > 0  # the untrained policy makes such crossings: the check can fail
     assert risky_unsupported(guarded) == 0
+
+
+def test_cut_walks_never_raises_a_greedy_plan_and_cuts_an_untrained_policys_wandering(checkpoint):
+    from gnncoord.families import generate_family
+
+    policy, _ = load_checkpoint(checkpoint)
+    instances = [generate_family(family, 12, 3, seed=s) for s, family in enumerate(["random", "grid"] * 4)]
+    plain = run_policy(policy, instances, max_steps=60)
+    cut = run_policy(policy, instances, cut_walks=True, max_steps=60)
+    lower = 0
+    for a, b in zip(plain, cut):
+        assert b.reached == a.reached
+        if a.reached:
+            assert b.cost <= a.cost + 1e-9
+            lower += b.cost < a.cost - 1e-9
+        else:
+            assert b.plan == a.plan  # a plan that does not arrive is not touched
+    assert lower > 0  # the untrained policy wanders: the check can fail
+    from gnncoord.evaluation import evaluate_policy
+
+    labelled = [inst.with_meta(optimal_cost=solve(inst, "astar").cost) for inst in instances[:2]]
+    summary, rows = evaluate_policy(policy, labelled, cut_walks=True)
+    assert summary["cut_walks"] is True
+    assert [r["plan"] for r in rows] == [o.plan for o in run_policy(policy, labelled, cut_walks=True)]
+    with pytest.raises(ValueError, match="cut_walks"):
+        evaluate_policy(policy, labelled, decode="sample", cut_walks=True)

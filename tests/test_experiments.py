@@ -323,23 +323,31 @@ def test_naive_losses_scores_every_plan_and_names_bad_input(tmp_path, capsys):
     assert capsys.readouterr().err.startswith("error: ")
 
 
-def test_risky_guard_pairs_the_two_decodes_on_every_set_and_names_bad_sets(tmp_path, capsys):
-    import risky_guard
+def test_decode_rules_pairs_every_rule_with_the_first_on_every_set_and_names_bad_input(tmp_path, capsys):
+    import decode_rules
 
     instances = [generate(num_nodes=8, num_agents=3, density="dense", seed=s) for s in range(4)]
     labelled = tmp_path / "set.jsonl"
     save_instances(labelled, [inst.with_meta(optimal_cost=solve(inst, "astar").cost) for inst in instances])
-    out = tmp_path / "guard.md"
-    assert risky_guard.main(["--set", f"tiny={labelled}", "--out", str(out)]) == 0
-    row = json.loads(out.with_suffix(".json").read_text())["rows"][0]
-    assert row["set"] == "tiny" and row["instances"] == 4
-    assert row["better"] + row["equal"] + row["worse"] == 4
-    assert row["low"] <= row["difference"] <= row["high"]
-    assert row["difference"] == pytest.approx(row["guard"] - row["plain"])
+    out = tmp_path / "rules.md"
+    assert decode_rules.main(["--set", f"tiny={labelled}", "--rules", "plain", "guard", "guard+cut",
+                              "--out", str(out)]) == 0
+    rows = json.loads(out.with_suffix(".json").read_text())["rows"]
+    assert [(r["set"], r["rule"], r["instances"]) for r in rows] == [("tiny", rule, 4) for rule in
+                                                                     ("plain", "guard", "guard+cut")]
+    plain = rows[0]
+    assert plain["difference"] == 0 and plain["equal"] == 4
+    for row in rows[1:]:
+        assert row["better"] + row["equal"] + row["worse"] == 4
+        assert row["low"] <= row["difference"] <= row["high"]
+        assert row["difference"] == pytest.approx(row["optimality"] - plain["optimality"])
+    assert "guard+cut" in out.read_text()
     capsys.readouterr()
-    assert risky_guard.main(["--set", str(labelled)]) == 2  # no NAME=
+    assert decode_rules.main(["--set", str(labelled)]) == 2  # no NAME=
     assert "NAME=PATTERN" in capsys.readouterr().err
+    assert decode_rules.main(["--set", f"tiny={labelled}", "--rules", "plain", "guard+bogus"]) == 2
+    assert "guard+bogus" in capsys.readouterr().err
     raw = tmp_path / "raw.jsonl"
     save_instances(raw, instances)
-    assert risky_guard.main(["--set", f"raw={raw}"]) == 2
+    assert decode_rules.main(["--set", f"raw={raw}"]) == 2
     assert "no optimal_cost" in capsys.readouterr().err

@@ -13,6 +13,7 @@ from ..instance import Instance
 from ..solvers.clock import BudgetExceeded
 from ..solvers.naive import agent_paths
 from ..solvers.tables import DETOUR_TOLERANCE, detour_costs, goal_trees
+from ..solvers.walk_pass import cut_unpaid_walks
 from .decision_points import decision_points
 from .features import static_graph
 from .numpy_policy import NumpyPolicy
@@ -35,7 +36,7 @@ DECISIONS = ("all", "points")
 
 def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_steps: int | None = None,
                generator=None, chunk: int = 256, break_cycles: bool = True, deadline: float | None = None,
-               decisions: str = "all", risky_guard: bool = False) -> list[PolicyOutcome]:
+               decisions: str = "all", risky_guard: bool = False, cut_walks: bool = False) -> list[PolicyOutcome]:
     """Decode every instance in parallel batches of one size; time is the batch's wall time split evenly.
 
     ``policy`` is a :class:`~.network.GNNPolicy` (torch: greedy or sampled, on the device of its parameters)
@@ -62,6 +63,11 @@ def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_st
     ``risky_guard``: every joint action passes :func:`guard_risky_detours` before the cycle check (off by
     default; ``evaluate.py --risky-guard``). A cycle's escape is taken as sampled, unguarded: guarding it could
     lead back into a visited state.
+
+    ``cut_walks``: every decoded plan that brings its team home passes
+    :func:`~gnncoord.solvers.walk_pass.cut_unpaid_walks` (off by default; ``evaluate.py --cut-walks``): an agent
+    whose walk helps nobody after some step goes home from there by its shortest path, where that lowers the
+    replayed cost. Its time is part of the instance's time.
     """
     if decisions not in DECISIONS:
         raise ValueError(f"decisions must be one of {', '.join(DECISIONS)}, got {decisions!r}")
@@ -74,10 +80,11 @@ def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_st
         decider = TorchDecider(policy, generator)
     with decider.session():
         return _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions,
-                           risky_guard)
+                           risky_guard, cut_walks)
 
 
-def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions, risky_guard):
+def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions, risky_guard,
+                cut_walks):
     # Batches hold one (nodes, agents) size each, so a batch's time split evenly is that size's time.
     by_size: dict[tuple[int, int], list[int]] = {}
     for i, inst in enumerate(instances):
@@ -93,6 +100,8 @@ def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, dead
             else:
                 plans = decode(decider, [instances[i] for i in part], greedy, max_steps, break_cycles, deadline,
                                risky_guard)
+                if cut_walks:
+                    plans = [cut_unpaid_walks(instances[i], plan) for i, plan in zip(part, plans)]
             per_instance = (time.perf_counter() - started) / len(part)
             for i, plan in zip(part, plans):
                 rep = replay(instances[i], plan)
