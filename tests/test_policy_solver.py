@@ -80,6 +80,22 @@ def test_bad_checkpoint_device_and_flag_combinations_exit_2(tmp_path):
     one_error_line(run("solve", path, "--method", "gnn", "--checkpoint", junk), 2, "junk.pt")
     one_error_line(run("solve", path, "--method", "astar", "--checkpoint", junk), 2, "--checkpoint")
     one_error_line(run("solve", path, "--method", "gnn", "--device", "tpu"), 2, "--device")
+    one_error_line(run("solve", path, "--method", "alns", "--no-cut-walks"), 2, "--no-cut-walks")
+
+
+def test_the_walk_cut_never_raises_the_greedy_answer_and_names_itself_in_the_source():
+    from gnncoord.families import generate_family
+
+    instances = [generate_family(family, 60, 12, seed=s) for s, family in enumerate(["roadmap", "grid"] * 3)]
+    cut = solve_many(instances, "gnn", search="greedy", decisions="points")
+    plain = solve_many(instances, "gnn", search="greedy", decisions="points", cut_walks=False)
+    for inst, a, b in zip(instances, plain, cut):
+        assert replay(inst, b.plan).cost == pytest.approx(b.cost)
+        assert b.cost <= a.cost + 1e-9
+        if b.cost < a.cost - 1e-9:  # (a cut plan may also tie: the offer's support pass can make up the same saving)
+            assert "+cut" in b.stats["source"]
+        assert "+cut" not in a.stats["source"]
+    assert any(b.cost < a.cost - 1e-9 for a, b in zip(plain, cut))  # the shipped policy's plans hold walks to cut
 
 
 @pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="checks the error on a machine without CUDA")

@@ -4,10 +4,12 @@ import numpy as np
 import pytest
 from conftest import make
 
-from gnncoord.dynamics import replay
+from gnncoord.dynamics import plan_positions, replay
 from gnncoord.generator import generate
 from gnncoord.methods import solve
 from gnncoord.solvers.naive import agent_paths
+from gnncoord.solvers.tables import CostTables, goal_trees
+from gnncoord.solvers.timeline import Geometry, Timeline
 from gnncoord.solvers.walk_pass import cut_unpaid_walks
 
 S = 4  # support action on path4 (n = 4)
@@ -51,19 +53,13 @@ def test_plans_that_do_not_arrive_and_lone_agents_come_back_unchanged(path4):
     assert cut_unpaid_walks(path4, []) == []
 
 
-@pytest.mark.parametrize("seed", range(12))
-def test_the_pass_never_raises_the_cost_of_random_plans(seed):
-    """Random walks with random supports, then each agent's shortest path home: the pass keeps them valid, home,
-    never dearer, never below the optimum, and no agent that supports nobody would lower its cost by walking naive."""
-    inst = generate(num_nodes=12, num_agents=3, density=["sparse", "moderate", "dense"][seed % 3], seed=seed,
-                    support_cost=[0.0, 0.2][seed % 2])
-    rng = np.random.default_rng(seed)
-    n, N = inst.num_nodes, inst.num_agents
+def random_plan(inst, rng):
+    """Random moves, waits and supports for a few steps, then every agent's shortest path home."""
+    n = inst.num_nodes
     neighbours = [[] for _ in range(n)]
     for u, v in zip(inst.edge_u.tolist(), inst.edge_v.tolist()):
         neighbours[u].append(v)
         neighbours[v].append(u)
-    paths = agent_paths(inst)
     pos = np.array(inst.starts)
     plan = []
     for _ in range(int(rng.integers(1, 8))):
@@ -71,14 +67,50 @@ def test_the_pass_never_raises_the_cost_of_random_plans(seed):
                 for v in pos]
         plan.append(step)
         pos = np.where(np.array(step) == n, pos, step)
-    from gnncoord.solvers.tables import goal_trees
-
     trees = goal_trees(inst)
     while not np.array_equal(pos, inst.goals):
         step = [int(v) if v == g else int(trees.pred[trees.row_of_agent[k], v])
                 for k, (v, g) in enumerate(zip(pos.tolist(), inst.goals))]
         plan.append(step)
         pos = np.array(step)
+    return plan
+
+
+def random_instance(seed):
+    return generate(num_nodes=12, num_agents=3, density=["sparse", "moderate", "dense"][seed % 3], seed=seed,
+                    support_cost=[0.0, 0.2][seed % 2])
+
+
+@pytest.mark.parametrize("seed", range(16))
+def test_a_replacements_change_read_from_the_tables_is_the_replayed_change(seed):
+    """Timeline.replacement_change, which the pass judges cuts by, against replaying both plans: one agent's
+    plan swapped for another random plan (longer or shorter, with supports), the timeline left as it was."""
+    inst = random_instance(seed)
+    rng = np.random.default_rng(seed)
+    plan, other = np.array(random_plan(inst, rng)), np.array(random_plan(inst, rng))
+    paths = agent_paths(inst)
+    timeline = Timeline.from_plan(Geometry.of(inst, CostTables(inst), paths.dist, paths.row), plan)
+    tables = (timeline.crossing.copy(), timeline.cover.copy())
+    k = int(rng.integers(inst.num_agents))
+    positions, n = plan_positions(inst, other)[:, k], inst.num_nodes
+    change = timeline.replacement_change(k, positions, other[:, k] == n)
+    assert np.array_equal(timeline.crossing, tables[0]) and np.array_equal(timeline.cover, tables[1])
+    T = max(len(plan), len(other))
+    swapped = np.vstack([plan, np.repeat(plan_positions(inst, plan)[-1:], T - len(plan), axis=0)])
+    swapped[:, k] = positions[-1]
+    swapped[:len(other), k] = other[:, k]
+    assert change == pytest.approx(replay(inst, swapped).cost - replay(inst, plan).cost, abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_the_pass_never_raises_the_cost_of_random_plans(seed):
+    """Random walks with random supports, then each agent's shortest path home: the pass keeps them valid, home,
+    never dearer, never below the optimum, and no agent that supports nobody would lower its cost by walking naive."""
+    inst = random_instance(seed)
+    rng = np.random.default_rng(seed)
+    n, N = inst.num_nodes, inst.num_agents
+    paths = agent_paths(inst)
+    plan = random_plan(inst, rng)
     before = replay(inst, plan)
     cut = cut_unpaid_walks(inst, plan)
     after = replay(inst, cut)

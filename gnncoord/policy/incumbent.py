@@ -12,6 +12,7 @@ from ..solvers.anytime import Incumbent
 from ..solvers.base import PROOF_TOLERANCE, SolveResult, finish, walk_plan
 from ..solvers.naive import AgentPaths
 from ..solvers.tables import CostTables
+from ..solvers.walk_pass import cut_unpaid_walks
 from .decoding import PolicyOutcome, run_policy
 
 if TYPE_CHECKING:  # annotations only: the incumbent of a numpy decode needs no torch
@@ -90,14 +91,19 @@ class PolicyIncumbent(Incumbent):
         self.paths = super().offer_naive()
         return self.paths
 
-    def offer_prefix(self, plan, tables: CostTables, source: str) -> bool:
-        """Offer a policy plan, completed naively when it stops short of the goals; skipped unless cheaper."""
+    def offer_prefix(self, plan, tables: CostTables, source: str, cut_walks: bool = False) -> bool:
+        """Offer a policy plan, completed naively when it stops short of the goals; skipped unless cheaper.
+        ``cut_walks``: the completed plan passes :func:`~gnncoord.solvers.walk_pass.cut_unpaid_walks` first, on the
+        clock (``+cut`` in the source when it cut something), and is offered whatever its cost before the cut."""
         cost, reached = completed_cost(self.inst, plan, tables)
-        if cost >= self.cost - cost_tolerance(self.cost):
+        if cost >= self.cost - cost_tolerance(self.cost) and not cut_walks:
             return False
         if not reached:
             plan, source = complete_naively(self.inst, plan, tables), f"{source}+naive-completion"
-        return self.offer(plan, cost, source)
+        if not cut_walks:
+            return self.offer(plan, cost, source)
+        cut = cut_unpaid_walks(self.inst, plan, self.clock)
+        return self.offer(cut, None, f"{source}+cut" if cut != [list(map(int, step)) for step in plan] else source)
 
     def result_of_policy(self, stats: dict) -> SolveResult:
         limit = self.time_limit if math.isfinite(self.time_limit) else None  # None: greedy only, no limit

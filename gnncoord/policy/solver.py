@@ -108,7 +108,8 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
                    beam_max_width: int | None = None, work_limit: float | None = None,
                    decisions: str = "all", inference: str = "auto", repair_view: str = "local",
                    alns_arms: str = "repair", alns_bandit: str = "effort",
-                   alns_offer_overhead: float = OFFER_OVERHEAD, **_ignored) -> list[SolveResult]:
+                   alns_offer_overhead: float = OFFER_OVERHEAD, cut_walks: bool = True,
+                   **_ignored) -> list[SolveResult]:
     """Every instance's best plan: the naive plan, the greedy decode (completed naively if it stops short of
     the goals) and what ``search`` finds within ``time_limit`` seconds per instance.
 
@@ -138,6 +139,11 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     ``alns_arms``: the arms the policy adds to the search, :data:`.search.ALNS_ARMS` (its repair by default);
     ``alns_bandit``: the search's draw rule, :data:`~gnncoord.solvers.alns.BANDIT_RULES`; ``alns_offer_overhead``:
     the share of its time that offering kept plans may take, :data:`~gnncoord.solvers.alns.OFFER_OVERHEAD`.
+
+    ``cut_walks`` (on by default): the greedy decode's plan, completed, passes
+    :func:`~gnncoord.solvers.walk_pass.cut_unpaid_walks` before it is offered (an agent whose walk helps nobody
+    after some step goes home from there by its shortest path where that lowers the cost); ``source`` then ends in
+    ``+cut``. Off, the ablation (``gnn-nocut``, ``gnn-points-nocut`` in the benchmark).
 
     ``inference`` (:data:`INFERENCE`): which implementation of the same weights decides; ``stats["inference"]``
     says which ran. ``auto`` (the default) takes numpy for the greedy decode without limits on the CPU
@@ -183,7 +189,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     critic = critic_in_cost_units(policy)
     with _torch_threads(policy):
         results = _solve_all(policy, instances, search, time_limit, work_limit, seed, critic, beam_max_width,
-                             decisions, alns_options)
+                             decisions, alns_options, cut_walks)
     for result in results:
         result.stats.update(load_s=load_s, inference="numpy" if isinstance(policy, NumpyPolicy) else "torch")
     return results
@@ -199,7 +205,7 @@ def _torch_threads(policy):
 
 def _solve_all(policy, instances: list[Instance], search: str, time_limit: float | None, work_limit: float | None,
                seed: int, critic: bool, beam_max_width: int | None, decisions: str,
-               alns_options: dict | None = None) -> list[SolveResult]:
+               alns_options: dict | None = None, cut_walks: bool = True) -> list[SolveResult]:
     """:func:`solve_gnn_many` with the policy loaded."""
     if time_limit is None and work_limit is None and search in ("sample", "greedy"):
         started = time.perf_counter()
@@ -209,7 +215,7 @@ def _solve_all(policy, instances: list[Instance], search: str, time_limit: float
         for inst, first in zip(instances, greedy):
             best, tables = PolicyIncumbent(inst, float("inf"), time.perf_counter() - share), CostTables(inst)
             best.offer_naive()
-            best.offer_prefix(first.plan, tables, "greedy")
+            best.offer_prefix(first.plan, tables, "greedy", cut_walks)
             results.append(best.result_of_policy({"search": search, **_greedy_stats(inst, first, tables),
                                                   "samples": 0, "decisions": decisions}))
         return results
@@ -218,7 +224,7 @@ def _solve_all(policy, instances: list[Instance], search: str, time_limit: float
     else:
         limit = float(time_limit)
     return [_solve_one(policy, inst, search, limit, work_limit, seed, critic, beam_max_width, decisions,
-                       alns_options) for inst in instances]
+                       alns_options, cut_walks) for inst in instances]
 
 
 def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
@@ -228,7 +234,8 @@ def _greedy_stats(inst: Instance, first, tables: CostTables) -> dict:
 
 
 def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: float | None, seed: int, critic: bool,
-               beam_max_width: int | None, decisions: str, alns_options: dict | None = None) -> SolveResult:
+               beam_max_width: int | None, decisions: str, alns_options: dict | None = None,
+               cut_walks: bool = True) -> SolveResult:
     """One instance under a limit; ``alns_options``: :func:`.search.alns_search`'s ``view``, ``arms``, ``bandit``,
     ``offer_overhead``."""
     # imported on use: the searches sample with torch, the greedy decode without limits needs none of them
@@ -248,7 +255,7 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: fl
         # a share of 0 (the ablation) decodes no step: the empty prefix's naive completion never beats naive
         first = (best.decode(policy, [inst], greedy=True, deadline=greedy_deadline, share=share,
                              decisions=decisions) or [NO_DECODE])[0]
-        best.offer_prefix(first.plan, tables, "greedy")
+        best.offer_prefix(first.plan, tables, "greedy", cut_walks)
         stats.update({**_greedy_stats(inst, first, tables), "greedy_s": round(time.perf_counter() - started, 4)})
         generator = torch.Generator().manual_seed(seed)
         if search == "beam":
@@ -266,7 +273,7 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: fl
             # the search left time and the clock had stopped the greedy decode: it runs again with the rest
             again = best.decode(policy, [inst], greedy=True, deadline=best.deadline, decisions=decisions)
             if again is not None:
-                best.offer_prefix(again[0].plan, tables, "greedy")
+                best.offer_prefix(again[0].plan, tables, "greedy", cut_walks)
                 stats.update({**_greedy_stats(inst, again[0], tables), "greedy_rerun": True})
         if search in ("sample", "lns"):  # sampling, or the time LNS left once out of proposals
             stats.update(sample_search(policy, inst, best, tables, generator))

@@ -180,6 +180,47 @@ class Timeline:
         self.unsupported_cost[k] = self.unsupported_costs([k])[0]
         self.add(k)
 
+    def replacement_change(self, k: int, positions: np.ndarray, supporting: np.ndarray) -> float:
+        """What the team cost would change by were the active agent ``k``'s plan replaced by ``positions`` (from its
+        start, one more than ``supporting``), everyone else's standing; the timeline is left as it was. Only the
+        table entries of ``k``'s old and new crossings and supports are read: O(their number), not O(T R). Steps
+        past the timeline's end have no other supporter, so a crossing there saves nothing."""
+        inst, geo = self.inst, self.geo
+        positions = np.asarray(positions, dtype=np.int64)
+        supporting = np.asarray(supporting, dtype=bool)
+        before, after = positions[:-1], positions[1:]
+        steps = np.flatnonzero((before != after) & ~supporting)
+        edges = inst.edge_between(before[steps], after[steps])
+        new_unsupported = float(inst.edge_cost[edges].sum() + inst.support_cost * supporting.sum())
+        columns = geo.column_of_edge[edges]
+        inside = (columns >= 0) & (steps < self.steps)
+        new_cross = (steps[inside], columns[inside])
+        own = np.flatnonzero(supporting[: self.steps])
+        at, cols = geo.columns_at(positions[own])
+        new_cover = (own[at], cols)
+        old_steps, _, old_columns = self.crossings([k])
+        old_cross = (old_steps, old_columns)
+        old_cover = self.covered([k])
+        touched_steps = np.concatenate([old_cross[0], old_cover[0], new_cross[0], new_cover[0]])
+        touched_columns = np.concatenate([old_cross[1], old_cover[1], new_cross[1], new_cover[1]])
+        flat = np.unique(touched_steps * len(geo.saving) + touched_columns)
+        rows, cols = np.divmod(flat, max(len(geo.saving), 1))
+
+        def saved() -> float:
+            return float((self.crossing[rows, cols] * (self.cover[rows, cols] > 0)) @ geo.saving[cols])
+
+        was = saved()
+        np.add.at(self.crossing, old_cross, -1)
+        np.add.at(self.cover, old_cover, -1)
+        np.add.at(self.crossing, new_cross, 1)
+        np.add.at(self.cover, new_cover, 1)
+        now = saved()
+        np.add.at(self.crossing, new_cross, -1)
+        np.add.at(self.cover, new_cover, -1)
+        np.add.at(self.crossing, old_cross, 1)
+        np.add.at(self.cover, old_cover, 1)
+        return (new_unsupported - float(self.unsupported_cost[k])) - (now - was)
+
     def compact(self) -> None:
         """Drop the steps in which nobody moves: positions stay as they were and their supports save nothing."""
         moving = (self.positions[1:] != self.positions[:-1]).any(axis=1)

@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..arrays import ragged_range
-from ..dynamics import joint_step, plan_positions, replay
+from ..dynamics import replay
 from ..instance import Instance
-from .clock import Deadline
-from .tables import goal_trees
+from .clock import NO_DEADLINE, BudgetExceeded, Deadline
+from .naive import agent_paths
+from .tables import CostTables
+from .timeline import Geometry, Timeline
 
 #: Relative slack under which a cut's cost counts as no better.
 CUT_TOLERANCE = 1e-9
@@ -31,95 +32,85 @@ CUT_TOLERANCE = 1e-9
 def cut_unpaid_walks(inst: Instance, plan, deadline: Deadline | None = None) -> list[list[int]]:
     """``plan`` with the cuts of the module docstring (a new list; the input is kept). A plan that does not
     bring every agent home, a team of one, or an empty plan comes back unchanged. Once ``deadline`` has
-    passed no further cut is tried: the plan so far is valid and no dearer than the input."""
+    passed no further cut is tried: the plan so far is valid and no dearer than the input.
+
+    A cut is judged on the plan's :class:`~.timeline.Timeline` (:meth:`~.timeline.Timeline.replacement_change`
+    reads only the cut agent's table entries); the result is replayed, and the input comes back should the replay
+    not confirm the saving."""
     N = inst.num_agents
     actions = np.asarray(plan, dtype=np.int64).reshape(-1, N) if len(plan) else np.zeros((0, N), dtype=np.int64)
+    unchanged = [list(map(int, step)) for step in actions]
     if not len(actions) or N < 2:
-        return [list(map(int, step)) for step in actions]
+        return unchanged
     current = replay(inst, actions)
     if not current.reached:
-        return [list(map(int, step)) for step in actions]
-    best = current.cost
-    trees = goal_trees(inst)
+        return unchanged
+    clock = deadline or NO_DEADLINE
+    try:  # a team of thousands: the tables alone may outlast the clock
+        paths = agent_paths(inst, clock)
+        tables = CostTables(inst, clock)
+    except BudgetExceeded:
+        return unchanged
+    timeline = Timeline.from_plan(Geometry.of(inst, tables, paths.dist, paths.row), actions)
+    saved = 0.0
     changed = True
     while changed:
         changed = False
-        for k in _by_excess(inst, actions, trees):
-            kept = None
-            for t in _cut_steps(inst, actions, k):
+        for k in _by_excess(timeline, paths.costs):
+            best, kept = -CUT_TOLERANCE * max(1.0, abs(current.cost)), None
+            for t in _cut_steps(timeline, k):
                 if deadline is not None and deadline.expired():
                     break
-                candidate = _cut(inst, actions, k, t, trees)
+                candidate = _cut(timeline, k, t)
                 if candidate is None:
                     continue
-                cost = replay(inst, candidate).cost
-                if cost < best - CUT_TOLERANCE * max(1.0, abs(best)):
-                    kept, best = candidate, cost
+                change = timeline.replacement_change(k, *candidate)
+                if change < best:
+                    best, kept = change, candidate
             if kept is not None:
-                actions, changed = kept, True
+                timeline.remove(k)
+                timeline.insert(k, *kept)
+                saved += best
+                changed = True
             if deadline is not None and deadline.expired():
-                return [list(map(int, step)) for step in actions]
-    return [list(map(int, step)) for step in actions]
+                changed = False
+                break
+    if saved == 0.0:
+        return unchanged
+    timeline.compact()  # the steps in which nobody moves: the cut agents' old wanders left some
+    out = timeline.plan()
+    rep = replay(inst, out)
+    if not rep.reached or rep.cost >= current.cost - CUT_TOLERANCE * max(1.0, abs(current.cost)):
+        return unchanged
+    return out
 
 
-def _by_excess(inst: Instance, actions: np.ndarray, trees) -> list[int]:
+def _by_excess(timeline: Timeline, shortest: np.ndarray) -> list[int]:
     """Agents by what their moves and supports cost above their shortest path's cost, largest first."""
-    positions = plan_positions(inst, actions)
-    paid = joint_step(inst, positions[:-1], actions).agent_costs.sum(axis=0)
-    rows = trees.row_of_agent
-    shortest = trees.dist[rows, np.asarray(inst.starts, dtype=np.int64)]
-    excess = paid - shortest
-    return [int(k) for k in np.lexsort((np.arange(inst.num_agents), -excess))]
+    excess = timeline.costs() - shortest
+    return [int(k) for k in np.lexsort((np.arange(len(excess)), -excess))]
 
 
-def _cut_steps(inst: Instance, actions: np.ndarray, k: int) -> list[int]:
+def _cut_steps(timeline: Timeline, k: int) -> list[int]:
     """Agent ``k``'s cut steps, latest first: after each of its supports that covers some risky crossing, and 0."""
-    n = inst.num_nodes
-    positions = plan_positions(inst, actions)
-    own = np.flatnonzero(actions[:, k] == n)
-    if not len(own):
-        return [0]
-    # the risky moves of the steps at which k supports, and their support nodes
-    steps, movers = np.nonzero((actions[own] != n) & (actions[own] != positions[own]))
-    steps = own[steps]
-    edges = inst.edge_between(positions[steps, movers], actions[steps, movers])
-    cheaper = np.zeros(len(edges), dtype=bool)
-    found = edges >= 0
-    cheaper[found] = inst.edge_reduced_cost[edges[found]] < inst.edge_cost[edges[found]]
-    steps, edges = steps[cheaper], edges[cheaper]
-    indptr = inst.support_indptr
-    counts = indptr[edges + 1] - indptr[edges]
-    nodes = inst.support_index[1][ragged_range(indptr[edges], counts)]
-    covered = np.unique(np.repeat(steps, counts) * n + nodes)
-    useful = own[np.isin(own * n + positions[own, k], covered)]
+    steps, columns = timeline.covered([k])
+    useful = np.unique(steps[timeline.crossing[steps, columns] > 0])
     return [int(t) + 1 for t in useful[::-1]] + [0]
 
 
-def _cut(inst: Instance, actions: np.ndarray, k: int, t: int, trees) -> np.ndarray | None:
-    """The plan in which agent ``k`` keeps its actions before step ``t`` and then walks its shortest path home;
-    None when that is the plan it already has."""
-    positions = plan_positions(inst, actions)
-    row = trees.row_of_agent[k]
-    path = []
-    v = int(positions[t, k])
-    while True:
-        nxt = int(trees.pred[row, v])
-        if nxt < 0:
-            break
-        path.append(nxt)
-        v = nxt
-    T = len(actions)
-    length = max(T, t + len(path))
-    out = np.empty((length, inst.num_agents), dtype=np.int64)
-    out[:T] = actions
-    out[T:] = positions[-1]  # everyone else waits where the plan left them
-    out[t:, k] = v  # then k waits on its goal
-    out[t: t + len(path), k] = path
-    if length == T and np.array_equal(out[:, k], actions[:, k]):
+def _cut(timeline: Timeline, k: int, t: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Agent ``k``'s plan that keeps its first ``t`` steps and then walks its shortest path home: its positions
+    from its start and support flags; None when that is the plan it already has."""
+    home = timeline.geo.tables.path_home(k, int(timeline.positions[t, k]))
+    positions = np.concatenate([timeline.positions[:t + 1, k], np.asarray(home[1:], dtype=np.int64)])
+    supporting = np.concatenate([timeline.supporting[:t, k], np.zeros(len(home) - 1, dtype=bool)])
+    if _settled(positions, supporting) == _settled(timeline.positions[:, k], timeline.supporting[:, k]):
         return None
-    # steps at the end where everyone waits cost nothing: drop them
-    tail = length
-    final = plan_positions(inst, out)
-    while tail > 0 and np.array_equal(final[tail - 1], final[tail]) and not (out[tail - 1] == inst.num_nodes).any():
-        tail -= 1
-    return out[:tail]
+    return positions, supporting
+
+
+def _settled(positions: np.ndarray, supporting: np.ndarray) -> tuple:
+    """An agent's plan without the steps at its end in which it stands still and supports nobody (comparable)."""
+    acting = np.flatnonzero((positions[1:] != positions[:-1]) | supporting)
+    end = int(acting[-1]) + 1 if len(acting) else 0
+    return tuple(positions[:end + 1].tolist()), tuple(supporting[:end].tolist())
