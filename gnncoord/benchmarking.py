@@ -34,7 +34,8 @@ from .stats import Interval, bootstrap_mean, paired_ratio, primal_integral, win_
 #: ``alns-draws`` / ``gnn-alns-draws`` = the two with the bandit's earlier draw rule, to measure both rules in one run;
 #: ``alns-eager`` / ``gnn-alns-eager`` = the two offering every kept plan at once, the rule before ``OFFER_OVERHEAD``;
 #: ``alns-offer-N`` = ``alns`` with offers taking at most N% of its time, the variants that chose the default;
-#: ``gnn-nocut`` / ``gnn-points-nocut`` / ``gnn-alns-nocut`` = the three without the walk cut, its ablation).
+#: ``gnn-nocut`` / ``gnn-points-nocut`` = the greedy decodes without the walk cut, its ablation; ``gnn-alns-cut`` =
+#: ``gnn-alns`` with it, which it is off for by default).
 BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "naive": ("naive", {}), "astar": ("astar", {}), "focal": ("focal", {}), "subteam": ("subteam", {}),
     "alns": ("alns", {}), "mip": ("mip", {}),
@@ -44,7 +45,7 @@ BENCH_METHODS: dict[str, tuple[str, dict]] = {
     "gnn-sample": ("gnn", {"search": "sample"}),
     "gnn-beam": ("gnn", {"search": "beam"}), "gnn-lns": ("gnn", {"search": "lns"}),
     "gnn-alns": ("gnn", {"search": "alns", "decisions": "points"}),
-    "gnn-alns-nocut": ("gnn", {"search": "alns", "decisions": "points", "cut_walks": False}),
+    "gnn-alns-cut": ("gnn", {"search": "alns", "decisions": "points", "cut_walks": True}),
     "gnn-alns-whole": ("gnn", {"search": "alns", "decisions": "points", "repair_view": "whole"}),
     "gnn-alns-destroy": ("gnn", {"search": "alns", "decisions": "points", "alns_arms": "destroy"}),
     "gnn-alns-both": ("gnn", {"search": "alns", "decisions": "points", "alns_arms": "both"}),

@@ -146,7 +146,7 @@ def cmd_solve(args) -> int:
         if value is not None and args.method not in ("gnn", "dec-gnn"):
             raise UsageError(f"{flag}: only --method gnn and dec-gnn take it (got --method {args.method})")
     for flag, value in (("--search", args.search), ("--decisions", args.decisions),
-                        ("--no-cut-walks", args.no_cut_walks or None)):
+                        ("--cut-walks", args.cut_walks)):
         if value is not None and args.method != "gnn":
             raise UsageError(f"{flag}: only --method gnn takes it (got --method {args.method})")
     for flag, value in (("--view-radius", args.view_radius), ("--message-hops", args.message_hops),
@@ -165,7 +165,7 @@ def cmd_solve(args) -> int:
     if args.method == "gnn":
         options.update(checkpoint=args.checkpoint, device=args.device or "cpu", search=args.search or "sample",
                        decisions=args.decisions or "all", inference=args.inference or "auto",
-                       cut_walks=not args.no_cut_walks)
+                       cut_walks=None if args.cut_walks is None else args.cut_walks == "on")
     if args.method == "dec-gnn":
         options.update(checkpoint=args.checkpoint, device=args.device or "cpu", inference=args.inference or "auto")
     if args.method in DECENTRALISED:
@@ -524,10 +524,10 @@ def build_parser() -> Parser:
                    help="--method gnn: who the greedy decode asks the policy for: every agent (all, default) or only "
                         "agents at decision points (points: a risky edge ahead, or a support node near one; the others "
                         "walk their shortest paths)")
-    s.add_argument("--no-cut-walks", action="store_true",
-                   help="--method gnn: offer the greedy decode's plan as decoded, without the walk cut (by default an "
-                        "agent whose walk helps nobody after some step goes home from there by its shortest path where "
-                        "that lowers the cost)")
+    s.add_argument("--cut-walks", choices=("on", "off"), default=None,
+                   help="--method gnn: the walk cut of the greedy decode's plan (an agent whose walk helps nobody after "
+                        "some step goes home from there by its shortest path where that lowers the cost); default on, "
+                        "off with --search alns")
     s.add_argument("--inference", choices=("auto", "torch", "numpy"), default=None,
                    help="--method gnn: which implementation of the policy's weights decides: numpy (greedy, GINE "
                         "layers, CPU; starts about 2 s sooner, no torch import), torch, or auto (default: numpy for "

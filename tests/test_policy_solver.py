@@ -80,7 +80,8 @@ def test_bad_checkpoint_device_and_flag_combinations_exit_2(tmp_path):
     one_error_line(run("solve", path, "--method", "gnn", "--checkpoint", junk), 2, "junk.pt")
     one_error_line(run("solve", path, "--method", "astar", "--checkpoint", junk), 2, "--checkpoint")
     one_error_line(run("solve", path, "--method", "gnn", "--device", "tpu"), 2, "--device")
-    one_error_line(run("solve", path, "--method", "alns", "--no-cut-walks"), 2, "--no-cut-walks")
+    one_error_line(run("solve", path, "--method", "alns", "--cut-walks", "off"), 2, "--cut-walks")
+    one_error_line(run("solve", path, "--method", "gnn", "--cut-walks", "maybe"), 2, "--cut-walks")
 
 
 def test_the_walk_cut_never_raises_the_greedy_answer_and_names_itself_in_the_source():
@@ -94,8 +95,10 @@ def test_the_walk_cut_never_raises_the_greedy_answer_and_names_itself_in_the_sou
         assert b.cost <= a.cost + 1e-9
         if b.cost < a.cost - 1e-9:  # (a cut plan may also tie: the offer's support pass can make up the same saving)
             assert "+cut" in b.stats["source"]
-        assert "+cut" not in a.stats["source"]
+        assert "+cut" not in a.stats["source"] and b.stats["cut_walks"] and not a.stats["cut_walks"]
     assert any(b.cost < a.cost - 1e-9 for a, b in zip(plain, cut))  # the shipped policy's plans hold walks to cut
+    searched = solve(instances[0], "gnn", search="alns", decisions="points", work_limit=20)
+    assert searched.stats["cut_walks"] is False  # off by default under alns, whose repairs left it no gain
 
 
 @pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="checks the error on a machine without CUDA")

@@ -108,7 +108,7 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
                    beam_max_width: int | None = None, work_limit: float | None = None,
                    decisions: str = "all", inference: str = "auto", repair_view: str = "local",
                    alns_arms: str = "repair", alns_bandit: str = "effort",
-                   alns_offer_overhead: float = OFFER_OVERHEAD, cut_walks: bool = True,
+                   alns_offer_overhead: float = OFFER_OVERHEAD, cut_walks: bool | None = None,
                    **_ignored) -> list[SolveResult]:
     """Every instance's best plan: the naive plan, the greedy decode (completed naively if it stops short of
     the goals) and what ``search`` finds within ``time_limit`` seconds per instance.
@@ -140,10 +140,12 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
     ``alns_bandit``: the search's draw rule, :data:`~gnncoord.solvers.alns.BANDIT_RULES`; ``alns_offer_overhead``:
     the share of its time that offering kept plans may take, :data:`~gnncoord.solvers.alns.OFFER_OVERHEAD`.
 
-    ``cut_walks`` (on by default): the greedy decode's plan, completed, passes
-    :func:`~gnncoord.solvers.walk_pass.cut_unpaid_walks` before it is offered (an agent whose walk helps nobody
-    after some step goes home from there by its shortest path where that lowers the cost); ``source`` then ends in
-    ``+cut``. Off, the ablation (``gnn-nocut``, ``gnn-points-nocut`` in the benchmark).
+    ``cut_walks``: the greedy decode's plan, completed, passes :func:`~gnncoord.solvers.walk_pass.cut_unpaid_walks`
+    before it is offered (an agent whose walk helps nobody after some step goes home from there by its shortest
+    path where that lowers the cost); ``source`` then ends in ``+cut``. None (the default) is on for every search
+    but ``alns``, whose own repairs left it no measured gain at 1 s while it spends the search's time
+    (docs/decision_points.md, "The walk cut"); ``gnn-nocut`` / ``gnn-points-nocut`` / ``gnn-alns-cut`` in the
+    benchmark are the other settings.
 
     ``inference`` (:data:`INFERENCE`): which implementation of the same weights decides; ``stats["inference"]``
     says which ran. ``auto`` (the default) takes numpy for the greedy decode without limits on the CPU
@@ -162,6 +164,8 @@ def solve_gnn_many(instances: list[Instance], *, checkpoint: str | Path | None =
         if alns_arms not in ALNS_ARMS:
             raise SolverInputError(f"alns_arms: unknown arms {alns_arms!r}; choose from {', '.join(ALNS_ARMS)}")
     check_alns_options(alns_bandit, alns_offer_overhead, prefix="alns_")
+    if cut_walks is None:
+        cut_walks = search != "alns"
     alns_options = {"view": repair_view, "arms": alns_arms, "bandit": alns_bandit,
                     "offer_overhead": alns_offer_overhead}
     try:
@@ -217,7 +221,7 @@ def _solve_all(policy, instances: list[Instance], search: str, time_limit: float
             best.offer_naive()
             best.offer_prefix(first.plan, tables, "greedy", cut_walks)
             results.append(best.result_of_policy({"search": search, **_greedy_stats(inst, first, tables),
-                                                  "samples": 0, "decisions": decisions}))
+                                                  "samples": 0, "decisions": decisions, "cut_walks": cut_walks}))
         return results
     if time_limit is None:  # a work limit alone runs without a clock
         limit = math.inf if work_limit is not None else DEFAULT_TIME_LIMIT
@@ -246,7 +250,7 @@ def _solve_one(policy, inst: Instance, search: str, limit: float, work_limit: fl
     started = time.perf_counter()
     best = PolicyIncumbent(inst, limit, started, work_limit)
     best.offer_naive()
-    stats: dict = {"search": search, "decisions": decisions}
+    stats: dict = {"search": search, "decisions": decisions, "cut_walks": cut_walks}
     try:  # on a team of thousands the tables alone may outlast the limit: the naive plan is then the answer
         tables = CostTables(inst, best.clock)
         share = GREEDY_SHARE[search]
