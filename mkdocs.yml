@@ -149,7 +149,11 @@ nav:
           - "Evaluation on data/shifted/ with LNS": results/eval_shifted_lns/table.md
           - "Evaluation on data/ with the risky guard": results/eval_data_guard/table.md
           - "Evaluation on data/shifted/ with the risky guard": results/eval_shifted_guard/table.md
-          - "The greedy decode with and without the risky guard (risky_guard)": results/risky_guard.md
+          - "Evaluation on data/ with the walk cut": results/eval_data_cut/table.md
+          - "Evaluation on data/shifted/ with the walk cut": results/eval_shifted_cut/table.md
+          - "Greedy decodes under decode rules: risky guard, walk cut (decode_rules)": results/decode_rules.md
+          - "The walk cut on complete greedy plans at scale (cut_points_w400)": results/cut_points_w400.md
+          - "The walk cut inside gnn-alns at 1 s (cut_alns_1s)": results/cut_alns_1s.md
           - "Where the greedy policy loses to naive on data/shifted/ (naive_losses_shifted)": results/naive_losses_shifted.md
           - "Where the greedy policy loses to naive on data/ (naive_losses_data)": results/naive_losses_data.md
           - "Evaluation of models/ppo_only": results/eval_ppo_only/table.md
