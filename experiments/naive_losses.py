@@ -8,6 +8,8 @@ the plan spent on them, less what its supports saved the movers, is its excess o
 the spending went.
 
     python experiments/naive_losses.py --instances 'data/shifted/*.jsonl' --out docs/results/naive_losses_shifted.md
+
+``--rule`` decodes under a decode rule of ``decode_rules.py`` (``cut``, ``guard+cut``, ...): what is left to lose.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from decode_rules import rule_options  # noqa: E402
 from table1 import current_commit  # noqa: E402
 
 from gnncoord.arguments import UsageError  # noqa: E402
@@ -26,9 +29,10 @@ from gnncoord.evaluation import detours, evaluate_policy  # noqa: E402
 from gnncoord.files import write_report  # noqa: E402
 
 
-def losses(policy, instances, sets) -> list[dict]:
-    """One row per plan worse than naive: its costs, its unsupported detours by kind, its supports."""
-    _, rows = evaluate_policy(policy, instances, sets=sets)
+def losses(policy, instances, sets, options: dict | None = None) -> list[dict]:
+    """One row per plan worse than naive: its costs, its unsupported detours by kind, its supports. ``options``:
+    ``evaluate_policy``'s decode rule options."""
+    _, rows = evaluate_policy(policy, instances, sets=sets, **(options or {}))
     out = []
     for inst, row in zip(instances, rows):
         if not row["worse_than_naive"] or not row["reached"]:
@@ -73,9 +77,11 @@ def main(argv=None) -> int:
     parser.add_argument("--checkpoint", default="models/default")
     parser.add_argument("--instances", nargs="+", default=["data/shifted/*.jsonl"],
                         help="labelled instance files, folders or patterns")
+    parser.add_argument("--rule", default="plain", help="decode rule, as in decode_rules.py (default plain)")
     parser.add_argument("--out", type=Path, default=None, help="markdown table (its JSON beside it)")
     args = parser.parse_args(argv)
     try:
+        options = rule_options(args.rule)
         instances, sets = [], []
         for path, loaded in load_instance_files(expand_instance_args(args.instances), require_optimal=True):
             instances += loaded
@@ -86,9 +92,10 @@ def main(argv=None) -> int:
     except (UsageError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    rows = losses(policy, instances, sets)
+    rows = losses(policy, instances, sets, options)
     command = "python experiments/naive_losses.py " + " ".join(
-        ["--checkpoint", str(args.checkpoint), "--instances", *args.instances])
+        ["--checkpoint", str(args.checkpoint), "--instances", *args.instances,
+         *(["--rule", args.rule] if args.rule != "plain" else [])])
     text = markdown(rows, len(instances), command)
     print(text)
     if args.out:

@@ -128,3 +128,24 @@ def test_the_pass_never_raises_the_cost_of_random_plans(seed):
         alone[:, k] = inst.goals[k]
         alone[:len(naive), k] = naive
         assert replay(inst, alone).cost >= after.cost - 1e-9
+
+
+def test_a_crosser_that_bought_a_dear_support_walks_home_and_the_support_goes():
+    """0 - 1 = 3 (risky, 2.0 or 0.5 supported from 4) against 0 - 2 - 3 (2.0); c' = 0.8. Agent 0 crosses supported
+    by agent 1, who stands on its goal 4: 1 + 0.5 + 0.8 = 2.3 against naive 2.0. Cutting the crosser alone would
+    leave the support paying 0.8 for nothing (2.8); with the idle support turned into a wait the cut pays."""
+    inst = make(5, [(0, 1, 1.0), (1, 3, 2.0), (0, 2, 1.0), (2, 3, 1.0), (3, 4, 1.0)], [(1, 3, 0.5, (4,))],
+                support_cost=0.8, starts=(0, 4), goals=(3, 4))
+    plan = [[1, 4], [3, 5]]
+    assert replay(inst, plan).cost == pytest.approx(2.3)
+    cut = cut_unpaid_walks(inst, plan)
+    assert replay(inst, cut).cost == pytest.approx(2.0)
+    assert all(step[1] == 4 for step in cut)  # the helper only waits
+
+
+def test_a_paid_support_that_covers_nothing_becomes_a_wait():
+    inst = make(5, [(0, 1, 1.0), (1, 3, 2.0), (0, 2, 1.0), (2, 3, 1.0), (3, 4, 1.0)], [(1, 3, 0.5, (4,))],
+                support_cost=0.8, starts=(0, 4), goals=(3, 4))
+    plan = [[2, 5], [3, 5]]  # agent 0 walks the ordinary way; agent 1 supports twice, covering nothing
+    cut = cut_unpaid_walks(inst, plan)
+    assert replay(inst, cut).cost == pytest.approx(2.0) and all(step[1] == 4 for step in cut)

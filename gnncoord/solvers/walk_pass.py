@@ -5,9 +5,10 @@ once and then wanders (``experiments/naive_losses.py`` counts these walks on ``d
 ``k`` the pass tries a few *cuts*: keep ``k``'s plan up to step ``t``, then walk it home along its nominal
 shortest path and let it wait there; everyone else's actions stand. The cut steps tried are 0 (the agent's naive
 path) and the step after each support of ``k`` that covers a risky crossing, so a support that saved someone is
-never cut away. The whole team is replayed through the dynamics and a cut is kept only when it lowers the team's
-cost, the cheapest of an agent's cuts. Agents are visited by their excess over their shortest path (largest
-first), pass after pass, until a pass keeps nothing. So the pass never raises a plan's cost and never breaks its validity.
+never cut away. A cut is kept only when it lowers the team's cost, the cheapest of an agent's cuts. With
+``c' > 0``, supports that cover no crossing (the policy's, or those of a cut crosser's helper) become waits, and a
+cut is judged with them gone. Agents are visited by their excess over their shortest path (largest first), pass
+after pass, until a pass keeps nothing. So the pass never raises a plan's cost and never breaks its validity.
 
 It loses nothing: the plan only changes when the replayed cost falls. What it does not find: a better
 walk that is not a shortest path home (a later support, a supported crossing); that is a search's job
@@ -52,7 +53,7 @@ def cut_unpaid_walks(inst: Instance, plan, deadline: Deadline | None = None) -> 
     except BudgetExceeded:
         return unchanged
     timeline = Timeline.from_plan(Geometry.of(inst, tables, paths.dist, paths.row), actions)
-    saved = 0.0
+    saved = _drop_supports(timeline, *_idle_supports(timeline))
     changed = True
     while changed:
         changed = False
@@ -64,13 +65,14 @@ def cut_unpaid_walks(inst: Instance, plan, deadline: Deadline | None = None) -> 
                 candidate = _cut(timeline, k, t)
                 if candidate is None:
                     continue
-                change = timeline.replacement_change(k, *candidate)
+                change = _judge(timeline, k, candidate)
                 if change < best:
                     best, kept = change, candidate
             if kept is not None:
-                timeline.remove(k)
-                timeline.insert(k, *kept)
+                crossed = timeline.crossings([k])[0]
+                _replace(timeline, k, *kept)
                 saved += best
+                _drop_supports(timeline, *_idle_supports(timeline, crossed))
                 changed = True
             if deadline is not None and deadline.expired():
                 changed = False
@@ -83,6 +85,56 @@ def cut_unpaid_walks(inst: Instance, plan, deadline: Deadline | None = None) -> 
     if not rep.reached or rep.cost >= current.cost - CUT_TOLERANCE * max(1.0, abs(current.cost)):
         return unchanged
     return out
+
+
+def _judge(timeline: Timeline, k: int, candidate: tuple[np.ndarray, np.ndarray]) -> float:
+    """What the team cost changes by were agent ``k``'s plan ``candidate``, with the supports that then cover
+    nothing turned into waits (they cost ``c'`` for nothing): those can only be at the steps ``k`` used to cross."""
+    change = timeline.replacement_change(k, *candidate)
+    if timeline.inst.support_cost <= 0 or not timeline.supporting.any():
+        return change
+    crossed = timeline.crossings([k])[0]
+    if not len(crossed):
+        return change
+    old = timeline.positions[:, k].copy(), timeline.supporting[:, k].copy()
+    _replace(timeline, k, *candidate)
+    idle = len(_idle_supports(timeline, crossed)[0])
+    _replace(timeline, k, *old)
+    return change - timeline.inst.support_cost * idle
+
+
+def _replace(timeline: Timeline, k: int, positions: np.ndarray, supporting: np.ndarray) -> None:
+    timeline.remove(k)
+    timeline.insert(k, positions, supporting)
+
+
+def _idle_supports(timeline: Timeline, steps: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Steps and agents of the supports (at ``steps``; default every step) that cover no risky crossing of their
+    step. With ``c' > 0`` each costs ``c'`` for nothing; with ``c' = 0`` none is worth dropping (none is returned)."""
+    if timeline.inst.support_cost <= 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    if steps is None:
+        at_step, agents = np.nonzero(timeline.supporting)
+    else:
+        steps = np.unique(steps[steps < timeline.steps])
+        rows, agents = np.nonzero(timeline.supporting[steps])
+        at_step = steps[rows]
+    if not len(at_step):
+        return at_step, agents
+    which, columns = timeline.geo.columns_at(timeline.positions[at_step, agents])
+    useful = np.zeros(len(at_step), dtype=bool)
+    np.logical_or.at(useful, which, timeline.crossing[at_step[which], columns] > 0)
+    return at_step[~useful], agents[~useful]
+
+
+def _drop_supports(timeline: Timeline, steps: np.ndarray, agents: np.ndarray) -> float:
+    """Turn these supports into waits (a supporter stands still, so nobody's position changes); returns the
+    ``c'`` this saves."""
+    for k in np.unique(agents).tolist():
+        supporting = timeline.supporting[:, k].copy()
+        supporting[steps[agents == k]] = False
+        _replace(timeline, k, timeline.positions[:, k].copy(), supporting)
+    return -timeline.inst.support_cost * len(steps)
 
 
 def _by_excess(timeline: Timeline, shortest: np.ndarray) -> list[int]:
