@@ -152,6 +152,7 @@ nav:
           - "Evaluation on data/ with the walk cut": results/eval_data_cut/table.md
           - "Evaluation on data/shifted/ with the walk cut": results/eval_shifted_cut/table.md
           - "Greedy decodes under decode rules: risky guard, walk cut (decode_rules)": results/decode_rules.md
+          - "Decode rules on two more sets of fresh shifted draws (decode_rules_unseen)": results/decode_rules_unseen.md
           - "The walk cut on complete greedy plans at scale (cut_points_w400)": results/cut_points_w400.md
           - "The walk cut inside gnn-alns at 1 s (cut_alns_1s)": results/cut_alns_1s.md
           - "Where the greedy policy loses to naive on data/shifted/ (naive_losses_shifted)": results/naive_losses_shifted.md
