@@ -154,6 +154,7 @@ nav:
           - "Greedy decodes under decode rules: risky guard, walk cut (decode_rules)": results/decode_rules.md
           - "Decode rules on two more sets of fresh shifted draws (decode_rules_unseen)": results/decode_rules_unseen.md
           - "The walk cut on complete greedy plans at scale (cut_points_w400)": results/cut_points_w400.md
+          - "The walk cut on the greedy decodes at 1 s (cut_greedy_1s)": results/cut_greedy_1s.md
           - "The walk cut inside gnn-alns at 1 s (cut_alns_1s)": results/cut_alns_1s.md
           - "Where the greedy policy loses to naive on data/shifted/ (naive_losses_shifted)": results/naive_losses_shifted.md
           - "Where the greedy policy loses to naive on data/ (naive_losses_data)": results/naive_losses_data.md
