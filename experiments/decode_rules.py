@@ -25,6 +25,7 @@ from gnncoord.arguments import UsageError  # noqa: E402
 from gnncoord.evaluate_cli import expand_instance_args, load_instance_files  # noqa: E402
 from gnncoord.evaluation import evaluate_policy  # noqa: E402
 from gnncoord.files import write_report  # noqa: E402
+from gnncoord.stats import bootstrap_mean  # noqa: E402
 
 DEFAULT_SETS = ["data/=data/n*_a*.jsonl", "data/shifted/=data/shifted/*.jsonl"]
 DEFAULT_RULES = ["plain", "guard", "cut", "guard+cut"]
@@ -45,17 +46,15 @@ def rule_options(rule: str) -> dict:
     return {RULE_PARTS[p]: True for p in parts}
 
 
-def paired_row(name: str, rule: str, base: list[dict], rows: list[dict], rng: np.random.Generator) -> dict:
+def paired_row(name: str, rule: str, base: list[dict], rows: list[dict], seed: int = 0) -> dict:
     a = np.array([r["optimality"] for r in base])
     b = np.array([r["optimality"] for r in rows])
-    diff = b - a
-    means = rng.choice(diff, (RESAMPLES, len(diff))).mean(axis=1)
+    diff = bootstrap_mean(b - a, resamples=RESAMPLES, seed=seed)
     cost_a = np.array([r["policy_cost"] if r["reached"] else np.inf for r in base])
     cost_b = np.array([r["policy_cost"] if r["reached"] else np.inf for r in rows])
     equal = (cost_a == cost_b) | (np.abs(cost_a - cost_b) <= 1e-9)
     return {"set": name, "rule": rule, "instances": len(a), "optimality": float(b.mean()),
-            "difference": float(diff.mean()), "low": float(np.percentile(means, 2.5)),
-            "high": float(np.percentile(means, 97.5)),
+            "difference": diff.estimate, "low": diff.low, "high": diff.high,
             "worse_than_naive": float(np.mean([r["worse_than_naive"] for r in rows])),
             "worse_than_naive_count": int(np.sum([r["worse_than_naive"] for r in rows])),
             "success": float(np.mean([r["reached"] for r in rows])),
@@ -110,13 +109,12 @@ def main(argv=None) -> int:
     except (UsageError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    rng = np.random.default_rng(args.seed)
     rows = []
     for name, instances in sets:
         decoded = {rule: evaluate_policy(policy, instances, **opts)[1] for rule, opts in options.items()}
         base = decoded[args.rules[0]]
         for rule in args.rules:
-            rows.append(paired_row(name, rule, base, decoded[rule], rng))
+            rows.append(paired_row(name, rule, base, decoded[rule], args.seed))
             print(name, rule, {k: v for k, v in rows[-1].items() if k not in ("set", "rule")}, flush=True)
     command = "python experiments/decode_rules.py " + " ".join(
         ["--checkpoint", str(args.checkpoint), *[f"--set '{spec}'" for spec in specs], "--rules", *args.rules])
