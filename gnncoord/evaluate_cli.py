@@ -104,10 +104,9 @@ def run(args) -> dict:
         raise UsageError(f"--decode: unknown mode {args.decode!r} ({', '.join(DECODES)})")
     if args.decisions != "all" and args.decode != "greedy":
         raise UsageError(f"--decisions: only --decode greedy takes it (got --decode {args.decode})")
-    if args.risky_guard and args.decode != "greedy":
-        raise UsageError(f"--risky-guard: only --decode greedy takes it (got --decode {args.decode})")
-    if args.cut_walks and args.decode != "greedy":
-        raise UsageError(f"--cut-walks: only --decode greedy takes it (got --decode {args.decode})")
+    for flag, on in (("--risky-guard", args.risky_guard), ("--cut-walks", args.cut_walks)):
+        if on and args.decode != "greedy":
+            raise UsageError(f"{flag}: only --decode greedy takes it (got --decode {args.decode})")
     if args.train_nodes and args.train_nodes[0] > args.train_nodes[1]:
         raise UsageError(f"--train-nodes: MIN {args.train_nodes[0]} is above MAX {args.train_nodes[1]}")
     if not (args.time_limit > 0 and args.time_limit < float("inf")):

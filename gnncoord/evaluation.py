@@ -96,10 +96,9 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
         raise ValueError(f"sets: {len(sets)} names for {len(instances)} instances")
     if decisions != "all" and decode != "greedy":
         raise ValueError(f"decisions={decisions!r} applies to the greedy decode only (got decode={decode!r})")
-    if risky_guard and decode != "greedy":
-        raise ValueError(f"risky_guard applies to the greedy decode only (got decode={decode!r})")
-    if cut_walks and decode != "greedy":
-        raise ValueError(f"cut_walks applies to the greedy decode only (got decode={decode!r})")
+    for name, on in (("risky_guard", risky_guard), ("cut_walks", cut_walks)):
+        if on and decode != "greedy":
+            raise ValueError(f"{name} applies to the greedy decode only (got decode={decode!r})")
     if decode == "greedy":
         outcomes = run_policy(policy, instances, decisions=decisions, risky_guard=risky_guard, cut_walks=cut_walks)
     elif decode in ("beam", "lns"):
