@@ -102,7 +102,7 @@ class PolicyIncumbent(Incumbent):
             plan, source = complete_naively(self.inst, plan, tables), f"{source}+naive-completion"
         if not cut_walks:
             return self.offer(plan, cost, source)
-        cut = cut_unpaid_walks(self.inst, plan, self.clock)
+        cut = cut_unpaid_walks(self.inst, plan, self.clock, paths=self.paths, tables=tables)
         return self.offer(cut, None, f"{source}+cut" if cut != [list(map(int, step)) for step in plan] else source)
 
     def result_of_policy(self, stats: dict) -> SolveResult:

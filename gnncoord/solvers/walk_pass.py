@@ -22,7 +22,7 @@ import numpy as np
 from ..dynamics import replay
 from ..instance import Instance
 from .clock import NO_DEADLINE, BudgetExceeded, Deadline
-from .naive import agent_paths
+from .naive import AgentPaths, agent_paths
 from .tables import CostTables
 from .timeline import Geometry, Timeline
 
@@ -30,10 +30,12 @@ from .timeline import Geometry, Timeline
 CUT_TOLERANCE = 1e-9
 
 
-def cut_unpaid_walks(inst: Instance, plan, deadline: Deadline | None = None) -> list[list[int]]:
+def cut_unpaid_walks(inst: Instance, plan, deadline: Deadline | None = None, *, paths: AgentPaths | None = None,
+                     tables: CostTables | None = None) -> list[list[int]]:
     """``plan`` with the cuts of the module docstring (a new list; the input is kept). A plan that does not
     bring every agent home, a team of one, or an empty plan comes back unchanged. Once ``deadline`` has
-    passed no further cut is tried: the plan so far is valid and no dearer than the input.
+    passed no further cut is tried: the plan so far is valid and no dearer than the input. ``paths`` (the naive
+    plan's) and ``tables``: the caller's, where it has built them already; otherwise built here, on the clock.
 
     A cut is judged on the plan's :class:`~.timeline.Timeline` (:meth:`~.timeline.Timeline.replacement_change`
     reads only the cut agent's table entries); the result is replayed, and the input comes back should the replay
@@ -48,9 +50,11 @@ def cut_unpaid_walks(inst: Instance, plan, deadline: Deadline | None = None) -> 
         return unchanged
     clock = deadline or NO_DEADLINE
     try:  # a team of thousands: the tables alone may outlast the clock
-        paths = agent_paths(inst, clock)
-        tables = CostTables(inst, clock)
+        paths = paths or agent_paths(inst, clock)
+        tables = tables or CostTables(inst, clock)
     except BudgetExceeded:
+        return unchanged
+    if clock.expired():  # the timeline of a team of thousands takes a while too
         return unchanged
     timeline = Timeline.from_plan(Geometry.of(inst, tables, paths.dist, paths.row), actions)
     saved = _drop_supports(timeline, *_idle_supports(timeline))
