@@ -74,6 +74,22 @@ def test_greedy_search_is_stopped_by_the_clock_and_still_returns_a_plan():
     assert result.time_s < 0.5 and "samples" not in result.stats
 
 
+def test_a_decode_stops_as_long_before_the_deadline_as_offering_the_naive_plan_took():
+    import time
+
+    from gnncoord.policy.incumbent import PolicyIncumbent
+    policy = policy_solver.load_policy()
+    inst = generate_family("grid", 60, 8, seed=1)
+    best = PolicyIncumbent(inst, 60.0, time.perf_counter())
+    best.offer_naive()
+    assert best.offer_seconds > 0
+    assert best.decode(policy, [inst], greedy=True, deadline=best.deadline) is not None
+    best.offer_seconds = best.deadline - time.perf_counter()  # the offer would take all the time left
+    assert best.decode(policy, [inst], greedy=True, deadline=best.deadline) is None
+    # an empty prefix completes to the naive plan: nothing to replay, the naive plan stays
+    assert best.offer_prefix([], CostTables(inst), "greedy", cut_walks=True) is False and best.source == "naive"
+
+
 CASES = [SPARSE[6], SPARSE[17], hard_small()]
 
 

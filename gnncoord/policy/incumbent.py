@@ -23,9 +23,10 @@ if TYPE_CHECKING:  # annotations only: the incumbent of a numpy decode needs no 
 #: The unit of the learned method's work limit (SPEC section 7): one per joint step of every team the policy
 #: decodes (a batch of ``k`` sampled copies costs ``k`` a step), and one per LNS step of ``--search lns``.
 WORK_UNIT = "policy decode steps and LNS steps"
-#: Seconds per decoded agent of a decode's first step (the static graph encoded, one forward pass): 25-47 us at
-#: 10,000 agents on 500 nodes on the dev box. A step cannot be cut short between its checks, so a decode is not
-#: started when the time left before its deadline cannot pay for one (it overran a 2 s limit by 0.3 s there).
+#: Seconds per decoded agent of a decode's first step (the static graph encoded, one forward pass), a floor: on
+#: the dev box 32 us at 1,000 agents on 2,000 nodes, 160 us at 10,000 agents on 500 nodes (a crowded team decides in
+#: 200+ rounds). A decode is not started when the time left before its deadline cannot pay even this; a longer
+#: step is cut short at its checks, and the decode stops :attr:`PolicyIncumbent.offer_seconds` early.
 FIRST_STEP_SECONDS_PER_AGENT = 30e-6
 
 
@@ -64,6 +65,9 @@ class PolicyIncumbent(Incumbent):
     def __init__(self, inst: Instance, time_limit: float, started: float, work_limit: float | None = None):
         super().__init__(inst, "gnn", time_limit, started, work_limit=work_limit, work_unit=WORK_UNIT)
         self.paths: AgentPaths | None = None  # the naive plan's, for the LNS
+        #: Seconds that building and offering the naive plan took: about what offering a decoded prefix takes
+        #: (its naive completion, replays, the support pass), so decodes stop that long before the deadline.
+        self.offer_seconds = 0.0
 
     def decode(self, policy: GNNPolicy, instances: list[Instance], *, greedy: bool, deadline: float,
                generator: torch.Generator | None = None, share: float = 1.0,
@@ -71,8 +75,11 @@ class PolicyIncumbent(Incumbent):
         """:func:`~.decoding.run_policy` within the clock (``deadline``) and the work limit: at most ``share``
         of the work limit and what is left of it, one unit per joint step of each decoded copy. None when
         the work left does not buy one step of every copy, or the time left before ``deadline`` one first step
-        (:data:`FIRST_STEP_SECONDS_PER_AGENT`): nothing is decoded. ``decisions``: :data:`~.decoding.DECISIONS`."""
+        (:data:`FIRST_STEP_SECONDS_PER_AGENT`): nothing is decoded. The decode stops :attr:`offer_seconds` before
+        the incumbent's deadline, so that offering what it decoded fits in the limit. ``decisions``:
+        :data:`~.decoding.DECISIONS`."""
         agents = sum(inst.num_agents for inst in instances)
+        deadline = min(deadline, self.deadline - self.offer_seconds)  # the decoded plans must still be offered
         if time.perf_counter() + FIRST_STEP_SECONDS_PER_AGENT * agents > deadline:
             return None
         if self.work_limit is None:
@@ -88,13 +95,19 @@ class PolicyIncumbent(Incumbent):
         return outcomes
 
     def offer_naive(self) -> AgentPaths:
+        began = time.perf_counter()
         self.paths = super().offer_naive()
+        self.offer_seconds = time.perf_counter() - began
         return self.paths
 
     def offer_prefix(self, plan, tables: CostTables, source: str, cut_walks: bool = False) -> bool:
         """Offer a policy plan, completed naively when it stops short of the goals; skipped unless cheaper.
         ``cut_walks``: the completed plan passes :func:`~gnncoord.solvers.walk_pass.cut_unpaid_walks` first, on the
-        clock (``+cut`` in the source when it cut something), and is offered whatever its cost before the cut."""
+        clock (``+cut`` in the source when it cut something), and is offered whatever its cost before the cut.
+        An empty plan is skipped once the naive plan is held: its completion is the naive plan, which has no walk
+        to cut (a decode the clock stopped before its first step costs no time to offer)."""
+        if not len(plan) and self.paths is not None:
+            return False
         cost, reached = completed_cost(self.inst, plan, tables)
         if cost >= self.cost - cost_tolerance(self.cost) and not cut_walks:
             return False
