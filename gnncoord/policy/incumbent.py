@@ -28,6 +28,9 @@ WORK_UNIT = "policy decode steps and LNS steps"
 #: 200+ rounds). A decode is not started when the time left before its deadline cannot pay even this; a longer
 #: step is cut short at its checks, and the decode stops :attr:`PolicyIncumbent.offer_seconds` early.
 FIRST_STEP_SECONDS_PER_AGENT = 30e-6
+#: A prefix's offer outside the clock, in offers of the naive plan: the offer itself and the naive completion
+#: (a replay and the paths home). At 10,000 agents on 500 nodes the naive offer takes 0.2 s on the dev box.
+PREFIX_OFFERS = 2.0
 
 
 def cost_tolerance(x: float) -> float:
@@ -65,8 +68,9 @@ class PolicyIncumbent(Incumbent):
     def __init__(self, inst: Instance, time_limit: float, started: float, work_limit: float | None = None):
         super().__init__(inst, "gnn", time_limit, started, work_limit=work_limit, work_unit=WORK_UNIT)
         self.paths: AgentPaths | None = None  # the naive plan's, for the LNS
-        #: Seconds that building and offering the naive plan took: about what offering a decoded prefix takes
-        #: (its naive completion, replays, the support pass), so decodes stop that long before the deadline.
+        #: Seconds that offering a decoded prefix takes outside the clock: :data:`PREFIX_OFFERS` times what
+        #: offering the naive plan took (its replays and support pass; a prefix's naive completion replays it
+        #: once more), so decodes stop that long before the deadline.
         self.offer_seconds = 0.0
 
     def decode(self, policy: GNNPolicy, instances: list[Instance], *, greedy: bool, deadline: float,
@@ -94,10 +98,15 @@ class PolicyIncumbent(Incumbent):
         self.spend(sum(len(o.plan) for o in outcomes))
         return outcomes
 
-    def offer_naive(self) -> AgentPaths:
+    def offer(self, plan, claimed_cost: float | None = None, source: str = "") -> bool:
         began = time.perf_counter()
+        kept = super().offer(plan, claimed_cost, source)
+        if source == "naive":
+            self.offer_seconds = PREFIX_OFFERS * (time.perf_counter() - began)
+        return kept
+
+    def offer_naive(self) -> AgentPaths:
         self.paths = super().offer_naive()
-        self.offer_seconds = time.perf_counter() - began
         return self.paths
 
     def offer_prefix(self, plan, tables: CostTables, source: str, cut_walks: bool = False) -> bool:
