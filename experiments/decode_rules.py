@@ -1,7 +1,8 @@
 """Greedy decodes under several decode rules, each paired instance by instance with the first, on labelled sets.
 
 A rule is ``plain`` or names joined by ``+``: ``guard`` (``evaluate.py --risky-guard``,
-``decoding.guard_risky_detours``) and ``cut`` (``evaluate.py --cut-walks``, ``walk_pass.cut_unpaid_walks``). Each
+``decoding.guard_risky_detours``), ``cut`` (``evaluate.py --cut-walks``, ``walk_pass.cut_unpaid_walks``) and
+``support`` (``evaluate.py --support-pass``, ``support_pass.improve_support``, after the cut). Each
 ``--set NAME=PATTERN`` is decoded once per rule in this process by ``evaluate_policy``. Per set and rule: mean
 optimality, the mean paired difference from the first rule with its 95% bootstrap interval, the share worse than
 naive, success, better / equal / worse counts by cost against the first rule, and the mean decode time.
@@ -30,7 +31,7 @@ from gnncoord.stats import bootstrap_mean  # noqa: E402
 DEFAULT_SETS = ["data/=data/n*_a*.jsonl", "data/shifted/=data/shifted/*.jsonl"]
 DEFAULT_RULES = ["plain", "guard", "cut", "guard+cut"]
 #: Each rule part and the evaluate_policy option it turns on.
-RULE_PARTS = {"guard": "risky_guard", "cut": "cut_walks"}
+RULE_PARTS = {"guard": "risky_guard", "cut": "cut_walks", "support": "support_pass"}
 #: Bootstrap resamples of the mean paired difference.
 RESAMPLES = 5000
 

@@ -44,6 +44,9 @@ def build_parser():
     parser.add_argument("--cut-walks", action="store_true",
                         help="--decode greedy: an agent whose walk helps nobody after some step goes home from there by "
                              "its shortest path where that lowers the plan's cost (walk_pass.cut_unpaid_walks)")
+    parser.add_argument("--support-pass", action="store_true",
+                        help="--decode greedy: then an agent that stays on a support node of its step's crossing "
+                             "supports it where that pays (support_pass.improve_support; solve's plans pass both)")
     parser.add_argument("--time-limit", type=float, default=1.0, help="seconds per instance with --decode beam or lns")
     parser.add_argument("--samples", type=int_at_least(1), default=8, help="decodes per instance with --decode sample")
     parser.add_argument("--seed", type=int_at_least(0), default=0, help="seed of sampled decoding")
@@ -104,7 +107,8 @@ def run(args) -> dict:
         raise UsageError(f"--decode: unknown mode {args.decode!r} ({', '.join(DECODES)})")
     if args.decisions != "all" and args.decode != "greedy":
         raise UsageError(f"--decisions: only --decode greedy takes it (got --decode {args.decode})")
-    for flag, on in (("--risky-guard", args.risky_guard), ("--cut-walks", args.cut_walks)):
+    for flag, on in (("--risky-guard", args.risky_guard), ("--cut-walks", args.cut_walks),
+                     ("--support-pass", args.support_pass)):
         if on and args.decode != "greedy":
             raise UsageError(f"{flag}: only --decode greedy takes it (got --decode {args.decode})")
     if args.train_nodes and args.train_nodes[0] > args.train_nodes[1]:
@@ -135,7 +139,7 @@ def run(args) -> dict:
         summary, rows = evaluate_policy(policy, instances, decode=args.decode, samples=args.samples, seed=args.seed,
                                         sets=sets, checkpoint=args.checkpoint, time_limit=args.time_limit,
                                         engine=engine, decisions=args.decisions, risky_guard=args.risky_guard,
-                                        cut_walks=args.cut_walks)
+                                        cut_walks=args.cut_walks, support_pass=args.support_pass)
     summary["checkpoint"] = str(args.checkpoint)
     summary["instance_files"] = files
     if args.out:

@@ -80,7 +80,8 @@ def detours(inst: Instance, plan) -> list[dict]:
 def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy", samples: int = 1,
                     seed: int = 0, sets: list[str] | None = None, checkpoint=None,
                     time_limit: float = 1.0, engine=None, decisions: str = "all",
-                    risky_guard: bool = False, cut_walks: bool = False) -> tuple[dict, list[dict]]:
+                    risky_guard: bool = False, cut_walks: bool = False,
+                    support_pass: bool = False) -> tuple[dict, list[dict]]:
     """``(summary, rows)``: SPEC section 6's summary keys plus per-group detail, one row per instance.
 
     ``decode``: ``greedy`` (the policy alone), ``sample`` (best of ``samples``), or ``beam`` / ``lns``:
@@ -91,16 +92,18 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
     summary per set in order of first appearance. ``decisions`` (greedy only): who the decode asks the
     policy for, :data:`~gnncoord.policy.decoding.DECISIONS`; ``risky_guard`` (greedy only): every joint action
     passes :func:`~gnncoord.policy.decoding.guard_risky_detours`; ``cut_walks`` (greedy only): every plan passes
-    :func:`~gnncoord.solvers.walk_pass.cut_unpaid_walks`."""
+    :func:`~gnncoord.solvers.walk_pass.cut_unpaid_walks`; ``support_pass`` (greedy only): then
+    :func:`~gnncoord.solvers.support_pass.improve_support`."""
     if sets is not None and len(sets) != len(instances):
         raise ValueError(f"sets: {len(sets)} names for {len(instances)} instances")
     if decisions != "all" and decode != "greedy":
         raise ValueError(f"decisions={decisions!r} applies to the greedy decode only (got decode={decode!r})")
-    for name, on in (("risky_guard", risky_guard), ("cut_walks", cut_walks)):
+    for name, on in (("risky_guard", risky_guard), ("cut_walks", cut_walks), ("support_pass", support_pass)):
         if on and decode != "greedy":
             raise ValueError(f"{name} applies to the greedy decode only (got decode={decode!r})")
     if decode == "greedy":
-        outcomes = run_policy(policy, instances, decisions=decisions, risky_guard=risky_guard, cut_walks=cut_walks)
+        outcomes = run_policy(policy, instances, decisions=decisions, risky_guard=risky_guard, cut_walks=cut_walks,
+                              support_pass=support_pass)
     elif decode in ("beam", "lns"):
         outcomes = searched(instances, decode, checkpoint, time_limit, seed, str(policy.device), engine)
     else:
@@ -126,6 +129,7 @@ def evaluate_policy(policy, instances: list[Instance], *, decode: str = "greedy"
     summary["decisions"] = decisions
     summary["risky_guard"] = risky_guard
     summary["cut_walks"] = cut_walks
+    summary["support_pass"] = support_pass
     return summary, rows
 
 

@@ -111,6 +111,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, checkpoint, instances):
         (["--checkpoint", checkpoint, "--instances", good, "--decisions", "some"], "--decisions"),
         (["--checkpoint", checkpoint, "--instances", good, "--decode", "sample", "--risky-guard"], "--risky-guard"),
         (["--checkpoint", checkpoint, "--instances", good, "--decode", "beam", "--cut-walks"], "--cut-walks"),
+        (["--checkpoint", checkpoint, "--instances", good, "--decode", "sample", "--support-pass"], "--support-pass"),
     ]
     for args, words in cases:
         result = evaluate(*args, "--out", out)
@@ -249,3 +250,24 @@ def test_cut_walks_never_raises_a_greedy_plan_and_cuts_an_untrained_policys_wand
     assert [r["plan"] for r in rows] == [o.plan for o in run_policy(policy, labelled, cut_walks=True)]
     with pytest.raises(ValueError, match="cut_walks"):
         evaluate_policy(policy, labelled, decode="sample", cut_walks=True)
+
+
+def test_the_support_pass_keeps_the_decodes_moves_and_lowers_its_cost_where_a_stayer_could_support():
+    from gnncoord.evaluation import evaluate_policy
+    from gnncoord.instance import load_instances
+    from gnncoord.policy.solver import load_policy
+
+    policy = load_policy()  # models/default: with c' = 0 it leaves free supports in a few of these plans
+    instances = load_instances(Path(__file__).resolve().parents[1] / "data" / "n10_a2_moderate_s11102.jsonl")
+    plain = run_policy(policy, instances)
+    passed = run_policy(policy, instances, support_pass=True)
+    lower = 0
+    for inst, a, b in zip(instances, plain, passed):
+        assert (replay(inst, b.plan).positions == replay(inst, a.plan).positions).all()  # nobody moves otherwise
+        assert b.reached and b.cost <= a.cost + 1e-9
+        lower += b.cost < a.cost - 1e-9
+    assert lower > 0
+    summary, rows = evaluate_policy(policy, instances, support_pass=True)
+    assert summary["support_pass"] is True and [r["plan"] for r in rows] == [o.plan for o in passed]
+    with pytest.raises(ValueError, match="support_pass"):
+        evaluate_policy(policy, instances, decode="sample", support_pass=True)

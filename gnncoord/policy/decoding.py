@@ -12,6 +12,7 @@ from ..dynamics import default_max_steps, joint_step, replay
 from ..instance import Instance
 from ..solvers.clock import BudgetExceeded
 from ..solvers.naive import agent_paths
+from ..solvers.support_pass import improve_support
 from ..solvers.tables import DETOUR_TOLERANCE, detour_costs, goal_trees
 from ..solvers.walk_pass import cut_unpaid_walks
 from .decision_points import decision_points
@@ -36,7 +37,8 @@ DECISIONS = ("all", "points")
 
 def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_steps: int | None = None,
                generator=None, chunk: int = 256, break_cycles: bool = True, deadline: float | None = None,
-               decisions: str = "all", risky_guard: bool = False, cut_walks: bool = False) -> list[PolicyOutcome]:
+               decisions: str = "all", risky_guard: bool = False, cut_walks: bool = False,
+               support_pass: bool = False) -> list[PolicyOutcome]:
     """Decode every instance in parallel batches of one size; time is the batch's wall time split evenly.
 
     ``policy`` is a :class:`~.network.GNNPolicy` (torch: greedy or sampled, on the device of its parameters)
@@ -68,6 +70,12 @@ def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_st
     :func:`~gnncoord.solvers.walk_pass.cut_unpaid_walks` (off by default; ``evaluate.py --cut-walks``): an agent
     whose walk helps nobody after some step goes home from there by its shortest path, where that lowers the
     replayed cost. Its time is part of the instance's time.
+
+    ``support_pass``: every decoded plan then passes :func:`~gnncoord.solvers.support_pass.improve_support` (off by
+    default; ``evaluate.py --support-pass``): an agent that stays on a support node of a crossing of its step
+    supports it where that pays. Agents decide in rank order, so one that stays cannot see that a later agent
+    crosses next to it; a support moves nobody, so the decode's states, and the plan's moves, are those of the
+    plain decode. ``solve --method gnn`` passes every plan it offers through both passes, in this order.
     """
     if decisions not in DECISIONS:
         raise ValueError(f"decisions must be one of {', '.join(DECISIONS)}, got {decisions!r}")
@@ -80,11 +88,11 @@ def run_policy(policy, instances: list[Instance], *, greedy: bool = True, max_st
         decider = TorchDecider(policy, generator)
     with decider.session():
         return _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions,
-                           risky_guard, cut_walks)
+                           risky_guard, cut_walks, support_pass)
 
 
 def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, deadline, decisions, risky_guard,
-                cut_walks):
+                cut_walks, support_pass):
     # Batches hold one (nodes, agents) size each, so a batch's time split evenly is that size's time.
     by_size: dict[tuple[int, int], list[int]] = {}
     for i, inst in enumerate(instances):
@@ -102,6 +110,8 @@ def _run_policy(decider, instances, greedy, max_steps, chunk, break_cycles, dead
                                risky_guard)
                 if cut_walks:
                     plans = [cut_unpaid_walks(instances[i], plan) for i, plan in zip(part, plans)]
+                if support_pass:
+                    plans = [improve_support(instances[i], plan) for i, plan in zip(part, plans)]
             per_instance = (time.perf_counter() - started) / len(part)
             for i, plan in zip(part, plans):
                 rep = replay(instances[i], plan)
