@@ -151,8 +151,11 @@ nav:
           - "Evaluation on data/shifted/ with the risky guard": results/eval_shifted_guard/table.md
           - "Evaluation on data/ with the walk cut": results/eval_data_cut/table.md
           - "Evaluation on data/shifted/ with the walk cut": results/eval_shifted_cut/table.md
-          - "Greedy decodes under decode rules: risky guard, walk cut (decode_rules)": results/decode_rules.md
-          - "Decode rules on two more sets of fresh shifted draws (decode_rules_unseen)": results/decode_rules_unseen.md
+          - "Evaluation on data/ with the walk cut and the support pass": results/eval_data_cut_support/table.md
+          - "Evaluation on data/shifted/ with the walk cut and the support pass": results/eval_shifted_cut_support/table.md
+          - "Greedy decodes under decode rules: risky guard, walk cut, support pass (decode_rules)": results/decode_rules.md
+          - "Decode rules on four more sets of fresh draws (decode_rules_unseen)": results/decode_rules_unseen.md
+          - "The support pass paired with the walk cut alone (decode_rules_support)": results/decode_rules_support.md
           - "The walk cut on complete greedy plans at scale (cut_points_w400)": results/cut_points_w400.md
           - "The walk cut on the greedy decodes at 1 s (cut_greedy_1s)": results/cut_greedy_1s.md
           - "The walk cut inside gnn-alns at 1 s (cut_alns_1s)": results/cut_alns_1s.md

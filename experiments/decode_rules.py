@@ -64,10 +64,10 @@ def paired_row(name: str, rule: str, base: list[dict], rows: list[dict], seed: i
             "time_ms": 1000 * float(np.mean([r["policy_time_s"] for r in rows]))}
 
 
-def markdown(rows: list[dict], rules: list[str], command: str) -> str:
+def markdown(rows: list[dict], rules: list[str], command: str, commit: str) -> str:
     base = rules[0]
     lines = ["# Greedy decodes under decode rules, paired with `" + base + "`", "",
-             f"`{command}` at commit {current_commit()}, {platform.processor() or 'CPU'}, one process; paired by "
+             f"`{command}` at commit {commit}, {platform.processor() or 'CPU'}, one process; paired by "
              f"instance, 95% bootstrap interval of the mean difference from `{base}` ({RESAMPLES} resamples).", "",
              f"| set | instances | rule | optimality | difference from `{base}` [95% CI] | worse than naive | "
              f"success | better / equal / worse than `{base}` | ms per instance |",
@@ -110,6 +110,7 @@ def main(argv=None) -> int:
     except (UsageError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    commit = current_commit()  # the code measured, read before another run can rewrite a tracked page
     rows = []
     for name, instances in sets:
         decoded = {rule: evaluate_policy(policy, instances, **opts)[1] for rule, opts in options.items()}
@@ -119,7 +120,7 @@ def main(argv=None) -> int:
             print(name, rule, {k: v for k, v in rows[-1].items() if k not in ("set", "rule")}, flush=True)
     command = "python experiments/decode_rules.py " + " ".join(
         ["--checkpoint", str(args.checkpoint), *[f"--set '{spec}'" for spec in specs], "--rules", *args.rules])
-    text = markdown(rows, args.rules, command)
+    text = markdown(rows, args.rules, command, commit)
     print(text)
     if args.out:
         write_report(args.out, text, {"checkpoint": str(args.checkpoint), "rules": args.rules, "rows": rows})

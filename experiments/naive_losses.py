@@ -51,9 +51,9 @@ def losses(policy, instances, sets, options: dict | None = None) -> list[dict]:
     return out
 
 
-def markdown(rows: list[dict], total: int, command: str) -> str:
+def markdown(rows: list[dict], total: int, command: str, commit: str) -> str:
     lines = ["# Where the greedy policy loses to naive", "",
-             f"`{command}` at commit {current_commit()}, {platform.processor() or 'CPU'}, one process.", "",
+             f"`{command}` at commit {commit}, {platform.processor() or 'CPU'}, one process.", "",
              f"{len(rows)} of {total} plans are worse than naive. Of those, "
              f"{sum(r['risky_detours'] > 0 for r in rows)} cross a risky edge unsupported off the shortest way home, "
              f"{sum(r['ordinary_detours'] > 0 for r in rows)} make an unsupported ordinary detour (a helper's walk), "
@@ -92,11 +92,12 @@ def main(argv=None) -> int:
     except (UsageError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    commit = current_commit()  # the code measured, read before the run
     rows = losses(policy, instances, sets, options)
     command = "python experiments/naive_losses.py " + " ".join(
         ["--checkpoint", str(args.checkpoint), "--instances", *args.instances,
          *(["--rule", args.rule] if args.rule != "plain" else [])])
-    text = markdown(rows, len(instances), command)
+    text = markdown(rows, len(instances), command, commit)
     print(text)
     if args.out:
         write_report(args.out, text, {"checkpoint": str(args.checkpoint), "instances": len(instances), "rows": rows})
