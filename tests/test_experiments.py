@@ -351,3 +351,27 @@ def test_decode_rules_pairs_every_rule_with_the_first_on_every_set_and_names_bad
     save_instances(raw, instances)
     assert decode_rules.main(["--set", f"raw={raw}"]) == 2
     assert "no optimal_cost" in capsys.readouterr().err
+
+
+def test_optimum_gaps_sorts_every_plan_short_of_the_optimum_and_names_bad_input(tmp_path, capsys):
+    import optimum_gaps
+
+    from gnncoord.evaluation import evaluate_policy
+    from gnncoord.policy.solver import load_policy
+
+    labelled = Path(__file__).resolve().parents[1] / "data" / "n10_a2_moderate_s11102.jsonl"  # with optimal plans
+    out = tmp_path / "gaps.md"
+    assert optimum_gaps.main(["--instances", str(labelled), "--rule", "cut+support", "--out", str(out)]) == 0
+    data = json.loads(out.with_suffix(".json").read_text())
+    summary, rows = evaluate_policy(load_policy(), load_instances(labelled), cut_walks=True, support_pass=True)
+    short = sum(r["optimality"] < 1 - 1e-9 for r in rows)
+    assert short > 0 and sum(r["plans"] for r in data["by_kind"]) == short  # models/default misses a few
+    assert [(r["agents"], r["density"], r["plans"]) for r in data["by_group"]] == [(2, "moderate", len(rows))]
+    mean_gap = 1 - summary["mean_optimality"]
+    assert sum(r["gap_share"] for r in data["by_kind"]) == pytest.approx(mean_gap)
+    assert sum(r["gap_share"] for r in data["by_group"]) == pytest.approx(mean_gap)
+    assert all(r["kind"].startswith("policy ") and " / optimum " in r["kind"] for r in data["by_kind"])
+    capsys.readouterr()
+    assert optimum_gaps.main(["--instances", str(labelled), "--rule", "bogus"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "--rules" in err and err.count("\n") == 1
