@@ -30,6 +30,19 @@ def keep_the_interrupt_handler():
 
 
 @pytest.fixture
+def collector_off_the_old_heap():
+    """For a test that times a solve against its limit: collect once, then keep the garbage collector off the
+    objects earlier tests left. A full collection of a long session's heap (torch included) can take longer than
+    the 5% + 50 ms a limit allows (SPEC section 7), and that pause is the session's, not the method's."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    yield
+    gc.unfreeze()
+
+
+@pytest.fixture
 def deliverable_ctrl_c():
     """Let SIGINT reach the subprocesses a test starts: a test run launched as a background job of a shell
     without job control inherits SIGINT ignored, and a Python started with it ignored never raises

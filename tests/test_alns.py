@@ -242,6 +242,7 @@ def test_a_lone_agent_gets_its_shortest_path_at_once(inst):
     assert result.optimal and result.cost == 3.0 and "alns_steps" not in result.stats
 
 
+@pytest.mark.usefixtures("collector_off_the_old_heap")
 def test_the_time_limit_is_kept_and_nothing_is_lost_at_its_end():
     inst = generate_family("roadmap", 300, 40, seed=1)
     result = solve(inst, "alns", time_limit=1.5)
@@ -305,27 +306,20 @@ def test_a_plugged_destroy_heuristic_is_one_more_bandit_arm_and_may_not_shadow_a
         AdaptiveLNS(inst, incumbent, paths, 0, destroy_heuristics={"random": first_agents})
 
 
+@pytest.mark.usefixtures("collector_off_the_old_heap")  # the final offer must fit in the limit's last 8% (CI)
 def test_under_a_clock_a_deferred_offer_is_made_when_the_search_ends():
-    import gc
     import time
 
     from gnncoord.solvers.alns import AdaptiveLNS
     from gnncoord.solvers.anytime import Incumbent
 
     inst = generate_family("roadmap", 120, 16, seed=4)
-    # the final offer must fit in the 8% of the limit the search leaves: a full collection of a long test
-    # session's heap can take longer than that (CI failed once), so the collector keeps off the old heap
-    gc.collect()
-    gc.freeze()
-    try:
-        incumbent = Incumbent(inst, "alns", 1.5, time.perf_counter())
-        paths = incumbent.offer_naive()
-        naive = incumbent.cost
-        search = AdaptiveLNS(inst, incumbent, paths, 0, offer_overhead=0.5)
-        search.offer_due = math.inf  # every kept plan waits: only the offer at the end can reach the incumbent
-        stats = search.run()
-    finally:
-        gc.unfreeze()
+    incumbent = Incumbent(inst, "alns", 1.5, time.perf_counter())
+    paths = incumbent.offer_naive()
+    naive = incumbent.cost
+    search = AdaptiveLNS(inst, incumbent, paths, 0, offer_overhead=0.5)
+    search.offer_due = math.inf  # every kept plan waits: only the offer at the end can reach the incumbent
+    stats = search.run()
     assert stats["alns_kept"] > 0 and stats["alns_offers_deferred"] == stats["alns_kept"]
     assert stats["alns_offers"] == 1 and not search.pending
     assert incumbent.source == "alns" and incumbent.cost < naive

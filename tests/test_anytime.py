@@ -129,6 +129,7 @@ def test_every_result_carries_a_bound_and_a_gap(path4, method):
     assert record["lower_bound"] <= record["cost"] + 1e-9 and record["proved_gap"] >= 1.0
 
 
+@pytest.mark.usefixtures("collector_off_the_old_heap")
 @pytest.mark.parametrize("method", ["focal", "subteam"])
 def test_anytime_methods_keep_their_time_limit_and_improve_on_naive(method):
     inst = generate_family("roadmap", 100, 16, seed=3)

@@ -115,6 +115,7 @@ def test_non_integral_costs_use_the_floor_scale():
     assert result.stats["cpsat_bound"] <= best + 1e-9
 
 
+@pytest.mark.usefixtures("collector_off_the_old_heap")
 def test_time_limit_is_honoured_on_a_larger_instance():
     inst = generate(num_nodes=40, num_agents=6, density="dense", seed=1, common_endpoints=False)
     started = time.perf_counter()

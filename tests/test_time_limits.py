@@ -6,7 +6,6 @@ Wall times are measured around the solve call, after the libraries are imported 
 loaded (SPEC section 7 leaves both out of the limit).
 """
 
-import gc
 import json
 import time
 
@@ -37,16 +36,14 @@ def big_team():
 
 @pytest.fixture(scope="module", autouse=True)
 def warm_imports():
-    """Import what the methods import on use, and keep the collector off what earlier tests left, so that
-    the timed calls measure the methods alone (a full collection of a long test session's heap, torch
-    included, takes longer than a short limit)."""
+    """Import what the methods import on use, so that the timed calls measure the methods alone."""
     import networkx  # noqa: F401
     from ortools.sat.python import cp_model  # noqa: F401
 
-    gc.collect()
-    gc.freeze()
-    yield
-    gc.unfreeze()
+
+@pytest.fixture(autouse=True)
+def quiet_collector(collector_off_the_old_heap):
+    """Every test here is timed: ``collector_off_the_old_heap`` (conftest) around each."""
 
 
 def timed_solve(inst, method, limit, **options):
