@@ -47,6 +47,37 @@ def rule_options(rule: str) -> dict:
     return {RULE_PARTS[p]: True for p in parts}
 
 
+def rule_arguments(description: str, default_instances: list[str]) -> argparse.ArgumentParser:
+    """The flags of a script that decodes one rule on labelled files (``naive_losses.py``, ``optimum_gaps.py``)."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--checkpoint", default="models/default")
+    parser.add_argument("--instances", nargs="+", default=default_instances,
+                        help="labelled instance files, folders or patterns")
+    parser.add_argument("--rule", default="plain", help="decode rule, as in decode_rules.py (default plain)")
+    parser.add_argument("--out", type=Path, default=None, help="markdown table (its JSON beside it)")
+    return parser
+
+
+def rule_inputs(args) -> tuple[object, dict, list, list[str]]:
+    """``(policy, options, instances, sets)`` for :func:`rule_arguments`' flags, every instance named by its file's
+    stem; ``UsageError`` / ``ValueError`` / ``OSError`` on bad input, before torch loads."""
+    options = rule_options(args.rule)
+    instances, sets = [], []
+    for path, loaded in load_instance_files(expand_instance_args(args.instances), require_optimal=True):
+        instances += loaded
+        sets += [Path(path).stem] * len(loaded)
+    from gnncoord.policy.solver import load_policy  # imported on use: torch loads only after the input checks
+
+    return load_policy(args.checkpoint), options, instances, sets
+
+
+def rule_command(script: str, args) -> str:
+    """The command line of a :func:`rule_arguments` run, for its page."""
+    return f"python experiments/{script} " + " ".join(
+        ["--checkpoint", str(args.checkpoint), "--instances", *args.instances,
+         *(["--rule", args.rule] if args.rule != "plain" else [])])
+
+
 def paired_row(name: str, rule: str, base: list[dict], rows: list[dict], seed: int = 0) -> dict:
     a = np.array([r["optimality"] for r in base])
     b = np.array([r["optimality"] for r in rows])

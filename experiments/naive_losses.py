@@ -14,17 +14,15 @@ the spending went.
 
 from __future__ import annotations
 
-import argparse
 import platform
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from decode_rules import rule_options  # noqa: E402
+from decode_rules import rule_arguments, rule_command, rule_inputs  # noqa: E402
 from table1 import current_commit  # noqa: E402
 
 from gnncoord.arguments import UsageError  # noqa: E402
-from gnncoord.evaluate_cli import expand_instance_args, load_instance_files  # noqa: E402
 from gnncoord.evaluation import detours, evaluate_policy  # noqa: E402
 from gnncoord.files import write_report  # noqa: E402
 
@@ -73,31 +71,15 @@ def markdown(rows: list[dict], total: int, command: str, commit: str) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", default="models/default")
-    parser.add_argument("--instances", nargs="+", default=["data/shifted/*.jsonl"],
-                        help="labelled instance files, folders or patterns")
-    parser.add_argument("--rule", default="plain", help="decode rule, as in decode_rules.py (default plain)")
-    parser.add_argument("--out", type=Path, default=None, help="markdown table (its JSON beside it)")
-    args = parser.parse_args(argv)
+    args = rule_arguments(__doc__.splitlines()[0], ["data/shifted/*.jsonl"]).parse_args(argv)
     try:
-        options = rule_options(args.rule)
-        instances, sets = [], []
-        for path, loaded in load_instance_files(expand_instance_args(args.instances), require_optimal=True):
-            instances += loaded
-            sets += [Path(path).stem] * len(loaded)
-        from gnncoord.policy.solver import load_policy  # imported on use: torch loads only after the input checks
-
-        policy = load_policy(args.checkpoint)
+        policy, options, instances, sets = rule_inputs(args)
     except (UsageError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     commit = current_commit()  # the code measured, read before the run
     rows = losses(policy, instances, sets, options)
-    command = "python experiments/naive_losses.py " + " ".join(
-        ["--checkpoint", str(args.checkpoint), "--instances", *args.instances,
-         *(["--rule", args.rule] if args.rule != "plain" else [])])
-    text = markdown(rows, len(instances), command, commit)
+    text = markdown(rows, len(instances), rule_command("naive_losses.py", args), commit)
     print(text)
     if args.out:
         write_report(args.out, text, {"checkpoint": str(args.checkpoint), "instances": len(instances), "rows": rows})

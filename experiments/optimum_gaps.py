@@ -11,19 +11,17 @@ the same by team size and density. An instance without an ``optimal_plan`` count
 
 from __future__ import annotations
 
-import argparse
 import platform
 import sys
 from collections import defaultdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from decode_rules import rule_options  # noqa: E402
+from decode_rules import rule_arguments, rule_command, rule_inputs  # noqa: E402
 from table1 import current_commit  # noqa: E402
 
 from gnncoord.arguments import UsageError  # noqa: E402
 from gnncoord.dynamics import replay  # noqa: E402
-from gnncoord.evaluate_cli import expand_instance_args, load_instance_files  # noqa: E402
 from gnncoord.evaluation import evaluate_policy  # noqa: E402
 from gnncoord.files import write_report  # noqa: E402
 
@@ -79,29 +77,15 @@ def markdown(by_kind: list[dict], by_group: list[dict], total: int, command: str
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", default="models/default")
-    parser.add_argument("--instances", nargs="+", default=["data/n*_a*.jsonl"],
-                        help="labelled instance files, folders or patterns")
-    parser.add_argument("--rule", default="plain", help="decode rule, as in decode_rules.py (default plain)")
-    parser.add_argument("--out", type=Path, default=None, help="markdown table (its JSON beside it)")
-    args = parser.parse_args(argv)
+    args = rule_arguments(__doc__.splitlines()[0], ["data/n*_a*.jsonl"]).parse_args(argv)
     try:
-        options = rule_options(args.rule)
-        files = load_instance_files(expand_instance_args(args.instances), require_optimal=True)
-        instances = [inst for _, loaded in files for inst in loaded]
-        from gnncoord.policy.solver import load_policy  # imported on use: torch loads only after the input checks
-
-        policy = load_policy(args.checkpoint)
+        policy, options, instances, _ = rule_inputs(args)
     except (UsageError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     commit = current_commit()
     by_kind, by_group = gaps(policy, instances, options)
-    command = "python experiments/optimum_gaps.py " + " ".join(
-        ["--checkpoint", str(args.checkpoint), "--instances", *args.instances,
-         *(["--rule", args.rule] if args.rule != "plain" else [])])
-    text = markdown(by_kind, by_group, len(instances), command, commit)
+    text = markdown(by_kind, by_group, len(instances), rule_command("optimum_gaps.py", args), commit)
     print(text)
     if args.out:
         write_report(args.out, text, {"checkpoint": str(args.checkpoint), "instances": len(instances),
