@@ -90,6 +90,22 @@ def test_a_decode_stops_as_long_before_the_deadline_as_offering_the_naive_plan_t
     assert best.offer_prefix([], CostTables(inst), "greedy", cut_walks=True) is False and best.source == "naive"
 
 
+def test_the_decode_reserve_counts_the_naive_offer_not_the_paths_and_bound_built_before_it(monkeypatch):
+    # timing the whole of offer_naive once reserved 0.48 s at 1,000 x 2,000 and left a 1 s limit no decode
+    import time
+
+    from gnncoord.policy.incumbent import PREFIX_OFFERS, PolicyIncumbent
+    from gnncoord.solvers import anytime
+
+    real = anytime.agent_paths
+    monkeypatch.setattr(anytime, "agent_paths", lambda *a, **k: (time.sleep(0.3), real(*a, **k))[1])
+    inst = generate_family("grid", 60, 8, seed=1)
+    best = PolicyIncumbent(inst, 60.0, time.perf_counter())
+    began = time.perf_counter()
+    best.offer_naive()
+    assert time.perf_counter() - began >= 0.3 and 0 < best.offer_seconds < 0.3 / PREFIX_OFFERS
+
+
 CASES = [SPARSE[6], SPARSE[17], hard_small()]
 
 
