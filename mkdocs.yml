@@ -158,6 +158,7 @@ nav:
           - "The support pass paired with the walk cut alone (decode_rules_support)": results/decode_rules_support.md
           - "Where greedy plans fall short of the optimum, with the cut (optimum_gaps)": results/optimum_gaps_cut.md
           - "Where greedy plans fall short of the optimum, with the cut and the support pass": results/optimum_gaps.md
+          - "Where greedy plans fall short of the optimum on data/shifted/, with both passes": results/optimum_gaps_shifted.md
           - "The walk cut on complete greedy plans at scale (cut_points_w400)": results/cut_points_w400.md
           - "The walk cut on the greedy decodes at 1 s (cut_greedy_1s)": results/cut_greedy_1s.md
           - "The walk cut inside gnn-alns at 1 s (cut_alns_1s)": results/cut_alns_1s.md
