@@ -177,6 +177,7 @@ nav:
           - "Training speed: two commits, alternating rounds": results/training_speed_ab.md
           - "Training speed: the same, half an hour later": results/training_speed_ab_second.md
           - "Training seeds: support demand": results/training_seeds_demand.md
+          - "Depth pilot: 6 layers against 3 (quick preset)": results/depth_pilot.md
           - "Training seeds: fresh instances": results/training_seeds_unseen.md
           - "The two recipes at scale": results/recipe_scale.md
           - "763,904 large-graph steps: data/": results/finetune_1m/eval_data/table.md
