@@ -178,6 +178,9 @@ nav:
           - "Training speed: the same, half an hour later": results/training_speed_ab_second.md
           - "Training seeds: support demand": results/training_seeds_demand.md
           - "Depth pilot: 6 layers against 3 (quick preset)": results/depth_pilot.md
+          - "The shipped recipe retrained, seeds 2 and 3": results/training_seeds_default_rerun.md
+          - "Decode rules on the retrained seed 2": results/decode_rules_default_seed2.md
+          - "Decode rules on the retrained seed 3": results/decode_rules_default_seed3.md
           - "Training seeds: fresh instances": results/training_seeds_unseen.md
           - "The two recipes at scale": results/recipe_scale.md
           - "763,904 large-graph steps: data/": results/finetune_1m/eval_data/table.md
