@@ -22,6 +22,8 @@ from gnncoord.solvers.clock import Deadline
 from gnncoord.solvers.support_pass import improve_support
 from gnncoord.solvers.tables import nominal_shortest_paths
 
+pytestmark = pytest.mark.usefixtures("collector_off_the_old_heap")  # every test here is timed (conftest)
+
 
 def within(limit: float) -> float:
     """SPEC section 7: a method returns within its limit plus 5% plus 50 ms."""
@@ -40,10 +42,6 @@ def warm_imports():
     import networkx  # noqa: F401
     from ortools.sat.python import cp_model  # noqa: F401
 
-
-@pytest.fixture(autouse=True)
-def quiet_collector(collector_off_the_old_heap):
-    """Every test here is timed: ``collector_off_the_old_heap`` (conftest) around each."""
 
 
 def timed_solve(inst, method, limit, **options):

@@ -98,15 +98,9 @@ class PolicyIncumbent(Incumbent):
         self.spend(sum(len(o.plan) for o in outcomes))
         return outcomes
 
-    def offer(self, plan, claimed_cost: float | None = None, source: str = "") -> bool:
-        began = time.perf_counter()
-        kept = super().offer(plan, claimed_cost, source)
-        if source == "naive":
-            self.offer_seconds = PREFIX_OFFERS * (time.perf_counter() - began)
-        return kept
-
     def offer_naive(self) -> AgentPaths:
         self.paths = super().offer_naive()
+        self.offer_seconds = PREFIX_OFFERS * self.naive_offer_s
         return self.paths
 
     def offer_prefix(self, plan, tables: CostTables, source: str, cut_walks: bool = False) -> bool:

@@ -61,6 +61,7 @@ class Incumbent:
         self.baseline: float | None = None  # the baseline bound, once proved
         self.lower_bound = 0.0
         self.trace: list[tuple[float, float]] = []  # (seconds since start, cost) per improvement
+        self.naive_offer_s = 0.0  # seconds :meth:`offer_naive`'s offer took (its replays and support pass)
 
     # ------------------------------------------------------------------ time
     def elapsed(self) -> float:
@@ -131,7 +132,9 @@ class Incumbent:
             paths = agent_paths(self.inst, self.clock)
         except BudgetExceeded as exc:
             raise BudgetExceeded(f"{exc} before the first plan (the naive one) was built") from None
+        began = time.perf_counter()
         self.offer(paths.plan(), paths.cost, source="naive")
+        self.naive_offer_s = time.perf_counter() - began  # what offering a plan of the team's length costs here
         self.prove_baseline()
         return paths
 
